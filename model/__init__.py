@@ -1,0 +1,21 @@
+"""silo-uq physics: dry grains (Beverloo), water (Torricelli–Bernoulli) and
+grains sedimented in water (Kozeny–Carman + Bernoulli), SPEC §2–3.
+
+numpy in, numpy out: no files, statistics or plots live here.
+"""
+from .discharge import QOI_NAMES, QoIResult, SimulationResult, qoi, simulate
+from .scene import APERTURES, GRAINS, KINDS, PARAMETERS, Scene, paper_grid
+
+__all__ = [
+    "APERTURES",
+    "GRAINS",
+    "KINDS",
+    "PARAMETERS",
+    "QOI_NAMES",
+    "QoIResult",
+    "Scene",
+    "SimulationResult",
+    "paper_grid",
+    "qoi",
+    "simulate",
+]

@@ -1,0 +1,125 @@
+"""The public entry points: :func:`simulate` (curves) and :func:`qoi`
+(quantities of interest without a curve), vectorized over parameter batches."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import dry, mixture, water
+from .batch import Domain, as_batch
+from .scene import Scene
+
+_PHYSICS = {"dry": dry, "water": water, "mixture": mixture}
+QOI_NAMES = ("t_surge", "flow_ratio", "t_empty", "q_initial")
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """Discharge curves of a batch of n parameter sets at times ``t``.
+
+    ``mass`` [kg], ``flow_rate`` [kg/s] = −dM/dt, ``level_grains`` h_s and
+    ``level_liquid`` h_l [m] are (n, len(t)); ``t_surge`` and ``t_empty`` [s]
+    are (n,), ``t_surge`` NaN for dry and water scenes.  Entries outside the
+    model's domain are NaN with ``valid`` False and a one-line ``reason``.
+    """
+
+    scene: Scene
+    t: np.ndarray
+    mass: np.ndarray
+    flow_rate: np.ndarray
+    level_grains: np.ndarray
+    level_liquid: np.ndarray
+    t_surge: np.ndarray
+    t_empty: np.ndarray
+    valid: np.ndarray
+    reason: np.ndarray
+
+
+class QoIResult(dict):
+    """``{"t_surge", "flow_ratio", "t_empty", "q_initial"}`` → (n,) arrays,
+    NaN where not defined, with the batch's ``valid`` and ``reason``."""
+
+    def __init__(self, values, valid, reason):
+        super().__init__(values)
+        self.valid = valid
+        self.reason = reason
+
+
+def _domain(scene, p, n):
+    domain = Domain(n)
+    domain.require_finite_positive(p)
+    _PHYSICS[scene.kind].check(scene, p, domain)
+    return domain
+
+
+def qoi(scene: Scene, params, *, nodes: int | None = None) -> QoIResult:
+    """The quantities of interest of ``scene`` for a batch of parameter sets.
+
+    Parameters
+    ----------
+    scene : Scene
+    params : mapping of str to float or (n,) array
+        At least ``scene.parameters``; extra names are ignored.
+    nodes : int, optional
+        Gauss–Legendre nodes of the mixture's t_surge quadrature (default
+        ``mixture.QOI_NODES``, ~1e-14 relative error); dry and water are exact.
+
+    Returns
+    -------
+    QoIResult
+        ``t_surge`` [s], ``flow_ratio`` [–], ``t_empty`` [s], ``q_initial``
+        [kg/s], each (n,); no curve is built.
+    """
+    p, n = as_batch(scene, params)
+    domain = _domain(scene, p, n)
+    out = {name: np.full(n, np.nan) for name in QOI_NAMES}
+    if domain.valid.any():
+        with np.errstate(all="ignore"):
+            values = _PHYSICS[scene.kind].qoi(scene, domain.substitute_invalid(p), nodes)
+        for name, value in values.items():
+            out[name] = np.where(domain.valid, value, np.nan)
+    return QoIResult(out, domain.valid, domain.reason)
+
+
+def simulate(scene: Scene, params, t, *, nodes: int | None = None) -> SimulationResult:
+    """Discharge curves M(t), Q(t), h_s(t), h_l(t) for a batch of parameter sets.
+
+    Parameters
+    ----------
+    scene : Scene
+    params : mapping of str to float or (n,) array
+        At least ``scene.parameters``; extra names are ignored.
+    t : 1-D array of float
+        Times [s] since the orifice opened; any order, repeats allowed, ≥ 0.
+    nodes : int, optional
+        Gauss–Legendre nodes per panel of the mixture's time table.
+
+    Raises
+    ------
+    ValueError
+        For a missing parameter or times that are not finite and ≥ 0.  A
+        parameter set outside the domain does not raise: it is NaN, not valid.
+    """
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1:
+        raise ValueError(f"t must be a 1-D array of times, got shape {t.shape}")
+    if not np.all(np.isfinite(t) & (t >= 0)):
+        raise ValueError("t must hold finite times >= 0 s")
+    p, n = as_batch(scene, params)
+    domain = _domain(scene, p, n)
+    nan_curve = np.full((n, t.size), np.nan)
+    out = {
+        "mass": nan_curve,
+        "flow_rate": nan_curve,
+        "level_grains": nan_curve,
+        "level_liquid": nan_curve,
+        "t_surge": np.full(n, np.nan),
+        "t_empty": np.full(n, np.nan),
+    }
+    if domain.valid.any():
+        with np.errstate(all="ignore"):
+            values = _PHYSICS[scene.kind].curve(scene, domain.substitute_invalid(p), t, nodes)
+        keep = domain.valid
+        out = {k: np.where(keep[:, None] if v.ndim == 2 else keep, v, np.nan) for k, v in values.items()}
+    return SimulationResult(scene=scene, t=t, valid=domain.valid, reason=domain.reason, **out)

@@ -1,0 +1,63 @@
+"""Dry grains: Beverloo's law (paper eq. 1).
+
+``Q_g = C·φρ_s·√g·(D − k·d)^{5/2}`` with the bulk density φρ_s, the classic
+convention under which C ≈ 0.58 (the paper's "material density" is ambiguous;
+SPEC §2 fixes this choice).  The flow does not depend on the bed height, so the
+mass falls linearly: ``M(t) = max(M0 − Q_g·t, 0)`` with ``M0 = φρ_s·S1·h_s0``.
+"""
+import numpy as np
+
+from .compensated import difference_of_products
+
+
+def free_width(scene, k):
+    """D − k·d [m], the orifice width left to the flowing grains."""
+    return difference_of_products(scene.aperture, 1.0, k, scene.grain)
+
+
+def flow_rate(scene, p):
+    """Beverloo's Q_g [kg/s]."""
+    width = free_width(scene, p["k"])
+    return p["C"] * p["phi"] * scene.rho_grain * np.sqrt(scene.g) * width**2.5
+
+
+def initial_mass(scene, p):
+    """M0 = φρ_s·S1·h_s0 [kg]."""
+    return p["phi"] * scene.rho_grain * scene.silo_area * scene.fill_grains
+
+
+def empty_time(scene, p):
+    """t_empty = M0/Q_g [s], written without φρ_s so it stays finite as Q_g → 0."""
+    width = free_width(scene, p["k"])
+    with np.errstate(over="ignore"):
+        return scene.silo_area * scene.fill_grains / (p["C"] * np.sqrt(scene.g)) * width**-2.5
+
+
+def check(scene, p, domain):
+    """Refuse φ ≥ 1 and clogged orifices (D − k·d ≤ 0)."""
+    domain.refuse(p["phi"] >= 1, lambda i: f"phi={p['phi'][i]} outside (0, 1)")
+    width = free_width(scene, p["k"])
+    domain.refuse(
+        width <= 0,
+        lambda i: f"k={p['k'][i]}: D - k*d = {width[i]:.3g} m <= 0, the orifice is clogged (Q = 0 forever)",
+    )
+
+
+def qoi(scene, p, nodes):
+    return {"t_empty": empty_time(scene, p), "q_initial": flow_rate(scene, p)}
+
+
+def curve(scene, p, t, nodes):
+    q = flow_rate(scene, p)[:, None]
+    m0 = initial_mass(scene, p)[:, None]
+    t_empty = empty_time(scene, p)
+    running = t[None, :] < t_empty[:, None]
+    mass = np.where(running, np.maximum(m0 - q * t[None, :], 0.0), 0.0)
+    return {
+        "mass": mass,
+        "flow_rate": np.where(running, q, 0.0),
+        "level_grains": mass / (p["phi"][:, None] * scene.rho_grain * scene.silo_area),
+        "level_liquid": np.full_like(mass, np.nan),
+        "t_surge": np.full(t_empty.shape, np.nan),
+        "t_empty": t_empty,
+    }

@@ -1,0 +1,198 @@
+"""Grains sedimented in water: Kozeny–Carman + Bernoulli + mass conservation
+(paper eqs. 3–7, SPEC §2).
+
+The liquid level is tied to the grain level, ``h_l = a + (1 + b)·h_s`` with
+``b = β·d/D``; Bernoulli across the bed with the Kozeny–Carman pressure drop
+gives the grain-level speed ``v_s(h_s)``, so the discharge is the autonomous
+ODE ``dh_s/dt = −v_s(h_s)`` and its time is the quadrature
+
+    t(h_s) = ∫_{h_s}^{h_s0} dh / v_s(h).
+
+Numerics.  With ``u = h + u0`` (``u0 = a/(1+b)``, so G ∝ u) the integrand is
+``(w + √(w² + κu))/(2ρ_l g u)`` with ``w = β1·h``.  It has a pole and a branch
+point just left of ``u = 0`` (within u0 of the lower end as a → 0⁺) and, for
+fine grains, a thin inertial layer of width ≈ τ* = √(κ/u0)/β1 in τ = ln(u/u0)
+near h = 0.  Two changes of variable remove both:
+
+* ``u = u0·e^τ`` sends the pole to τ = −∞ and the branch points to Im τ = ±π;
+* ``τ = c·sinh σ`` with ``c = τ*`` stretches the inertial layer to width ~1.
+
+In σ the integrand is analytic in a wide strip, and Gauss–Legendre converges
+geometrically: 24 nodes reach ~1e-14 on the prior box and on every hard case
+(benchmarks/work_precision.py).  The curve M(t) inverts t(h_s) by Newton's
+method in σ, bracketed by a cumulative table of panel integrals.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import water
+
+#: Gauss–Legendre nodes for t_surge (see the module docstring).
+QOI_NODES = 24
+#: Panels and nodes per panel of the table the curve inversion brackets with.
+TABLE_PANELS = 8
+TABLE_NODES = 16
+_NEWTON_MAX_ITER = 50
+
+
+def _gauss_legendre(n):
+    x, w = np.polynomial.legendre.leggauss(n)
+    return (x + 1) / 2, w / 2  # nodes and weights on [0, 1]
+
+
+class Coefficients:
+    """The scalars of the mixture ODE for a batch of parameter sets.
+
+    Attributes are arrays broadcast to the batch: ``b`` (level slope), ``a``
+    [m] (liquid column left when the grains run out), ``kappa`` [Pa²·m⁻¹]
+    (inertial term), ``beta1`` [Pa·s/m²] (Kozeny–Carman resistance per unit
+    bed height, times b/(1+b)), ``u0 = a/(1+b)`` [m], ``bulk`` [kg/m³] (mass
+    per unit volume of bed and its liquid: (ρ_s−ρ_l)φ + ρ_l(1+b)), the
+    stretching scale ``c`` and ``sigma_top`` (σ of h_s = h_s0).
+    """
+
+    def __init__(self, scene, p):
+        phi, Cd, kozeny, beta = p["phi"], p["Cd"], p["kozeny"], p["beta"]
+        rho_l, g, s1 = scene.rho_liquid, scene.g, scene.silo_area
+        eps = 1.0 - phi
+        s2 = water.orifice_area(scene, Cd)
+        self.b = beta * scene.grain / scene.aperture
+        self.a = (scene.fill_liquid - scene.fill_grains) - self.b * scene.fill_grains
+        # A = ½ρ_l((S1/(εS2))² − 1), with S1 − εS2 = (S1 − S2) + φS2 free of cancellation.
+        inertia = 0.5 * rho_l * (water.area_gap(scene, Cd) + phi * s2) * (s1 + eps * s2) / (eps * s2) ** 2
+        resistance = kozeny * scene.viscosity * phi**2 / (scene.grain**2 * eps**3)
+        self.beta1 = resistance * self.b / (1 + self.b)
+        self.kappa = 4 * inertia * rho_l * g * (1 + self.b)
+        self.u0 = self.a / (1 + self.b)
+        self.bulk = (scene.rho_grain - rho_l) * phi + rho_l * (1 + self.b)
+        self.omega = water.drain_rate(scene, Cd)
+        self.rho_g2 = 2 * rho_l * g
+        with np.errstate(divide="ignore", invalid="ignore"):
+            log_top = np.log1p(scene.fill_grains / self.u0)
+            self.c = np.minimum(np.sqrt(self.kappa / self.u0) / self.beta1, 1e6 * log_top)
+            self.sigma_top = np.arcsinh(log_top / self.c)
+
+    def seconds_per_log_level(self, h, u):
+        """dt/dτ = u/v_s [s] at grain level h [m] (u = h + u0)."""
+        w = self.beta1 * h
+        return (w + np.sqrt(w * w + self.kappa * u)) / self.rho_g2
+
+    def grain_speed(self, h):
+        """v_s = −dh_s/dt [m/s] at grain level h [m]."""
+        u = h + self.u0
+        return u / self.seconds_per_log_level(h, u)
+
+    def level(self, sigma):
+        """Grain level h_s [m] at stretched coordinate σ."""
+        return self.u0 * np.expm1(self.c * np.sinh(sigma))
+
+    def integrand(self, sigma):
+        """dt/dσ [s]: the time integrand in the stretched coordinate."""
+        tau = self.c * np.sinh(sigma)
+        e = np.expm1(tau)
+        return self.seconds_per_log_level(self.u0 * e, self.u0 * (1 + e)) * self.c * np.cosh(sigma)
+
+    def time_between(self, s_lo, s_hi, nodes):
+        """∫ dt from σ = s_lo to s_hi [s] by Gauss–Legendre; arrays broadcast,
+        the coefficients' batch axis is the first."""
+        x, w = _gauss_legendre(nodes)
+        extra = (1,) * (np.ndim(s_hi) - 1)
+        coef = self.reshaped((-1,) + extra + (1,))
+        s_lo = np.asarray(s_lo)[..., None]
+        width = np.asarray(s_hi)[..., None] - s_lo
+        return np.sum(coef.integrand(s_lo + width * x) * w * width, axis=-1)
+
+    def reshaped(self, shape):
+        """The same coefficients with each array reshaped (for broadcasting)."""
+        view = object.__new__(Coefficients)
+        view.__dict__ = {k: np.reshape(v, shape) for k, v in self.__dict__.items()}
+        return view
+
+    def mass(self, scene, h):
+        """Eq. 7: M = S1·h_s·bulk + ρ_l·S1·a [kg]."""
+        return scene.silo_area * (h * self.bulk + scene.rho_liquid * self.a)
+
+
+def check(scene, p, domain):
+    """Refuse φ ≥ 1, S2 ≥ S1, and a ≤ 0 (the liquid meets the bed first)."""
+    domain.refuse(p["phi"] >= 1, lambda i: f"phi={p['phi'][i]} outside (0, 1)")
+    water.check(scene, p, domain)
+    b = p["beta"] * scene.grain / scene.aperture
+    a = (scene.fill_liquid - scene.fill_grains) - b * scene.fill_grains
+    domain.refuse(
+        a <= 0,
+        lambda i: (
+            f"beta={p['beta'][i]}: a = {a[i]:.3g} m <= 0, the liquid level reaches the grain bed first "
+            f"(before the grains run out), which this model does not describe"
+        ),
+    )
+
+
+def qoi(scene, p, nodes):
+    coef = Coefficients(scene, p)
+    t_surge = coef.time_between(0.0, coef.sigma_top, nodes or QOI_NODES)
+    q_mixture_end = scene.silo_area * coef.bulk * coef.grain_speed(0.0)
+    _, q_liquid_start, _ = water.column(scene, coef.omega, coef.a, 0.0)
+    q_initial = scene.silo_area * coef.bulk * coef.grain_speed(scene.fill_grains)
+    return {
+        "t_surge": t_surge,
+        "flow_ratio": q_liquid_start / q_mixture_end,
+        "t_empty": t_surge + water.drain_time(coef.omega, coef.a),
+        "q_initial": q_initial,
+    }
+
+
+def _time_table(coef, nodes):
+    """σ at the edges of TABLE_PANELS equal panels and the time [s] it takes
+    to fall from each edge to the surge (σ = 0), both (n, TABLE_PANELS + 1)."""
+    edges = coef.sigma_top[:, None] * np.linspace(0.0, 1.0, TABLE_PANELS + 1)
+    panel_time = coef.time_between(edges[:, :-1], edges[:, 1:], nodes)
+    cumulative = np.concatenate([np.zeros_like(edges[:, :1]), np.cumsum(panel_time, axis=1)], axis=1)
+    return edges, cumulative
+
+
+def _invert(coef, edges, cumulative, remaining, nodes):
+    """σ at which the time left before the surge equals ``remaining`` (n, T) [s].
+
+    The table brackets each root in one panel; Newton's method (the derivative
+    is the integrand itself) converges inside it, clipped to the bracket.
+    """
+    j = np.sum(cumulative[:, None, 1:-1] <= remaining[:, :, None], axis=-1)  # panel index (n, T)
+    lo, hi = np.take_along_axis(edges, j, 1), np.take_along_axis(edges, j + 1, 1)
+    t_lo, t_hi = np.take_along_axis(cumulative, j, 1), np.take_along_axis(cumulative, j + 1, 1)
+    target = np.clip(remaining - t_lo, 0.0, t_hi - t_lo)
+    sigma = lo + (hi - lo) * (target / (t_hi - t_lo))
+    col = coef.reshaped((-1, 1))
+    tol = 4e-16 * np.maximum(coef.sigma_top[:, None], 1.0)
+    for _ in range(_NEWTON_MAX_ITER):
+        residual = coef.time_between(lo, sigma, nodes) - target
+        new = np.clip(sigma - residual / col.integrand(sigma), lo, hi)
+        converged = np.all(np.abs(new - sigma) <= tol)
+        sigma = new
+        if converged:
+            break
+    return sigma
+
+
+def curve(scene, p, t, nodes):
+    nodes = nodes or TABLE_NODES
+    coef = Coefficients(scene, p)
+    col = coef.reshaped((-1, 1))
+    edges, cumulative = _time_table(coef, nodes)
+    t_surge = cumulative[:, -1]
+    tt = t[None, :]
+    before = tt < t_surge[:, None]
+    sigma = _invert(coef, edges, cumulative, np.maximum(t_surge[:, None] - tt, 0.0), nodes)
+    h_s = np.where(before, col.level(sigma), 0.0)
+    m_liq, q_liq, h_liq = water.column(scene, col.omega, col.a, np.maximum(tt - t_surge[:, None], 0.0))
+    t_empty = t_surge + water.drain_time(coef.omega, coef.a)
+    running = tt < t_empty[:, None]
+    return {
+        "mass": np.where(before, col.mass(scene, h_s), m_liq),
+        "flow_rate": np.where(before, scene.silo_area * col.bulk * col.grain_speed(h_s), np.where(running, q_liq, 0.0)),
+        "level_grains": h_s,
+        "level_liquid": np.where(before, col.a + (1 + col.b) * h_s, h_liq),
+        "t_surge": t_surge,
+        "t_empty": t_empty,
+    }
