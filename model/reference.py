@@ -1,0 +1,121 @@
+"""Slow, high-precision reference implementations, written straight from the
+paper's equations and sharing no code with the fast path.
+
+They exist to check the fast path (tests) and to measure its error
+(benchmarks): ``mpmath`` quadrature of t(h_s) in the original variable h_s,
+with the quadratic for v_l solved in extended precision, and ``solve_ivp``
+integrations of the ODEs.  One parameter set at a time: never use them in a
+hot path.  ``mpmath`` is imported lazily (it ships with the ``test`` extra).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def _mp_setup(scene, params, dps):
+    import mpmath as mp
+
+    mp.mp.dps = dps
+    f = lambda x: mp.mpf(float(x))  # noqa: E731  (exact conversion of the float inputs)
+    s = {k: f(getattr(scene, k)) for k in ("aperture", "silo_diameter", "fill_liquid", "fill_grains",
+                                           "rho_grain", "rho_liquid", "viscosity", "g")}
+    s["grain"] = f(scene.grain) if scene.grain is not None else None
+    s["S1"] = mp.pi * s["silo_diameter"] ** 2 / 4
+    p = {k: f(params[k]) for k in scene.parameters}
+    if "Cd" in p:
+        s["S2"] = p["Cd"] * mp.pi * s["aperture"] ** 2 / 4
+    return mp, s, p
+
+
+def _mp_mixture(scene, params, dps):
+    mp, s, p = _mp_setup(scene, params, dps)
+    eps = 1 - p["phi"]
+    b = p["beta"] * s["grain"] / s["aperture"]
+    a = (s["fill_liquid"] - s["fill_grains"]) - b * s["fill_grains"]
+    A = s["rho_liquid"] / 2 * ((s["S1"] / (eps * s["S2"])) ** 2 - 1)
+    R = p["kozeny"] * s["viscosity"] * (1 - eps) ** 2 / (s["grain"] ** 2 * eps**3)
+
+    def v_liquid(h):  # positive root of A v² + B v − G = 0 (eq. 6 with continuity)
+        B = R * h * b / (1 + b)
+        G = s["rho_liquid"] * s["g"] * (a + (1 + b) * h)
+        return (-B + mp.sqrt(B * B + 4 * A * G)) / (2 * A)
+
+    return mp, s, p, b, a, v_liquid
+
+
+def _mp_omega(mp, s):
+    return s["S2"] * mp.sqrt(2 * s["g"] / (s["S1"] ** 2 - s["S2"] ** 2))
+
+
+def qoi_mp(scene, params, dps: int = 30) -> dict[str, float]:
+    """t_surge, flow_ratio, t_empty, q_initial of one parameter set by mpmath."""
+    nan = float("nan")
+    if scene.kind == "dry":
+        mp, s, p = _mp_setup(scene, params, dps)
+        width = s["aperture"] - p["k"] * s["grain"]
+        q = p["C"] * p["phi"] * s["rho_grain"] * mp.sqrt(s["g"]) * width ** mp.mpf(2.5)
+        m0 = p["phi"] * s["rho_grain"] * s["S1"] * s["fill_grains"]
+        return {"t_surge": nan, "flow_ratio": nan, "t_empty": float(m0 / q), "q_initial": float(q)}
+    if scene.kind == "water":
+        mp, s, p = _mp_setup(scene, params, dps)
+        omega = _mp_omega(mp, s)
+        h0 = s["fill_liquid"]
+        return {"t_surge": nan, "flow_ratio": nan, "t_empty": float(2 * mp.sqrt(h0) / omega),
+                "q_initial": float(s["rho_liquid"] * s["S1"] * omega * mp.sqrt(h0))}
+    mp, s, p, b, a, v_liquid = _mp_mixture(scene, params, dps)
+    hs0 = s["fill_grains"]
+    # Split where the integrand changes character (the end layer near h_s = 0).
+    cuts = [mp.mpf(0)] + [hs0 * mp.mpf(10) ** -k for k in (9, 7, 5, 4, 3, 2, 1)] + [hs0]
+    t_surge = mp.quad(lambda h: (1 + b) / v_liquid(h), cuts)
+    omega = _mp_omega(mp, s)
+    bulk = (s["rho_grain"] - s["rho_liquid"]) * p["phi"] + s["rho_liquid"] * (1 + b)
+    q_mix = lambda h: s["S1"] * bulk * v_liquid(h) / (1 + b)  # noqa: E731  Q = −dM/dt from eq. 7
+    q_liquid = s["rho_liquid"] * s["S1"] * omega * mp.sqrt(a)
+    return {
+        "t_surge": float(t_surge),
+        "flow_ratio": float(q_liquid / q_mix(0)),
+        "t_empty": float(t_surge + 2 * mp.sqrt(a) / omega),
+        "q_initial": float(q_mix(hs0)),
+    }
+
+
+def mixture_curve_ivp(scene, params, t, rtol: float = 1e-12, method: str = "DOP853"):
+    """M(t) [kg] of one mixture parameter set by ``solve_ivp``: dh_s/dt = −v_l/(1+b)
+    until the grains run out, then dh_l/dt = −v_1 (Torricelli) for the column a."""
+    from scipy.integrate import solve_ivp
+
+    s1 = np.pi * scene.silo_diameter**2 / 4
+    s2 = params["Cd"] * np.pi * scene.aperture**2 / 4
+    eps = 1 - params["phi"]
+    b = params["beta"] * scene.grain / scene.aperture
+    a = (scene.fill_liquid - scene.fill_grains) - b * scene.fill_grains
+    A = scene.rho_liquid / 2 * ((s1 / (eps * s2)) ** 2 - 1)
+    R = params["kozeny"] * scene.viscosity * (1 - eps) ** 2 / (scene.grain**2 * eps**3)
+    rho_l, g = scene.rho_liquid, scene.g
+
+    def grains(_, y):
+        h = max(y[0], 0.0)
+        B, G = R * h * b / (1 + b), rho_l * g * (a + (1 + b) * h)
+        return [-2 * G / (B + np.sqrt(B * B + 4 * A * G)) / (1 + b)]
+
+    def empty(_, y):
+        return y[0]
+
+    empty.terminal, empty.direction = True, -1
+    t = np.asarray(t, dtype=float)
+    horizon = 10 * (float(t.max()) + 1.0)
+    first = solve_ivp(grains, (0, horizon), [scene.fill_grains], method=method, rtol=rtol, atol=1e-14,
+                      events=empty, dense_output=True)
+    t_surge = first.t_events[0][0]
+    bulk = (scene.rho_grain - rho_l) * params["phi"] + rho_l * (1 + b)
+    mass = np.empty_like(t)
+    before = t < t_surge
+    mass[before] = s1 * (first.sol(t[before])[0] * bulk + rho_l * a)
+    # The liquid column a drains by Torricelli: dh/dt = −S2·√(2gh/(S1² − S2²)).
+    k = s2 * np.sqrt(2 * g / (s1**2 - s2**2))
+    after = ~before
+    if after.any():
+        second = solve_ivp(lambda _, y: [-k * np.sqrt(max(y[0], 0.0))], (t_surge, max(t[after].max(), t_surge)),
+                           [a], method=method, rtol=rtol, atol=1e-14, dense_output=True)
+        mass[after] = rho_l * s1 * np.maximum(second.sol(t[after])[0], 0.0)
+    return mass, t_surge

@@ -1,0 +1,27 @@
+import numpy as np
+import pytest
+
+import model
+
+#: The prior box of issue 2 (φ, C_d, Kozeny constant, β).
+BOX = {"phi": (0.55, 0.70), "Cd": (0.6, 1.0), "kozeny": (120.0, 250.0), "beta": (5.3, 6.5)}
+NOMINAL = {"phi": 0.635, "Cd": 0.9, "C": 0.58, "k": 1.5, "kozeny": 180.0, "beta": 5.9}
+
+
+def draw_box(rng, n):
+    return {k: rng.uniform(lo, hi, n) for k, (lo, hi) in BOX.items()}
+
+
+def beta_for_a(scene, a):
+    """β that leaves a liquid column of height ``a`` [m] at the surge."""
+    return (scene.fill_liquid - scene.fill_grains - a) / scene.fill_grains * scene.aperture / scene.grain
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(20181)
+
+
+@pytest.fixture
+def mixture_scene():
+    return model.Scene("mixture", aperture=4.3e-3, grain=250e-6)
