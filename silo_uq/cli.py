@@ -105,7 +105,7 @@ def _run_simulate(args) -> None:
         with open(tmp, "w", encoding="utf-8") as fh:
             fh.write("\n".join(header) + "\n")
             fh.write("time_s,mass_g,flow_rate_g_s,level_grains_cm,level_liquid_cm\n")
-            np.savetxt(fh, columns, delimiter=",", fmt="%.10g")
+            np.savetxt(fh, columns, delimiter=",", fmt="%.12g")
     written = [args.out / "curve.csv"]
     if args.plot:
         from reports.curves import plot_curve

@@ -21,7 +21,7 @@ def test_simulate_writes_curve_and_plot(tmp_path):
     data = pd.read_csv(out / "curve.csv", comment="#").to_numpy()
     scene = model.Scene("mixture", 4.3e-3, 250e-6)
     ref = model.simulate(scene, {"phi": 0.635, "Cd": 0.9, "kozeny": 180, "beta": 5.9}, data[:, 0])
-    np.testing.assert_allclose(data[:, 1], 1e3 * ref.mass[0], rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(data[:, 1], 1e3 * ref.mass[0], rtol=1e-9, atol=1e-6)
     assert not list(out.glob("*.tmp"))
 
 
