@@ -15,7 +15,10 @@ fine grains, a thin inertial layer of width ≈ τ* = √(κ/u0)/β1 in τ = ln(
 near h = 0.  Two changes of variable remove both:
 
 * ``u = u0·e^τ`` sends the pole to τ = −∞ and the branch points to Im τ = ±π;
-* ``τ = c·sinh σ`` with ``c = τ*`` stretches the inertial layer to width ~1.
+* ``τ = c·(e^σ − 1)`` with ``c = τ*`` stretches the inertial layer to width
+  ~1 (its branch points go to σ = ln(1 ± i)), and is linear where c ≫ τ.
+
+(``τ = c·sinh σ`` works as well but costs two more transcendentals per node.)
 
 In σ the integrand is analytic in a wide strip, and Gauss–Legendre converges
 geometrically: 24 nodes reach ~1e-14 on the prior box and on every hard case
@@ -31,8 +34,8 @@ from . import water
 #: Gauss–Legendre nodes for t_surge (see the module docstring).
 QOI_NODES = 24
 #: Panels and nodes per panel of the table the curve inversion brackets with.
-TABLE_PANELS = 8
-TABLE_NODES = 16
+TABLE_PANELS = 16
+TABLE_NODES = 8
 _NEWTON_MAX_ITER = 50
 
 
@@ -71,12 +74,17 @@ class Coefficients:
         with np.errstate(divide="ignore", invalid="ignore"):
             log_top = np.log1p(scene.fill_grains / self.u0)
             self.c = np.minimum(np.sqrt(self.kappa / self.u0) / self.beta1, 1e6 * log_top)
-            self.sigma_top = np.arcsinh(log_top / self.c)
+            self.sigma_top = np.log1p(log_top / self.c)
 
     def seconds_per_log_level(self, h, u):
         """dt/dτ = u/v_s [s] at grain level h [m] (u = h + u0)."""
         w = self.beta1 * h
-        return (w + np.sqrt(w * w + self.kappa * u)) / self.rho_g2
+        root = w * w
+        root += self.kappa * u
+        np.sqrt(root, out=root)
+        root += w
+        root /= self.rho_g2
+        return root
 
     def grain_speed(self, h):
         """v_s = −dh_s/dt [m/s] at grain level h [m]."""
@@ -85,13 +93,18 @@ class Coefficients:
 
     def level(self, sigma):
         """Grain level h_s [m] at stretched coordinate σ."""
-        return self.u0 * np.expm1(self.c * np.sinh(sigma))
+        return self.u0 * np.expm1(self.c * np.expm1(sigma))
 
     def integrand(self, sigma):
         """dt/dσ [s]: the time integrand in the stretched coordinate."""
-        tau = self.c * np.sinh(sigma)
-        e = np.expm1(tau)
-        return self.seconds_per_log_level(self.u0 * e, self.u0 * (1 + e)) * self.c * np.cosh(sigma)
+        tau = np.expm1(sigma)
+        tau *= self.c
+        h = np.expm1(tau)
+        h *= self.u0
+        rate = self.seconds_per_log_level(h, h + self.u0)
+        tau += self.c  # dτ/dσ = c + τ
+        rate *= tau
+        return rate
 
     def time_between(self, s_lo, s_hi, nodes):
         """∫ dt from σ = s_lo to s_hi [s] by Gauss–Legendre; arrays broadcast,
@@ -99,9 +112,10 @@ class Coefficients:
         x, w = _gauss_legendre(nodes)
         extra = (1,) * (np.ndim(s_hi) - 1)
         coef = self.reshaped((-1,) + extra + (1,))
-        s_lo = np.asarray(s_lo)[..., None]
-        width = np.asarray(s_hi)[..., None] - s_lo
-        return np.sum(coef.integrand(s_lo + width * x) * w * width, axis=-1)
+        width = np.asarray(s_hi) - s_lo
+        sigma = width[..., None] * x
+        sigma += np.asarray(s_lo)[..., None]
+        return (coef.integrand(sigma) @ w) * width
 
     def reshaped(self, shape):
         """The same coefficients with each array reshaped (for broadcasting)."""

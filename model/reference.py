@@ -27,7 +27,9 @@ def _mp_setup(scene, params, dps):
     return mp, s, p
 
 
-def _mp_mixture(scene, params, dps):
+def mp_mixture(scene, params, dps):
+    """mpmath, the scene's constants ``s`` and parameters ``p`` as mpf, b, a
+    and v_l(h_s) [m/s] of one mixture parameter set, at ``dps`` digits."""
     mp, s, p = _mp_setup(scene, params, dps)
     eps = 1 - p["phi"]
     b = p["beta"] * s["grain"] / s["aperture"]
@@ -62,7 +64,7 @@ def qoi_mp(scene, params, dps: int = 30) -> dict[str, float]:
         h0 = s["fill_liquid"]
         return {"t_surge": nan, "flow_ratio": nan, "t_empty": float(2 * mp.sqrt(h0) / omega),
                 "q_initial": float(s["rho_liquid"] * s["S1"] * omega * mp.sqrt(h0))}
-    mp, s, p, b, a, v_liquid = _mp_mixture(scene, params, dps)
+    mp, s, p, b, a, v_liquid = mp_mixture(scene, params, dps)
     hs0 = s["fill_grains"]
     # Split where the integrand changes character (the end layer near h_s = 0).
     cuts = [mp.mpf(0)] + [hs0 * mp.mpf(10) ** -k for k in (9, 7, 5, 4, 3, 2, 1)] + [hs0]
@@ -79,11 +81,8 @@ def qoi_mp(scene, params, dps: int = 30) -> dict[str, float]:
     }
 
 
-def mixture_curve_ivp(scene, params, t, rtol: float = 1e-12, method: str = "DOP853"):
-    """M(t) [kg] of one mixture parameter set by ``solve_ivp``: dh_s/dt = −v_l/(1+b)
-    until the grains run out, then dh_l/dt = −v_1 (Torricelli) for the column a."""
-    from scipy.integrate import solve_ivp
-
+def _mixture_ode(scene, params):
+    """Right-hand side dh_s/dt = −v_l/(1+b) from the raw eq. 6, plus b and a."""
     s1 = np.pi * scene.silo_diameter**2 / 4
     s2 = params["Cd"] * np.pi * scene.aperture**2 / 4
     eps = 1 - params["phi"]
@@ -91,28 +90,53 @@ def mixture_curve_ivp(scene, params, t, rtol: float = 1e-12, method: str = "DOP8
     a = (scene.fill_liquid - scene.fill_grains) - b * scene.fill_grains
     A = scene.rho_liquid / 2 * ((s1 / (eps * s2)) ** 2 - 1)
     R = params["kozeny"] * scene.viscosity * (1 - eps) ** 2 / (scene.grain**2 * eps**3)
-    rho_l, g = scene.rho_liquid, scene.g
+    rho_g = scene.rho_liquid * scene.g
 
     def grains(_, y):
         h = max(y[0], 0.0)
-        B, G = R * h * b / (1 + b), rho_l * g * (a + (1 + b) * h)
+        B, G = R * h * b / (1 + b), rho_g * (a + (1 + b) * h)
         return [-2 * G / (B + np.sqrt(B * B + 4 * A * G)) / (1 + b)]
 
-    def empty(_, y):
-        return y[0]
+    return grains, b, a
 
-    empty.terminal, empty.direction = True, -1
+
+def _grains_gone(_, y):
+    return y[0]
+
+
+_grains_gone.terminal, _grains_gone.direction = True, -1
+
+
+def mixture_t_surge_ivp(scene, params, rtol: float = 1e-6, method: str = "RK45", atol: float | None = None):
+    """t_surge [s] of one parameter set by ``solve_ivp`` with a terminal event
+    at h_s = 0: the way such a model is usually integrated."""
+    from scipy.integrate import solve_ivp
+
+    grains, _, _ = _mixture_ode(scene, params)
+    atol = rtol * 1e-3 * scene.fill_grains if atol is None else atol
+    sol = solve_ivp(grains, (0, 1e7), [scene.fill_grains], method=method, rtol=rtol, atol=atol, events=_grains_gone)
+    return sol.t_events[0][0] if sol.t_events[0].size else float("nan")
+
+
+def mixture_curve_ivp(scene, params, t, rtol: float = 1e-12, method: str = "DOP853"):
+    """M(t) [kg] of one mixture parameter set by ``solve_ivp``: dh_s/dt = −v_l/(1+b)
+    until the grains run out, then dh_l/dt = −v_1 (Torricelli) for the column a."""
+    from scipy.integrate import solve_ivp
+
+    grains, b, a = _mixture_ode(scene, params)
+    s1 = np.pi * scene.silo_diameter**2 / 4
+    s2 = params["Cd"] * np.pi * scene.aperture**2 / 4
+    rho_l = scene.rho_liquid
     t = np.asarray(t, dtype=float)
-    horizon = 10 * (float(t.max()) + 1.0)
-    first = solve_ivp(grains, (0, horizon), [scene.fill_grains], method=method, rtol=rtol, atol=1e-14,
-                      events=empty, dense_output=True)
+    first = solve_ivp(grains, (0, 1e7), [scene.fill_grains], method=method, rtol=rtol, atol=1e-14,
+                      events=_grains_gone, dense_output=True)
     t_surge = first.t_events[0][0]
     bulk = (scene.rho_grain - rho_l) * params["phi"] + rho_l * (1 + b)
     mass = np.empty_like(t)
     before = t < t_surge
     mass[before] = s1 * (first.sol(t[before])[0] * bulk + rho_l * a)
     # The liquid column a drains by Torricelli: dh/dt = −S2·√(2gh/(S1² − S2²)).
-    k = s2 * np.sqrt(2 * g / (s1**2 - s2**2))
+    k = s2 * np.sqrt(2 * scene.g / (s1**2 - s2**2))
     after = ~before
     if after.any():
         second = solve_ivp(lambda _, y: [-k * np.sqrt(max(y[0], 0.0))], (t_surge, max(t[after].max(), t_surge)),

@@ -117,11 +117,31 @@ def _run_simulate(args) -> None:
           + ", ".join(str(w) for w in written))
 
 
+def _add_bench(sub):
+    p = sub.add_parser("bench", help="the speed-against-error report of the forward model",
+                       description="Work-precision of model.qoi against solve_ivp on the normal scene and the "
+                                   "hard cases; writes OUT/work_precision.csv, .png and .txt.")
+    p.add_argument("--sets", type=int, default=10, help="parameter sets per case (default 10)")
+    p.add_argument("--seed", type=int, default=2018, help="seed of the parameter draws (default 2018)")
+    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.set_defaults(run=_run_bench)
+
+
+def _run_bench(args) -> None:
+    if args.sets < 1:
+        raise UsageError(f"--sets must be at least 1, got {args.sets}")
+    from benchmarks.work_precision import run
+
+    for line in run(args.out, n_sets=args.sets, seed=args.seed, progress=lambda m: print(m, file=sys.stderr)):
+        print(line)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="silo-uq", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"silo-uq {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     _add_simulate(sub)
+    _add_bench(sub)
     return parser
 
 

@@ -166,3 +166,19 @@ def test_nearly_clogged_dry_orifice_curve_is_finite():
         res = model.simulate(scene, {**NOMINAL, "k": 4.3e-3 * (1 - 1e-13) / 2e-3}, [0.0, 1e3, 1e6])
     assert res.valid[0] and np.all(np.isfinite(res.mass)) and np.all(res.flow_rate > 0)
     assert res.mass[0, 0] - res.mass[0, 2] < 1e-9
+
+
+@pytest.mark.parametrize("label, scene, params", MIXTURE_CASES, ids=[c[0] for c in MIXTURE_CASES])
+def test_inverted_levels_against_mpmath(label, scene, params):
+    """t(h_s(t)) = t: the inverted grain level, integrated back by mpmath."""
+    import mpmath as mp
+
+    from model.reference import mp_mixture
+
+    t_surge = model.qoi(scene, params)["t_surge"][0]
+    t = np.linspace(0, t_surge, 7)[1:-1]
+    levels = model.simulate(scene, params, t).level_grains[0]
+    _, s, _, b, _, v_liquid = mp_mixture(scene, params, 30)
+    for ti, h in zip(t, levels):
+        back = mp.quad(lambda x: (1 + b) / v_liquid(x), [mp.mpf(float(h)), s["fill_grains"]])
+        assert abs(float(back) - ti) <= 1e-12 * t_surge
