@@ -1,0 +1,121 @@
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+import priors as bundled
+from uq.priors import PHYSICAL, PriorsError, load_priors, parse_priors
+
+BASE = """
+[phi]
+dist = "truncnorm"
+mean = 0.635
+sd = 0.018
+lower = 0.55
+upper = 0.70
+source = "paper Fig. 6"
+"""
+
+
+def test_bundled_priors_cover_every_parameter_with_a_source():
+    p = load_priors()
+    assert set(PHYSICAL) <= set(p.names)
+    assert {"sigma_dry", "sigma_water", "sigma_mixture"} <= set(p.names)
+    assert all(len(s) > 10 for s in p.sources.values())
+    assert bundled.path().is_file()
+
+
+def test_fixed_parameters_are_held_constant():
+    p = parse_priors(BASE + '\n[Cd]\ndist = "fixed"\nvalue = 0.9\nsource = "paper Fig. 2c"\n')
+    assert p.names == ("phi",) and p.fixed == {"Cd": 0.9}
+    params = p.as_params(np.array([[0.6], [0.65]]))
+    assert params["Cd"].tolist() == [0.9, 0.9] and params["phi"].tolist() == [0.6, 0.65]
+
+
+def _table(dist, **args):
+    body = "\n".join(f"{k} = {v!r}" if isinstance(v, str) else f"{k} = {v}" for k, v in args.items())
+    return parse_priors(f'[beta]\ndist = "{dist}"\n{body}\nsource = "test"\n').free["beta"]
+
+
+CASES = [
+    ("uniform", dict(lower=5.3, upper=6.5), lambda x: np.where((x >= 5.3) & (x <= 6.5), 1 / 1.2, 0.0)),
+    ("normal", dict(mean=5.9, sd=0.2), lambda x: np.exp(-0.5 * ((x - 5.9) / 0.2) ** 2) / (0.2 * math.sqrt(2 * math.pi))),
+    ("truncnorm", dict(mean=5.9, sd=0.2, lower=5.5, upper=6.5),
+     lambda x: stats.norm.pdf(x, 5.9, 0.2) / (stats.norm.cdf(6.5, 5.9, 0.2) - stats.norm.cdf(5.5, 5.9, 0.2))
+     * ((x >= 5.5) & (x <= 6.5))),
+    ("lognormal", dict(median=5.9, sigma=0.1),
+     lambda x: np.exp(-0.5 * (np.log(x / 5.9) / 0.1) ** 2) / (x * 0.1 * math.sqrt(2 * math.pi))),
+    ("halfnormal", dict(scale=3.0), lambda x: np.sqrt(2 / math.pi) / 3.0 * np.exp(-0.5 * (x / 3.0) ** 2)),
+]
+
+
+@pytest.mark.parametrize("dist, args, pdf", CASES, ids=[c[0] for c in CASES])
+def test_density_matches_closed_form_and_ppf_inverts_cdf(dist, args, pdf):
+    prior = _table(dist, **args)
+    x = prior.ppf(np.linspace(0.01, 0.99, 41))
+    np.testing.assert_allclose(np.exp(prior.logpdf(x)), pdf(x), rtol=1e-10)
+    q = np.linspace(0.001, 0.999, 37)
+    np.testing.assert_allclose(prior.frozen.cdf(prior.ppf(q)), q, atol=1e-12)
+    # The quantiles also match an independently built scipy.stats object.
+    ref = {"uniform": stats.uniform(5.3, 1.2), "normal": stats.norm(5.9, 0.2),
+           "truncnorm": stats.truncnorm(-2.0, 3.0, loc=5.9, scale=0.2),
+           "lognormal": stats.lognorm(0.1, scale=5.9), "halfnormal": stats.halfnorm(scale=3.0)}[dist]
+    np.testing.assert_allclose(prior.ppf(q), ref.ppf(q), rtol=1e-12)
+    draws = prior.sample(np.random.default_rng(1), 4000)
+    assert stats.kstest(draws, ref.cdf).pvalue > 1e-3
+
+
+@pytest.mark.parametrize("dist, args, pdf", CASES, ids=[c[0] for c in CASES])
+def test_bijection_round_trip_and_jacobian_against_finite_differences(dist, args, pdf):
+    prior = _table(dist, **args)
+    z = np.linspace(-4, 4, 17)
+    x, log_jac = prior.from_unconstrained(z)
+    lo, hi = prior.support
+    assert np.all((x > lo) & (x < hi))
+    np.testing.assert_allclose(prior.to_unconstrained(x), z, atol=1e-9)
+    h = 1e-6
+    numeric = (prior.from_unconstrained(z + h)[0] - prior.from_unconstrained(z - h)[0]) / (2 * h)
+    np.testing.assert_allclose(np.exp(log_jac), numeric, rtol=1e-6)
+
+
+def test_set_level_vectors_and_jacobian():
+    p = load_priors()
+    rng = np.random.default_rng(7)
+    X = p.sample(rng, 50)
+    assert np.all(np.isfinite(p.logpdf(X)))
+    Z = p.to_unconstrained(X)
+    X2, log_jac = p.from_unconstrained(Z)
+    np.testing.assert_allclose(X2, X, rtol=1e-10)
+    per_param = sum(prior.from_unconstrained(Z[:, j])[1] for j, prior in enumerate(p.free.values()))
+    np.testing.assert_allclose(log_jac, per_param)
+    assert np.all(p.logpdf(np.where(np.arange(9) == 0, 1.5, X[:1])) == -np.inf)  # φ = 1.5 outside
+
+
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        ('[phi]\ndist = "gamma"\nsource = "x"\n', "[phi] dist: unknown distribution 'gamma'"),
+        ('[phi]\ndist = "uniform"\nlower = 0.5\nsource = "x"\n', "[phi] upper: missing"),
+        ('[phi]\ndist = "uniform"\nlower = 0.7\nupper = 0.6\nsource = "x"\n', "[phi] lower: 0.7 is not below upper 0.6"),
+        ('[phi]\ndist = "uniform"\nlower = 0.6\nupper = 0.6\nsource = "x"\n', "[phi] lower"),
+        ('[beta]\ndist = "normal"\nmean = 5.9\nsd = 0\nsource = "x"\n', "[beta] sd: must be positive"),
+        ('[beta]\ndist = "normal"\nmean = 5.9\nsd = -1\nsource = "x"\n', "[beta] sd: must be positive"),
+        ('[betta]\ndist = "normal"\nmean = 5.9\nsd = 1\nsource = "x"\n', "[betta]: unknown parameter (did you mean [beta]?)"),
+        ('[phi]\ndist = "fixed"\nvalue = 1.2\nsource = "x"\n', "[phi] value: 1.2 is outside phi's physical range"),
+        ('[Cd]\ndist = "fixed"\nvalue = -0.2\nsource = "x"\n', "[Cd] value"),
+        ('[phi]\ndist = "uniform"\nlower = 0.5\nupper = 1.2\nsource = "x"\n', "[phi] upper: 1.2 is outside"),
+        ('[phi]\ndist = "uniform"\nlower = 0.5\nupper = 0.7\n', "[phi] source: missing"),
+        ('[phi]\ndist = "uniform"\nlower = "a"\nupper = 0.7\nsource = "x"\n', "[phi] lower: must be a number"),
+        ('[phi]\ndist = "uniform"\nlower = 0.5\nupper = 0.7\nmean = 0.6\nsource = "x"\n', "[phi] mean: not an argument"),
+        ('[phi]\nlower = 0.5\nupper = 0.7\nsource = "x"\n', "[phi] dist: missing"),
+        ("phi = 3\n", "phi: must be a table"),
+        ("[phi\ndist = 1\n", "not valid TOML"),
+        ("", "no parameter tables"),
+    ],
+)
+def test_bad_priors_are_refused_naming_table_and_field(text, words):
+    with pytest.raises(PriorsError) as info:
+        parse_priors(text, "bad.toml")
+    assert str(info.value).startswith("bad.toml")
+    assert words in str(info.value)

@@ -1,0 +1,260 @@
+"""Digitized discharge curves: the tidy CSV of SPEC §4, loaded into one
+:class:`Curve` per curve id, each carrying its :class:`model.Scene`.
+
+Units are converted once, here, at the boundary (mm, µm, g, cm → m, kg); bad
+input raises :class:`DataError` naming the file, the line and the column.
+"""
+from __future__ import annotations
+
+import csv
+import difflib
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+import model
+import priors
+
+REQUIRED = ("curve", "scene", "aperture_mm", "grain_um", "time_s", "mass_g")
+OPTIONAL = ("mass_sd_g", "time_sd_s", "level_liquid_cm", "level_grains_cm")
+COLUMNS = REQUIRED + OPTIONAL
+_NUMERIC = ("aperture_mm", "grain_um", "time_s", "mass_g") + OPTIONAL
+#: A curve's largest mass must lie within these factors of a full silo's
+#: nominal mass; outside, the mass column is almost surely in the wrong unit.
+_MASS_RANGE = (0.01, 3.0)
+
+
+class DataError(ValueError):
+    """A curve file that cannot be used, with where and why in one line."""
+
+
+@dataclass(frozen=True, eq=False)
+class Curve:
+    """One digitized discharge curve, in SI units, sorted by time.
+
+    ``time`` [s] and ``mass`` [kg] are 1-D; ``mass_sd`` [kg] and ``time_sd``
+    [s] are per-point uncertainties or None; ``level_liquid`` and
+    ``level_grains`` [m] are NaN where a point has no level reading, or None
+    when the curve has none at all.
+    """
+
+    id: str
+    scene: model.Scene
+    time: np.ndarray
+    mass: np.ndarray
+    mass_sd: np.ndarray | None = None
+    time_sd: np.ndarray | None = None
+    level_liquid: np.ndarray | None = None
+    level_grains: np.ndarray | None = None
+    lines: tuple[int, int] = (0, 0)
+
+    def __len__(self):
+        return self.time.size
+
+
+@dataclass(frozen=True, eq=False)
+class CurveSet:
+    """All curves of one file, in the order they first appear, and the file's
+    ``#`` comment lines (its provenance)."""
+
+    path: str
+    curves: tuple[Curve, ...]
+    comments: tuple[str, ...] = field(default=())
+
+    @property
+    def synthetic(self) -> bool:
+        """True when the file's own header says its data are synthetic."""
+        return any("synthetic" in line.lower() for line in self.comments)
+
+    def __iter__(self):
+        return iter(self.curves)
+
+    def __len__(self):
+        return len(self.curves)
+
+
+def nominal_initial_mass(scene: model.Scene) -> float:
+    """Mass [kg] of a full silo at the paper's nominal parameters."""
+    return float(model.simulate(scene, priors.NOMINAL, [0.0]).mass[0, 0])
+
+
+def _decode(path: Path) -> str:
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise DataError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise DataError(f"{path}, line {line}: not UTF-8 text (byte 0x{raw[exc.start]:02x}); save the file as UTF-8") from None
+
+
+def _check_header(path, lineno, names):
+    if len(names) == 1 and any(sep in names[0] for sep in ";\t|"):
+        sep = next(s for s in ";\t|" if s in names[0])
+        raise DataError(f"{path}, line {lineno}: columns are separated by {sep!r}; the tidy CSV uses commas")
+    seen = set()
+    for name in names:
+        if name in seen:
+            raise DataError(f"{path}, line {lineno}, column {name}: appears twice in the header")
+        seen.add(name)
+        if name not in COLUMNS:
+            hint = difflib.get_close_matches(name, COLUMNS, n=1, cutoff=0.5)
+            advice = f" (did you mean {hint[0]!r}?)" if hint else ""
+            raise DataError(f"{path}, line {lineno}, column {name!r}: unknown column{advice}; "
+                            f"expected {', '.join(REQUIRED)} [+ {', '.join(OPTIONAL)}]")
+    missing = [c for c in REQUIRED if c not in seen]
+    if missing:
+        raise DataError(f"{path}, line {lineno}: missing column(s) {', '.join(missing)}")
+
+
+def _number(path, lineno, column, text):
+    """A finite float, or None for an empty cell."""
+    text = text.strip()
+    if text == "":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise DataError(f"{path}, line {lineno}, column {column}: {text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise DataError(f"{path}, line {lineno}, column {column}: {text!r} is not a finite number")
+    return value
+
+
+def _read_rows(path, text):
+    """Header-checked rows as (line number, {column: str or float or None})."""
+    comments, rows, header = [], [], None
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        stripped = line.strip()
+        if stripped.startswith("#"):
+            comments.append(stripped)
+            continue
+        if not stripped:
+            continue
+        cells = next(csv.reader([line]))
+        if header is None:
+            header = [c.strip() for c in cells]
+            _check_header(path, lineno, header)
+            continue
+        if len(cells) != len(header):
+            raise DataError(f"{path}, line {lineno}: {len(cells)} fields where the header has {len(header)}")
+        row = {}
+        for name, cell in zip(header, cells):
+            row[name] = _number(path, lineno, name, cell) if name in _NUMERIC else cell.strip()
+        rows.append((lineno, row))
+    if header is None:
+        raise DataError(f"{path}: no header line (expected {', '.join(REQUIRED)})")
+    if not rows:
+        raise DataError(f"{path}: no data rows")
+    return header, rows, comments
+
+
+def _check_row(path, lineno, row):
+    for column in ("curve", "scene"):
+        if not row[column]:
+            raise DataError(f"{path}, line {lineno}, column {column}: empty")
+    if row["scene"] not in model.KINDS:
+        raise DataError(f"{path}, line {lineno}, column scene: unknown scene {row['scene']!r}; "
+                        f"expected one of {', '.join(model.KINDS)}")
+    for column in ("aperture_mm", "time_s", "mass_g"):
+        if row[column] is None:
+            raise DataError(f"{path}, line {lineno}, column {column}: empty")
+    for column in ("time_s", "mass_g", "level_liquid_cm", "level_grains_cm"):
+        if row.get(column) is not None and row[column] < 0:
+            raise DataError(f"{path}, line {lineno}, column {column}: {row[column]:g} is negative")
+    for column in ("aperture_mm", "grain_um", "mass_sd_g", "time_sd_s"):
+        if row.get(column) is not None and row[column] <= 0:
+            raise DataError(f"{path}, line {lineno}, column {column}: {row[column]:g} must be positive")
+    if row["scene"] == "water" and row["grain_um"] is not None:
+        raise DataError(f"{path}, line {lineno}, column grain_um: a water curve has no grain size (leave it empty)")
+    if row["scene"] != "water" and row["grain_um"] is None:
+        raise DataError(f"{path}, line {lineno}, column grain_um: a {row['scene']} curve needs a grain size")
+
+
+def _column(path, curve_id, rows, name, scale, all_or_none):
+    values = [r.get(name) for _, r in rows]
+    given = [v is not None for v in values]
+    if not any(given):
+        return None
+    if all_or_none and not all(given):
+        lineno = rows[given.index(False)][0]
+        raise DataError(f"{path}, line {lineno}, column {name}: empty, but other points of curve "
+                        f"{curve_id!r} have it (give it for every point or for none)")
+    return np.array([np.nan if v is None else v * scale for v in values])
+
+
+def _build_curve(path, curve_id, rows):
+    first_line, first = rows[0]
+    for lineno, row in rows[1:]:
+        for column in ("scene", "aperture_mm", "grain_um"):
+            if row[column] != first[column]:
+                what = "appears with two scenes" if column == "scene" else f"has two values of {column}"
+                raise DataError(f"{path}, line {lineno}, column {column}: curve {curve_id!r} {what} "
+                                f"({first[column]!r} on line {first_line}, {row[column]!r} here); "
+                                "curve ids must be unique and a curve's metadata must agree on all its rows")
+    try:
+        grain = None if first["grain_um"] is None else first["grain_um"] * 1e-6
+        scene = model.Scene(first["scene"], aperture=first["aperture_mm"] * 1e-3, grain=grain)
+    except ValueError as exc:
+        raise DataError(f"{path}, line {first_line}: curve {curve_id!r}: {exc}") from None
+    lines = (first_line, rows[-1][0])
+    where = f"{path}, curve {curve_id!r} (lines {lines[0]}-{lines[1]})"
+    if len(rows) < 2:
+        raise DataError(f"{where}: has {len(rows)} point; a curve needs at least 2")
+    time = np.array([r["time_s"] for _, r in rows])
+    if np.all(time == time[0]):
+        raise DataError(f"{where}: all {time.size} points have the same time {time[0]:g} s")
+    mass = np.array([r["mass_g"] for _, r in rows]) * 1e-3
+    full = nominal_initial_mass(scene)
+    if not (_MASS_RANGE[0] * full <= mass.max() <= _MASS_RANGE[1] * full):
+        unit = "kg" if mass.max() < _MASS_RANGE[0] * full else "mg, or includes the container"
+        raise DataError(f"{where}, column mass_g: largest mass {mass.max() * 1e3:.4g} g, but a full silo holds "
+                        f"about {full * 1e3:.0f} g: is the column in {unit}?")
+    order = np.argsort(time, kind="stable")
+    optional = {
+        "mass_sd": _column(path, curve_id, rows, "mass_sd_g", 1e-3, True),
+        "time_sd": _column(path, curve_id, rows, "time_sd_s", 1.0, True),
+        "level_liquid": _column(path, curve_id, rows, "level_liquid_cm", 1e-2, False),
+        "level_grains": _column(path, curve_id, rows, "level_grains_cm", 1e-2, False),
+    }
+    optional = {k: (None if v is None else v[order]) for k, v in optional.items()}
+    return Curve(id=curve_id, scene=scene, time=time[order], mass=mass[order], lines=lines, **optional)
+
+
+def parse_curves(text: str, path="<text>") -> CurveSet:
+    """Curves from the text of a tidy CSV (see :func:`load_curves`)."""
+    _, rows, comments = _read_rows(path, text)
+    by_curve: dict[str, list] = {}
+    for lineno, row in rows:
+        _check_row(path, lineno, row)
+        by_curve.setdefault(row["curve"], []).append((lineno, row))
+    curves = tuple(_build_curve(path, cid, r) for cid, r in by_curve.items())
+    return CurveSet(path=str(path), curves=curves, comments=tuple(comments))
+
+
+def load_curves(path) -> CurveSet:
+    """Load and validate a tidy CSV of digitized curves (SPEC §4).
+
+    Raises
+    ------
+    DataError
+        With the file, line and column of the first problem: missing or
+        unknown columns, non-numeric or non-finite values, negative times or
+        masses, metadata that disagree within a curve, a curve id reused across
+        scenes, a dry or mixture curve without a grain size, an unknown scene,
+        a curve of fewer than 2 points or with all-equal times, a mass column
+        in the wrong unit.  Points out of order are sorted, not refused.
+    """
+    path = Path(path)
+    return parse_curves(_decode(path), path)
+
+
+def bundled_data_path():
+    """Path of the bundled (synthetic) dataset."""
+    from importlib.resources import files
+
+    return files("data") / "synthetic_paper.csv"

@@ -1,0 +1,254 @@
+"""Priors files (TOML, SPEC §4) and the distribution objects built from them.
+
+Each table names a parameter and its distribution::
+
+    [phi]
+    dist = "truncnorm"; mean = 0.635; sd = 0.018; lower = 0.55; upper = 0.70
+    source = "paper, Fig. 6"
+
+A :class:`Prior` gives log-density, sampling, the inverse CDF (for Sobol) and
+a bijection to the unconstrained real line (for MCMC) with its log-Jacobian;
+a :class:`PriorSet` does the same for a vector of the free parameters, and
+holds the ``fixed`` ones aside.  A bad file raises :class:`PriorsError`
+naming the file, the table and the field.
+"""
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy import special, stats
+
+#: The model's parameters (SPEC §2) and their physical ranges (open intervals).
+PHYSICAL = {"phi": (0.0, 1.0), "Cd": (0.0, math.inf), "C": (0.0, math.inf), "k": (0.0, math.inf),
+            "kozeny": (0.0, math.inf), "beta": (0.0, math.inf)}
+#: Noise of the likelihood: standard deviation of the mass residuals per scene
+#: kind, in grams (used where a point carries no mass_sd_g of its own).
+NOISE = {f"sigma_{kind}": (0.0, math.inf) for kind in ("dry", "water", "mixture")}
+KNOWN = PHYSICAL | NOISE
+
+DIST_ARGS = {
+    "uniform": ("lower", "upper"),
+    "normal": ("mean", "sd"),
+    "truncnorm": ("mean", "sd", "lower", "upper"),
+    "lognormal": ("median", "sigma"),
+    "halfnormal": ("scale",),
+    "fixed": ("value",),
+}
+_DESCRIPTIVE = ("source", "unit", "description")
+
+
+class PriorsError(ValueError):
+    """A priors file that cannot be used, with where and why in one line."""
+
+
+@dataclass(frozen=True)
+class Prior:
+    """The prior of one free parameter (``dist`` any of DIST_ARGS but fixed)."""
+
+    name: str
+    dist: str
+    args: dict
+    source: str
+    unit: str = ""
+
+    @property
+    def frozen(self):
+        """The scipy.stats distribution."""
+        a = self.args
+        if self.dist == "uniform":
+            return stats.uniform(loc=a["lower"], scale=a["upper"] - a["lower"])
+        if self.dist == "normal":
+            return stats.norm(loc=a["mean"], scale=a["sd"])
+        if self.dist == "truncnorm":
+            lo, hi = (a["lower"] - a["mean"]) / a["sd"], (a["upper"] - a["mean"]) / a["sd"]
+            return stats.truncnorm(lo, hi, loc=a["mean"], scale=a["sd"])
+        if self.dist == "lognormal":
+            return stats.lognorm(s=a["sigma"], scale=a["median"])
+        return stats.halfnorm(scale=a["scale"])
+
+    @property
+    def support(self) -> tuple[float, float]:
+        lo, hi = self.frozen.support()
+        return float(lo), float(hi)
+
+    def logpdf(self, x):
+        return self.frozen.logpdf(x)
+
+    def ppf(self, q):
+        """Inverse CDF: maps uniform [0, 1] draws onto this prior."""
+        return self.frozen.ppf(q)
+
+    def sample(self, rng: np.random.Generator, size):
+        return self.frozen.rvs(size=size, random_state=rng)
+
+    def to_unconstrained(self, x):
+        """The bijection's inverse: support → ℝ (logit, log or identity)."""
+        lo, hi = self.support
+        x = np.asarray(x, dtype=float)
+        if math.isfinite(lo) and math.isfinite(hi):
+            return special.logit((x - lo) / (hi - lo))
+        if math.isfinite(lo):
+            return np.log(x - lo)
+        return x
+
+    def from_unconstrained(self, z):
+        """``(x, log|dx/dz|)``: ℝ → support, with the log-Jacobian."""
+        lo, hi = self.support
+        z = np.asarray(z, dtype=float)
+        if math.isfinite(lo) and math.isfinite(hi):
+            x = lo + (hi - lo) * special.expit(z)
+            return x, math.log(hi - lo) - np.logaddexp(0.0, z) - np.logaddexp(0.0, -z)
+        if math.isfinite(lo):
+            return lo + np.exp(z), z
+        return z, np.zeros_like(z)
+
+
+class PriorSet:
+    """The priors of one file: ``free`` (ordered, name → :class:`Prior`) and
+    ``fixed`` (name → value).  Vectors are arrays (n, len(names)) in the order
+    of ``names``."""
+
+    def __init__(self, free: dict[str, Prior], fixed: dict[str, float], sources: dict[str, str], path: str = ""):
+        self.free = dict(free)
+        self.fixed = dict(fixed)
+        self.sources = dict(sources)
+        self.path = path
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(self.free)
+
+    def __contains__(self, name):
+        return name in self.free or name in self.fixed
+
+    def subset(self, names) -> PriorSet:
+        """The same priors restricted to ``names`` (free or fixed)."""
+        names = set(names)
+        return PriorSet({k: v for k, v in self.free.items() if k in names},
+                        {k: v for k, v in self.fixed.items() if k in names},
+                        {k: v for k, v in self.sources.items() if k in names}, self.path)
+
+    def _columns(self, X):
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        if X.shape[-1] != len(self.free):
+            raise ValueError(f"expected {len(self.free)} columns ({', '.join(self.names)}), got {X.shape[-1]}")
+        return X
+
+    def logpdf(self, X):
+        """Joint log prior density of each row (−inf outside the support)."""
+        X = self._columns(X)
+        return sum(p.logpdf(X[:, j]) for j, p in enumerate(self.free.values()))
+
+    def ppf(self, U):
+        """Rows of uniform [0, 1] numbers mapped through each inverse CDF."""
+        U = self._columns(U)
+        return np.column_stack([p.ppf(U[:, j]) for j, p in enumerate(self.free.values())])
+
+    def sample(self, rng: np.random.Generator, n: int):
+        return np.column_stack([p.sample(rng, n) for p in self.free.values()])
+
+    def to_unconstrained(self, X):
+        X = self._columns(X)
+        return np.column_stack([p.to_unconstrained(X[:, j]) for j, p in enumerate(self.free.values())])
+
+    def from_unconstrained(self, Z):
+        """``(X, log|det J|)`` for rows of unconstrained coordinates."""
+        Z = self._columns(Z)
+        pairs = [p.from_unconstrained(Z[:, j]) for j, p in enumerate(self.free.values())]
+        return np.column_stack([x for x, _ in pairs]), sum(j for _, j in pairs)
+
+    def as_params(self, X) -> dict[str, np.ndarray]:
+        """Rows as a parameter mapping for :mod:`model`, fixed values included."""
+        X = self._columns(X)
+        params = {name: X[:, j] for j, name in enumerate(self.names)}
+        params.update({name: np.full(X.shape[0], value) for name, value in self.fixed.items()})
+        return params
+
+
+def _field(where, table, name, value):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise PriorsError(f"{where}, [{table}] {name}: must be a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise PriorsError(f"{where}, [{table}] {name}: must be finite, got {value!r}")
+    return value
+
+
+def _parse_table(where, name, table):
+    if name not in KNOWN:
+        hint = difflib.get_close_matches(name, KNOWN, n=1, cutoff=0.5)
+        advice = f" (did you mean [{hint[0]}]?)" if hint else ""
+        raise PriorsError(f"{where}, [{name}]: unknown parameter{advice}; known: {', '.join(KNOWN)}")
+    if not isinstance(table, dict):
+        raise PriorsError(f"{where}, {name}: must be a table [{name}] with dist, its arguments and source")
+    dist = table.get("dist")
+    if dist is None:
+        raise PriorsError(f"{where}, [{name}] dist: missing; one of {', '.join(DIST_ARGS)}")
+    if dist not in DIST_ARGS:
+        raise PriorsError(f"{where}, [{name}] dist: unknown distribution {dist!r}; one of {', '.join(DIST_ARGS)}")
+    source = table.get("source")
+    if not isinstance(source, str) or not source.strip():
+        raise PriorsError(f"{where}, [{name}] source: missing; every prior must say where its numbers come from")
+    expected = DIST_ARGS[dist]
+    for key in table:
+        if key not in expected and key not in _DESCRIPTIVE and key != "dist":
+            raise PriorsError(f"{where}, [{name}] {key}: not an argument of {dist} (expects {', '.join(expected)})")
+    args = {}
+    for key in expected:
+        if key not in table:
+            raise PriorsError(f"{where}, [{name}] {key}: missing; {dist} expects {', '.join(expected)}")
+        args[key] = _field(where, name, key, table[key])
+    for key in ("sd", "sigma", "scale", "median"):
+        if key in args and args[key] <= 0:
+            raise PriorsError(f"{where}, [{name}] {key}: must be positive, got {args[key]:g}")
+    if "lower" in args and args["lower"] >= args["upper"]:
+        raise PriorsError(f"{where}, [{name}] lower: {args['lower']:g} is not below upper {args['upper']:g}")
+    lo, hi = KNOWN[name]
+    if dist == "fixed" and not (lo < args["value"] < hi):
+        raise PriorsError(f"{where}, [{name}] value: {args['value']:g} is outside {name}'s physical range ({lo:g}, {hi:g})")
+    for key in ("lower", "upper"):
+        if key in args and not (lo <= args[key] <= hi):
+            raise PriorsError(f"{where}, [{name}] {key}: {args[key]:g} is outside {name}'s physical range ({lo:g}, {hi:g})")
+    return dist, args, source.strip(), str(table.get("unit", ""))
+
+
+def parse_priors(text: str, where: str = "<priors>") -> PriorSet:
+    """A :class:`PriorSet` from the text of a priors file."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise PriorsError(f"{where}: not valid TOML ({exc})") from None
+    if not data:
+        raise PriorsError(f"{where}: no parameter tables")
+    free, fixed, sources = {}, {}, {}
+    for name, table in data.items():
+        dist, args, source, unit = _parse_table(where, name, table)
+        sources[name] = source
+        if dist == "fixed":
+            fixed[name] = args["value"]
+        else:
+            free[name] = Prior(name, dist, args, source, unit)
+    return PriorSet(free, fixed, sources, where)
+
+
+def load_priors(path=None) -> PriorSet:
+    """Load a priors file; the bundled ``priors/paper.toml`` by default."""
+    if path is None:
+        import priors
+
+        path = priors.path()
+    path = Path(str(path))
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise PriorsError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise PriorsError(f"{path}: not UTF-8 text") from None
+    return parse_priors(text, str(path))

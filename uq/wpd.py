@@ -1,0 +1,98 @@
+"""WebPlotDigitizer exports, read into (name, x, y) datasets.
+
+Two of WPD's formats are understood:
+
+* the "export all data" CSV: a first row of dataset names (each followed by
+  an empty cell per extra axis), a second row of axis labels (``X,Y``), then
+  one row per point with empty cells where a shorter dataset has ended;
+* the JSON project file (version 4: ``datasetColl``, each point's calibrated
+  ``value`` = [x, y]; version 3: ``wpd.dataSeries``).
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from pathlib import Path
+
+
+class WPDError(ValueError):
+    """An export that cannot be read, with where and why in one line."""
+
+
+def _float(where, text):
+    try:
+        value = float(text)
+    except (TypeError, ValueError):
+        raise WPDError(f"{where}: {text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise WPDError(f"{where}: {text!r} is not a finite number")
+    return value
+
+
+def _read_csv(path, text):
+    rows = list(csv.reader(io.StringIO(text)))
+    if len(rows) < 3:
+        raise WPDError(f"{path}: a WebPlotDigitizer CSV has a row of dataset names, a row of axis labels "
+                       f"(X,Y) and data rows; found only {len(rows)} row(s)")
+    names, labels = rows[0], rows[1]
+    if not labels or labels[0].strip().upper() != "X":
+        raise WPDError(f"{path}, line 2: expected axis labels X,Y,... (WebPlotDigitizer 'export all data' CSV)")
+    datasets = []
+    for col in range(0, len(labels) - 1, 2):
+        if labels[col].strip().upper() != "X" or labels[col + 1].strip().upper() != "Y":
+            raise WPDError(f"{path}, line 2, columns {col + 1}-{col + 2}: expected X,Y, got "
+                           f"{labels[col]!r},{labels[col + 1]!r} (only XY axes are supported)")
+        name = names[col].strip() if col < len(names) else ""
+        xs, ys = [], []
+        for lineno, row in enumerate(rows[2:], start=3):
+            cell_x = row[col].strip() if col < len(row) else ""
+            cell_y = row[col + 1].strip() if col + 1 < len(row) else ""
+            if not cell_x and not cell_y:
+                continue
+            xs.append(_float(f"{path}, line {lineno}, column {col + 1}", cell_x))
+            ys.append(_float(f"{path}, line {lineno}, column {col + 2}", cell_y))
+        datasets.append((name or f"Dataset {col // 2 + 1}", xs, ys))
+    return datasets
+
+
+def _read_json(path, text):
+    try:
+        project = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise WPDError(f"{path}: not valid JSON ({exc})") from None
+    if isinstance(project, dict) and "datasetColl" in project:
+        series = project["datasetColl"]
+    elif isinstance(project, dict) and isinstance(project.get("wpd"), dict) and "dataSeries" in project["wpd"]:
+        series = project["wpd"]["dataSeries"]
+    else:
+        raise WPDError(f"{path}: not a WebPlotDigitizer project (no datasetColl or wpd.dataSeries)")
+    datasets = []
+    for i, ds in enumerate(series):
+        name = str(ds.get("name", f"Dataset {i + 1}"))
+        xs, ys = [], []
+        for j, point in enumerate(ds.get("data", [])):
+            value = point.get("value") if isinstance(point, dict) else None
+            where = f"{path}, dataset {name!r}, point {j + 1}"
+            if not isinstance(value, list) or len(value) < 2:
+                raise WPDError(f"{where}: no calibrated value (are the axes calibrated in WebPlotDigitizer?)")
+            xs.append(_float(where, value[0]))
+            ys.append(_float(where, value[1]))
+        datasets.append((name, xs, ys))
+    return datasets
+
+
+def read_export(path) -> list[tuple[str, list[float], list[float]]]:
+    """The datasets of a WebPlotDigitizer CSV or JSON export, in file order."""
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8-sig")
+    except OSError as exc:
+        raise WPDError(f"{path}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise WPDError(f"{path}: not UTF-8 text") from None
+    datasets = _read_json(path, text) if text.lstrip().startswith("{") else _read_csv(path, text)
+    if not datasets:
+        raise WPDError(f"{path}: no datasets")
+    return datasets
