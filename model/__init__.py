@@ -3,7 +3,7 @@ grains sedimented in water (Kozeny–Carman + Bernoulli), SPEC §2–3.
 
 numpy in, numpy out: no files, statistics or plots live here.
 """
-from .discharge import QOI_NAMES, QoIResult, SimulationResult, qoi, simulate
+from .discharge import QOI_NAMES, QoIResult, SimulationResult, qoi, qoi_parameters, simulate
 from .scene import APERTURES, GRAINS, KINDS, PARAMETERS, Scene, paper_grid
 
 __all__ = [
@@ -17,5 +17,6 @@ __all__ = [
     "SimulationResult",
     "paper_grid",
     "qoi",
+    "qoi_parameters",
     "simulate",
 ]

@@ -42,13 +42,13 @@ class Domain:
 
     def __init__(self, n: int):
         self.valid = np.ones(n, dtype=bool)
-        self._reason = [""] * n
+        self._reason: dict[int, str] = {}
 
     def refuse(self, bad, message) -> None:
         """Mark entries where ``bad`` is True; ``message(i)`` says why for entry i."""
         bad = np.asarray(bad, dtype=bool) & self.valid
         for i in np.flatnonzero(bad):
-            self._reason[i] = message(i)
+            self._reason[int(i)] = message(i)
         self.valid &= ~bad
 
     def require_finite_positive(self, p: dict[str, np.ndarray]) -> None:
@@ -58,7 +58,11 @@ class Domain:
 
     @property
     def reason(self) -> np.ndarray:
-        return np.array(self._reason, dtype=str)
+        width = max((len(m) for m in self._reason.values()), default=1)
+        out = np.zeros(self.valid.size, dtype=f"<U{width}")
+        for i, message in self._reason.items():
+            out[i] = message
+        return out
 
     def substitute_invalid(self, p: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """``p`` with invalid entries replaced by the first valid one, so the

@@ -46,6 +46,15 @@ class QoIResult(dict):
         self.reason = reason
 
 
+def qoi_parameters(scene: Scene, name: str) -> tuple[str, ...]:
+    """The parameters that can change QoI ``name`` of ``scene``; () where the
+    QoI is not defined for the scene's kind (t_surge and flow_ratio of dry
+    and water scenes)."""
+    if name not in QOI_NAMES:
+        raise ValueError(f"unknown quantity of interest {name!r}; expected one of {', '.join(QOI_NAMES)}")
+    return _PHYSICS[scene.kind].QOI_PARAMETERS.get(name, ())
+
+
 def _domain(scene, p, n):
     domain = Domain(n)
     domain.require_finite_positive(p)

@@ -10,6 +10,11 @@ import numpy as np
 from .compensated import difference_of_products
 
 
+#: Which parameters can change each quantity of interest (t_empty = M0/Q_g
+#: does not depend on φ, which scales both).
+QOI_PARAMETERS = {"t_empty": ("C", "k"), "q_initial": ("phi", "C", "k")}
+
+
 def free_width(scene, k):
     """D − k·d [m], the orifice width left to the flowing grains."""
     return difference_of_products(scene.aperture, 1.0, k, scene.grain)

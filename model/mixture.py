@@ -31,6 +31,15 @@ import numpy as np
 
 from . import water
 
+#: Which parameters can change each quantity of interest.  flow_ratio does
+#: not depend on the Kozeny constant: at h_s = 0 the bed has no height, so no
+#: resistance, and Q_l/Q_m = ω·√(κ(1+b))/(2g·bulk) holds no K.
+QOI_PARAMETERS = {
+    "t_surge": ("phi", "Cd", "kozeny", "beta"),
+    "flow_ratio": ("phi", "Cd", "beta"),
+    "t_empty": ("phi", "Cd", "kozeny", "beta"),
+    "q_initial": ("phi", "Cd", "kozeny", "beta"),
+}
 #: Gauss–Legendre nodes for t_surge (see the module docstring).
 QOI_NODES = 24
 #: Panels and nodes per panel of the table the curve inversion brackets with.
@@ -126,6 +135,11 @@ class Coefficients:
     def mass(self, scene, h):
         """Eq. 7: M = S1·h_s·bulk + ρ_l·S1·a [kg]."""
         return scene.silo_area * (h * self.bulk + scene.rho_liquid * self.a)
+
+
+def beta_limit(scene) -> float:
+    """The β at which a = 0 [–]: larger β puts the scene outside the domain."""
+    return (scene.fill_liquid - scene.fill_grains) / scene.fill_grains * scene.aperture / scene.grain
 
 
 def check(scene, p, domain):

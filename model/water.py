@@ -10,6 +10,10 @@ import numpy as np
 from .compensated import square_minus_scaled_square
 
 
+#: Which parameters can change each quantity of interest.
+QOI_PARAMETERS = {"t_empty": ("Cd",), "q_initial": ("Cd",)}
+
+
 def orifice_area(scene, Cd):
     """Effective orifice area S2 = C_d·πD²/4 [m²]."""
     return Cd * np.pi * scene.aperture**2 / 4

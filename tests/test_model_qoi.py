@@ -162,3 +162,24 @@ def test_quadrature_converges_with_nodes(mixture_scene):
     ref = qoi_mp(mixture_scene, NOMINAL)["t_surge"]
     errors = [abs(model.qoi(mixture_scene, NOMINAL, nodes=n)["t_surge"][0] / ref - 1) for n in (2, 4, 8)]
     assert errors[0] > errors[1] > errors[2]
+
+
+@pytest.mark.parametrize("scene", [model.Scene("mixture", 4.3e-3, 250e-6), model.Scene("dry", 4.3e-3, 250e-6),
+                                   model.Scene("water", 4.3e-3)], ids=lambda s: s.kind)
+def test_declared_qoi_parameters_are_exactly_those_that_change_it(scene):
+    base = model.qoi(scene, NOMINAL)
+    for name in model.QOI_NAMES:
+        active = model.qoi_parameters(scene, name)
+        if not active:
+            assert np.isnan(base[name][0])
+            continue
+        for p in scene.parameters:
+            moved = model.qoi(scene, {**NOMINAL, p: NOMINAL[p] * 1.01})[name][0]
+            assert (moved != base[name][0]) == (p in active), (name, p)
+
+
+def test_beta_limit_is_where_a_vanishes():
+    scene = model.Scene("mixture", 3.1e-3, 480e-6)
+    limit = model.mixture.beta_limit(scene)
+    assert model.qoi(scene, {**NOMINAL, "beta": limit * (1 - 1e-9)}).valid[0]
+    assert not model.qoi(scene, {**NOMINAL, "beta": limit * (1 + 1e-9)}).valid[0]

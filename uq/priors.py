@@ -18,6 +18,7 @@ import difflib
 import math
 import tomllib
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -56,7 +57,7 @@ class Prior:
     source: str
     unit: str = ""
 
-    @property
+    @cached_property
     def frozen(self):
         """The scipy.stats distribution."""
         a = self.args
@@ -81,6 +82,8 @@ class Prior:
 
     def ppf(self, q):
         """Inverse CDF: maps uniform [0, 1] draws onto this prior."""
+        if self.dist == "truncnorm":  # scipy's generic truncnorm.ppf is ~50x slower
+            return _truncnorm_ppf(np.asarray(q, dtype=float), **self.args)
         return self.frozen.ppf(q)
 
     def sample(self, rng: np.random.Generator, size):
@@ -106,6 +109,20 @@ class Prior:
         if math.isfinite(lo):
             return lo + np.exp(z), z
         return z, np.zeros_like(z)
+
+
+def _truncnorm_ppf(q, mean, sd, lower, upper):
+    """Inverse CDF of N(mean, sd²) truncated to [lower, upper], through the
+    normal quantile on the tail side of the interval (no loss of precision
+    when the interval lies far in one tail)."""
+    alpha, beta = (lower - mean) / sd, (upper - mean) / sd
+    if alpha > 0:  # right tail: work with survival probabilities
+        qa, qb = special.ndtr(-alpha), special.ndtr(-beta)
+        z = -special.ndtri(qa - q * (qa - qb))
+    else:
+        pa, pb = special.ndtr(alpha), special.ndtr(beta)
+        z = special.ndtri(pa + q * (pb - pa))
+    return mean + sd * np.clip(z, alpha, beta)
 
 
 class PriorSet:

@@ -1,0 +1,202 @@
+"""The sensitivity report: bar charts, D×d heatmaps, time-resolved plots and a
+short HTML page that says in words what dominates where."""
+from __future__ import annotations
+
+import html
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+PARAM_COLORS = {"phi": "C0", "Cd": "C1", "C": "C2", "k": "C3", "kozeny": "C4", "beta": "C5"}
+PARAM_LABELS = {"phi": "φ", "Cd": "C_d", "C": "C", "k": "k", "kozeny": "K", "beta": "β"}
+QOI_LABELS = {"t_surge": "surge time t_surge", "flow_ratio": "flow-rate ratio Q_l/Q_m at the surge",
+              "t_empty": "emptying time t_empty", "q_initial": "initial flow rate Q(0)"}
+
+
+def _grid_layout(fig, rows):
+    """Fixed margins for a grid of small panels (constrained layout costs
+    seconds per figure at this size)."""
+    height = fig.get_figheight()
+    fig.subplots_adjust(left=0.06, right=0.99, bottom=0.5 / height, top=1 - 0.55 / height,
+                        wspace=0.12, hspace=0.55 * 2.4 / max(rows * 2.4, 2.4) + 0.25)
+
+
+def _scene_name(row):
+    text = f"D={row.aperture_mm:g} mm"
+    if row.grain_um == row.grain_um and row.grain_um is not None:  # not NaN
+        text += f", d={row.grain_um:g} µm"
+    return text
+
+
+def _groups(df, keys=("kind", "aperture_mm", "grain_um")):
+    return df.groupby(list(keys), dropna=False, sort=True)
+
+
+def bar_chart(by_qoi, qoi, save):
+    """One QoI, a row per scene kind: each scene's total indices (coloured
+    bars, 95% intervals) and first-order indices (black ticks)."""
+    kinds = list(dict.fromkeys(by_qoi.kind))
+    fig, axes = plt.subplots(len(kinds), 1, figsize=(12, 2.9 * len(kinds) + 0.4), squeeze=False)
+    for ax, kind in zip(axes[:, 0], kinds):
+        part = by_qoi[by_qoi.kind == kind]
+        scenes = list(_groups(part))
+        params = list(dict.fromkeys(part.parameter))
+        width = 0.8 / len(params)
+        for j, p in enumerate(params):
+            rows = [scene[scene.parameter == p] for _, scene in scenes]
+            x = np.array([i for i, r in enumerate(rows) if len(r)]) + (j - (len(params) - 1) / 2) * width
+            values = [r.iloc[0] for r in rows if len(r)]
+            ax.bar(x, [v.ST for v in values], width, yerr=[v.ST_conf for v in values],
+                   color=PARAM_COLORS.get(p, "k"), label=f"{PARAM_LABELS.get(p, p)}", capsize=1.5)
+            ax.scatter(x, [v.S1 for v in values], marker="_", color="k", s=60, zorder=3,
+                       label="first order S1" if j == 0 else None)
+        ax.set_xticks(range(len(scenes)), [_scene_name(scene.iloc[0]).replace(", ", "\n") for _, scene in scenes],
+                      fontsize=7)
+        ax.set_ylim(0, 1.05)
+        ax.set_ylabel(f"{kind}: ST")
+        ax.grid(axis="y", alpha=0.3)
+        ax.legend(fontsize=7, ncol=len(params) + 1, loc="upper right")
+    axes[0, 0].set_title(f"Sobol indices of the {QOI_LABELS.get(qoi, qoi)} (bars: total ST with 95% "
+                         "bootstrap intervals; ticks: first order S1)")
+    fig.subplots_adjust(left=0.06, right=0.99, bottom=0.6 / fig.get_figheight() + 0.02, top=0.93, hspace=0.45)
+    name = f"sobol_bars_{qoi}.png"
+    save(fig, name)
+    return name
+
+
+def heatmap(part, kind, qoi, save):
+    """One kind and QoI over the D×d grid: each parameter's ST."""
+    params = list(dict.fromkeys(part.parameter))
+    apertures = sorted(part.aperture_mm.unique())
+    grains = sorted(part.grain_um.unique())
+    fig, axes = plt.subplots(1, len(params), figsize=(3.2 * len(params) + 0.8, 3.3), squeeze=False,
+                             layout="constrained")
+    for ax, p in zip(axes[0], params):
+        grid = np.full((len(apertures), len(grains)), np.nan)
+        for row in part[part.parameter == p].itertuples():
+            grid[apertures.index(row.aperture_mm), grains.index(row.grain_um)] = row.ST
+        image = ax.imshow(grid, vmin=0, vmax=1, cmap="viridis", origin="lower", aspect="auto")
+        for i in range(len(apertures)):
+            for j in range(len(grains)):
+                text = "out of\ndomain" if np.isnan(grid[i, j]) else f"{grid[i, j]:.2f}"
+                ax.text(j, i, text, ha="center", va="center", fontsize=7,
+                        color="w" if np.isnan(grid[i, j]) or grid[i, j] < 0.6 else "k")
+        ax.set_xticks(range(len(grains)), [f"{g:g}" for g in grains])
+        ax.set_yticks(range(len(apertures)), [f"{a:g}" for a in apertures])
+        ax.set_xlabel("grain d [µm]")
+        ax.set_title(f"ST of {PARAM_LABELS.get(p, p)}")
+    axes[0, 0].set_ylabel("aperture D [mm]")
+    fig.colorbar(image, ax=axes[0, -1], shrink=0.8, label="total index ST")
+    fig.suptitle(f"{QOI_LABELS.get(qoi, qoi)} ({kind}): which parameter matters where")
+    name = f"sobol_heatmap_{kind}_{qoi}.png"
+    save(fig, name)
+    return name
+
+
+def time_plot(part, kind, save):
+    """One kind: ST of M(t) (solid) and Q(t) (dashed) against time per scene."""
+    scenes = list(_groups(part))
+    cols = 4
+    rows = int(np.ceil(len(scenes) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(3.0 * cols, 2.3 * rows + 0.8), squeeze=False, sharey=True)
+    _grid_layout(fig, rows)
+    for ax, (_, scene) in zip(axes.flat, scenes):
+        for p, by_p in scene.groupby("parameter", sort=False):
+            for output, ls in (("mass", "-"), ("flow_rate", "--")):
+                line = by_p[by_p.output == output]
+                ax.plot(line.t_s, line.ST, ls=ls, color=PARAM_COLORS.get(p, "k"),
+                        label=f"{PARAM_LABELS.get(p, p)}" if output == "mass" else None)
+        ax.set_title(_scene_name(scene.iloc[0]), fontsize=9)
+        ax.set_ylim(-0.02, 1.05)
+        ax.grid(alpha=0.3)
+    for ax in axes.flat[len(scenes):]:
+        ax.set_visible(False)
+    for ax in axes[-1]:
+        ax.set_xlabel("time t [s]")
+    axes[0, 0].set_ylabel("total index ST")
+    axes[0, 0].legend(fontsize=7, ncol=2)
+    fig.suptitle(f"Which parameter matters when: ST of M(t) (solid) and Q(t) (dashed), {kind} scenes")
+    name = f"sobol_time_{kind}.png"
+    save(fig, name)
+    return name
+
+
+def figure_jobs(indices, timed=None):
+    """(caption, function, arguments) for every figure of the report; each
+    job draws one figure given a ``save(fig, name)`` callback.  The slowest
+    come first, so that a pool of workers finishes them together."""
+    jobs = []
+    if timed is not None:
+        jobs += [(f"Time-resolved indices of M(t) and Q(t), {k} scenes", time_plot, (part, k))
+                 for k, part in timed.groupby("kind", sort=False)]
+    jobs += [(f"Indices of the {QOI_LABELS.get(q, q)}", bar_chart, (part, q))
+            for q, part in indices.groupby("qoi", sort=False)]
+    jobs += [(f"Total index over the D x d grid: {QOI_LABELS.get(q, q)} ({k})", heatmap, (part, k, q))
+             for (k, q), part in indices.groupby(["kind", "qoi"], sort=False) if not part.grain_um.isna().all()]
+    return jobs
+
+
+def _scene_list(rows):
+    return "; ".join(_scene_name(r) for r in rows.itertuples())
+
+
+def summary_sentences(indices, runs):
+    """What dominates each QoI, and where in the grid that changes, in words."""
+    sentences = []
+    for (kind, qoi), part in indices.groupby(["kind", "qoi"], sort=False):
+        top = part.loc[part.groupby(["aperture_mm", "grain_um"], dropna=False).ST.idxmax()]
+        counts = top.parameter.value_counts()
+        leader = counts.index[0]
+        lead_rows = top[top.parameter == leader]
+        text = (f"{QOI_LABELS.get(qoi, qoi)} ({kind}): {PARAM_LABELS.get(leader, leader)} dominates in "
+                f"{len(lead_rows)} of {len(top)} scenes (ST {lead_rows.ST.min():.2f}-{lead_rows.ST.max():.2f})")
+        others = top[top.parameter != leader]
+        if len(others):
+            text += "; elsewhere " + "; ".join(
+                f"{PARAM_LABELS.get(p, p)} leads at {_scene_list(rows)}" for p, rows in others.groupby("parameter"))
+        also = []
+        for p, rows in part[part.parameter != leader].groupby("parameter", sort=False):
+            if rows.ST.max() >= 0.1:
+                lo, hi = rows.loc[rows.ST.idxmin()], rows.loc[rows.ST.idxmax()]
+                also.append((hi.ST, f"{PARAM_LABELS.get(p, p)} (ST from {lo.ST:.2f} at {_scene_name(lo)} "
+                                    f"to {hi.ST:.2f} at {_scene_name(hi)})"))
+        if also:
+            text += ". Also important: " + ", ".join(t for _, t in sorted(also, reverse=True))
+        interactions = part[(part.ST - part.S1) > 0.05]
+        if len(interactions):
+            text += (f". Interactions (ST - S1 > 0.05) for "
+                     + ", ".join(sorted({PARAM_LABELS.get(p, p) for p in interactions.parameter})))
+        negligible = part.groupby("parameter").ST.max()
+        negligible = [PARAM_LABELS.get(p, p) for p, v in negligible.items() if v < 0.01]
+        if negligible:
+            text += f". Negligible everywhere (ST < 0.01): {', '.join(negligible)}"
+        sentences.append(text + ".")
+    for row in runs[(runs.note != "") & ~runs.converged].itertuples():
+        sentences.append(f"{row.kind} {_scene_name(row)}, {row.qoi}: {row.note}.")
+    return sentences
+
+
+def page(title, facts, sentences, images, runs, tables=()):
+    """The report page (HTML, images beside it)."""
+    esc = html.escape
+    parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>{esc(title)}</title>",
+             "<style>body{font-family:sans-serif;max-width:1100px;margin:2em auto;line-height:1.45}"
+             "img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}"
+             "table{border-collapse:collapse;font-size:0.85em}td,th{border:1px solid #ccc;padding:2px 6px}"
+             ".warn{background:#fff3cd;padding:0.5em;border:1px solid #e0c36a}</style></head><body>",
+             f"<h1>{esc(title)}</h1>"]
+    for warn in [f for f in facts if f.startswith("SYNTHETIC")]:
+        parts.append(f"<p class='warn'>{esc(warn)}</p>")
+    parts.append("<ul>" + "".join(f"<li>{esc(f)}</li>" for f in facts if not f.startswith("SYNTHETIC")) + "</ul>")
+    parts.append("<h2>What dominates where</h2><ul>" + "".join(f"<li>{esc(s)}</li>" for s in sentences) + "</ul>")
+    for caption, name in images:
+        parts.append(f"<h3>{esc(caption)}</h3><img src='{esc(name)}' alt='{esc(caption)}'>")
+    for caption, frame in tables:
+        parts.append(f"<h3>{esc(caption)}</h3>" + frame.to_html(index=False, float_format=lambda x: f"{x:.3g}"))
+    parts.append("<h2>Runs: active parameters, N reached, evaluations</h2>")
+    parts.append(runs.to_html(index=False, float_format=lambda x: f"{x:.3g}"))
+    parts.append("</body></html>")
+    return "\n".join(parts)

@@ -1,0 +1,67 @@
+import subprocess
+import sys
+from html.parser import HTMLParser
+
+import pandas as pd
+import pytest
+
+from silo_uq.cli import main
+
+COLUMNS = ["kind", "aperture_mm", "grain_um", "qoi", "parameter", "S1", "S1_conf", "ST", "ST_conf"]
+
+
+class _Images(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.sources = []
+
+    def handle_starttag(self, tag, attrs):
+        if tag == "img":
+            self.sources.append(dict(attrs)["src"])
+
+
+def test_sobol_writes_the_spec_csv_and_a_report(tmp_path):
+    out = tmp_path / "sobol"
+    assert main(["sobol", "--scenes", "mixture:4.3:250,mixture:3.1:690,water:5.4,dry:4.3:250", "--n", "256",
+                 "--n-max", "512", "--time-n", "64", "--times", "5", "--workers", "1", "--out", str(out)]) == 0
+    table = pd.read_csv(out / "sobol.csv")
+    assert list(table.columns) == COLUMNS
+    mix = table[(table.kind == "mixture") & (table.aperture_mm == 4.3)]
+    assert set(mix[mix.qoi == "flow_ratio"].parameter) == {"phi", "Cd", "beta"}
+    assert set(mix[mix.qoi == "t_surge"].parameter) == {"phi", "Cd", "kozeny", "beta"}
+    assert set(table[table.kind == "water"].parameter) == {"Cd"}
+    assert not ((table.kind == "mixture") & (table.aperture_mm == 3.1)).any()  # out of domain: no rows
+    runs = pd.read_csv(out / "sobol_runs.csv", keep_default_na=False)
+    gone = runs[(runs.kind == "mixture") & (runs.aperture_mm == 3.1)]
+    assert (gone.note.str.contains("liquid level reaches the grain bed first")).all()
+    assert set(runs.n_base[runs.evaluations > 0]) <= {256, 512}
+    parser = _Images()
+    parser.feed((out / "sensitivity.html").read_text())
+    assert parser.sources and all((out / src).is_file() for src in parser.sources)
+    assert (out / "sobol_time.csv").is_file()
+    assert not list(out.glob(".*.tmp"))
+
+
+def test_same_seed_gives_identical_csv(tmp_path):
+    args = ["sobol", "--scenes", "mixture:5.4:480", "--qoi", "t_surge", "--n", "256", "--n-max", "256",
+            "--no-time-resolved", "--workers", "1", "--seed", "7"]
+    assert main([*args, "--out", str(tmp_path / "a")]) == 0
+    assert main([*args, "--out", str(tmp_path / "b")]) == 0
+    assert (tmp_path / "a" / "sobol.csv").read_bytes() == (tmp_path / "b" / "sobol.csv").read_bytes()
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--qoi", "t_surge,bogus"], "unknown bogus"),
+    (["--n", "1000"], "not a power of two"),
+    (["--scenes", "sand:4.3"], "unknown kind 'sand'"),
+    (["--scenes", "mixture:4.3"], "needs a grain size"),
+    (["--tol", "-1"], "--tol must be >= 0"),
+    (["--priors", "missing.toml"], "cannot read"),
+])
+def test_bad_arguments_exit_2_and_write_nothing(tmp_path, args, words):
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "silo_uq", "sobol", *args, "--out", str(out)],
+                          capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 2 and words in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert not out.exists()
