@@ -27,6 +27,8 @@ method in σ, bracketed by a cumulative table of panel integrals.
 """
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from . import water
@@ -48,6 +50,7 @@ TABLE_NODES = 8
 _NEWTON_MAX_ITER = 50
 
 
+@lru_cache(maxsize=None)
 def _gauss_legendre(n):
     x, w = np.polynomial.legendre.leggauss(n)
     return (x + 1) / 2, w / 2  # nodes and weights on [0, 1]
@@ -183,23 +186,38 @@ def _time_table(coef, nodes):
 def _invert(coef, edges, cumulative, remaining, nodes):
     """σ at which the time left before the surge equals ``remaining`` (n, T) [s].
 
-    The table brackets each root in one panel; Newton's method (the derivative
-    is the integrand itself) converges inside it, clipped to the bracket.
+    The table brackets each root in one panel; cubic Hermite interpolation of
+    σ(t) on the panel (slopes dσ/dt = 1/integrand at its edges) gives a start
+    within ~1e-5, and Newton's method (the derivative is the integrand) then
+    converges quadratically, clipped to the bracket.  Only the first residual
+    needs a quadrature over the panel; later ones add the integral over the
+    short step.  A step below 1e-10 leaves an error of order its square, so
+    the loop stops after it.
     """
     j = np.sum(cumulative[:, None, 1:-1] <= remaining[:, :, None], axis=-1)  # panel index (n, T)
     lo, hi = np.take_along_axis(edges, j, 1), np.take_along_axis(edges, j + 1, 1)
     t_lo, t_hi = np.take_along_axis(cumulative, j, 1), np.take_along_axis(cumulative, j + 1, 1)
-    target = np.clip(remaining - t_lo, 0.0, t_hi - t_lo)
-    sigma = lo + (hi - lo) * (target / (t_hi - t_lo))
+    width = t_hi - t_lo
+    target = np.clip(remaining - t_lo, 0.0, width)
     col = coef.reshaped((-1, 1))
-    tol = 4e-16 * np.maximum(coef.sigma_top[:, None], 1.0)
+    slope = col.integrand(edges)  # dt/dσ at the edges (n, panels + 1)
+    s = target / width
+    m_lo = width / np.take_along_axis(slope, j, 1)
+    m_hi = width / np.take_along_axis(slope, j + 1, 1)
+    s2, s3 = s * s, s * s * s
+    sigma = (2 * s3 - 3 * s2 + 1) * lo + (s3 - 2 * s2 + s) * m_lo + (3 * s2 - 2 * s3) * hi + (s3 - s2) * m_hi
+    sigma = np.clip(sigma, lo, hi)
+    quadratic = 1e-10 * np.maximum(coef.sigma_top[:, None], 1.0)
+    residual = coef.time_between(lo, sigma, nodes) - target
+    rate = col.integrand(sigma)
     for _ in range(_NEWTON_MAX_ITER):
-        residual = coef.time_between(lo, sigma, nodes) - target
-        new = np.clip(sigma - residual / col.integrand(sigma), lo, hi)
-        converged = np.all(np.abs(new - sigma) <= tol)
-        sigma = new
-        if converged:
-            break
+        new = np.clip(sigma - residual / rate, lo, hi)
+        step = new - sigma
+        if np.all(np.abs(step) <= quadratic):
+            return new
+        # The residual moves by the integral over the (short) step: 3 nodes suffice.
+        residual = residual + coef.time_between(sigma, new, 3)
+        sigma, rate = new, col.integrand(new)
     return sigma
 
 
