@@ -3,7 +3,7 @@ grains sedimented in water (Kozeny–Carman + Bernoulli), SPEC §2–3.
 
 numpy in, numpy out: no files, statistics or plots live here.
 """
-from .discharge import QOI_NAMES, QoIResult, SimulationResult, qoi, qoi_parameters, simulate
+from .discharge import QOI_NAMES, QoIResult, SimulationResult, qoi, qoi_parameters, simulate, simulate_many
 from .scene import APERTURES, GRAINS, KINDS, PARAMETERS, Scene, paper_grid
 
 __all__ = [
@@ -19,4 +19,5 @@ __all__ = [
     "qoi",
     "qoi_parameters",
     "simulate",
+    "simulate_many",
 ]

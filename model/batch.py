@@ -5,6 +5,12 @@ from __future__ import annotations
 import numpy as np
 
 
+def as_column(x):
+    """``x`` as a column (n, 1) to broadcast against (n, T) curves; scalars
+    (the constants of one scene) stay scalars."""
+    return np.reshape(x, (-1, 1)) if np.ndim(x) else x
+
+
 def as_batch(scene, params) -> tuple[dict[str, np.ndarray], int]:
     """The parameters ``scene`` needs as float arrays of one common length n.
 

@@ -9,6 +9,7 @@ import numpy as np
 from . import dry, mixture, water
 from .batch import Domain, as_batch
 from .scene import Scene
+from .stack import SceneStack
 
 _PHYSICS = {"dry": dry, "water": water, "mixture": mixture}
 QOI_NAMES = ("t_surge", "flow_ratio", "t_empty", "q_initial")
@@ -91,6 +92,46 @@ def qoi(scene: Scene, params, *, nodes: int | None = None) -> QoIResult:
     return QoIResult(out, domain.valid, domain.reason)
 
 
+def simulate_many(scenes, params, times, *, nodes: int | None = None) -> list[SimulationResult]:
+    """:func:`simulate` of each scene at its own times, for one batch of
+    parameter sets shared by all scenes, as few vectorized calls (one per
+    kind) instead of one per scene.
+
+    Parameters
+    ----------
+    scenes : sequence of Scene
+    params : mapping of str to float or (n,) array
+        At least the parameters of every kind present.
+    times : sequence of 1-D arrays
+        Times [s] of each scene.
+
+    Returns
+    -------
+    list of SimulationResult, one per scene, each (n, len(times[i])).
+    """
+    if len(scenes) != len(times):
+        raise ValueError(f"{len(scenes)} scenes but {len(times)} time arrays")
+    times = [np.asarray(t, dtype=float) for t in times]
+    results: list = [None] * len(scenes)
+    for kind in dict.fromkeys(s.kind for s in scenes):
+        idx = [i for i, s in enumerate(scenes) if s.kind == kind]
+        one = Scene(kind, scenes[idx[0]].aperture, scenes[idx[0]].grain)
+        p, n = as_batch(one, params)
+        stack = SceneStack([scenes[i] for i in idx], n)
+        width = max(times[i].size for i in idx)
+        padded = np.concatenate([np.pad(times[i], (0, width - times[i].size), mode="edge")[None, :].repeat(n, 0)
+                                 for i in idx])
+        stacked = simulate(stack, {k: np.tile(v, len(idx)) for k, v in p.items()}, padded, nodes=nodes)
+        for j, i in enumerate(idx):
+            rows, cols = slice(j * n, (j + 1) * n), slice(0, times[i].size)
+            results[i] = SimulationResult(
+                scene=scenes[i], t=times[i], mass=stacked.mass[rows, cols], flow_rate=stacked.flow_rate[rows, cols],
+                level_grains=stacked.level_grains[rows, cols], level_liquid=stacked.level_liquid[rows, cols],
+                t_surge=stacked.t_surge[rows], t_empty=stacked.t_empty[rows], valid=stacked.valid[rows],
+                reason=stacked.reason[rows])
+    return results
+
+
 def simulate(scene: Scene, params, t, *, nodes: int | None = None) -> SimulationResult:
     """Discharge curves M(t), Q(t), h_s(t), h_l(t) for a batch of parameter sets.
 
@@ -111,13 +152,15 @@ def simulate(scene: Scene, params, t, *, nodes: int | None = None) -> Simulation
         parameter set outside the domain does not raise: it is NaN, not valid.
     """
     t = np.asarray(t, dtype=float)
-    if t.ndim != 1:
+    stacked = isinstance(scene, SceneStack)
+    if t.ndim != 1 and not stacked:
         raise ValueError(f"t must be a 1-D array of times, got shape {t.shape}")
     if not np.all(np.isfinite(t) & (t >= 0)):
         raise ValueError("t must hold finite times >= 0 s")
     p, n = as_batch(scene, params)
     domain = _domain(scene, p, n)
-    nan_curve = np.full((n, t.size), np.nan)
+    t_grid = np.broadcast_to(t, (n, t.shape[-1]))
+    nan_curve = np.full(t_grid.shape, np.nan)
     out = {
         "mass": nan_curve,
         "flow_rate": nan_curve,
@@ -128,7 +171,7 @@ def simulate(scene: Scene, params, t, *, nodes: int | None = None) -> Simulation
     }
     if domain.valid.any():
         with np.errstate(all="ignore"):
-            values = _PHYSICS[scene.kind].curve(scene, domain.substitute_invalid(p), t, nodes)
+            values = _PHYSICS[scene.kind].curve(scene, domain.substitute_invalid(p), t_grid, nodes)
         keep = domain.valid
         out = {k: np.where(keep[:, None] if v.ndim == 2 else keep, v, np.nan) for k, v in values.items()}
     return SimulationResult(scene=scene, t=t, valid=domain.valid, reason=domain.reason, **out)

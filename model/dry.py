@@ -7,6 +7,7 @@ mass falls linearly: ``M(t) = max(M0 − Q_g·t, 0)`` with ``M0 = φρ_s·S1·h_
 """
 import numpy as np
 
+from .batch import as_column
 from .compensated import difference_of_products
 
 
@@ -56,12 +57,12 @@ def curve(scene, p, t, nodes):
     q = flow_rate(scene, p)[:, None]
     m0 = initial_mass(scene, p)[:, None]
     t_empty = empty_time(scene, p)
-    running = t[None, :] < t_empty[:, None]
-    mass = np.where(running, np.maximum(m0 - q * t[None, :], 0.0), 0.0)
+    running = t < t_empty[:, None]
+    mass = np.where(running, np.maximum(m0 - q * t, 0.0), 0.0)
     return {
         "mass": mass,
         "flow_rate": np.where(running, q, 0.0),
-        "level_grains": mass / (p["phi"][:, None] * scene.rho_grain * scene.silo_area),
+        "level_grains": mass / as_column(p["phi"] * scene.rho_grain * scene.silo_area),
         "level_liquid": np.full_like(mass, np.nan),
         "t_surge": np.full(t_empty.shape, np.nan),
         "t_empty": t_empty,

@@ -46,7 +46,7 @@ QOI_PARAMETERS = {
 QOI_NODES = 24
 #: Panels and nodes per panel of the table the curve inversion brackets with.
 TABLE_PANELS = 16
-TABLE_NODES = 8
+TABLE_NODES = 6
 _NEWTON_MAX_ITER = 50
 
 
@@ -83,6 +83,8 @@ class Coefficients:
         self.bulk = (scene.rho_grain - rho_l) * phi + rho_l * (1 + self.b)
         self.omega = water.drain_rate(scene, Cd)
         self.rho_g2 = 2 * rho_l * g
+        self.s1 = s1
+        self.rho_l = rho_l
         with np.errstate(divide="ignore", invalid="ignore"):
             log_top = np.log1p(scene.fill_grains / self.u0)
             self.c = np.minimum(np.sqrt(self.kappa / self.u0) / self.beta1, 1e6 * log_top)
@@ -129,15 +131,24 @@ class Coefficients:
         sigma += np.asarray(s_lo)[..., None]
         return (coef.integrand(sigma) @ w) * width
 
-    def reshaped(self, shape):
-        """The same coefficients with each array reshaped (for broadcasting)."""
+    def take(self, rows):
+        """The coefficients of the given batch rows (1-D view for flat work)."""
+        n = self.b.size
         view = object.__new__(Coefficients)
-        view.__dict__ = {k: np.reshape(v, shape) for k, v in self.__dict__.items()}
+        view.__dict__ = {k: np.broadcast_to(v, (n,))[rows] for k, v in self.__dict__.items()}
         return view
 
-    def mass(self, scene, h):
+    def reshaped(self, shape):
+        """The same coefficients with each array reshaped (for broadcasting);
+        scene constants (scalars for one scene, arrays for a stack) follow."""
+        n = self.b.size
+        view = object.__new__(Coefficients)
+        view.__dict__ = {k: np.reshape(np.broadcast_to(v, (n,)), shape) for k, v in self.__dict__.items()}
+        return view
+
+    def mass(self, h):
         """Eq. 7: M = S1·h_s·bulk + ρ_l·S1·a [kg]."""
-        return scene.silo_area * (h * self.bulk + scene.rho_liquid * self.a)
+        return self.s1 * (h * self.bulk + self.rho_l * self.a)
 
 
 def beta_limit(scene) -> float:
@@ -163,9 +174,9 @@ def check(scene, p, domain):
 def qoi(scene, p, nodes):
     coef = Coefficients(scene, p)
     t_surge = coef.time_between(0.0, coef.sigma_top, nodes or QOI_NODES)
-    q_mixture_end = scene.silo_area * coef.bulk * coef.grain_speed(0.0)
-    _, q_liquid_start, _ = water.column(scene, coef.omega, coef.a, 0.0)
-    q_initial = scene.silo_area * coef.bulk * coef.grain_speed(scene.fill_grains)
+    q_mixture_end = coef.s1 * coef.bulk * coef.grain_speed(0.0)
+    _, q_liquid_start, _ = water.column(coef.s1 * coef.rho_l, coef.omega, coef.a, 0.0)
+    q_initial = coef.s1 * coef.bulk * coef.grain_speed(scene.fill_grains)
     return {
         "t_surge": t_surge,
         "flow_ratio": q_liquid_start / q_mixture_end,
@@ -210,15 +221,25 @@ def _invert(coef, edges, cumulative, remaining, nodes):
     quadratic = 1e-10 * np.maximum(coef.sigma_top[:, None], 1.0)
     residual = coef.time_between(lo, sigma, nodes) - target
     rate = col.integrand(sigma)
+    # Iterate on the flattened entries that have not converged yet.
+    shape = sigma.shape
+    sigma, lo, hi, residual, rate = (np.array(np.broadcast_to(a, shape)).ravel() for a in (sigma, lo, hi, residual, rate))
+    tol = np.broadcast_to(quadratic, shape).ravel()
+    rows = np.repeat(np.arange(shape[0]), shape[1])
+    active = np.arange(sigma.size)
     for _ in range(_NEWTON_MAX_ITER):
-        new = np.clip(sigma - residual / rate, lo, hi)
-        step = new - sigma
-        if np.all(np.abs(step) <= quadratic):
-            return new
+        new = np.clip(sigma[active] - residual[active] / rate[active], lo[active], hi[active])
+        step = new - sigma[active]
+        moving = np.abs(step) > tol[active]
+        sigma[active] = new
+        active, new, old = active[moving], new[moving], sigma[active[moving]] - step[moving]
+        if active.size == 0:
+            break
         # The residual moves by the integral over the (short) step: 3 nodes suffice.
-        residual = residual + coef.time_between(sigma, new, 3)
-        sigma, rate = new, col.integrand(new)
-    return sigma
+        part = coef.take(rows[active])
+        residual[active] += part.time_between(old, new, 3)
+        rate[active] = part.integrand(new)
+    return sigma.reshape(shape)
 
 
 def curve(scene, p, t, nodes):
@@ -227,16 +248,15 @@ def curve(scene, p, t, nodes):
     col = coef.reshaped((-1, 1))
     edges, cumulative = _time_table(coef, nodes)
     t_surge = cumulative[:, -1]
-    tt = t[None, :]
-    before = tt < t_surge[:, None]
-    sigma = _invert(coef, edges, cumulative, np.maximum(t_surge[:, None] - tt, 0.0), nodes)
+    before = t < t_surge[:, None]
+    sigma = _invert(coef, edges, cumulative, np.maximum(t_surge[:, None] - t, 0.0), nodes)
     h_s = np.where(before, col.level(sigma), 0.0)
-    m_liq, q_liq, h_liq = water.column(scene, col.omega, col.a, np.maximum(tt - t_surge[:, None], 0.0))
+    m_liq, q_liq, h_liq = water.column(col.s1 * col.rho_l, col.omega, col.a, np.maximum(t - t_surge[:, None], 0.0))
     t_empty = t_surge + water.drain_time(coef.omega, coef.a)
-    running = tt < t_empty[:, None]
+    running = t < t_empty[:, None]
     return {
-        "mass": np.where(before, col.mass(scene, h_s), m_liq),
-        "flow_rate": np.where(before, scene.silo_area * col.bulk * col.grain_speed(h_s), np.where(running, q_liq, 0.0)),
+        "mass": np.where(before, col.mass(h_s), m_liq),
+        "flow_rate": np.where(before, col.s1 * col.bulk * col.grain_speed(h_s), np.where(running, q_liq, 0.0)),
         "level_grains": h_s,
         "level_liquid": np.where(before, col.a + (1 + col.b) * h_s, h_liq),
         "t_surge": t_surge,

@@ -7,6 +7,7 @@ scene drains its last liquid column (height a) with the same law.
 """
 import numpy as np
 
+from .batch import as_column
 from .compensated import square_minus_scaled_square
 
 
@@ -36,15 +37,15 @@ def drain_time(omega, h0):
     return 2 * np.sqrt(h0) / omega
 
 
-def column(scene, omega, h0, t):
+def column(mass_per_level, omega, h0, t):
     """Mass [kg], flow rate [kg/s] and level [m] of a column draining from h0.
 
-    ``omega`` and ``h0`` broadcast against ``t`` (seconds since the column
-    started draining, t ≥ 0); the column stays empty once it has drained.
+    ``mass_per_level`` = ρ_l·S1 [kg/m]; it, ``omega`` and ``h0`` broadcast
+    against ``t`` (seconds since the column started draining, t ≥ 0); the
+    column stays empty once it has drained.
     """
     root = np.maximum(np.sqrt(h0) - 0.5 * omega * t, 0.0)
     level = root * root
-    mass_per_level = scene.rho_liquid * scene.silo_area
     return mass_per_level * level, mass_per_level * omega * root, level
 
 
@@ -60,15 +61,16 @@ def check(scene, p, domain):
 def qoi(scene, p, nodes):
     omega = drain_rate(scene, p["Cd"])
     h0 = scene.fill_liquid
-    _, q0, _ = column(scene, omega, h0, 0.0)
+    _, q0, _ = column(scene.rho_liquid * scene.silo_area, omega, h0, 0.0)
     return {"t_empty": drain_time(omega, h0), "q_initial": q0}
 
 
 def curve(scene, p, t, nodes):
-    omega = drain_rate(scene, p["Cd"])[:, None]
-    mass, flow, level = column(scene, omega, scene.fill_liquid, t[None, :])
-    t_empty = drain_time(omega[:, 0], scene.fill_liquid)
-    flow = np.where(t[None, :] < t_empty[:, None], flow, 0.0)
+    omega = drain_rate(scene, p["Cd"])
+    h0 = as_column(scene.fill_liquid)
+    mass, flow, level = column(as_column(scene.rho_liquid * scene.silo_area), omega[:, None], h0, t)
+    t_empty = drain_time(omega, scene.fill_liquid)
+    flow = np.where(t < t_empty[:, None], flow, 0.0)
     return {
         "mass": mass,
         "flow_rate": flow,

@@ -182,3 +182,19 @@ def test_inverted_levels_against_mpmath(label, scene, params):
     for ti, h in zip(t, levels):
         back = mp.quad(lambda x: (1 + b) / v_liquid(x), [mp.mpf(float(h)), s["fill_grains"]])
         assert abs(float(back) - ti) <= 1e-12 * t_surge
+
+
+def test_simulate_many_equals_one_scene_at_a_time(rng):
+    scenes = [model.Scene("mixture", 4.3e-3, 250e-6), model.Scene("dry", 3.1e-3, 480e-6), model.Scene("water", 6.3e-3),
+              model.Scene("mixture", 6.3e-3, 100e-6), model.Scene("mixture", 3.1e-3, 690e-6)]
+    times = [np.sort(rng.uniform(0, 300, n)) for n in (30, 12, 25, 41, 5)]
+    params = {**{k: np.full(4, v) for k, v in NOMINAL.items()}, "phi": np.array([0.6, 0.635, 0.65, 1.2])}
+    many = model.simulate_many(scenes, params, times)
+    for scene, t, res in zip(scenes, times, many):
+        one = model.simulate(scene, params, t)
+        assert res.mass.shape == (4, t.size)
+        np.testing.assert_allclose(res.mass, one.mass, rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(res.flow_rate, one.flow_rate, rtol=1e-13, atol=1e-15)
+        np.testing.assert_array_equal(res.valid, one.valid)
+    assert not many[-1].valid.any() and "liquid level reaches the grain bed first" in many[-1].reason[0]
+    assert not many[0].valid[3] and "phi" in many[0].reason[3]

@@ -1,0 +1,115 @@
+"""The joint likelihood of a set of digitized curves.
+
+Each curve is simulated at its own times for every parameter set of a batch
+(all curves of a kind in one vectorized call, :func:`model.simulate_many`).
+The mass residuals are Gaussian with standard deviation
+
+* the point's own ``mass_sd`` where the file gives one, else the noise
+  parameter of the curve's scene kind (``sigma_dry``, ``sigma_water``,
+  ``sigma_mixture``, in grams in the priors file);
+* with ``errors_in_variables``, and a ``time_sd`` on the point, inflated to
+  σ² + (Q·σ_t)², Q the model's flow rate there (digitized points err in time
+  as well as in mass).
+
+A parameter set outside the model's domain for any curve has log-likelihood
+−inf; it never raises.
+"""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+import model
+from model import mixture
+
+from .priors import PriorSet
+
+NOISE_UNIT_KG = 1e-3  # noise parameters are given in grams
+
+
+class Likelihood:
+    """Log-likelihood of ``curves`` as a function of a batch of parameter sets.
+
+    Curves whose scene lies outside the model's domain for every prior draw
+    are left out with a warning (``excluded`` lists them with the reason).
+    """
+
+    def __init__(self, curves, priors: PriorSet, *, errors_in_variables: bool = False):
+        self.priors = priors
+        self.errors_in_variables = errors_in_variables
+        self.excluded: list[tuple[str, str]] = []
+        kept = []
+        for curve in curves:
+            reason = _outside_under_prior(curve.scene, priors)
+            if reason:
+                self.excluded.append((curve.id, reason))
+                warnings.warn(f"curve {curve.id!r} left out: {reason}", stacklevel=2)
+            else:
+                kept.append(curve)
+        if not kept:
+            raise ValueError("no curve left to calibrate against (every scene is outside the model's domain)")
+        self.curves = kept
+        needed = sorted({name for c in kept for name in c.scene.parameters})
+        missing = [name for name in needed if name not in priors]
+        if missing:
+            raise ValueError(f"the priors lack {', '.join(missing)}, which the curves' scenes need")
+        self.mass = np.concatenate([c.mass for c in kept])
+        known = np.concatenate([c.mass_sd if c.mass_sd is not None else np.full(len(c), np.nan) for c in kept])
+        self.known_variance = known**2
+        kinds = np.concatenate([[c.scene.kind] * len(c) for c in kept])
+        self.noise_names = sorted({f"sigma_{k}" for k in kinds[np.isnan(known)]})
+        missing = [n for n in self.noise_names if n not in priors]
+        if missing:
+            raise ValueError(f"the priors lack the noise parameter(s) {', '.join(missing)} "
+                             "(points without mass_sd_g need one per scene kind)")
+        self._noise_of_point = {n: (kinds == n[len("sigma_"):]) & np.isnan(known) for n in self.noise_names}
+        time_sd = np.concatenate([c.time_sd if c.time_sd is not None else np.zeros(len(c)) for c in kept])
+        self.time_variance = time_sd**2 if errors_in_variables else None
+        self.n_points = self.mass.size
+
+    @property
+    def parameters(self) -> tuple[str, ...]:
+        """Every parameter the likelihood depends on (physical, then noise)."""
+        physical = [n for n in ("phi", "Cd", "C", "k", "kozeny", "beta") if any(n in c.scene.parameters for c in self.curves)]
+        return tuple(physical + self.noise_names)
+
+    def simulate(self, params):
+        """:class:`model.SimulationResult` of every kept curve, in order."""
+        return model.simulate_many([c.scene for c in self.curves], params, [c.time for c in self.curves])
+
+    def __call__(self, params) -> np.ndarray:
+        """Log-likelihood (n,) of a batch of parameter sets (name → (n,) array)."""
+        results = self.simulate(params)
+        mass = np.concatenate([r.mass for r in results], axis=1)
+        valid = np.all([r.valid for r in results], axis=0)
+        n = mass.shape[0]
+        variance = np.broadcast_to(self.known_variance, mass.shape).copy()
+        for name, points in self._noise_of_point.items():
+            sigma = np.broadcast_to(np.asarray(params[name], dtype=float), (n,)) * NOISE_UNIT_KG
+            variance[:, points] = (sigma**2)[:, None]
+        if self.time_variance is not None:
+            flow = np.concatenate([r.flow_rate for r in results], axis=1)
+            variance = variance + flow**2 * self.time_variance
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ll = -0.5 * np.sum((self.mass - mass) ** 2 / variance + np.log(2 * np.pi * variance), axis=1)
+        return np.where(valid & np.isfinite(ll), ll, -np.inf)
+
+
+def _outside_under_prior(scene, priors: PriorSet) -> str:
+    """Why ``scene`` is outside the domain for every prior draw, or ""."""
+    if scene.kind != "mixture":
+        return ""
+    limit = mixture.beta_limit(scene)
+    if "beta" in priors.fixed:
+        lowest = priors.fixed["beta"]
+        if lowest < limit:
+            return ""
+    elif "beta" in priors.free:
+        lowest = priors.free["beta"].support[0]
+        if lowest < limit:
+            return ""
+    else:
+        return ""
+    return (f"{scene.label()} is outside the model's domain for every prior draw: beta >= {lowest:g} makes "
+            f"a <= 0 (limit {limit:.3g}), the liquid level reaches the grain bed first")
