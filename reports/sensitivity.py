@@ -2,8 +2,6 @@
 short HTML page that says in words what dominates where."""
 from __future__ import annotations
 
-import html
-
 import matplotlib
 
 matplotlib.use("Agg")
@@ -177,26 +175,3 @@ def summary_sentences(indices, runs):
     for row in runs[(runs.note != "") & ~runs.converged].itertuples():
         sentences.append(f"{row.kind} {_scene_name(row)}, {row.qoi}: {row.note}.")
     return sentences
-
-
-def page(title, facts, sentences, images, runs, tables=()):
-    """The report page (HTML, images beside it)."""
-    esc = html.escape
-    parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>{esc(title)}</title>",
-             "<style>body{font-family:sans-serif;max-width:1100px;margin:2em auto;line-height:1.45}"
-             "img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}"
-             "table{border-collapse:collapse;font-size:0.85em}td,th{border:1px solid #ccc;padding:2px 6px}"
-             ".warn{background:#fff3cd;padding:0.5em;border:1px solid #e0c36a}</style></head><body>",
-             f"<h1>{esc(title)}</h1>"]
-    for warn in [f for f in facts if f.startswith("SYNTHETIC")]:
-        parts.append(f"<p class='warn'>{esc(warn)}</p>")
-    parts.append("<ul>" + "".join(f"<li>{esc(f)}</li>" for f in facts if not f.startswith("SYNTHETIC")) + "</ul>")
-    parts.append("<h2>What dominates where</h2><ul>" + "".join(f"<li>{esc(s)}</li>" for s in sentences) + "</ul>")
-    for caption, name in images:
-        parts.append(f"<h3>{esc(caption)}</h3><img src='{esc(name)}' alt='{esc(caption)}'>")
-    for caption, frame in tables:
-        parts.append(f"<h3>{esc(caption)}</h3>" + frame.to_html(index=False, float_format=lambda x: f"{x:.3g}"))
-    parts.append("<h2>Runs: active parameters, N reached, evaluations</h2>")
-    parts.append(runs.to_html(index=False, float_format=lambda x: f"{x:.3g}"))
-    parts.append("</body></html>")
-    return "\n".join(parts)

@@ -2,12 +2,16 @@
 parameters given a set of digitized curves.
 
 The sampler works in the unconstrained coordinates of the priors' bijections
-(log-Jacobian included), evaluates every walker in one vectorized call, and
-mixes differential-evolution moves (DE 80%, DE-snooker 20%), which handle
-the strong linear trade-offs of this model (C·φ, Kozeny constant vs d²) well.
-It starts from the maximum a posteriori point (L-BFGS-B on the unconstrained
-log-posterior, gradients by central differences in one batch) plus a ball of
-a tenth of the Laplace covariance, or from prior draws.  It stops once the
+(log-Jacobian included) and evaluates every walker in one vectorized call.
+From the maximum a posteriori point (L-BFGS-B on the unconstrained
+log-posterior, gradients by central differences in one batch) it builds the
+Laplace approximation (Hessian by central differences, one batch) and mixes
+three moves: an independence Metropolis proposal from a Student-t around it
+(50%; near-Gaussian posteriors mix in a few steps), and differential evolution
+(DE 40%, DE-snooker 10%), which keeps the chain honest where the posterior
+is not Gaussian and handles the model's linear trade-offs (C·φ, Kozeny
+constant vs d²).  Walkers start in a small ball (a tenth of the Laplace
+standard deviations) around the MAP, or from prior draws (then DE moves only).  It stops once the
 chain is longer than ``tau_multiple`` integrated autocorrelation times and
 the estimate has changed by less than ``tau_rtol`` since the last check, or
 at ``max_steps``; then it drops 2·τ of burn-in and thins by τ/2.
@@ -65,6 +69,51 @@ def find_map(posterior: Posterior, z0, step: float = 1e-5):
     return best.x, np.asarray(best.hess_inv.todense())
 
 
+def laplace_covariance(posterior: Posterior, z, scale):
+    """Inverse of the negative Hessian of the log-posterior at ``z``, by
+    central differences with steps ``scale`` (one vectorized batch)."""
+    k = z.size
+    h = np.asarray(scale, dtype=float) * np.ones(k)
+    E = np.eye(k) * h
+    rows = [z]
+    pairs = [(i, j) for i in range(k) for j in range(i, k)]
+    for i, j in pairs:
+        rows += [z + E[i] + E[j], z + E[i] - E[j], z - E[i] + E[j], z - E[i] - E[j]]
+    f = posterior(np.array(rows))
+    if not np.all(np.isfinite(f)):
+        return None
+    H = np.empty((k, k))
+    for n, (i, j) in enumerate(pairs):
+        pp, pm, mp, mm = f[1 + 4 * n: 5 + 4 * n]
+        H[i, j] = H[j, i] = (pp - pm - mp + mm) / (4 * h[i] * h[j])
+    values, vectors = np.linalg.eigh(-H)
+    if not np.all(values > 0):
+        return None
+    return (vectors / values) @ vectors.T
+
+
+class IndependenceMove(emcee.moves.MHMove):
+    """Independence Metropolis: proposals from a multivariate Student-t
+    (``df`` degrees of freedom) around ``mean`` with scale matrix ``cov``,
+    independent of the current position."""
+
+    def __init__(self, mean, cov, df: float = 5.0):
+        self.mean, self.df = np.asarray(mean, dtype=float), float(df)
+        self.chol = np.linalg.cholesky(cov)
+        self.inv_chol = np.linalg.inv(self.chol)
+        super().__init__(self._propose, ndim=self.mean.size)
+
+    def _log_density(self, x):  # up to a constant, which cancels
+        d = (x - self.mean) @ self.inv_chol.T
+        return -0.5 * (self.df + self.mean.size) * np.log1p(np.sum(d * d, axis=1) / self.df)
+
+    def _propose(self, coords, random):
+        n, k = coords.shape
+        chi2 = random.chisquare(self.df, size=n)
+        proposal = self.mean + (random.standard_normal((n, k)) @ self.chol.T) * np.sqrt(self.df / chi2)[:, None]
+        return proposal, self._log_density(coords) - self._log_density(proposal)
+
+
 @dataclass
 class CalibrationResult:
     """Samples kept after burn-in and thinning, in physical units."""
@@ -95,7 +144,19 @@ def fingerprint(posterior: Posterior, walkers: int, seed: int, start: str) -> di
             "errors_in_variables": posterior.likelihood.errors_in_variables}
 
 
-def initial_walkers(posterior: Posterior, walkers: int, rng, start: str):
+def _map_and_laplace(posterior: Posterior):
+    """(MAP in unconstrained coordinates, Laplace covariance or None)."""
+    k = len(posterior.names)
+    medians = posterior.priors.ppf(np.full((1, k), 0.5))
+    z_map, hess_inv = find_map(posterior, posterior.priors.to_unconstrained(medians)[0])
+    cov = laplace_covariance(posterior, z_map, 1e-4)
+    if cov is not None:  # refine the steps to a fifth of the standard deviations
+        refined = laplace_covariance(posterior, z_map, 0.2 * np.sqrt(np.diag(cov)))
+        cov = cov if refined is None else refined
+    return z_map, cov
+
+
+def initial_walkers(posterior: Posterior, walkers: int, rng, start: str, z_map=None, cov=None):
     k = len(posterior.names)
     if start == "prior":
         Z, found = np.empty((0, k)), 0
@@ -107,27 +168,45 @@ def initial_walkers(posterior: Posterior, walkers: int, rng, start: str):
             if found >= walkers:
                 return Z[:walkers]
         raise ValueError(f"only {found} of {walkers} prior draws have a finite posterior")
-    medians = posterior.priors.ppf(np.full((1, k), 0.5))
-    z_map, cov = find_map(posterior, posterior.priors.to_unconstrained(medians)[0])
-    cov = 0.5 * (cov + cov.T)
-    if not np.all(np.linalg.eigvalsh(cov) > 0):
-        cov = np.eye(k) * 1e-4
-    Z = rng.multivariate_normal(z_map, 0.01 * cov, size=walkers)
+    spread = 0.01 * cov if cov is not None else 1e-6 * np.eye(k)
+    Z = rng.multivariate_normal(z_map, spread, size=walkers)
     bad = ~np.isfinite(posterior(Z))
     Z[bad] = z_map + 1e-6 * rng.standard_normal((bad.sum(), k))
     return Z
 
 
+def _burn_and_thin(tau, steps):
+    if not np.all(np.isfinite(tau)):
+        return steps // 2, 1
+    return int(min(np.ceil(5 * np.max(tau)), steps // 2)), max(1, int(0.5 * np.min(tau)))
+
+
+def _diagnostics(Z):
+    """(max split R-hat, min bulk ESS) over parameters of a (draws, walkers, k) chain."""
+    import arviz as az
+
+    chains = np.moveaxis(Z, 1, 0)  # (walkers, draws, k): walkers as chains, as az.from_emcee does
+    rhat = max(float(az.rhat(chains[:, :, j])) for j in range(Z.shape[2]))
+    ess = min(float(az.ess(chains[:, :, j], method="bulk")) for j in range(Z.shape[2]))
+    return rhat, ess
+
+
 def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, max_steps: int = 20000,
-              start: str = "map", check_every: int = 100, tau_multiple: float = 50.0, tau_rtol: float = 0.01,
-              store=None, progress=None) -> CalibrationResult:
+              start: str = "map", check_every: int = 50, tau_multiple: float = 50.0, tau_rtol: float = 0.05,
+              rhat_max: float = 1.01, min_ess: float = 1000.0, store=None, progress=None) -> CalibrationResult:
     """Sample the posterior with emcee until converged (see the module docstring).
+
+    Converged means: the chain is longer than ``tau_multiple`` integrated
+    autocorrelation times, τ moved by less than ``tau_rtol`` since the last
+    check, and after burn-in (5τ) and thinning (τ/2) every parameter has split
+    R-hat ≤ ``rhat_max`` and bulk ESS ≥ ``min_ess`` (ArviZ, walkers as chains).
 
     Parameters
     ----------
     store : path, optional
         HDF5 chain store: saved every ``check_every`` steps; an existing store
-        of the same run is resumed, one of another run refused.
+        of the same run is resumed (no new MAP search), one of another run
+        refused.
     progress : callable, optional
         ``progress(steps_done, max_steps, tau_max)`` after each check.
     """
@@ -136,20 +215,26 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
     if start not in ("map", "prior"):
         raise ValueError(f"start must be 'map' or 'prior', got {start!r}")
     stamp = fingerprint(posterior, walkers, seed, start)
-    resumed = 0
-    backend = None
+    rng = np.random.default_rng(seed)
     if store is not None and _exists(store):
         backend = ResumableBackend.load(store, stamp)
-        resumed = backend.iteration
-    moves = [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
-    sampler = emcee.EnsembleSampler(walkers, k, posterior, vectorize=True, moves=moves,
-                                    backend=backend or ResumableBackend())
-    rng = np.random.default_rng(seed)
-    if backend is None:
-        sampler.random_state = np.random.RandomState(seed).get_state()
-        state = initial_walkers(posterior, walkers, rng, start)
+        state, resumed = None, backend.iteration  # continue from the stored last sample and random state
     else:
-        state = None  # continue from the stored last sample and random state
+        backend, resumed = ResumableBackend(), 0
+        backend.extras = {}
+        z_map = cov = None
+        if start == "map":
+            z_map, cov = _map_and_laplace(posterior)
+            if cov is not None:
+                backend.extras = {"laplace_mean": z_map, "laplace_cov": cov}
+        state = initial_walkers(posterior, walkers, rng, start, z_map, cov)
+    moves = [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
+    if "laplace_cov" in backend.extras:
+        moves = [(IndependenceMove(backend.extras["laplace_mean"], 1.2**2 * backend.extras["laplace_cov"]), 0.5),
+                 (emcee.moves.DEMove(), 0.4), (emcee.moves.DESnookerMove(), 0.1)]
+    sampler = emcee.EnsembleSampler(walkers, k, posterior, vectorize=True, moves=moves, backend=backend)
+    if resumed == 0:
+        sampler.random_state = np.random.RandomState(seed).get_state()
     tau, previous, converged = np.full(k, np.inf), None, False
     while sampler.iteration < max_steps:
         chunk = min(check_every - sampler.iteration % check_every, max_steps - sampler.iteration)
@@ -160,13 +245,15 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
         settled = previous is not None and np.all(np.abs(previous - tau) <= tau_rtol * tau)
         converged = bool(np.all(np.isfinite(tau)) and np.all(tau_multiple * tau < sampler.iteration) and settled)
         previous = tau
+        if converged:
+            burn, thin = _burn_and_thin(tau, sampler.iteration)
+            rhat, ess = _diagnostics(sampler.get_chain(discard=burn, thin=thin))
+            converged = rhat <= rhat_max and ess >= min_ess
         if progress:
             progress(sampler.iteration, max_steps, float(np.max(tau)))
         if converged:
             break
-    burn = int(min(2 * np.ceil(np.max(tau)), sampler.iteration // 2)) if np.all(np.isfinite(tau)) \
-        else sampler.iteration // 2
-    thin = max(1, int(0.5 * np.min(tau))) if np.all(np.isfinite(tau)) else 1
+    burn, thin = _burn_and_thin(tau, sampler.iteration)
     Z = sampler.get_chain(discard=burn, thin=thin)
     X = posterior.physical(Z.reshape(-1, k)).reshape(Z.shape)
     notes = [] if converged else [f"not converged within {max_steps} steps (chain {sampler.iteration} steps, "

@@ -26,6 +26,9 @@ class ChainMismatch(ValueError):
 class ResumableBackend(emcee.backends.Backend):
     """emcee's in-memory backend, with atomic saves to and loads from HDF5."""
 
+    #: Arrays the run needs to resume exactly (e.g. a proposal's covariance).
+    extras: dict
+
     def save(self, path, fingerprint: dict) -> None:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -42,6 +45,8 @@ class ResumableBackend(emcee.backends.Backend):
                 f.attrs["rng_name"] = name
                 f.create_dataset("rng_keys", data=keys)
                 f.attrs["rng_pos"], f.attrs["rng_has_gauss"], f.attrs["rng_cached"] = pos, has_gauss, cached
+                for key, value in getattr(self, "extras", {}).items():
+                    f.create_dataset(f"extra/{key}", data=value)
                 f.flush()
             os.replace(tmp, path)
         except BaseException:
@@ -62,6 +67,7 @@ class ResumableBackend(emcee.backends.Backend):
                 chain, log_prob, accepted = f["chain"][()], f["log_prob"][()], f["accepted"][()]
                 state = (str(f.attrs["rng_name"]), f["rng_keys"][()], int(f.attrs["rng_pos"]),
                          int(f.attrs["rng_has_gauss"]), float(f.attrs["rng_cached"]))
+                extras = {key: f["extra"][key][()] for key in f.get("extra", {})}
         except (OSError, KeyError) as exc:
             raise ValueError(f"{path}: not a readable silo-uq chain file ({exc})") from None
         backend = cls()
@@ -69,4 +75,5 @@ class ResumableBackend(emcee.backends.Backend):
         backend.chain, backend.log_prob, backend.accepted = chain, log_prob, accepted
         backend.iteration = chain.shape[0]
         backend.random_state = state
+        backend.extras = extras
         return backend

@@ -1,0 +1,143 @@
+"""The posterior-fit report: traces, a corner plot, prior against posterior
+marginals, every curve with its posterior band, and residuals."""
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .sensitivity import PARAM_LABELS  # noqa: E402
+
+LABELS = PARAM_LABELS | {"sigma_dry": "σ dry [g]", "sigma_water": "σ water [g]", "sigma_mixture": "σ mixture [g]"}
+
+
+def trace_plot(names, samples, save):
+    """Each parameter's walkers against draw (left) and its marginal (right)."""
+    k = len(names)
+    fig, axes = plt.subplots(k, 2, figsize=(11, 1.35 * k + 0.6), gridspec_kw={"width_ratios": [4, 1]}, squeeze=False)
+    for j, name in enumerate(names):
+        x = samples[:, :, j]
+        axes[j, 0].plot(x, lw=0.4, alpha=0.5)
+        axes[j, 0].set_ylabel(LABELS.get(name, name), fontsize=8)
+        axes[j, 1].hist(x.ravel(), bins=40, color="C0", orientation="horizontal")
+        axes[j, 1].set_yticks([])
+        axes[j, 1].set_xticks([])
+        axes[j, 0].tick_params(labelsize=7)
+    axes[-1, 0].set_xlabel("kept draw (after burn-in and thinning)")
+    axes[0, 0].set_title("Traces of every walker")
+    fig.subplots_adjust(left=0.09, right=0.99, top=0.96, bottom=0.05, hspace=0.35, wspace=0.02)
+    return save(fig, "calibration_trace.png")
+
+
+def corner_plot(names, samples, save, max_points=3000):
+    """Pairwise scatter and marginals of the physical parameters, with the
+    posterior correlation in each panel (the trade-offs the data leave)."""
+    keep = [j for j, n in enumerate(names) if not n.startswith("sigma_")]
+    flat = samples.reshape(-1, samples.shape[2])[:, keep]
+    rng = np.random.default_rng(0)
+    flat_small = flat[rng.permutation(flat.shape[0])[:max_points]]
+    corr = np.corrcoef(flat.T)
+    k = len(keep)
+    fig, axes = plt.subplots(k, k, figsize=(1.7 * k + 0.5, 1.7 * k + 0.5), squeeze=False)
+    for a in range(k):
+        for b in range(k):
+            ax = axes[a, b]
+            if b > a:
+                ax.set_visible(False)
+                continue
+            if a == b:
+                ax.hist(flat[:, a], bins=40, color="C0")
+                ax.set_yticks([])
+            else:
+                ax.scatter(flat_small[:, b], flat_small[:, a], s=1, alpha=0.3, color="C0", rasterized=True)
+                ax.text(0.04, 0.9, f"r={corr[a, b]:+.2f}", transform=ax.transAxes, fontsize=7,
+                        color="C3" if abs(corr[a, b]) > 0.5 else "0.3")
+            ax.tick_params(labelsize=5)
+            if a == k - 1:
+                ax.set_xlabel(LABELS.get(names[keep[b]], names[keep[b]]), fontsize=8)
+            else:
+                ax.set_xticklabels([])
+            if b == 0 and a > 0:
+                ax.set_ylabel(LABELS.get(names[keep[a]], names[keep[a]]), fontsize=8)
+            elif b > 0:
+                ax.set_yticklabels([])
+    fig.suptitle("Posterior of the physical parameters (r: posterior correlation)")
+    fig.subplots_adjust(left=0.08, right=0.98, top=0.94, bottom=0.07, hspace=0.08, wspace=0.08)
+    return save(fig, "calibration_corner.png")
+
+
+def prior_posterior_plot(names, samples, priors, save):
+    """Each parameter's prior density (line) and posterior histogram."""
+    k = len(names)
+    cols = 3
+    rows = int(np.ceil(k / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(11, 2.4 * rows + 0.5), squeeze=False)
+    for ax, j in zip(axes.flat, range(k)):
+        name = names[j]
+        x = samples[:, :, j].ravel()
+        prior = priors.free[name]
+        lo, hi = prior.ppf(0.005), prior.ppf(0.995)
+        lo, hi = min(lo, x.min()), max(hi, x.max())
+        grid = np.linspace(lo, hi, 400)
+        ax.hist(x, bins=60, density=True, color="C0", alpha=0.7, label="posterior")
+        ax2 = ax.twinx()
+        ax2.plot(grid, np.exp(prior.logpdf(grid)), color="C1", label="prior")
+        ax2.set_yticks([])
+        ax.set_yticks([])
+        ratio = x.std() / prior.frozen.std()
+        ax.set_title(f"{LABELS.get(name, name)}: posterior sd = {ratio:.2g} x prior sd", fontsize=9)
+        ax.tick_params(labelsize=7)
+    for ax in axes.flat[k:]:
+        ax.set_visible(False)
+    handles = [plt.Line2D([], [], color="C0", lw=6, alpha=0.7), plt.Line2D([], [], color="C1")]
+    fig.legend(handles, ["posterior (histogram)", "prior (density, own scale)"], loc="upper right", fontsize=8)
+    fig.subplots_adjust(left=0.03, right=0.98, top=0.9, bottom=0.07, hspace=0.55, wspace=0.08)
+    return save(fig, "calibration_prior_posterior.png")
+
+
+def fit_plot(kind, panels, save):
+    """Data, posterior median and 95% band of M(t) for every curve of a kind.
+
+    ``panels``: list of (title, t_data, m_data, t_grid, median, lo, hi) in kg.
+    """
+    cols = 4
+    rows = int(np.ceil(len(panels) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(12, 2.3 * rows + 0.7), squeeze=False)
+    for ax, (title, t, m, grid, med, lo, hi) in zip(axes.flat, panels):
+        ax.fill_between(grid, 1e3 * lo, 1e3 * hi, color="C1", alpha=0.35, lw=0, label="95% band")
+        ax.plot(grid, 1e3 * med, color="C1", lw=1, label="posterior median")
+        ax.plot(t, 1e3 * m, ".", ms=3, color="k", label="data")
+        ax.set_title(title, fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+    for ax in axes.flat[len(panels):]:
+        ax.set_visible(False)
+    axes[0, 0].legend(fontsize=6)
+    axes[0, 0].set_ylabel("M [g]")
+    fig.suptitle(f"Posterior fits, {kind} curves: M(t) [g] against t [s]")
+    fig.subplots_adjust(left=0.06, right=0.99, top=1 - 0.5 / fig.get_figheight(), bottom=0.4 / fig.get_figheight(),
+                        hspace=0.5, wspace=0.22)
+    return save(fig, f"calibration_fit_{kind}.png")
+
+
+def residual_plot(kind, panels, save):
+    """Data minus posterior median [g] for every curve of a kind, with the
+    fitted noise level as a band."""
+    cols = 4
+    rows = int(np.ceil(len(panels) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(12, 1.8 * rows + 0.7), squeeze=False, sharey=True)
+    for ax, (title, t, residual, sigma) in zip(axes.flat, panels):
+        ax.axhspan(-2 * sigma, 2 * sigma, color="0.85", lw=0)
+        ax.axhline(0, color="0.5", lw=0.8)
+        ax.plot(t, residual, ".", ms=3, color="k")
+        ax.set_title(title, fontsize=8)
+        ax.tick_params(labelsize=7)
+    for ax in axes.flat[len(panels):]:
+        ax.set_visible(False)
+    axes[0, 0].set_ylabel("residual [g]")
+    fig.suptitle(f"Residuals, {kind} curves (grey: +/- 2 sigma of the fitted noise)")
+    fig.subplots_adjust(left=0.06, right=0.99, top=1 - 0.5 / fig.get_figheight(), bottom=0.4 / fig.get_figheight(),
+                        hspace=0.6, wspace=0.1)
+    return save(fig, f"calibration_residuals_{kind}.png")
