@@ -1,0 +1,170 @@
+"""MCMC calibration: recovery of known parameters, resume, bad input."""
+import signal
+import subprocess
+import sys
+import time
+import warnings
+
+import numpy as np
+import pytest
+
+import model
+from uq.calibration import Posterior, calibrate
+from uq.chainstore import ChainMismatch, ResumableBackend
+from uq.curves import Curve, CurveSet
+from uq.likelihood import Likelihood
+from uq.priors import load_priors
+from uq import posterior as post_io
+
+TRUTH = {"phi": 0.62, "Cd": 0.86, "C": 0.60, "k": 1.9, "kozeny": 205.0, "beta": 6.05}
+SIGMA_G = 3.0
+SCENES = [model.Scene("dry", 3.1e-3, 250e-6), model.Scene("dry", 5.4e-3, 690e-6), model.Scene("dry", 6.3e-3, 100e-6),
+          model.Scene("water", 4.3e-3), model.Scene("mixture", 4.3e-3, 250e-6), model.Scene("mixture", 6.3e-3, 480e-6),
+          model.Scene("mixture", 3.1e-3, 100e-6)]
+
+
+def synthetic_curves(truth, seed, points=25):
+    rng = np.random.default_rng(seed)
+    curves = []
+    for i, scene in enumerate(SCENES):
+        t_end = 0.9 * model.qoi(scene, truth)["t_empty"][0]
+        t = np.sort(rng.uniform(0, t_end, points))
+        mass = model.simulate(scene, truth, t).mass[0] + rng.normal(0, SIGMA_G * 1e-3, points)
+        curves.append(Curve(id=f"c{i}", scene=scene, time=t, mass=mass))
+    return curves
+
+
+@pytest.fixture(scope="module")
+def recovery():
+    priors = load_priors()
+    posterior = Posterior(Likelihood(synthetic_curves(TRUTH, seed=20181), priors), priors)
+    result = calibrate(posterior, seed=3, max_steps=4000, min_ess=400)
+    return posterior, result
+
+
+def test_parameters_are_recovered(recovery):
+    posterior, result = recovery
+    idata = post_io.inference_data(result, posterior)
+    table = post_io.summary(idata).set_index("parameter")
+    assert result.converged
+    assert (table.r_hat <= 1.01).all() and (table.ess_bulk >= 400).all()
+    for name, value in TRUTH.items():
+        assert table.loc[name, "hdi_3%"] <= value <= table.loc[name, "hdi_97%"], (name, table.loc[name].to_dict())
+    # The noise is learned too (truth 3 g for every kind).
+    for name in ("sigma_dry", "sigma_water", "sigma_mixture"):
+        assert 1.5 < table.loc[name, "mean"] < 5.0
+
+
+def test_inference_data_has_the_spec_groups(recovery, tmp_path):
+    posterior, result = recovery
+    idata = post_io.inference_data(result, posterior)
+    for group in ("posterior", "sample_stats", "observed_data", "prior"):
+        assert group in idata.groups()
+    idata.to_netcdf(str(tmp_path / "posterior.nc"))
+    back = post_io.load(tmp_path / "posterior.nc")
+    assert set(back.posterior.data_vars) == set(result.names)
+    assert list(post_io.summary(back).columns) == post_io.SUMMARY_COLUMNS
+
+
+def test_out_of_domain_scene_is_left_out_with_a_warning():
+    priors = load_priors()
+    curves = synthetic_curves(TRUTH, seed=1, points=5)
+    bad = Curve(id="gone", scene=model.Scene("mixture", 3.1e-3, 690e-6), time=np.array([0.0, 10.0]),
+                mass=np.array([1.2, 1.1]))
+    with pytest.warns(UserWarning, match="curve 'gone' left out.*liquid level reaches the grain bed first"):
+        likelihood = Likelihood([*curves, bad], priors)
+    assert [c.id for c in likelihood.curves] == [c.id for c in curves]
+    assert likelihood.excluded[0][0] == "gone"
+
+
+def test_likelihood_is_minus_inf_outside_the_domain_and_matches_a_direct_sum():
+    priors = load_priors()
+    curves = synthetic_curves(TRUTH, seed=2, points=6)
+    likelihood = Likelihood(curves, priors)
+    params = {**{k: np.array([v, v]) for k, v in TRUTH.items()},
+              **{f"sigma_{k}": np.array([3.0, 3.0]) for k in ("dry", "water", "mixture")}}
+    params["beta"] = np.array([6.05, 15.0])  # β = 15 puts D=6.3 mm, d=480 µm outside the domain (limit 13.1)
+    ll = likelihood(params)
+    assert ll[1] == -np.inf
+    direct = 0.0
+    for c in curves:
+        m = model.simulate(c.scene, TRUTH, c.time).mass[0]
+        s = 3e-3
+        direct += np.sum(-0.5 * ((c.mass - m) / s) ** 2 - np.log(s * np.sqrt(2 * np.pi)))
+    np.testing.assert_allclose(ll[0], direct, rtol=1e-12)
+
+
+def test_errors_in_variables_inflates_the_variance():
+    priors = load_priors()
+    scene = model.Scene("dry", 4.3e-3, 250e-6)
+    t = np.linspace(0, 100, 10)
+    m = model.simulate(scene, TRUTH, t).mass[0] + 0.004
+    plain = Curve(id="a", scene=scene, time=t, mass=m)
+    timed = Curve(id="a", scene=scene, time=t, mass=m, time_sd=np.full(10, 2.0))
+    params = {**{k: np.array([v]) for k, v in TRUTH.items()}, "sigma_dry": np.array([1.0])}
+    ll_plain = Likelihood([timed], priors)(params)
+    ll_eiv = Likelihood([timed], priors, errors_in_variables=True)(params)
+    q = model.simulate(scene, TRUTH, t).flow_rate[0]
+    var = 1e-6 + (q * 2.0) ** 2
+    expected = np.sum(-0.5 * 0.004**2 / var - 0.5 * np.log(2 * np.pi * var))
+    np.testing.assert_allclose(ll_eiv[0], expected, rtol=1e-12)
+    assert ll_plain[0] == Likelihood([plain], priors)(params)[0]
+
+
+def test_resume_gives_the_same_chain_as_an_uninterrupted_run(tmp_path):
+    priors = load_priors()
+    curves = synthetic_curves(TRUTH, seed=4, points=10)
+    posterior = Posterior(Likelihood(curves, priors), priors)
+    options = dict(seed=11, check_every=50, min_ess=100, tau_multiple=10)
+    whole = calibrate(posterior, max_steps=400, store=tmp_path / "whole.h5", **options)
+    first = calibrate(posterior, max_steps=100, store=tmp_path / "part.h5", **options)
+    assert first.steps == 100 and not first.converged
+    resumed = calibrate(posterior, max_steps=400, store=tmp_path / "part.h5", **options)
+    assert resumed.resumed_from == 100
+    assert resumed.steps == whole.steps and resumed.samples.shape == whole.samples.shape
+    np.testing.assert_array_equal(resumed.samples, whole.samples)
+    with pytest.raises(ChainMismatch, match="another run"):
+        calibrate(posterior, max_steps=400, store=tmp_path / "part.h5", **{**options, "seed": 12})
+
+
+def test_killed_run_leaves_a_complete_store(tmp_path):
+    out = tmp_path / "cal"
+    proc = subprocess.Popen([sys.executable, "-m", "silo_uq", "calibrate", "--max-steps", "20000", "--min-ess", "1e9",
+                             "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    store = out / "chain.h5"
+    deadline = time.time() + 120
+    while not store.exists() and time.time() < deadline:
+        time.sleep(0.2)
+    time.sleep(1.5)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    backend = ResumableBackend.load(store, _stored_fingerprint(store))
+    assert backend.iteration > 0 and backend.iteration % 50 == 0
+
+
+def _stored_fingerprint(path):
+    import json
+
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        return json.loads(f.attrs["fingerprint"])
+
+
+@pytest.mark.parametrize("files, words", [
+    ({"data.csv": "curve,scene,aperture_mm,grain_um,time_s,mass_g\nc,dry,4.3,250,0,nan\nc,dry,4.3,250,1,900\n"},
+     "not a finite number"),
+    ({"priors.toml": '[phi]\ndist = "uniform"\nlower = 0.7\nupper = 0.6\nsource = "x"\n'}, "lower: 0.7 is not below"),
+    ({"priors.toml": '[phi]\ndist = "uniform"\nlower = 0.5\nupper = 0.7\nsource = "x"\n'}, "the priors lack"),
+])
+def test_bad_data_and_priors_exit_2_and_write_nothing(tmp_path, files, words):
+    args = []
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+        args += ["--data" if name.endswith(".csv") else "--priors", str(tmp_path / name)]
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "silo_uq", "calibrate", *args, "--out", str(out)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2, proc.stderr
+    assert words in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert not out.exists()
