@@ -92,6 +92,24 @@ def qoi(scene: Scene, params, *, nodes: int | None = None) -> QoIResult:
     return QoIResult(out, domain.valid, domain.reason)
 
 
+def flow_at_level(scene: Scene, params, levels) -> np.ndarray:
+    """Mixture flow rate Q [kg/s] as a function of the grain level h_s [m]
+    (paper Fig. 7c), (n, len(levels)); NaN where the parameter set is outside
+    the domain.  Only defined for mixture scenes."""
+    if scene.kind != "mixture":
+        raise ValueError(f"Q(h_s) is defined for mixture scenes, not {scene.kind}")
+    levels = np.asarray(levels, dtype=float)
+    if levels.ndim != 1 or np.any(levels < 0) or np.any(levels > scene.fill_grains):
+        raise ValueError(f"levels must be a 1-D array within [0, {scene.fill_grains}] m")
+    p, n = as_batch(scene, params)
+    domain = _domain(scene, p, n)
+    if not domain.valid.any():
+        return np.full((n, levels.size), np.nan)
+    with np.errstate(all="ignore"):
+        q = mixture.flow_at_level(scene, domain.substitute_invalid(p), np.broadcast_to(levels, (n, levels.size)))
+    return np.where(domain.valid[:, None], q, np.nan)
+
+
 def simulate_many(scenes, params, times, *, nodes: int | None = None) -> list[SimulationResult]:
     """:func:`simulate` of each scene at its own times, for one batch of
     parameter sets shared by all scenes, as few vectorized calls (one per

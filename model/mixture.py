@@ -185,6 +185,13 @@ def qoi(scene, p, nodes):
     }
 
 
+def flow_at_level(scene, p, levels):
+    """Q(h_s) [kg/s] of the mixture at grain levels ``levels`` [m] (n, L),
+    0 ≤ h_s ≤ h_s0: the paper's Fig. 7c, implicit in t."""
+    col = Coefficients(scene, p).reshaped((-1, 1))
+    return col.s1 * col.bulk * col.grain_speed(levels)
+
+
 def _time_table(coef, nodes):
     """σ at the edges of TABLE_PANELS equal panels and the time [s] it takes
     to fall from each edge to the surge (σ = 0), both (n, TABLE_PANELS + 1)."""

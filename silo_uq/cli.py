@@ -344,10 +344,10 @@ def _run_sobol(args) -> None:
                                      n_start=args.time_n, n_max=args.time_n)
         close()
     seconds = time.perf_counter() - started
-    _write_sobol(args, prior_set, results, timed, timed_tasks, qoi_seconds, seconds)
+    return _write_sobol(args, prior_set, results, timed, timed_tasks, qoi_seconds, seconds)
 
 
-def _write_sobol(args, prior_set, results, timed, timed_tasks, qoi_seconds, seconds) -> None:
+def _write_sobol(args, prior_set, results, timed, timed_tasks, qoi_seconds, seconds):
     from reports import sensitivity as report
     from reports.page import page
     from uq import sensitivity
@@ -378,6 +378,7 @@ def _write_sobol(args, prior_set, results, timed, timed_tasks, qoi_seconds, seco
     print(f"sobol: {len(results)} scene-QoI runs, N reached {done.n_base.max() if len(done) else 0}, "
           f"{int(runs.evaluations.sum()):,} evaluations, {seconds:.1f} s; wrote {out / 'sobol.csv'} and "
           f"{out / 'sensitivity.html'}")
+    return {"sentences": report.summary_sentences(indices, runs), "images": images, "facts": facts}
 
 
 def _write_csv(path, frame) -> None:
@@ -417,6 +418,7 @@ def _run_calibrate(args) -> None:
     curves, prior_set = _load_inputs(args)
     result, posterior, idata, seconds = calibration_stage(curves, prior_set, args)
     _write_calibration(args.out, curves, prior_set, result, posterior, idata, seconds, workers=2)
+    return result, posterior, idata, seconds
 
 
 def calibration_stage(curves, prior_set, args):
@@ -465,6 +467,9 @@ def calibration_stage(curves, prior_set, args):
     return result, posterior, idata, seconds
 
 
+calibration_images: list = []  # the last calibration's figures, for the study page
+
+
 def _write_calibration(out, curves, prior_set, result, posterior, idata, seconds, workers) -> None:
     from reports.page import page
     from uq import posterior as post_io
@@ -488,6 +493,7 @@ def _write_calibration(out, curves, prior_set, result, posterior, idata, seconds
         "silo-uq posterior fit", facts, [], images,
         [("Posterior summary (94% HDI)", table),
          ("Posterior correlations (|r| > 0.5: what the data cannot tell apart)", _correlations(result))]))
+    calibration_images[:] = images
     print(f"calibrate: {result.steps} steps, {'converged' if result.converged else 'NOT converged'}, "
           f"{seconds:.1f} s; wrote {out / 'posterior.nc'}, {out / 'summary.csv'} and {out / 'calibration.html'}")
 
@@ -529,6 +535,193 @@ def calibration_figure_jobs(result, posterior, draws: int = 200):
     return jobs
 
 
+def _add_propagate(sub):
+    p = sub.add_parser("propagate", help="posterior QoIs on every scene, credible bands and the paper's claims",
+                       description="Push posterior (and prior) draws through the model: OUT/qoi.csv, credible bands "
+                                   "of M(t), Q(t), Q(h_s), posterior-predictive coverage and the paper's claims.")
+    p.add_argument("--posterior", required=True, type=Path, help="posterior.nc written by silo-uq calibrate")
+    p.add_argument("--draws", type=int, default=1000, help="posterior and prior draws (default 1000)")
+    p.add_argument("--band-draws", type=int, default=400, help="draws for the curve bands (default 400)")
+    p.add_argument("--seed", type=int, default=2018, help="seed of the draws (default 2018)")
+    p.add_argument("--workers", type=int, default=2, help="processes for the figures (default 2)")
+    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.set_defaults(run=_run_propagate)
+
+
+def _run_propagate(args) -> None:
+    from uq import posterior as post_io
+
+    if args.draws < 10 or args.band_draws < 10:
+        raise UsageError("--draws and --band-draws must be at least 10")
+    try:
+        idata = post_io.load(args.posterior)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    summary = propagation_stage(idata, args)
+    write_propagation(args.out, summary, args.workers)
+    print(f"propagate: wrote {args.out / 'qoi.csv'}, {args.out / 'claims.csv'}, {args.out / 'coverage.csv'} and "
+          f"{len(summary['images'])} figures")
+
+
+def _curves_of(idata):
+    """The calibration's curves, rebuilt from the InferenceData."""
+    import json
+
+    from uq.curves import Curve
+
+    curves = []
+    for meta in json.loads(idata.attrs["curves"]):
+        scene = model.Scene(meta["kind"], meta["aperture"], meta["grain"])
+        mass = idata.observed_data[f"mass_{meta['id']}"].values
+        time_s = idata.constant_data[f"time_{meta['id']}"].values
+        sd_name = f"mass_sd_{meta['id']}"
+        sd = idata.constant_data[sd_name].values if sd_name in idata.constant_data else None
+        curves.append(Curve(id=meta["id"], scene=scene, time=time_s, mass=mass, mass_sd=sd))
+    return curves
+
+
+def propagation_stage(idata, args):
+    """Tables and figure jobs of the propagation (nothing written yet)."""
+    import time
+
+    import pandas as pd
+
+    from reports import propagation as report
+    from uq import propagation
+
+    started = time.perf_counter()
+    post = propagation.draws_from(idata, "posterior", args.draws, args.seed)
+    prior = propagation.draws_from(idata, "prior", args.draws, args.seed + 1)
+    curves = _curves_of(idata)
+    scenes = propagation.unique_scenes(propagation.paper_scenes() + [c.scene for c in curves])
+    qoi = propagation.qoi_table(scenes, post, prior)
+    claims = pd.DataFrame([{**c, "prior_probability": p["probability"], "posterior_probability": c["probability"]}
+                           for c, p in zip(propagation.claims(post), propagation.claims(prior))])
+    claims = claims[["claim", "prior_probability", "posterior_probability"] + (["median"] if "median" in claims else [])]
+    noise = {n: post[n] for n in post if n.startswith("sigma_")}
+    coverage = propagation.predictive_coverage(curves, post, noise, args.seed)
+    band_params = {k: v[: args.band_draws] for k, v in post.items()}
+    data_by_scene = {propagation.scene_key(c.scene): (c.time, c.mass) for c in curves}
+    jobs = [(f"{report.QOI_LABELS[q]} across the grid", report.qoi_grid, (qoi, q)) for q in ("t_surge", "flow_ratio")]
+    for kind in model.KINDS:
+        panels = []
+        for scene in [s for s in scenes if s.kind == kind]:
+            bands = propagation.curve_bands(scene, band_params)
+            if bands is not None:
+                panels.append((scene.label().split(" ", 1)[1], bands, data_by_scene.get(propagation.scene_key(scene))))
+        for what in ("mass", "flow_rate") + (("flow_at_level",) if kind == "mixture" else ()):
+            if panels:
+                jobs.append((f"Bands of {what}, {kind}", report.band_plot, (kind, what, panels)))
+    return {"qoi": qoi, "claims": claims, "coverage": coverage, "jobs": jobs, "images": [],
+            "seconds": time.perf_counter() - started}
+
+
+def write_propagation(out, summary, workers) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    _write_csv(out / "qoi.csv", summary["qoi"])
+    _write_csv(out / "claims.csv", summary["claims"])
+    _write_csv(out / "coverage.csv", summary["coverage"])
+    summary["images"] = _draw(summary["jobs"], out, workers)
+
+
+def _add_study(sub):
+    p = sub.add_parser("study", help="sobol + calibrate + propagate, and OUT/index.html: the page to read first",
+                       description="The whole study: Sobol sensitivity, MCMC calibration (resumed if interrupted) and "
+                                   "posterior propagation, summarized in OUT/index.html.")
+    p.add_argument("--data", type=Path, help="tidy CSV of curves (default: the bundled SYNTHETIC dataset)")
+    p.add_argument("--priors", type=Path, help="priors file (default: the bundled priors/paper.toml)")
+    p.add_argument("--seed", type=int, default=2018, help="seed of every random step (default 2018)")
+    p.add_argument("--max-steps", type=int, default=20000, help="MCMC step budget (default 20000)")
+    p.add_argument("--min-ess", type=float, default=1000.0, help="bulk ESS every parameter must reach (default 1000)")
+    p.add_argument("--sobol-n-max", type=_power_of_two, default=2**16, help="cap on the Sobol N (default 65536)")
+    p.add_argument("--draws", type=int, default=1000, help="posterior and prior draws propagated (default 1000)")
+    p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.set_defaults(run=_run_study)
+
+
+def _run_study(args) -> None:
+    import time
+
+    from importlib.metadata import version
+
+    from reports.page import page
+    from uq import posterior as post_io
+
+    curves, prior_set = _load_inputs(args)  # bad input: exit 2 before anything is written
+    parser = build_parser()
+    common = ["--seed", str(args.seed), "--out", str(args.out), "--workers", str(args.workers)]
+    if args.priors:
+        common += ["--priors", str(args.priors)]
+    times = {}
+    started = time.perf_counter()
+    sobol_args = parser.parse_args(["sobol", *common, "--n-max", str(args.sobol_n_max)])
+    if sobol_args.n > sobol_args.n_max:
+        sobol_args.n = sobol_args.n_max
+    sensitivity = sobol_args.run(sobol_args)
+    times["sensitivity (sobol)"] = time.perf_counter() - started
+    cal_args = parser.parse_args(["calibrate", *common[:4], *(["--priors", str(args.priors)] if args.priors else []),
+                                  "--max-steps", str(args.max_steps), "--min-ess", str(args.min_ess)]
+                                 + (["--data", str(args.data)] if args.data else []))
+    mark = time.perf_counter()
+    result, posterior, idata, _ = cal_args.run(cal_args)
+    times["calibration (MCMC + report)"] = time.perf_counter() - mark
+    mark = time.perf_counter()
+    prop_args = parser.parse_args(["propagate", "--posterior", str(args.out / "posterior.nc"), "--draws",
+                                   str(args.draws), *common])
+    summary = propagation_stage(idata, prop_args)
+    write_propagation(args.out, summary, args.workers)
+    times["propagation (QoIs, bands, claims)"] = time.perf_counter() - mark
+    times["total"] = time.perf_counter() - started
+    table = post_io.summary(idata)
+    qoi = summary["qoi"]
+    headline = qoi[(qoi.kind == "mixture") & qoi.qoi.isin(["t_surge", "flow_ratio"])]
+    coverage = summary["coverage"]
+    mean_coverage = coverage.drop(columns=["aperture_mm", "grain_um", "points"]).groupby("kind").mean(numeric_only=True)
+    facts = ([f"SYNTHETIC data: {curves.path} was generated by silo-uq's own model (data/make_synthetic.py), "
+              "not measured; every result below is a test of the method, not of the physics"]
+             if curves.synthetic else [])
+    facts += [f"data: {curves.path}: {len(curves)} curves, {sum(len(c) for c in curves)} points"]
+    facts += [f"data header: {line.lstrip('# ')}" for line in curves.comments[:6]]
+    facts += [f"priors: {prior_set.path}",
+              "versions: " + ", ".join(f"{name} {version(name)}" for name in
+                                       ("silo-uq", "numpy", "scipy", "SALib", "emcee", "arviz", "pandas")),
+              f"seed {args.seed} for every stage; MCMC {result.steps} steps x {result.samples.shape[1]} walkers "
+              f"(resumed from step {result.resumed_from}), {'converged' if result.converged else 'NOT converged'}",
+              "stage times: " + ", ".join(f"{k} {v:.1f} s" for k, v in times.items()),
+              "details: sensitivity.html (Sobol), calibration.html (posterior fit); tables: sobol.csv, summary.csv, "
+              "qoi.csv, claims.csv, coverage.csv"]
+    claims = summary["claims"]
+    findings = sensitivity["sentences"] + [
+        f"{row.claim}: probability {row.prior_probability:.2f} under the prior, {row.posterior_probability:.2f} "
+        f"under the posterior" + (" - the model cannot reproduce this claim" if row.posterior_probability < 0.05
+                                   else "") for row in claims.itertuples()]
+    images = (summary["images"][:2] + [img for img in sensitivity["images"] if "heatmap_mixture" in img[1]]
+              + [img for img in calibration_images if "fit_mixture" in img[1] or "corner" in img[1]]
+              + summary["images"][2:])
+    prior_table = _priors_table(prior_set)
+    write_text(args.out / "index.html", page(
+        "silo-uq study: surge timing and flow-rate ratio of a silo discharging grains and water", facts, findings,
+        images, [("The paper's claims: probability under prior and posterior", claims),
+                 ("Posterior summary (94% HDI)", table),
+                 ("Posterior t_surge [s] and flow_ratio across the grid", headline),
+                 ("Posterior-predictive coverage (share of data points inside each band), mean per kind",
+                  mean_coverage.reset_index()),
+                 ("Priors", prior_table)]))
+    print(f"study: {times['total']:.1f} s ({', '.join(f'{k} {v:.1f} s' for k, v in times.items() if k != 'total')});"
+          f" open {args.out / 'index.html'}")
+
+
+def _priors_table(prior_set):
+    import pandas as pd
+
+    rows = [{"parameter": n, "dist": p.dist, "arguments": ", ".join(f"{k}={v:g}" for k, v in p.args.items()),
+             "source": p.source} for n, p in prior_set.free.items()]
+    rows += [{"parameter": n, "dist": "fixed", "arguments": f"value={v:g}", "source": prior_set.sources[n]}
+             for n, v in prior_set.fixed.items()]
+    return pd.DataFrame(rows)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="silo-uq", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"silo-uq {__version__}")
@@ -539,6 +732,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_import_wpd(sub)
     _add_sobol(sub)
     _add_calibrate(sub)
+    _add_propagate(sub)
+    _add_study(sub)
     return parser
 
 

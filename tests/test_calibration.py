@@ -168,3 +168,13 @@ def test_bad_data_and_priors_exit_2_and_write_nothing(tmp_path, files, words):
     assert proc.returncode == 2, proc.stderr
     assert words in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_resuming_a_finished_run_adds_nothing(tmp_path):
+    priors = load_priors()
+    posterior = Posterior(Likelihood(synthetic_curves(TRUTH, seed=4, points=10), priors), priors)
+    options = dict(seed=11, check_every=50, min_ess=100, tau_multiple=10, max_steps=2000, store=tmp_path / "c.h5")
+    first = calibrate(posterior, **options)
+    again = calibrate(posterior, **options)
+    assert first.converged and again.converged and again.steps == first.steps == again.resumed_from
+    np.testing.assert_array_equal(again.samples, first.samples)

@@ -198,3 +198,12 @@ def test_simulate_many_equals_one_scene_at_a_time(rng):
         np.testing.assert_array_equal(res.valid, one.valid)
     assert not many[-1].valid.any() and "liquid level reaches the grain bed first" in many[-1].reason[0]
     assert not many[0].valid[3] and "phi" in many[0].reason[3]
+
+
+def test_flow_at_level_matches_the_curve(mixture_scene):
+    t = np.linspace(0, 90, 7)
+    res = model.simulate(mixture_scene, NOMINAL, t)
+    q = model.flow_at_level(mixture_scene, NOMINAL, res.level_grains[0])
+    np.testing.assert_allclose(q[0], res.flow_rate[0], rtol=1e-12)
+    with pytest.raises(ValueError, match="mixture"):
+        model.flow_at_level(model.Scene("water", 4.3e-3), NOMINAL, [0.1])

@@ -235,24 +235,36 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
     sampler = emcee.EnsembleSampler(walkers, k, posterior, vectorize=True, moves=moves, backend=backend)
     if resumed == 0:
         sampler.random_state = np.random.RandomState(seed).get_state()
+    def autocorr(steps):
+        return emcee.autocorr.integrated_time(sampler.get_chain()[:steps], tol=0)
+
+    def is_converged(tau, previous):
+        settled = previous is not None and np.all(np.abs(previous - tau) <= tau_rtol * tau)
+        if not (np.all(np.isfinite(tau)) and np.all(tau_multiple * tau < sampler.iteration) and settled):
+            return False
+        burn, thin = _burn_and_thin(tau, sampler.iteration)
+        rhat, ess = _diagnostics(sampler.get_chain(discard=burn, thin=thin))
+        return rhat <= rhat_max and ess >= min_ess
+
+    # Decisions are taken at multiples of check_every only, from the chain so far,
+    # so that a resumed run stops exactly where an uninterrupted one does.
     tau, previous, converged = np.full(k, np.inf), None, False
-    while sampler.iteration < max_steps:
+    if sampler.iteration >= check_every:
+        if sampler.iteration >= 2 * check_every:
+            previous = autocorr(sampler.iteration - check_every)
+        tau = autocorr(sampler.iteration)
+        converged = is_converged(tau, previous)
+        previous = tau
+    while not converged and sampler.iteration < max_steps:
         chunk = min(check_every - sampler.iteration % check_every, max_steps - sampler.iteration)
         state = sampler.run_mcmc(state, chunk, progress=False)
         if store is not None:
             sampler.backend.save(store, stamp)
-        tau = sampler.get_autocorr_time(tol=0)
-        settled = previous is not None and np.all(np.abs(previous - tau) <= tau_rtol * tau)
-        converged = bool(np.all(np.isfinite(tau)) and np.all(tau_multiple * tau < sampler.iteration) and settled)
+        tau = autocorr(sampler.iteration)
+        converged = is_converged(tau, previous)
         previous = tau
-        if converged:
-            burn, thin = _burn_and_thin(tau, sampler.iteration)
-            rhat, ess = _diagnostics(sampler.get_chain(discard=burn, thin=thin))
-            converged = rhat <= rhat_max and ess >= min_ess
         if progress:
             progress(sampler.iteration, max_steps, float(np.max(tau)))
-        if converged:
-            break
     burn, thin = _burn_and_thin(tau, sampler.iteration)
     Z = sampler.get_chain(discard=burn, thin=thin)
     X = posterior.physical(Z.reshape(-1, k)).reshape(Z.shape)

@@ -1,16 +1,25 @@
-"""Pushing posterior (or prior) draws through the model: credible bands of
-curves and distributions of the quantities of interest."""
+"""Pushing posterior (or prior) draws through the model: distributions of the
+quantities of interest on every scene, credible bands of M(t), Q(t) and
+Q(h_s), posterior-predictive coverage, and the paper's claims as
+probabilities."""
 from __future__ import annotations
+
+import json
 
 import numpy as np
 
 import model
+from model.scene import APERTURES, GRAINS
+
+BAND_LEVELS = (0.5, 0.9, 0.95)
+QOI_COLUMNS = ["kind", "aperture_mm", "grain_um", "qoi", "mean", "sd", "q2.5", "q50", "q97.5",
+               "prior_q2.5", "prior_q97.5"]
 
 
 def thinned_draws(samples, names, fixed, n: int, seed: int) -> dict[str, np.ndarray]:
-    """``n`` parameter sets drawn without replacement from posterior samples
-    (draws, walkers, k), as a model parameter mapping with fixed values."""
-    flat = samples.reshape(-1, samples.shape[-1])
+    """``n`` parameter sets drawn without replacement from samples (..., k),
+    as a model parameter mapping with the fixed values added."""
+    flat = np.asarray(samples).reshape(-1, np.shape(samples)[-1])
     rng = np.random.default_rng(seed)
     pick = rng.choice(flat.shape[0], size=min(n, flat.shape[0]), replace=False)
     params = {name: flat[pick, j] for j, name in enumerate(names)}
@@ -18,8 +27,166 @@ def thinned_draws(samples, names, fixed, n: int, seed: int) -> dict[str, np.ndar
     return params
 
 
+def draws_from(idata, group: str, n: int, seed: int) -> dict[str, np.ndarray]:
+    """Parameter sets from the ``posterior`` or ``prior`` group of a
+    calibration's InferenceData, fixed parameters included."""
+    data = getattr(idata, group)
+    names = list(data.data_vars)
+    samples = np.stack([data[name].values.reshape(-1) for name in names], axis=-1)
+    return thinned_draws(samples, names, json.loads(idata.attrs["fixed_parameters"]), n, seed)
+
+
 def mass_bands(scenes, params, grids, probabilities=(0.025, 0.5, 0.975)):
     """Quantiles over the parameter sets of M(t) on each scene's time grid:
     a list of arrays (len(probabilities), len(grid)) [kg], NaN draws ignored."""
     results = model.simulate_many(scenes, params, grids)
     return [np.nanquantile(r.mass, probabilities, axis=0) for r in results]
+
+
+def band_probabilities(levels=BAND_LEVELS):
+    """Quantile probabilities of the central bands, lowest first, median in the middle."""
+    tails = sorted({(1 - level) / 2 for level in levels})
+    return tuple(tails) + (0.5,) + tuple(1 - t for t in reversed(tails))
+
+
+def paper_scenes():
+    """Every scene of the paper's grid: 16 dry, 4 water, 16 mixture."""
+    return model.paper_grid("dry") + model.paper_grid("water") + model.paper_grid("mixture")
+
+
+def scene_key(scene):
+    """(kind, D [mm], d [µm]) rounded: one scene whatever the unit conversion
+    it came through (3.1 mm * 1e-3 and 3.1e-3 differ in the last bit)."""
+    return (scene.kind, round(scene.aperture * 1e3, 6), None if scene.grain is None else round(scene.grain * 1e6, 6))
+
+
+def unique_scenes(scenes):
+    """``scenes`` without repeats (by :func:`scene_key`), first kept."""
+    seen = {}
+    for scene in scenes:
+        seen.setdefault(scene_key(scene), scene)
+    return list(seen.values())
+
+
+def _scene_row(scene):
+    return {"kind": scene.kind, "aperture_mm": round(scene.aperture * 1e3, 6),
+            "grain_um": None if scene.grain is None else round(scene.grain * 1e6, 6)}
+
+
+def qoi_table(scenes, posterior_params, prior_params):
+    """Rows of qoi.csv (SPEC §5): posterior mean, sd, 2.5/50/97.5% and prior
+    2.5/97.5% of every QoI a scene defines, over the draws inside the domain."""
+    import pandas as pd
+
+    rows = []
+    for scene in scenes:
+        post = model.qoi(scene, posterior_params)
+        prior = model.qoi(scene, prior_params)
+        for name in model.QOI_NAMES:
+            if not model.qoi_parameters(scene, name):
+                continue
+            x, y = post[name][np.isfinite(post[name])], prior[name][np.isfinite(prior[name])]
+            stats = dict.fromkeys(QOI_COLUMNS[4:], np.nan)
+            if x.size:
+                stats.update({"mean": x.mean(), "sd": x.std(ddof=1) if x.size > 1 else 0.0,
+                              "q2.5": np.quantile(x, 0.025), "q50": np.quantile(x, 0.5),
+                              "q97.5": np.quantile(x, 0.975)})
+            if y.size:
+                stats.update({"prior_q2.5": np.quantile(y, 0.025), "prior_q97.5": np.quantile(y, 0.975)})
+            rows.append({**_scene_row(scene), "qoi": name, **stats})
+    return pd.DataFrame(rows, columns=QOI_COLUMNS)
+
+
+def curve_bands(scene, params, n_times: int = 150, n_levels: int = 80):
+    """Quantiles (see :func:`band_probabilities`) of M(t) and Q(t) on a time
+    grid up to the 97.5% emptying time, and of Q(h_s) for mixtures on a
+    grain-level grid from 0 (the region h_s < 5 cm the paper could not
+    measure included) to h_s0.  None when every draw is outside the domain."""
+    probs = band_probabilities()
+    t_empty = model.qoi(scene, params)["t_empty"]
+    if not np.isfinite(t_empty).any():
+        return None
+    t = np.linspace(0.0, 1.02 * np.nanquantile(t_empty, 0.975), n_times)
+    res = model.simulate(scene, params, t)
+    out = {"probabilities": probs, "t": t, "mass": np.nanquantile(res.mass, probs, axis=0),
+           "flow_rate": np.nanquantile(res.flow_rate, probs, axis=0)}
+    if scene.kind == "mixture":
+        levels = np.linspace(0.0, scene.fill_grains, n_levels)
+        out["level"] = levels
+        out["flow_at_level"] = np.nanquantile(model.flow_at_level(scene, params, levels), probs, axis=0)
+    return out
+
+
+def predictive_coverage(curves, params, noise, seed: int, levels=BAND_LEVELS):
+    """Share of each curve's data points inside its central posterior-predictive
+    bands (model plus Gaussian noise of the draw's σ, or the point's mass_sd).
+
+    ``noise``: name → (n,) noise draws [g] per kind (``sigma_<kind>``)."""
+    import pandas as pd
+
+    rng = np.random.default_rng(seed)
+    results = model.simulate_many([c.scene for c in curves], params, [c.time for c in curves])
+    rows = []
+    for c, r in zip(curves, results):
+        keep = r.valid
+        if c.mass_sd is not None:
+            sd = np.broadcast_to(c.mass_sd, r.mass.shape)
+        else:
+            sd = np.broadcast_to(noise[f"sigma_{c.scene.kind}"][:, None] * 1e-3, r.mass.shape)
+        predictive = (r.mass + rng.standard_normal(r.mass.shape) * sd)[keep]
+        row = {**_scene_row(c.scene), "curve": c.id, "points": len(c)}
+        for level in levels:
+            lo, hi = np.quantile(predictive, [(1 - level) / 2, (1 + level) / 2], axis=0)
+            row[f"inside_{round(100 * level)}%"] = float(np.mean((c.mass >= lo) & (c.mass <= hi)))
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _mean_flow(scene, params):
+    """M0 / t_empty [kg/s]: the mean discharge rate of each draw."""
+    res = model.simulate(scene, params, [0.0])
+    return res.mass[:, 0] / model.qoi(scene, params)["t_empty"]
+
+
+def claims(params) -> list[dict]:
+    """The paper's three claims, each with the share of ``params`` draws for
+    which the model makes it true (over the in-domain scenes of the grid)."""
+    n = np.size(next(iter(params.values())))
+    order_all = np.ones(n, dtype=bool)
+    ratio_ok = np.ones(n, dtype=bool)
+    ratios, d_over_D, headline = [], [], None
+    for D in APERTURES:
+        q_l = _mean_flow(model.Scene("water", D), params)
+        for d in GRAINS:
+            mix = model.Scene("mixture", D, d)
+            q_m = _mean_flow(mix, params)
+            inside = np.isfinite(q_m)
+            q_g = _mean_flow(model.Scene("dry", D, d), params)
+            order_all &= ~inside | ((q_g < q_m) & (q_m < q_l))
+            b = params["beta"] * d / D
+            ratio_ok &= ~inside | (np.abs((1 + b) / (1 + 6 * d / D) - 1) <= 0.05)
+            ratios.append(model.qoi(mix, params)["flow_ratio"])
+            d_over_D.append(D / d)
+            if (D, d) == (6.3e-3, 100e-6):
+                headline = ratios[-1]
+    ratios, x = np.array(ratios), np.array(d_over_D)  # ratios: (scenes, n)
+    grows = np.array([_increasing(x, ratios[:, i]) for i in range(n)])
+    almost_four = np.abs(headline - 4.0) <= 0.5
+    return [
+        {"claim": "(i) Q_g < Q_m < Q_l: the mixture empties faster than dry grains and slower than water "
+                  "(mean rates M0/t_empty), in every in-domain scene", "probability": float(order_all.mean())},
+        {"claim": "(ii) the liquid level drops (1 + 6 d/D) times faster than the grains, within 5%, "
+                  "in every in-domain scene", "probability": float(ratio_ok.mean())},
+        {"claim": "(iii-a) the flow-rate ratio at the surge grows with D/d (Spearman rank correlation > 0.8)",
+         "probability": float(grows.mean())},
+        {"claim": "(iii-b) the flow-rate ratio is almost 4 (3.5-4.5) at D = 6.3 mm, d = 100 um",
+         "probability": float(almost_four.mean()),
+         "median": float(np.nanmedian(headline))},
+    ]
+
+
+def _increasing(x, y) -> bool:
+    from scipy.stats import spearmanr
+
+    ok = np.isfinite(y)
+    return bool(ok.sum() > 2 and spearmanr(x[ok], y[ok]).statistic > 0.8)
