@@ -115,7 +115,7 @@ def test_resume_gives_the_same_chain_as_an_uninterrupted_run(tmp_path):
     priors = load_priors()
     curves = synthetic_curves(TRUTH, seed=4, points=10)
     posterior = Posterior(Likelihood(curves, priors), priors)
-    options = dict(seed=11, check_every=50, min_ess=100, tau_multiple=10)
+    options = dict(seed=11, check_every=50, min_ess=50, rhat_max=1.1, tau_multiple=10)
     whole = calibrate(posterior, max_steps=400, store=tmp_path / "whole.h5", **options)
     first = calibrate(posterior, max_steps=100, store=tmp_path / "part.h5", **options)
     assert first.steps == 100 and not first.converged
@@ -173,7 +173,8 @@ def test_bad_data_and_priors_exit_2_and_write_nothing(tmp_path, files, words):
 def test_resuming_a_finished_run_adds_nothing(tmp_path):
     priors = load_priors()
     posterior = Posterior(Likelihood(synthetic_curves(TRUTH, seed=4, points=10), priors), priors)
-    options = dict(seed=11, check_every=50, min_ess=100, tau_multiple=10, max_steps=2000, store=tmp_path / "c.h5")
+    options = dict(seed=11, check_every=50, min_ess=50, rhat_max=1.1, tau_multiple=10, max_steps=2000,
+                   store=tmp_path / "c.h5")
     first = calibrate(posterior, **options)
     again = calibrate(posterior, **options)
     assert first.converged and again.converged and again.steps == first.steps == again.resumed_from

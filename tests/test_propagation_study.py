@@ -1,0 +1,137 @@
+"""Propagation of draws into QoIs and bands, and the one-command study."""
+import sys
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import model
+from silo_uq.cli import main
+from uq import propagation
+from uq.curves import Curve
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_calibration import SCENES, TRUTH, synthetic_curves  # noqa: E402
+
+NOISE = {f"sigma_{k}": 3.0 for k in ("dry", "water", "mixture")}
+
+
+def spread(params, n, seed, rel=0.002):
+    rng = np.random.default_rng(seed)
+    return {k: v * (1 + rel * rng.standard_normal(n)) for k, v in params.items()}
+
+
+@pytest.mark.parametrize("scene", [model.Scene("mixture", 4.3e-3, 250e-6), model.Scene("dry", 3.1e-3, 480e-6),
+                                   model.Scene("water", 6.3e-3)], ids=lambda s: s.kind)
+def test_bands_are_nested_and_ordered(scene):
+    bands = propagation.curve_bands(scene, spread({**TRUTH}, 300, 1, rel=0.02))
+    probs = np.array(bands["probabilities"])
+    assert np.all(np.diff(probs) > 0) and 0.5 in probs
+    for key in ("mass", "flow_rate") + (("flow_at_level",) if scene.kind == "mixture" else ()):
+        q = bands[key]
+        assert np.all(np.diff(q, axis=0) >= -1e-15), key  # 2.5% <= 5% <= 25% <= 50% <= ... <= 97.5%
+    assert bands["t"][0] == 0 and np.all(np.diff(bands["t"]) > 0)
+
+
+def test_predictive_coverage_is_close_to_nominal():
+    rng = np.random.default_rng(7)
+    curves = []
+    for i, scene in enumerate(SCENES):
+        t = np.sort(rng.uniform(0, 0.8 * model.qoi(scene, TRUTH)["t_empty"][0], 60))
+        mass = model.simulate(scene, TRUTH, t).mass[0] + rng.normal(0, 3e-3, t.size)
+        curves.append(Curve(id=f"c{i}", scene=scene, time=t, mass=mass))
+    n = 2000
+    params = {k: np.full(n, v) for k, v in TRUTH.items()}
+    noise = {k: np.full(n, v) for k, v in NOISE.items()}
+    table = propagation.predictive_coverage(curves, params, noise, seed=3)
+    weights = table.points / table.points.sum()
+    for level in (50, 90, 95):
+        share = float((table[f"inside_{level}%"] * weights).sum())
+        assert abs(share - level / 100) < 0.06, (level, share)
+
+
+def test_qoi_table_has_the_spec_columns_and_contains_the_truth():
+    params = spread(TRUTH, 500, 2)
+    table = propagation.qoi_table(propagation.paper_scenes(), params, spread(TRUTH, 500, 3, rel=0.05))
+    assert list(table.columns) == propagation.QOI_COLUMNS
+    assert set(table[table.kind == "water"].qoi) == {"t_empty", "q_initial"}
+    mix = table[(table.kind == "mixture") & (table.aperture_mm == 4.3) & (table.grain_um == 250)].set_index("qoi")
+    truth = model.qoi(model.Scene("mixture", 4.3e-3, 250e-6), TRUTH)
+    for name in model.QOI_NAMES:
+        assert mix.loc[name, "q2.5"] <= truth[name][0] <= mix.loc[name, "q97.5"]
+    out = table[(table.kind == "mixture") & (table.aperture_mm == 3.1) & (table.grain_um == 690)]
+    assert out[["mean", "q50"]].isna().all().all()
+
+
+def test_claims_are_probabilities():
+    params = spread(TRUTH, 200, 4)
+    result = propagation.claims(params)
+    assert len(result) == 4 and all(0 <= c["probability"] <= 1 for c in result)
+    assert result[1]["probability"] == 1.0  # β = 6.05: (1 + β d/D) within 5% of (1 + 6 d/D)
+    assert result[3]["probability"] == 0.0 and result[3]["median"] < 2  # the model's ratio is ~1.4, not 4
+
+
+class _Images(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.sources = []
+
+    def handle_starttag(self, tag, attrs):
+        if tag == "img":
+            self.sources.append(dict(attrs)["src"])
+
+
+@pytest.fixture(scope="module")
+def small_study(tmp_path_factory):
+    root = tmp_path_factory.mktemp("study")
+    curves = synthetic_curves(TRUTH, seed=8, points=20)
+    rows = [{"curve": c.id, "scene": c.scene.kind, "aperture_mm": f"{c.scene.aperture * 1e3:g}",
+             "grain_um": "" if c.scene.grain is None else f"{c.scene.grain * 1e6:g}", "time_s": t, "mass_g": 1e3 * m}
+            for c in curves for t, m in zip(c.time, c.mass)]
+    data = root / "data.csv"
+    data.write_text("# SYNTHETIC: test curves\n" + pd.DataFrame(rows).to_csv(index=False))
+    out = root / "out"
+    assert main(["study", "--data", str(data), "--out", str(out), "--sobol-n-max", "512", "--max-steps", "1500",
+                 "--min-ess", "200", "--draws", "300", "--workers", "2"]) == 0
+    return out
+
+
+def test_study_writes_every_file_and_every_image_it_references(small_study):
+    for name in ("sobol.csv", "posterior.nc", "summary.csv", "qoi.csv", "index.html", "sensitivity.html",
+                 "calibration.html", "claims.csv", "coverage.csv", "chain.h5"):
+        assert (small_study / name).is_file(), name
+    html = (small_study / "index.html").read_text()
+    assert "SYNTHETIC" in html
+    parser = _Images()
+    parser.feed(html)
+    assert len(parser.sources) >= 8
+    for src in parser.sources:
+        assert (small_study / src).is_file(), src
+
+
+def test_study_intervals_contain_the_generating_qois(small_study):
+    table = pd.read_csv(small_study / "qoi.csv")
+    checked = 0
+    for scene in SCENES:
+        truth = model.qoi(scene, TRUTH)
+        rows = table[(table.kind == scene.kind) & np.isclose(table.aperture_mm, scene.aperture * 1e3)]
+        if scene.grain is not None:
+            rows = rows[np.isclose(rows.grain_um, scene.grain * 1e6)]
+        for row in rows.itertuples():
+            assert row._7 <= truth[row.qoi][0] <= row._9, (scene.label(), row.qoi)  # q2.5 <= truth <= q97.5
+            checked += 1
+    assert checked >= 20
+
+
+def test_propagate_refuses_a_file_that_is_not_a_posterior(tmp_path):
+    import subprocess
+
+    bogus = tmp_path / "posterior.nc"
+    bogus.write_text("not netcdf")
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "silo_uq", "propagate", "--posterior", str(bogus), "--out", str(out)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2 and "not a readable posterior file" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and not out.exists()
