@@ -6,7 +6,6 @@ nearly clogged dry orifice) lose every digit the two terms share when written
 naively.  Dekker's two-product keeps the rounding error of each product, so the
 difference is correct to a few ulps however close the terms are.
 """
-import numpy as np
 
 _SPLITTER = 134217729.0  # 2**27 + 1, Veltkamp's constant for float64
 

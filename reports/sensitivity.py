@@ -165,7 +165,7 @@ def summary_sentences(indices, runs):
             text += ". Also important: " + ", ".join(t for _, t in sorted(also, reverse=True))
         interactions = part[(part.ST - part.S1) > 0.05]
         if len(interactions):
-            text += (f". Interactions (ST - S1 > 0.05) for "
+            text += (". Interactions (ST - S1 > 0.05) for "
                      + ", ".join(sorted({PARAM_LABELS.get(p, p) for p in interactions.parameter})))
         negligible = part.groupby("parameter").ST.max()
         negligible = [PARAM_LABELS.get(p, p) for p, v in negligible.items() if v < 0.01]

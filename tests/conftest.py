@@ -1,3 +1,5 @@
+from html.parser import HTMLParser
+
 import numpy as np
 import pytest
 
@@ -25,3 +27,20 @@ def rng():
 @pytest.fixture
 def mixture_scene():
     return model.Scene("mixture", aperture=4.3e-3, grain=250e-6)
+
+
+class _ImageSources(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.sources = []
+
+    def handle_starttag(self, tag, attrs):
+        if tag == "img":
+            self.sources.append(dict(attrs)["src"])
+
+
+def image_sources(html: str) -> list[str]:
+    """The ``src`` of every <img> of an HTML page."""
+    parser = _ImageSources()
+    parser.feed(html)
+    return parser.sources

@@ -3,7 +3,6 @@ import signal
 import subprocess
 import sys
 import time
-import warnings
 
 import numpy as np
 import pytest
@@ -11,7 +10,7 @@ import pytest
 import model
 from uq.calibration import Posterior, calibrate
 from uq.chainstore import ChainMismatch, ResumableBackend
-from uq.curves import Curve, CurveSet
+from uq.curves import Curve
 from uq.likelihood import Likelihood
 from uq.priors import load_priors
 from uq import posterior as post_io

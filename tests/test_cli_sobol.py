@@ -1,23 +1,15 @@
 import subprocess
 import sys
-from html.parser import HTMLParser
 
 import pandas as pd
 import pytest
 
 from silo_uq.cli import main
 
+from conftest import image_sources
+
 COLUMNS = ["kind", "aperture_mm", "grain_um", "qoi", "parameter", "S1", "S1_conf", "ST", "ST_conf"]
 
-
-class _Images(HTMLParser):
-    def __init__(self):
-        super().__init__()
-        self.sources = []
-
-    def handle_starttag(self, tag, attrs):
-        if tag == "img":
-            self.sources.append(dict(attrs)["src"])
 
 
 def test_sobol_writes_the_spec_csv_and_a_report(tmp_path):
@@ -35,9 +27,8 @@ def test_sobol_writes_the_spec_csv_and_a_report(tmp_path):
     gone = runs[(runs.kind == "mixture") & (runs.aperture_mm == 3.1)]
     assert (gone.note.str.contains("liquid level reaches the grain bed first")).all()
     assert set(runs.n_base[runs.evaluations > 0]) <= {256, 512}
-    parser = _Images()
-    parser.feed((out / "sensitivity.html").read_text())
-    assert parser.sources and all((out / src).is_file() for src in parser.sources)
+    sources = image_sources((out / "sensitivity.html").read_text())
+    assert sources and all((out / src).is_file() for src in sources)
     assert (out / "sobol_time.csv").is_file()
     assert not list(out.glob(".*.tmp"))
 

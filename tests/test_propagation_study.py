@@ -1,6 +1,5 @@
 """Propagation of draws into QoIs and bands, and the one-command study."""
 import sys
-from html.parser import HTMLParser
 from pathlib import Path
 
 import numpy as np
@@ -9,6 +8,8 @@ import pytest
 
 import model
 from silo_uq.cli import main
+
+from conftest import image_sources
 from uq import propagation
 from uq.curves import Curve
 
@@ -73,15 +74,6 @@ def test_claims_are_probabilities():
     assert result[3]["probability"] == 0.0 and result[3]["median"] < 2  # the model's ratio is ~1.4, not 4
 
 
-class _Images(HTMLParser):
-    def __init__(self):
-        super().__init__()
-        self.sources = []
-
-    def handle_starttag(self, tag, attrs):
-        if tag == "img":
-            self.sources.append(dict(attrs)["src"])
-
 
 @pytest.fixture(scope="module")
 def small_study(tmp_path_factory):
@@ -104,10 +96,9 @@ def test_study_writes_every_file_and_every_image_it_references(small_study):
         assert (small_study / name).is_file(), name
     html = (small_study / "index.html").read_text()
     assert "SYNTHETIC" in html
-    parser = _Images()
-    parser.feed(html)
-    assert len(parser.sources) >= 8
-    for src in parser.sources:
+    sources = image_sources(html)
+    assert len(sources) >= 8
+    for src in sources:
         assert (small_study / src).is_file(), src
 
 

@@ -16,7 +16,6 @@ from pathlib import Path
 
 import emcee
 import h5py
-import numpy as np
 
 
 class ChainMismatch(ValueError):

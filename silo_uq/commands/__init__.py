@@ -1,0 +1,1 @@
+"""One module per ``silo-uq`` command: ``add(subparsers)`` registers it."""

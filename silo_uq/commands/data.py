@@ -1,0 +1,97 @@
+"""``silo-uq check-data`` and ``silo-uq import-wpd``: validating and importing digitized curves."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import model
+from uq.curves import REQUIRED, load_curves, parse_curves
+from uq.wpd import read_export
+
+from ..common import UsageError, positive_number
+from ..files import write_text
+
+
+def _add_check_data(sub):
+    p = sub.add_parser("check-data", help="validate a tidy CSV of digitized curves",
+                       description="Validate a tidy CSV (SPEC section 4) and print one summary row per curve; "
+                                   "exit 2 with the first problem found.")
+    p.add_argument("file", type=Path, help="the tidy CSV")
+    p.add_argument("--seed", type=int, default=0, help="accepted for uniformity; nothing is random here")
+    p.set_defaults(run=_run_check_data)
+
+
+def _run_check_data(args) -> None:
+    curves = load_curves(args.file)
+    print(f"{'curve':<22} {'scene':<8} {'D [mm]':>6} {'d [um]':>6} {'points':>6} {'t range [s]':>16} {'M range [g]':>17}")
+    for c in curves:
+        grain = "" if c.scene.grain is None else f"{c.scene.grain * 1e6:g}"
+        print(f"{c.id:<22} {c.scene.kind:<8} {c.scene.aperture * 1e3:>6g} {grain:>6} {len(c):>6} "
+              f"{c.time.min():>7.1f} - {c.time.max():<7.1f} {1e3 * c.mass.min():>7.1f} - {1e3 * c.mass.max():<7.1f}")
+    note = " (SYNTHETIC data, says its header)" if curves.synthetic else ""
+    print(f"{args.file}: {len(curves)} curves, {sum(len(c) for c in curves)} points, all valid{note}")
+
+
+_TIME_UNITS = {"s": 1.0, "min": 60.0, "ms": 1e-3}
+
+
+_MASS_UNITS = {"g": 1.0, "kg": 1e3, "mg": 1e-3}
+
+
+def _add_import_wpd(sub):
+    p = sub.add_parser("import-wpd", help="append a WebPlotDigitizer export to a tidy CSV",
+                       description="Convert one dataset of a WebPlotDigitizer export (its CSV or JSON project "
+                                   "file) into rows of the tidy CSV and append them to --to.")
+    p.add_argument("export", type=Path, help="WebPlotDigitizer CSV ('export all data') or JSON project file")
+    p.add_argument("--scene", required=True, choices=model.KINDS)
+    p.add_argument("--aperture-mm", required=True, type=positive_number, help="orifice diameter D [mm]")
+    p.add_argument("--grain-um", type=positive_number, help="grain diameter d [um] (dry and mixture)")
+    p.add_argument("--curve", required=True, help="id of the new curve")
+    p.add_argument("--dataset", help="which dataset of the export (required when it has several)")
+    p.add_argument("--x-unit", choices=_TIME_UNITS, default="s", help="unit of the export's x axis (default s)")
+    p.add_argument("--y-unit", choices=_MASS_UNITS, default="g", help="unit of the export's y axis (default g)")
+    p.add_argument("--to", required=True, type=Path, help="tidy CSV to append to (created if missing)")
+    p.add_argument("--seed", type=int, default=0, help="accepted for uniformity; nothing is random here")
+    p.set_defaults(run=_run_import_wpd)
+
+
+def _run_import_wpd(args) -> None:
+    if not args.curve.strip() or "," in args.curve:
+        raise UsageError(f"--curve {args.curve!r}: give a non-empty id without commas")
+    datasets = read_export(args.export)
+    if args.dataset is None:
+        if len(datasets) > 1:
+            names = ", ".join(repr(n) for n, _, _ in datasets)
+            raise UsageError(f"{args.export} has {len(datasets)} datasets ({names}); choose one with --dataset")
+        name, xs, ys = datasets[0]
+    else:
+        matches = [d for d in datasets if d[0] == args.dataset]
+        if not matches:
+            raise UsageError(f"{args.export} has no dataset {args.dataset!r}; it has "
+                             + ", ".join(repr(n) for n, _, _ in datasets))
+        name, xs, ys = matches[0]
+    existing = args.to.read_bytes().decode("utf-8-sig") if args.to.exists() else ""
+    header_line = next((ln for ln in existing.splitlines() if ln.strip() and not ln.lstrip().startswith("#")), None)
+    columns = [c.strip() for c in header_line.split(",")] if header_line else list(REQUIRED)
+    grain = "" if args.grain_um is None else f"{args.grain_um:g}"
+    new_rows = []
+    for x, y in zip(xs, ys):
+        row = {"curve": args.curve, "scene": args.scene, "aperture_mm": f"{args.aperture_mm:g}", "grain_um": grain,
+               "time_s": f"{x * _TIME_UNITS[args.x_unit]:.12g}", "mass_g": f"{y * _MASS_UNITS[args.y_unit]:.12g}"}
+        new_rows.append(",".join(row.get(c, "") for c in columns))
+    provenance = f"# {args.curve}: imported by silo-uq import-wpd from {args.export.name}, dataset {name!r}"
+    if existing:
+        text = existing.rstrip("\n") + "\n" + provenance + "\n" + "\n".join(new_rows) + "\n"
+    else:
+        text = provenance + "\n" + ",".join(columns) + "\n" + "\n".join(new_rows) + "\n"
+    # The new curve alone first, so its problems are reported against the export.
+    parse_curves(provenance + "\n" + ",".join(columns) + "\n" + "\n".join(new_rows) + "\n",
+                 f"{args.export} (dataset {name!r} as curve {args.curve!r})")
+    parse_curves(text, args.to)
+    write_text(args.to, text)
+    print(f"appended {len(new_rows)} points of {args.export} (dataset {name!r}) as curve {args.curve!r} to {args.to}")
+
+
+def add(sub):
+    """Register the command(s) of this module."""
+    _add_check_data(sub)
+    _add_import_wpd(sub)

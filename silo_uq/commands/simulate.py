@@ -1,0 +1,94 @@
+"""``silo-uq simulate``: one scene's discharge curve to CSV (and PNG)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+import model
+import priors
+
+from .. import __version__
+from ..common import UsageError, positive_number
+from ..files import atomic_path
+
+
+def add(sub):
+    """Register the command."""
+    p = sub.add_parser("simulate", help="one scene's discharge curve to CSV (and PNG with --plot)",
+                       description="Compute M(t), Q(t), h_s(t), h_l(t) of one scene and write OUT/curve.csv.")
+    p.add_argument("--scene", required=True, choices=model.KINDS, help="what is in the silo")
+    p.add_argument("--aperture-mm", required=True, type=positive_number, help="orifice diameter D [mm]")
+    p.add_argument("--grain-um", type=positive_number, help="grain diameter d [µm] (dry and mixture)")
+    for name, value in priors.NOMINAL.items():
+        p.add_argument(f"--{name}", type=float, default=value, help=f"parameter {name} (default {value:g})")
+    p.add_argument("--silo-diameter-mm", type=positive_number, default=44.0, help="inner silo diameter [mm] (default 44)")
+    p.add_argument("--fill-liquid-cm", type=positive_number, default=52.0, help="initial liquid level [cm] (default 52)")
+    p.add_argument("--fill-grains-cm", type=positive_number, default=26.0, help="initial grain-bed height [cm] (default 26)")
+    p.add_argument("--points", type=int, default=400, help="number of output times (default 400)")
+    p.add_argument("--t-max", type=positive_number, help="last output time [s] (default: the emptying time)")
+    p.add_argument("--seed", type=int, default=0, help="accepted for uniformity; the model is deterministic")
+    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.add_argument("--plot", action="store_true", help="also write OUT/curve.png")
+    p.set_defaults(run=_run_simulate)
+
+
+def _scene_from_args(args) -> model.Scene:
+    overrides = {}
+    if args.scene != "water":
+        overrides["fill_grains"] = args.fill_grains_cm / 100
+        if args.grain_um is None:
+            raise UsageError(f"--grain-um is required for a {args.scene} scene")
+    elif args.grain_um is not None:
+        raise UsageError("--grain-um does not apply to a water scene")
+    if args.scene != "dry":
+        overrides["fill_liquid"] = args.fill_liquid_cm / 100
+    try:
+        return model.Scene(
+            args.scene,
+            aperture=args.aperture_mm / 1000,
+            grain=None if args.grain_um is None else args.grain_um * 1e-6,
+            silo_diameter=args.silo_diameter_mm / 1000,
+            **overrides,
+        )
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _run_simulate(args) -> None:
+    scene = _scene_from_args(args)
+    params = {name: getattr(args, name) for name in scene.parameters}
+    if args.points < 2:
+        raise UsageError(f"--points must be at least 2, got {args.points}")
+    q = model.qoi(scene, params)
+    if not q.valid[0]:
+        raise UsageError(f"parameters outside the model's domain: {q.reason[0]}")
+    t_max = args.t_max or float(q["t_empty"][0])
+    t = np.linspace(0.0, t_max, args.points)
+    if np.isfinite(q["t_surge"][0]) and q["t_surge"][0] < t_max:
+        t = np.unique(np.append(t, q["t_surge"][0]))  # the break itself is on the curve
+    res = model.simulate(scene, params, t)
+    header = [
+        "# silo-uq simulate: MODEL OUTPUT (computed, not measured)",
+        f"# silo-uq {__version__}; scene: {scene.label()}",
+        "# parameters: " + ", ".join(f"{k}={v:g}" for k, v in params.items()),
+        f"# t_surge_s={res.t_surge[0]:.10g}, t_empty_s={res.t_empty[0]:.10g}",
+    ]
+    columns = np.column_stack([
+        t, 1e3 * res.mass[0], 1e3 * res.flow_rate[0], 1e2 * res.level_grains[0], 1e2 * res.level_liquid[0]
+    ])
+    args.out.mkdir(parents=True, exist_ok=True)
+    with atomic_path(args.out / "curve.csv") as tmp:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            fh.write("\n".join(header) + "\n")
+            fh.write("time_s,mass_g,flow_rate_g_s,level_grains_cm,level_liquid_cm\n")
+            np.savetxt(fh, columns, delimiter=",", fmt="%.12g")
+    written = [args.out / "curve.csv"]
+    if args.plot:
+        from reports.curves import plot_curve
+
+        with atomic_path(args.out / "curve.png") as tmp:
+            plot_curve(res, tmp)
+        written.append(args.out / "curve.png")
+    print(f"{scene.label()}: t_surge = {res.t_surge[0]:.4g} s, t_empty = {res.t_empty[0]:.4g} s; wrote "
+          + ", ".join(str(w) for w in written))
