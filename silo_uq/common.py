@@ -57,6 +57,14 @@ def parse_scenes(text: str) -> list:
     return scenes
 
 
+def parse_scenes_argument(text: str) -> list:
+    """:func:`parse_scenes` as an argparse type (its errors become usage errors)."""
+    try:
+        return parse_scenes(text)
+    except UsageError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def progress_bar(total, what):
     from tqdm import tqdm
 

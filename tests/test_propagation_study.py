@@ -116,6 +116,16 @@ def test_study_intervals_contain_the_generating_qois(small_study):
     assert checked >= 20
 
 
+def test_propagate_into_a_scene_the_user_names(small_study, tmp_path):
+    out = tmp_path / "prop"
+    assert main(["propagate", "--posterior", str(small_study / "posterior.nc"), "--scenes", "mixture:8:300,water:2",
+                 "--draws", "100", "--band-draws", "50", "--workers", "1", "--out", str(out)]) == 0
+    table = pd.read_csv(out / "qoi.csv")
+    named = table[(table.kind == "mixture") & (table.aperture_mm == 8) & (table.grain_um == 300)]
+    assert set(named.qoi) == set(model.QOI_NAMES) and named["q50"].notna().all()
+    assert ((table.kind == "water") & (table.aperture_mm == 2)).sum() == 2
+
+
 def test_propagate_refuses_a_file_that_is_not_a_posterior(tmp_path):
     import subprocess
 

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import model
 
-from ..common import UsageError, draw_figures, write_csv
+from ..common import UsageError, draw_figures, parse_scenes_argument, write_csv
 
 
 def add(sub):
@@ -16,6 +16,9 @@ def add(sub):
     p.add_argument("--posterior", required=True, type=Path, help="posterior.nc written by silo-uq calibrate")
     p.add_argument("--draws", type=int, default=1000, help="posterior and prior draws (default 1000)")
     p.add_argument("--band-draws", type=int, default=400, help="draws for the curve bands (default 400)")
+    p.add_argument("--scenes", type=parse_scenes_argument,
+                   help="more scenes to propagate into besides the paper's grid and the data's: a kind or "
+                        "kind:D_mm[:d_um], comma-separated (e.g. mixture:8:300)")
     p.add_argument("--seed", type=int, default=2018, help="seed of the draws (default 2018)")
     p.add_argument("--workers", type=int, default=2, help="processes for the figures (default 2)")
     p.add_argument("--out", required=True, type=Path, help="output directory")
@@ -67,7 +70,8 @@ def propagation_stage(idata, args):
     post = propagation.draws_from(idata, "posterior", args.draws, args.seed)
     prior = propagation.draws_from(idata, "prior", args.draws, args.seed + 1)
     curves = _curves_of(idata)
-    scenes = propagation.unique_scenes(propagation.paper_scenes() + [c.scene for c in curves])
+    extra = getattr(args, "scenes", None) or []
+    scenes = propagation.unique_scenes(propagation.paper_scenes() + [c.scene for c in curves] + extra)
     qoi = propagation.qoi_table(scenes, post, prior)
     claims = pd.DataFrame([{**c, "prior_probability": p["probability"], "posterior_probability": c["probability"]}
                            for c, p in zip(propagation.claims(post), propagation.claims(prior))])
