@@ -63,6 +63,16 @@ def _domain(scene, p, n):
     return domain
 
 
+def _refuse_non_finite(domain, arrays) -> None:
+    """Entries inside the domain whose results still over- or underflow
+    (e.g. C_d = 1e-300) are refused too: never a NaN or inf marked valid."""
+    bad = np.zeros(domain.valid.shape, dtype=bool)
+    for a in arrays:
+        a = np.asarray(a)
+        bad |= ~np.isfinite(a).reshape(a.shape[0], -1).all(axis=1)
+    domain.refuse(bad, lambda i: "the parameters drive the model out of floating-point range (overflow or underflow)")
+
+
 def qoi(scene: Scene, params, *, nodes: int | None = None) -> QoIResult:
     """The quantities of interest of ``scene`` for a batch of parameter sets.
 
@@ -87,6 +97,7 @@ def qoi(scene: Scene, params, *, nodes: int | None = None) -> QoIResult:
     if domain.valid.any():
         with np.errstate(all="ignore"):
             values = _PHYSICS[scene.kind].qoi(scene, domain.substitute_invalid(p), nodes)
+        _refuse_non_finite(domain, values.values())
         for name, value in values.items():
             out[name] = np.where(domain.valid, value, np.nan)
     return QoIResult(out, domain.valid, domain.reason)
@@ -190,6 +201,7 @@ def simulate(scene: Scene, params, t, *, nodes: int | None = None) -> Simulation
     if domain.valid.any():
         with np.errstate(all="ignore"):
             values = _PHYSICS[scene.kind].curve(scene, domain.substitute_invalid(p), t_grid, nodes)
+        _refuse_non_finite(domain, [values["t_empty"], values["mass"], values["flow_rate"]])
         keep = domain.valid
         out = {k: np.where(keep[:, None] if v.ndim == 2 else keep, v, np.nan) for k, v in values.items()}
     return SimulationResult(scene=scene, t=t, valid=domain.valid, reason=domain.reason, **out)

@@ -171,9 +171,16 @@ def check(scene, p, domain):
     )
 
 
+def surge_time(coef, nodes=None):
+    """t_surge [s]: the whole quadrature from h_s0 to 0.  qoi and curve both
+    take it from here, so a curve evaluated at qoi's t_surge is exactly at
+    the surge."""
+    return coef.time_between(0.0, coef.sigma_top, nodes or QOI_NODES)
+
+
 def qoi(scene, p, nodes):
     coef = Coefficients(scene, p)
-    t_surge = coef.time_between(0.0, coef.sigma_top, nodes or QOI_NODES)
+    t_surge = surge_time(coef, nodes)
     q_mixture_end = coef.s1 * coef.bulk * coef.grain_speed(0.0)
     _, q_liquid_start, _ = water.column(coef.s1 * coef.rho_l, coef.omega, coef.a, 0.0)
     q_initial = coef.s1 * coef.bulk * coef.grain_speed(scene.fill_grains)
@@ -254,7 +261,8 @@ def curve(scene, p, t, nodes):
     coef = Coefficients(scene, p)
     col = coef.reshaped((-1, 1))
     edges, cumulative = _time_table(coef, nodes)
-    t_surge = cumulative[:, -1]
+    t_surge = surge_time(coef)
+    cumulative *= (t_surge / cumulative[:, -1])[:, None]  # the table ends exactly at the surge
     before = t < t_surge[:, None]
     sigma = _invert(coef, edges, cumulative, np.maximum(t_surge[:, None] - t, 0.0), nodes)
     h_s = np.where(before, col.level(sigma), 0.0)

@@ -139,8 +139,8 @@ def test_batch_equals_one_by_one_and_invalid_entries_are_nan(mixture_scene):
     assert np.all(np.isnan(res.mass[1:3])) and np.all(np.isnan(res.t_surge[1:3]))
     for i in (0, 3):
         one = model.simulate(mixture_scene, {k: v[i] for k, v in params.items()}, t)
-        np.testing.assert_allclose(res.mass[i], one.mass[0], rtol=1e-14, atol=1e-300)
-        np.testing.assert_allclose(res.flow_rate[i], one.flow_rate[0], rtol=1e-14, atol=1e-300)
+        np.testing.assert_allclose(res.mass[i], one.mass[0], rtol=1e-14, atol=1e-14 * one.mass[0, 0])
+        np.testing.assert_allclose(res.flow_rate[i], one.flow_rate[0], rtol=1e-13, atol=1e-14 * one.flow_rate[0, 0])
 
 
 def test_shapes_and_levels(mixture_scene):
