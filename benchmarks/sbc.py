@@ -51,7 +51,8 @@ def replication(r: int):
         curves.append(Curve(id=f"c{i}", scene=scene, time=t, mass=mass))
     posterior = Posterior(Likelihood(curves, priors), priors)
     start = time.perf_counter()
-    result = calibrate(posterior, seed=r, max_steps=6000, min_ess=200)
+    # 99 nearly independent draws are needed, not a publication-grade chain.
+    result = calibrate(posterior, seed=r, max_steps=4000, min_ess=150, rhat_max=1.05)
     flat = result.samples.reshape(-1, result.samples.shape[-1])
     pick = np.linspace(0, flat.shape[0] - 1, RANK_DRAWS).round().astype(int)
     chosen = flat[np.random.default_rng(r).permutation(flat.shape[0])][pick]
@@ -104,7 +105,7 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print):
         for i, res in enumerate(pool.imap(replication, range(replications)), start=1):
             results.append(res)
             if i % 10 == 0:
-                progress(f"{i}/{replications} replications, {time.perf_counter() - started:.0f} s")
+                progress(f"{i}/{replications} replications, {time.perf_counter() - started:.0f} s", flush=True)
     names = results[0][0]
     ranks = np.array([r[1] for r in results])
     table = pd.DataFrame([{"parameter": n, "chi2_p_value": uniformity(ranks[:, j])[0],

@@ -63,6 +63,18 @@ def _domain(scene, p, n):
     return domain
 
 
+def initial_mass(scene: Scene, params) -> np.ndarray:
+    """M(0) [kg] of a full silo, (n,): set by the fill alone, so it is
+    defined even where the discharge itself is outside the domain."""
+    p, n = as_batch(scene, params)
+    s1 = scene.silo_area
+    if scene.kind == "water":
+        return np.full(n, scene.rho_liquid * s1 * scene.fill_liquid)
+    if scene.kind == "dry":
+        return p["phi"] * scene.rho_grain * s1 * scene.fill_grains
+    return s1 * (scene.fill_grains * (scene.rho_grain - scene.rho_liquid) * p["phi"] + scene.rho_liquid * scene.fill_liquid)
+
+
 def _refuse_non_finite(domain, arrays) -> None:
     """Entries inside the domain whose results still over- or underflow
     (e.g. C_d = 1e-300) are refused too: never a NaN or inf marked valid."""

@@ -78,15 +78,8 @@ def test_claims_are_probabilities():
 @pytest.fixture(scope="module")
 def small_study(tmp_path_factory):
     root = tmp_path_factory.mktemp("study")
-    curves = synthetic_curves(TRUTH, seed=8, points=20)
-    rows = [{"curve": c.id, "scene": c.scene.kind, "aperture_mm": f"{c.scene.aperture * 1e3:g}",
-             "grain_um": "" if c.scene.grain is None else f"{c.scene.grain * 1e6:g}", "time_s": t, "mass_g": 1e3 * m}
-            for c in curves for t, m in zip(c.time, c.mass)]
-    data = root / "data.csv"
-    data.write_text("# SYNTHETIC: test curves\n" + pd.DataFrame(rows).to_csv(index=False))
     out = root / "out"
-    assert main(["study", "--data", str(data), "--out", str(out), "--sobol-n-max", "512", "--max-steps", "1500",
-                 "--min-ess", "200", "--draws", "300", "--workers", "2"]) == 0
+    assert main(["study", "--data", str(_small_data(root / "data.csv")), "--out", str(out), *STUDY_OPTIONS]) == 0
     return out
 
 
@@ -136,3 +129,57 @@ def test_propagate_refuses_a_file_that_is_not_a_posterior(tmp_path):
                           capture_output=True, text=True)
     assert proc.returncode == 2 and "not a readable posterior file" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and not out.exists()
+
+
+def _small_data(path):
+    curves = synthetic_curves(TRUTH, seed=8, points=20)
+    rows = [{"curve": c.id, "scene": c.scene.kind, "aperture_mm": f"{c.scene.aperture * 1e3:g}",
+             "grain_um": "" if c.scene.grain is None else f"{c.scene.grain * 1e6:g}", "time_s": t, "mass_g": 1e3 * m}
+            for c in curves for t, m in zip(c.time, c.mass)]
+    path.write_text("# SYNTHETIC: test curves\n" + pd.DataFrame(rows).to_csv(index=False))
+    return path
+
+
+STUDY_OPTIONS = ["--sobol-n-max", "512", "--max-steps", "1500", "--min-ess", "200", "--draws", "300", "--workers", "2"]
+
+
+def test_same_seed_gives_bit_identical_tables(small_study, tmp_path):
+    again = tmp_path / "again"
+    data = _small_data(tmp_path / "data.csv")
+    assert main(["study", "--data", str(data), "--out", str(again), *STUDY_OPTIONS]) == 0
+    for name in ("sobol.csv", "summary.csv", "qoi.csv"):
+        assert (again / name).read_bytes() == (small_study / name).read_bytes(), name
+
+
+def test_a_killed_study_leaves_complete_files_and_resumes(tmp_path):
+    import signal
+    import subprocess
+    import time
+
+    import h5py
+
+    data = _small_data(tmp_path / "data.csv")
+    out = tmp_path / "out"
+    args = [sys.executable, "-m", "silo_uq", "study", "--data", str(data), "--out", str(out), *STUDY_OPTIONS]
+    for delay in (np.random.default_rng(12).uniform(4, 16), 25.0):
+        proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(delay)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        for path in out.iterdir():  # whatever exists under its own name is complete
+            if path.name.startswith("."):
+                continue
+            if path.suffix == ".csv":
+                pd.read_csv(path)
+            elif path.suffix == ".png":
+                assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.read_bytes()[-8:-4] == b"IEND"
+            elif path.suffix == ".h5":
+                with h5py.File(path) as f:
+                    assert f["chain"].shape[0] == f.attrs["iteration"]
+            elif path.suffix == ".html":
+                assert path.read_text().rstrip().endswith("</html>")
+    store = out / "chain.h5"
+    resumed_from = h5py.File(store).attrs["iteration"] if store.exists() else 0
+    proc = subprocess.run(args, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert f"resumed from step {resumed_from}" in (out / "index.html").read_text()

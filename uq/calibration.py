@@ -193,13 +193,20 @@ def _diagnostics(Z):
 
 def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, max_steps: int = 20000,
               start: str = "map", check_every: int = 50, tau_multiple: float = 50.0, tau_rtol: float = 0.05,
-              rhat_max: float = 1.01, min_ess: float = 1000.0, store=None, progress=None) -> CalibrationResult:
+              rhat_max: float = 1.01, min_ess: float = 1000.0, adapt_at=(100,), store=None,
+              progress=None) -> CalibrationResult:
     """Sample the posterior with emcee until converged (see the module docstring).
 
     Converged means: the chain is longer than ``tau_multiple`` integrated
     autocorrelation times, τ moved by less than ``tau_rtol`` since the last
     check, and after burn-in (5τ) and thinning (τ/2) every parameter has split
     R-hat ≤ ``rhat_max`` and bulk ESS ≥ ``min_ess`` (ArviZ, walkers as chains).
+
+    At the steps in ``adapt_at`` (if not yet converged) the independence
+    proposal is refitted to the second half of the chain so far (mean and
+    covariance, which captures skewed posteriors near a prior bound far better
+    than the Laplace approximation); the chain before the last refit is
+    burn-in, so the kept chain has one fixed kernel.
 
     Parameters
     ----------
@@ -228,29 +235,34 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
             if cov is not None:
                 backend.extras = {"laplace_mean": z_map, "laplace_cov": cov}
         state = initial_walkers(posterior, walkers, rng, start, z_map, cov)
-    moves = [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
-    if "laplace_cov" in backend.extras:
-        moves = [(IndependenceMove(backend.extras["laplace_mean"], 1.2**2 * backend.extras["laplace_cov"]), 0.5),
-                 (emcee.moves.DEMove(), 0.4), (emcee.moves.DESnookerMove(), 0.1)]
-    sampler = emcee.EnsembleSampler(walkers, k, posterior, vectorize=True, moves=moves, backend=backend)
+    def make_sampler():
+        return emcee.EnsembleSampler(walkers, k, posterior, vectorize=True, moves=_moves(backend.extras),
+                                     backend=backend)
+
+    sampler = make_sampler()
     if resumed == 0:
         sampler.random_state = np.random.RandomState(seed).get_state()
+
+    def start_of_segment():  # the chain kept for analysis begins at the last adaptation
+        return int(backend.extras.get("adapted_at", 0))
+
     def autocorr(steps):
-        return emcee.autocorr.integrated_time(sampler.get_chain()[:steps], tol=0)
+        return emcee.autocorr.integrated_time(sampler.get_chain()[start_of_segment():steps], tol=0)
 
     def is_converged(tau, previous):
+        length = sampler.iteration - start_of_segment()
         settled = previous is not None and np.all(np.abs(previous - tau) <= tau_rtol * tau)
-        if not (np.all(np.isfinite(tau)) and np.all(tau_multiple * tau < sampler.iteration) and settled):
+        if not (np.all(np.isfinite(tau)) and np.all(tau_multiple * tau < length) and settled):
             return False
-        burn, thin = _burn_and_thin(tau, sampler.iteration)
-        rhat, ess = _diagnostics(sampler.get_chain(discard=burn, thin=thin))
+        burn, thin = _burn_and_thin(tau, length)
+        rhat, ess = _diagnostics(sampler.get_chain(discard=start_of_segment() + burn, thin=thin))
         return rhat <= rhat_max and ess >= min_ess
 
     # Decisions are taken at multiples of check_every only, from the chain so far,
     # so that a resumed run stops exactly where an uninterrupted one does.
     tau, previous, converged = np.full(k, np.inf), None, False
-    if sampler.iteration >= check_every:
-        if sampler.iteration >= 2 * check_every:
+    if sampler.iteration - start_of_segment() >= check_every:
+        if sampler.iteration - start_of_segment() >= 2 * check_every:
             previous = autocorr(sampler.iteration - check_every)
         tau = autocorr(sampler.iteration)
         converged = is_converged(tau, previous)
@@ -258,14 +270,25 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
     while not converged and sampler.iteration < max_steps:
         chunk = min(check_every - sampler.iteration % check_every, max_steps - sampler.iteration)
         state = sampler.run_mcmc(state, chunk, progress=False)
+        if sampler.iteration in adapt_at and start_of_segment() < sampler.iteration:
+            # Refit the independence proposal to the second half of the chain so far;
+            # everything before this point is burn-in.
+            recent = sampler.get_chain()[sampler.iteration // 2:].reshape(-1, k)
+            backend.extras.update(laplace_mean=recent.mean(axis=0), laplace_cov=np.cov(recent.T),
+                                  adapted_at=sampler.iteration)
+            state, sampler = None, make_sampler()
         if store is not None:
             sampler.backend.save(store, stamp)
+        if sampler.iteration - start_of_segment() < check_every:
+            previous = None
+            continue
         tau = autocorr(sampler.iteration)
         converged = is_converged(tau, previous)
         previous = tau
         if progress:
             progress(sampler.iteration, max_steps, float(np.max(tau)))
-    burn, thin = _burn_and_thin(tau, sampler.iteration)
+    burn, thin = _burn_and_thin(tau, sampler.iteration - start_of_segment())
+    burn += start_of_segment()
     Z = sampler.get_chain(discard=burn, thin=thin)
     X = posterior.physical(Z.reshape(-1, k)).reshape(Z.shape)
     notes = [] if converged else [f"not converged within {max_steps} steps (chain {sampler.iteration} steps, "
@@ -274,6 +297,15 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
                              tau=tau, steps=sampler.iteration, burn=burn, thin=thin, converged=converged,
                              acceptance=float(np.mean(sampler.acceptance_fraction)), resumed_from=resumed,
                              notes=notes)
+
+
+def _moves(extras):
+    """The move mixture: independence proposals (when a proposal is known) and
+    differential evolution."""
+    if "laplace_cov" not in extras:
+        return [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
+    independence = IndependenceMove(extras["laplace_mean"], 1.2**2 * extras["laplace_cov"])
+    return [(independence, 0.5), (emcee.moves.DEMove(), 0.4), (emcee.moves.DESnookerMove(), 0.1)]
 
 
 def _exists(path) -> bool:

@@ -47,6 +47,9 @@ class ResumableBackend(emcee.backends.Backend):
                 for key, value in getattr(self, "extras", {}).items():
                     f.create_dataset(f"extra/{key}", data=value)
                 f.flush()
+            mask = os.umask(0)
+            os.umask(mask)
+            os.chmod(tmp, 0o666 & ~mask)
             os.replace(tmp, path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)

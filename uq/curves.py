@@ -21,6 +21,9 @@ REQUIRED = ("curve", "scene", "aperture_mm", "grain_um", "time_s", "mass_g")
 OPTIONAL = ("mass_sd_g", "time_sd_s", "level_liquid_cm", "level_grains_cm")
 COLUMNS = REQUIRED + OPTIONAL
 _NUMERIC = ("aperture_mm", "grain_um", "time_s", "mass_g") + OPTIONAL
+#: Digitized curves, even raw 5 Hz records of every curve of a study, stay far
+#: below this; a larger file is almost surely the wrong one.
+MAX_BYTES = 20 * 2**20
 #: A curve's largest mass must lie within these factors of a full silo's
 #: nominal mass; outside, the mass column is almost surely in the wrong unit.
 _MASS_RANGE = (0.01, 3.0)
@@ -77,14 +80,22 @@ class CurveSet:
 
 def nominal_initial_mass(scene: model.Scene) -> float:
     """Mass [kg] of a full silo at the paper's nominal parameters."""
-    return float(model.simulate(scene, priors.NOMINAL, [0.0]).mass[0, 0])
+    return float(model.initial_mass(scene, priors.NOMINAL)[0])
 
 
 def _decode(path: Path) -> str:
     try:
+        size = path.stat().st_size
+        if size > MAX_BYTES:
+            raise DataError(f"{path}: {size / 2**20:.0f} MB is far larger than digitized curves "
+                            f"(limit {MAX_BYTES // 2**20} MB); is this the right file?")
         raw = path.read_bytes()
     except OSError as exc:
         raise DataError(f"{path}: cannot read ({exc.strerror})") from None
+    if raw[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        raise DataError(f"{path}: UTF-16 text; save the file as UTF-8")
+    if b"\x00" in raw:
+        raise DataError(f"{path}: contains NUL bytes: a binary file, not a CSV")
     try:
         return raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -203,6 +214,11 @@ def _build_curve(path, curve_id, rows):
         raise DataError(f"{path}, line {first_line}: curve {curve_id!r}: {exc}") from None
     lines = (first_line, rows[-1][0])
     where = f"{path}, curve {curve_id!r} (lines {lines[0]}-{lines[1]})"
+    if scene.kind == "dry":  # a dry orifice that cannot flow has no discharge curve
+        nominal = model.qoi(scene, priors.NOMINAL)
+        if not nominal.valid[0]:
+            raise DataError(f"{where}: D = {first['aperture_mm']:g} mm, d = {first['grain_um']:g} um: "
+                            f"{nominal.reason[0]}; are aperture_mm and grain_um in mm and um?")
     if len(rows) < 2:
         raise DataError(f"{where}: has {len(rows)} point; a curve needs at least 2")
     time = np.array([r["time_s"] for _, r in rows])
