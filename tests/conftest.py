@@ -10,6 +10,16 @@ BOX = {"phi": (0.55, 0.70), "Cd": (0.6, 1.0), "kozeny": (120.0, 250.0), "beta": 
 NOMINAL = {"phi": 0.635, "Cd": 0.9, "C": 0.58, "k": 1.5, "kozeny": 180.0, "beta": 5.9}
 
 
+def full_silo_mass(scene, p):
+    """M0 [kg] written out independently of the model: the reference for M(0)."""
+    s1 = np.pi * scene.silo_diameter**2 / 4
+    if scene.kind == "water":
+        return scene.rho_liquid * s1 * scene.fill_liquid
+    if scene.kind == "dry":
+        return p["phi"] * scene.rho_grain * s1 * scene.fill_grains
+    return s1 * (scene.fill_grains * (scene.rho_grain - scene.rho_liquid) * p["phi"] + scene.rho_liquid * scene.fill_liquid)
+
+
 def draw_box(rng, n):
     return {k: rng.uniform(lo, hi, n) for k, (lo, hi) in BOX.items()}
 

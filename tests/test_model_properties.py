@@ -6,6 +6,8 @@ from hypothesis import strategies as st
 
 import model
 
+from conftest import full_silo_mass
+
 SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
@@ -27,14 +29,6 @@ def parameters(wide=False):
     return st.fixed_dictionaries(box)
 
 
-def initial_mass(scene, p):
-    s1 = np.pi * scene.silo_diameter**2 / 4
-    if scene.kind == "water":
-        return scene.rho_liquid * s1 * scene.fill_liquid
-    if scene.kind == "dry":
-        return p["phi"] * scene.rho_grain * s1 * scene.fill_grains
-    return s1 * (scene.fill_grains * (scene.rho_grain - scene.rho_liquid) * p["phi"] + scene.rho_liquid * scene.fill_liquid)
-
 
 @SETTINGS
 @given(scenes(), parameters())
@@ -49,7 +43,7 @@ def test_valid_curves_are_physical(scene, p):
     t = np.sort(np.concatenate([np.linspace(0, 1.2 * t_empty, 60), special]))
     res = model.simulate(scene, p, t)
     m = res.mass[0]
-    m0 = initial_mass(scene, p)
+    m0 = full_silo_mass(scene, p)
     assert np.all(np.isfinite(m)) and np.all(m >= 0) and np.all(np.isfinite(res.flow_rate))
     assert np.all(np.diff(m) <= 1e-12 * m0)
     np.testing.assert_allclose(m[0], m0, rtol=1e-12)

@@ -7,16 +7,8 @@ import pytest
 import model
 from model.reference import mixture_curve_ivp
 
-from conftest import NOMINAL, beta_for_a, draw_box
+from conftest import NOMINAL, beta_for_a, draw_box, full_silo_mass
 
-
-def initial_mass(scene, p):
-    s1 = np.pi * scene.silo_diameter**2 / 4
-    if scene.kind == "water":
-        return scene.rho_liquid * s1 * scene.fill_liquid
-    if scene.kind == "dry":
-        return p["phi"] * scene.rho_grain * s1 * scene.fill_grains
-    return s1 * (scene.fill_grains * (scene.rho_grain - scene.rho_liquid) * p["phi"] + scene.rho_liquid * scene.fill_liquid)
 
 
 MIXTURE_CASES = [
@@ -36,7 +28,7 @@ def test_mixture_mass_against_solve_ivp(label, scene, params):
     t = np.linspace(0.0, 1.05 * t_empty, 200)
     res = model.simulate(scene, params, t)
     ref, t_surge = mixture_curve_ivp(scene, params, t)
-    m0 = initial_mass(scene, params)
+    m0 = full_silo_mass(scene, params)
     assert np.max(np.abs(res.mass[0] - ref)) <= 1e-8 * m0
     np.testing.assert_allclose(res.t_surge[0], t_surge, rtol=1e-9)
 
@@ -49,7 +41,7 @@ def test_mixture_prior_box_batch_against_solve_ivp(scene, rng):
     for i in np.flatnonzero(res.valid):
         one = {k: v[i] for k, v in params.items()}
         ref, _ = mixture_curve_ivp(scene, one, t)
-        assert np.max(np.abs(res.mass[i] - ref)) <= 1e-8 * initial_mass(scene, one)
+        assert np.max(np.abs(res.mass[i] - ref)) <= 1e-8 * full_silo_mass(scene, one)
 
 
 def test_water_against_closed_form(rng):
@@ -101,7 +93,7 @@ def test_special_times(mixture_scene):
     ts, te = q["t_surge"][0], q["t_empty"][0]
     t = np.array([0.0, ts, te, te + 50.0, 1e9])
     res = model.simulate(mixture_scene, NOMINAL, t)
-    m0 = initial_mass(mixture_scene, NOMINAL)
+    m0 = full_silo_mass(mixture_scene, NOMINAL)
     np.testing.assert_allclose(res.mass[0, 0], m0, rtol=1e-14)
     a = 0.26 - 5.9 * 250 / 4300 * 0.26
     np.testing.assert_allclose(res.mass[0, 1], 1000 * np.pi * 0.044**2 / 4 * a, rtol=1e-14)
