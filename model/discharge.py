@@ -59,7 +59,8 @@ def qoi_parameters(scene: Scene, name: str) -> tuple[str, ...]:
 def _domain(scene, p, n):
     domain = Domain(n)
     domain.require_finite_positive(p)
-    _PHYSICS[scene.kind].check(scene, p, domain)
+    with np.errstate(all="ignore"):  # the kind's checks see the non-finite entries already refused
+        _PHYSICS[scene.kind].check(scene, p, domain)
     return domain
 
 
