@@ -52,7 +52,7 @@ def replication(r: int):
     posterior = Posterior(Likelihood(curves, priors), priors)
     start = time.perf_counter()
     # 99 nearly independent draws are needed, not a publication-grade chain.
-    result = calibrate(posterior, seed=r, max_steps=4000, min_ess=150, rhat_max=1.05)
+    result = calibrate(posterior, seed=r, max_steps=3000, min_ess=150, rhat_max=1.05)
     flat = result.samples.reshape(-1, result.samples.shape[-1])
     pick = np.linspace(0, flat.shape[0] - 1, RANK_DRAWS).round().astype(int)
     chosen = flat[np.random.default_rng(r).permutation(flat.shape[0])][pick]

@@ -11,15 +11,17 @@ three moves: an independence Metropolis proposal from a Student-t around it
 (DE 40%, DE-snooker 10%), which keeps the chain honest where the posterior
 is not Gaussian and handles the model's linear trade-offs (C·φ, Kozeny
 constant vs d²).  Walkers start in a small ball (a tenth of the Laplace
-standard deviations) around the MAP, or from prior draws (then DE moves only).  It stops once the
-chain is longer than ``tau_multiple`` integrated autocorrelation times and
-the estimate has changed by less than ``tau_rtol`` since the last check, or
-at ``max_steps``; then it drops 2·τ of burn-in and thins by τ/2.
+standard deviations) around the MAP, or from prior draws (then DE moves only
+until the proposal is first fitted to the chain, see :func:`calibrate`).  It
+stops once the chain is longer than ``tau_multiple`` integrated
+autocorrelation times, the estimate has settled and R-hat and ESS reach their
+targets, or at ``max_steps``; then it drops 5·τ of burn-in and thins by τ/2.
 """
 from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import emcee
 import numpy as np
@@ -223,7 +225,7 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
         raise ValueError(f"start must be 'map' or 'prior', got {start!r}")
     stamp = fingerprint(posterior, walkers, seed, start)
     rng = np.random.default_rng(seed)
-    if store is not None and _exists(store):
+    if store is not None and Path(store).is_file():
         backend = ResumableBackend.load(store, stamp)
         state, resumed = None, backend.iteration  # continue from the stored last sample and random state
     else:
@@ -306,9 +308,3 @@ def _moves(extras):
         return [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
     independence = IndependenceMove(extras["laplace_mean"], 1.2**2 * extras["laplace_cov"])
     return [(independence, 0.5), (emcee.moves.DEMove(), 0.4), (emcee.moves.DESnookerMove(), 0.1)]
-
-
-def _exists(path) -> bool:
-    from pathlib import Path
-
-    return Path(path).is_file()
