@@ -131,20 +131,21 @@ class Coefficients:
         sigma += np.asarray(s_lo)[..., None]
         return (coef.integrand(sigma) @ w) * width
 
-    def take(self, rows):
-        """The coefficients of the given batch rows (1-D view for flat work)."""
-        n = self.b.size
-        view = object.__new__(Coefficients)
-        view.__dict__ = {k: np.broadcast_to(v, (n,))[rows] for k, v in self.__dict__.items()}
-        return view
-
-    def reshaped(self, shape):
-        """The same coefficients with each array reshaped (for broadcasting);
+    def _mapped(self, fn):
+        """A view with ``fn`` applied to every array broadcast to the batch;
         scene constants (scalars for one scene, arrays for a stack) follow."""
         n = self.b.size
         view = object.__new__(Coefficients)
-        view.__dict__ = {k: np.reshape(np.broadcast_to(v, (n,)), shape) for k, v in self.__dict__.items()}
+        view.__dict__ = {k: fn(np.broadcast_to(v, (n,))) for k, v in self.__dict__.items()}
         return view
+
+    def take(self, rows):
+        """The coefficients of the given batch rows (1-D, for flat work)."""
+        return self._mapped(lambda v: v[rows])
+
+    def reshaped(self, shape):
+        """The same coefficients reshaped (for broadcasting against curves)."""
+        return self._mapped(lambda v: np.reshape(v, shape))
 
     def mass(self, h):
         """Eq. 7: M = S1·h_s·bulk + ρ_l·S1·a [kg]."""

@@ -143,9 +143,8 @@ def predictive_coverage(curves, params, noise, seed: int, levels=BAND_LEVELS):
 
 
 def _mean_flow(scene, params):
-    """M0 / t_empty [kg/s]: the mean discharge rate of each draw."""
-    res = model.simulate(scene, params, [0.0])
-    return res.mass[:, 0] / model.qoi(scene, params)["t_empty"]
+    """M0 / t_empty [kg/s]: the mean discharge rate of each draw (NaN outside the domain)."""
+    return model.initial_mass(scene, params) / model.qoi(scene, params)["t_empty"]
 
 
 def claims(params) -> list[dict]:
