@@ -1,7 +1,7 @@
 """Generate the bundled SYNTHETIC dataset ``data/synthetic_paper.csv``.
 
 The paper's figure data are not published, so silo-uq ships a stand-in made
-with its own model at the paper's nominal values (priors.NOMINAL: φ 0.635,
+with its own model at the paper's nominal values (model.NOMINAL: φ 0.635,
 C_d 0.9, C 0.58, k 1.5, K 180, β 5.9) on the paper's grid: dry for all 16
 (D, d), water for the 4 apertures, mixture for every (D, d) inside the model's
 domain (15; D = 3.1 mm, d = 690 µm is not).  Points look like a 5 Hz force-gauge
@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 
 import model
-import priors
 
 SEED = 20180405
 MASS_NOISE_G = 3.0
@@ -34,7 +33,7 @@ def scenes():
     out = [(f"dry-D{s.aperture * 1e3:g}-d{s.grain * 1e6:g}", s) for s in model.paper_grid("dry")]
     out += [(f"water-D{s.aperture * 1e3:g}", s) for s in model.paper_grid("water")]
     for s in model.paper_grid("mixture"):
-        if model.qoi(s, priors.NOMINAL).valid[0]:
+        if model.qoi(s, model.NOMINAL).valid[0]:
             out.append((f"mixture-D{s.aperture * 1e3:g}-d{s.grain * 1e6:g}", s))
     return out
 
@@ -51,11 +50,11 @@ def digitized_times(rng, t_end):
 
 
 def curve_rows(rng, curve_id, scene):
-    q = model.qoi(scene, priors.NOMINAL)
+    q = model.qoi(scene, model.NOMINAL)
     fine = np.linspace(0.0, q["t_empty"][0], 4001)
-    last_full = fine[model.simulate(scene, priors.NOMINAL, fine).mass[0] > 0.015][-1]  # M > 15 g, 5 noise sd
+    last_full = fine[model.simulate(scene, model.NOMINAL, fine).mass[0] > 0.015][-1]  # M > 15 g, 5 noise sd
     t = digitized_times(rng, last_full)
-    res = model.simulate(scene, priors.NOMINAL, t)
+    res = model.simulate(scene, model.NOMINAL, t)
     mass_g = np.round(1e3 * res.mass[0] + rng.normal(0.0, MASS_NOISE_G, t.size), 1)
     rows = []
     for i, ti in enumerate(t):
@@ -71,7 +70,7 @@ def curve_rows(rng, curve_id, scene):
 def generate(seed: int = SEED) -> str:
     """The CSV text of the synthetic dataset."""
     rng = np.random.default_rng(seed)
-    truth = ", ".join(f"{k}={v:g}" for k, v in priors.NOMINAL.items())
+    truth = ", ".join(f"{k}={v:g}" for k, v in model.NOMINAL.items())
     header = [
         "# SYNTHETIC DATA: not measured. Made by silo-uq's own model to stand in for the",
         "# unpublished figure data of Cervantes-Alvarez et al., Phys. Fluids 30, 043302 (2018).",

@@ -1,25 +1,39 @@
 """silo-uq physics: dry grains (Beverloo), water (Torricelli–Bernoulli) and
 grains sedimented in water (Kozeny–Carman + Bernoulli), SPEC §2–3.
 
-numpy in, numpy out: no files, statistics or plots live here.
+numpy in, numpy out: no files, statistics or plots live here.  Each (kind,
+variant) is one entry of :mod:`model.registry`.
 """
-from .discharge import QOI_NAMES, flow_at_level, initial_mass, QoIResult, SimulationResult, qoi, qoi_parameters, simulate, simulate_many
-from .scene import APERTURES, GRAINS, KINDS, PARAMETERS, Scene, paper_grid
+from . import dry, mixture, registry, water
+
+registry.register("dry", "paper", dry)
+registry.register("water", "paper", water)
+registry.register("mixture", "paper", mixture)
+
+from .discharge import QOI_NAMES, QoIResult, SimulationResult, flow_at_level, initial_mass, qoi, qoi_parameters, simulate, simulate_many  # noqa: E402
+from .scene import APERTURES, GRAINS, Scene, paper_grid  # noqa: E402
+
+#: The scene kinds (SPEC §2).
+KINDS = registry.kinds()
+#: Every parameter's nominal value (the paper's; SPEC §2): simulate's defaults
+#: and the truth of the bundled synthetic data.
+NOMINAL = registry.nominal()
 
 __all__ = [
     "APERTURES",
     "GRAINS",
     "KINDS",
-    "PARAMETERS",
+    "NOMINAL",
     "QOI_NAMES",
     "QoIResult",
     "Scene",
+    "SimulationResult",
     "flow_at_level",
     "initial_mass",
-    "SimulationResult",
     "paper_grid",
     "qoi",
     "qoi_parameters",
+    "registry",
     "simulate",
     "simulate_many",
 ]

@@ -57,10 +57,18 @@ class Domain:
             self._reason[int(i)] = message(i)
         self.valid &= ~bad
 
-    def require_finite_positive(self, p: dict[str, np.ndarray]) -> None:
+    def require_within(self, p: dict[str, np.ndarray], limits: dict[str, tuple[float, float]]) -> None:
+        """Refuse non-finite values and values outside each parameter's open
+        physical range ``limits[name] = (lo, hi)``."""
         for name, value in p.items():
+            lo, hi = limits[name]
             self.refuse(~np.isfinite(value), lambda i, n=name, v=value: f"{n}={v[i]} is not finite")
-            self.refuse(~(value > 0), lambda i, n=name, v=value: f"{n}={v[i]} must be positive")
+            if hi == np.inf:
+                self.refuse(~(value > lo), lambda i, n=name, v=value, lo=lo: (
+                    f"{n}={v[i]} must be positive" if lo == 0 else f"{n}={v[i]} must exceed {lo:g}"))
+            else:
+                self.refuse(~((value > lo) & (value < hi)),
+                            lambda i, n=name, v=value, lo=lo, hi=hi: f"{n}={v[i]} outside ({lo:g}, {hi:g})")
 
     @property
     def reason(self) -> np.ndarray:

@@ -6,12 +6,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import dry, mixture, water
 from .batch import Domain, as_batch
 from .scene import Scene
 from .stack import SceneStack
 
-_PHYSICS = {"dry": dry, "water": water, "mixture": mixture}
 QOI_NAMES = ("t_surge", "flow_ratio", "t_empty", "q_initial")
 
 
@@ -53,14 +51,14 @@ def qoi_parameters(scene: Scene, name: str) -> tuple[str, ...]:
     and water scenes)."""
     if name not in QOI_NAMES:
         raise ValueError(f"unknown quantity of interest {name!r}; expected one of {', '.join(QOI_NAMES)}")
-    return _PHYSICS[scene.kind].QOI_PARAMETERS.get(name, ())
+    return scene.physics.QOI_PARAMETERS.get(name, ())
 
 
 def _domain(scene, p, n):
     domain = Domain(n)
-    domain.require_finite_positive(p)
+    domain.require_within(p, scene.physics.LIMITS)
     with np.errstate(all="ignore"):  # the kind's checks see the non-finite entries already refused
-        _PHYSICS[scene.kind].check(scene, p, domain)
+        scene.physics.check(scene, p, domain)
     return domain
 
 
@@ -68,12 +66,7 @@ def initial_mass(scene: Scene, params) -> np.ndarray:
     """M(0) [kg] of a full silo, (n,): set by the fill alone, so it is
     defined even where the discharge itself is outside the domain."""
     p, n = as_batch(scene, params)
-    s1 = scene.silo_area
-    if scene.kind == "water":
-        return np.full(n, scene.rho_liquid * s1 * scene.fill_liquid)
-    if scene.kind == "dry":
-        return p["phi"] * scene.rho_grain * s1 * scene.fill_grains
-    return s1 * (scene.fill_grains * (scene.rho_grain - scene.rho_liquid) * p["phi"] + scene.rho_liquid * scene.fill_liquid)
+    return np.broadcast_to(scene.physics.initial_mass(scene, p), (n,)).copy()
 
 
 def _refuse_non_finite(domain, arrays) -> None:
@@ -109,7 +102,7 @@ def qoi(scene: Scene, params, *, nodes: int | None = None) -> QoIResult:
     out = {name: np.full(n, np.nan) for name in QOI_NAMES}
     if domain.valid.any():
         with np.errstate(all="ignore"):
-            values = _PHYSICS[scene.kind].qoi(scene, domain.substitute_invalid(p), nodes)
+            values = scene.physics.qoi(scene, domain.substitute_invalid(p), nodes)
         _refuse_non_finite(domain, values.values())
         for name, value in values.items():
             out[name] = np.where(domain.valid, value, np.nan)
@@ -120,7 +113,7 @@ def flow_at_level(scene: Scene, params, levels) -> np.ndarray:
     """Mixture flow rate Q [kg/s] as a function of the grain level h_s [m]
     (paper Fig. 7c), (n, len(levels)); NaN where the parameter set is outside
     the domain.  Only defined for mixture scenes."""
-    if scene.kind != "mixture":
+    if not hasattr(scene.physics, "flow_at_level"):
         raise ValueError(f"Q(h_s) is defined for mixture scenes, not {scene.kind}")
     levels = np.asarray(levels, dtype=float)
     if levels.ndim != 1 or np.any(levels < 0) or np.any(levels > scene.fill_grains):
@@ -130,7 +123,7 @@ def flow_at_level(scene: Scene, params, levels) -> np.ndarray:
     if not domain.valid.any():
         return np.full((n, levels.size), np.nan)
     with np.errstate(all="ignore"):
-        q = mixture.flow_at_level(scene, domain.substitute_invalid(p), np.broadcast_to(levels, (n, levels.size)))
+        q = scene.physics.flow_at_level(scene, domain.substitute_invalid(p), np.broadcast_to(levels, (n, levels.size)))
     return np.where(domain.valid[:, None], q, np.nan)
 
 
@@ -155,10 +148,9 @@ def simulate_many(scenes, params, times, *, nodes: int | None = None) -> list[Si
         raise ValueError(f"{len(scenes)} scenes but {len(times)} time arrays")
     times = [np.asarray(t, dtype=float) for t in times]
     results: list = [None] * len(scenes)
-    for kind in dict.fromkeys(s.kind for s in scenes):
-        idx = [i for i, s in enumerate(scenes) if s.kind == kind]
-        one = Scene(kind, scenes[idx[0]].aperture, scenes[idx[0]].grain)
-        p, n = as_batch(one, params)
+    for physics in dict.fromkeys((s.kind, s.variant) for s in scenes):
+        idx = [i for i, s in enumerate(scenes) if (s.kind, s.variant) == physics]
+        p, n = as_batch(scenes[idx[0]], params)
         stack = SceneStack([scenes[i] for i in idx], n)
         width = max(times[i].size for i in idx)
         padded = np.concatenate([np.pad(times[i], (0, width - times[i].size), mode="edge")[None, :].repeat(n, 0)
@@ -183,22 +175,25 @@ def simulate(scene: Scene, params, t, *, nodes: int | None = None) -> Simulation
     params : mapping of str to float or (n,) array
         At least ``scene.parameters``; extra names are ignored.
     t : 1-D array of float
-        Times [s] since the orifice opened; any order, repeats allowed, ≥ 0.
+        Times [s] since the orifice opened; any order, repeats allowed.
+        Before the opening (t < 0) the silo is full and still: M = M0, Q = 0.
     nodes : int, optional
         Gauss–Legendre nodes per panel of the mixture's time table.
 
     Raises
     ------
     ValueError
-        For a missing parameter or times that are not finite and ≥ 0.  A
+        For a missing parameter or times that are not finite.  A
         parameter set outside the domain does not raise: it is NaN, not valid.
     """
     t = np.asarray(t, dtype=float)
     stacked = isinstance(scene, SceneStack)
     if t.ndim != 1 and not stacked:
         raise ValueError(f"t must be a 1-D array of times, got shape {t.shape}")
-    if not np.all(np.isfinite(t) & (t >= 0)):
-        raise ValueError("t must hold finite times >= 0 s")
+    if not np.all(np.isfinite(t)):
+        raise ValueError("t must hold finite times [s]")
+    given, waiting = t, t < 0  # before the opening
+    t = np.maximum(t, 0.0)
     p, n = as_batch(scene, params)
     domain = _domain(scene, p, n)
     t_grid = np.broadcast_to(t, (n, t.shape[-1]))
@@ -213,8 +208,10 @@ def simulate(scene: Scene, params, t, *, nodes: int | None = None) -> Simulation
     }
     if domain.valid.any():
         with np.errstate(all="ignore"):
-            values = _PHYSICS[scene.kind].curve(scene, domain.substitute_invalid(p), t_grid, nodes)
+            values = scene.physics.curve(scene, domain.substitute_invalid(p), t_grid, nodes)
         _refuse_non_finite(domain, [values["t_empty"], values["mass"], values["flow_rate"]])
+        if waiting.any():
+            values["flow_rate"] = np.where(waiting, 0.0, values["flow_rate"])
         keep = domain.valid
         out = {k: np.where(keep[:, None] if v.ndim == 2 else keep, v, np.nan) for k, v in values.items()}
-    return SimulationResult(scene=scene, t=t, valid=domain.valid, reason=domain.reason, **out)
+    return SimulationResult(scene=scene, t=given, valid=domain.valid, reason=domain.reason, **out)

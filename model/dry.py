@@ -11,8 +11,18 @@ from .batch import as_column
 from .compensated import difference_of_products
 
 
-#: Which parameters can change each quantity of interest (t_empty = M0/Q_g
-#: does not depend on φ, which scales both).
+import math
+
+#: The registry protocol (model.registry): parameters, their physical ranges
+#: and nominal values, the scene fields read, and which parameters can change
+#: each quantity of interest (t_empty = M0/Q_g does not depend on φ, which
+#: scales both).
+PARAMETERS = ("phi", "C", "k")
+LIMITS = {"phi": (0.0, 1.0), "C": (0.0, math.inf), "k": (0.0, math.inf)}
+NOMINAL = {"phi": 0.635, "C": 0.58, "k": 1.5}
+SETUP = ("silo_diameter", "fill_grains", "rho_grain", "g")
+#: Why a parameter must stay within its scene limits (see scene_limits).
+LIMIT_REASONS = {"k": "a larger k makes D - k*d <= 0: the orifice is clogged"}
 QOI_PARAMETERS = {"t_empty": ("C", "k"), "q_initial": ("phi", "C", "k")}
 
 
@@ -39,9 +49,13 @@ def empty_time(scene, p):
         return scene.silo_area * scene.fill_grains / (p["C"] * np.sqrt(scene.g)) * width**-2.5
 
 
+def scene_limits(scene):
+    """k below D/d: a larger k clogs the orifice."""
+    return {"k": (0.0, scene.aperture / scene.grain)}
+
+
 def check(scene, p, domain):
-    """Refuse φ ≥ 1 and clogged orifices (D − k·d ≤ 0)."""
-    domain.refuse(p["phi"] >= 1, lambda i: f"phi={p['phi'][i]} outside (0, 1)")
+    """Refuse clogged orifices (D − k·d ≤ 0)."""
     width = free_width(scene, p["k"])
     domain.refuse(
         width <= 0,

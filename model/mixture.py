@@ -27,15 +27,25 @@ method in σ, bracketed by a cumulative table of panel integrals.
 """
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import numpy as np
 
 from . import water
 
+#: The registry protocol (model.registry): parameters, physical ranges,
+#: nominal values and the scene fields read.
+PARAMETERS = ("phi", "Cd", "kozeny", "beta")
+LIMITS = {"phi": (0.0, 1.0), "Cd": (0.0, math.inf), "kozeny": (0.0, math.inf), "beta": (0.0, math.inf)}
+NOMINAL = {"phi": 0.635, "Cd": 0.9, "kozeny": 180.0, "beta": 5.9}
+SETUP = ("silo_diameter", "fill_liquid", "fill_grains", "rho_grain", "rho_liquid", "viscosity", "g")
 #: Which parameters can change each quantity of interest.  flow_ratio does
 #: not depend on the Kozeny constant: at h_s = 0 the bed has no height, so no
 #: resistance, and Q_l/Q_m = ω·√(κ(1+b))/(2g·bulk) holds no K.
+#: Why a parameter must stay within its scene limits (see scene_limits).
+LIMIT_REASONS = {"beta": "a larger beta makes a <= 0: the liquid level reaches the grain bed first",
+                 "Cd": "a larger Cd makes the orifice area S2 not smaller than the silo area S1"}
 QOI_PARAMETERS = {
     "t_surge": ("phi", "Cd", "kozeny", "beta"),
     "flow_ratio": ("phi", "Cd", "beta"),
@@ -157,9 +167,20 @@ def beta_limit(scene) -> float:
     return (scene.fill_liquid - scene.fill_grains) / scene.fill_grains * scene.aperture / scene.grain
 
 
+def scene_limits(scene):
+    """β below :func:`beta_limit` (a > 0) and C_d below the orifice limit."""
+    return {**water.scene_limits(scene), "beta": (0.0, beta_limit(scene))}
+
+
+def initial_mass(scene, p):
+    """M0 [kg] (eq. 7 at t = 0): set by the fill and φ alone, so it is defined
+    even where the discharge itself is outside the domain."""
+    return scene.silo_area * (scene.fill_grains * (scene.rho_grain - scene.rho_liquid) * p["phi"]
+                              + scene.rho_liquid * scene.fill_liquid)
+
+
 def check(scene, p, domain):
-    """Refuse φ ≥ 1, S2 ≥ S1, and a ≤ 0 (the liquid meets the bed first)."""
-    domain.refuse(p["phi"] >= 1, lambda i: f"phi={p['phi'][i]} outside (0, 1)")
+    """Refuse S2 ≥ S1, and a ≤ 0 (the liquid meets the bed first)."""
     water.check(scene, p, domain)
     b = p["beta"] * scene.grain / scene.aperture
     a = (scene.fill_liquid - scene.fill_grains) - b * scene.fill_grains

@@ -8,16 +8,15 @@ part of the scene; they are the *parameters* passed to :func:`model.simulate`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
-KINDS = ("dry", "water", "mixture")
+from . import registry
 
-#: Parameters each kind of scene needs, in the order they are reported.
-PARAMETERS = {
-    "dry": ("phi", "C", "k"),
-    "water": ("Cd",),
-    "mixture": ("phi", "Cd", "kozeny", "beta"),
-}
+#: Lengths and properties are stored rounded to this many significant digits,
+#: so that a scene is the same object whatever unit conversion it came through
+#: (3.1 mm * 1e-3 and 3.1e-3 differ in the last bit); scenes compare and hash
+#: by their whole set-up.
+_DIGITS = 15
 
 #: The paper's grid: apertures D [m] and grain diameters d [m].
 APERTURES = (3.1e-3, 4.3e-3, 5.4e-3, 6.3e-3)
@@ -40,6 +39,9 @@ class Scene:
     silo_diameter, fill_liquid, fill_grains, rho_grain, rho_liquid, viscosity, g
         The paper's set-up by default (SPEC §2): 0.044 m, 0.52 m, 0.26 m,
         2660 kg/m³, 1000 kg/m³, 1.0e-3 Pa·s, 9.81 m/s².
+    variant : str
+        Which registered physics of the kind computes it (``model.registry``);
+        "paper" (SPEC §2) by default.
 
     Raises
     ------
@@ -59,17 +61,17 @@ class Scene:
     rho_liquid: float = 1000.0
     viscosity: float = 1.0e-3
     g: float = 9.81
+    variant: str = registry.DEFAULT_VARIANT
 
     def __post_init__(self):
-        if self.kind not in KINDS:
-            raise ValueError(f"unknown scene kind {self.kind!r}; expected one of {', '.join(KINDS)}")
+        registry.physics(self.kind, self.variant)  # ValueError for an unknown kind or variant
         if self.kind == "water":
             if self.grain is not None:
                 raise ValueError("a water scene has no grain size (grain must be None)")
         elif self.grain is None:
             raise ValueError(f"a {self.kind} scene needs a grain size (grain, in m)")
         for f in fields(self):
-            if f.name == "kind" or (f.name == "grain" and self.grain is None):
+            if f.name in ("kind", "variant") or (f.name == "grain" and self.grain is None):
                 continue
             value = getattr(self, f.name)
             try:
@@ -78,7 +80,7 @@ class Scene:
                 raise ValueError(f"scene {f.name} must be a number, got {value!r}") from None
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"scene {f.name} must be finite and positive, got {value!r}")
-            object.__setattr__(self, f.name, value)
+            object.__setattr__(self, f.name, float(f"{value:.{_DIGITS}g}"))
         if self.aperture >= self.silo_diameter:
             raise ValueError(
                 f"aperture {self.aperture} m must be smaller than the silo diameter {self.silo_diameter} m"
@@ -89,9 +91,23 @@ class Scene:
             )
 
     @property
+    def physics(self):
+        """The registered physics that computes this scene."""
+        return registry.physics(self.kind, self.variant)
+
+    @property
     def parameters(self) -> tuple[str, ...]:
         """Names of the parameters this scene needs (SPEC §2)."""
-        return PARAMETERS[self.kind]
+        return self.physics.PARAMETERS
+
+    @property
+    def setup(self) -> dict[str, float]:
+        """The fields of the set-up this scene's physics reads, SI units."""
+        return {name: getattr(self, name) for name in self.physics.SETUP}
+
+    def with_variant(self, variant: str) -> Scene:
+        """The same set-up computed by another variant of its kind's physics."""
+        return replace(self, variant=variant)
 
     @property
     def silo_area(self) -> float:
@@ -103,11 +119,20 @@ class Scene:
         text = f"{self.kind} D={self.aperture * 1e3:g} mm"
         if self.grain is not None:
             text += f" d={self.grain * 1e6:g} µm"
+        if self.variant != registry.DEFAULT_VARIANT:
+            text += f" [{self.variant}]"
         return text
 
+    def setup_label(self) -> str:
+        """The set-up in words, e.g. ``silo 44 mm, liquid 52 cm, grains 26 cm, ...``."""
+        parts = {"silo_diameter": ("silo", 1e3, "mm"), "fill_liquid": ("liquid", 1e2, "cm"),
+                 "fill_grains": ("grains", 1e2, "cm"), "rho_grain": ("rho_s", 1, "kg/m3"),
+                 "rho_liquid": ("rho_l", 1, "kg/m3"), "viscosity": ("eta", 1e3, "mPa s"), "g": ("g", 1, "m/s2")}
+        return ", ".join(f"{parts[k][0]} {v * parts[k][1]:.6g} {parts[k][2]}" for k, v in self.setup.items())
 
-def paper_grid(kind: str) -> list[Scene]:
+
+def paper_grid(kind: str, variant: str = registry.DEFAULT_VARIANT) -> list[Scene]:
     """The paper's scenes of one kind: 16 (D, d) for dry and mixture, 4 D for water."""
     if kind == "water":
-        return [Scene("water", D) for D in APERTURES]
-    return [Scene(kind, D, d) for D in APERTURES for d in GRAINS]
+        return [Scene("water", D, variant=variant) for D in APERTURES]
+    return [Scene(kind, D, d, variant=variant) for D in APERTURES for d in GRAINS]

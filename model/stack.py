@@ -6,20 +6,21 @@ from dataclasses import fields
 
 import numpy as np
 
-from .scene import PARAMETERS, Scene
+from .scene import Scene
 
-_CONSTANTS = tuple(f.name for f in fields(Scene) if f.name not in ("kind", "grain")) + ("grain",)
+_CONSTANTS = tuple(f.name for f in fields(Scene) if f.name not in ("kind", "grain", "variant")) + ("grain",)
 
 
 class SceneStack:
-    """Scenes of one kind, each repeated ``n`` times: duck-types as a
-    :class:`Scene` whose constants are arrays of length n·len(scenes)."""
+    """Scenes of one kind and variant, each repeated ``n`` times: duck-types
+    as a :class:`Scene` whose constants are arrays of length n·len(scenes)."""
 
     def __init__(self, scenes: list[Scene], n: int):
-        kinds = {s.kind for s in scenes}
-        if len(kinds) != 1:
-            raise ValueError(f"a stack holds scenes of one kind, got {', '.join(sorted(kinds))}")
-        self.kind = kinds.pop()
+        models = {(s.kind, s.variant) for s in scenes}
+        if len(models) != 1:
+            raise ValueError(f"a stack holds scenes of one kind and variant, got {sorted(models)}")
+        self.kind, self.variant = models.pop()
+        self.physics = scenes[0].physics
         self.scenes = list(scenes)
         for name in _CONSTANTS:
             values = [np.nan if getattr(s, name) is None else getattr(s, name) for s in scenes]
@@ -27,7 +28,7 @@ class SceneStack:
 
     @property
     def parameters(self):
-        return PARAMETERS[self.kind]
+        return self.physics.PARAMETERS
 
     @property
     def silo_area(self):

@@ -11,7 +11,15 @@ from .batch import as_column
 from .compensated import square_minus_scaled_square
 
 
-#: Which parameters can change each quantity of interest.
+import math
+
+#: The registry protocol (model.registry).
+PARAMETERS = ("Cd",)
+LIMITS = {"Cd": (0.0, math.inf)}
+NOMINAL = {"Cd": 0.9}
+SETUP = ("silo_diameter", "fill_liquid", "rho_liquid", "g")
+#: Why a parameter must stay within its scene limits (see scene_limits).
+LIMIT_REASONS = {"Cd": "a larger Cd makes the orifice area S2 not smaller than the silo area S1"}
 QOI_PARAMETERS = {"t_empty": ("Cd",), "q_initial": ("Cd",)}
 
 
@@ -47,6 +55,16 @@ def column(mass_per_level, omega, h0, t):
     root = np.maximum(np.sqrt(h0) - 0.5 * omega * t, 0.0)
     level = root * root
     return mass_per_level * level, mass_per_level * omega * root, level
+
+
+def scene_limits(scene):
+    """C_d below (silo diameter / D)²: a larger one makes S2 ≥ S1."""
+    return {"Cd": (0.0, (scene.silo_diameter / scene.aperture) ** 2)}
+
+
+def initial_mass(scene, p):
+    """M0 = ρ_l·S1·h_l0 [kg], the same for every entry of the batch."""
+    return np.full(np.size(p["Cd"]), scene.rho_liquid * scene.silo_area * scene.fill_liquid)
 
 
 def check(scene, p, domain):

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 import model
-import priors
 from data import make_synthetic
 from silo_uq.cli import main
 from uq.curves import bundled_data_path, load_curves, parse_curves
@@ -101,7 +100,7 @@ def test_generator_is_reproducible_labelled_and_matches_the_bundled_file():
 def test_bundled_data_noise_is_what_the_header_says():
     residuals = []
     for c in load_curves(bundled_data_path()):
-        residuals.append(c.mass - model.simulate(c.scene, priors.NOMINAL, c.time).mass[0])
+        residuals.append(c.mass - model.simulate(c.scene, model.NOMINAL, c.time).mass[0])
     r = np.concatenate(residuals) * 1e3
     assert abs(r.mean()) < 0.5 and 2.7 < r.std() < 3.3
 

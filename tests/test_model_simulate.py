@@ -145,10 +145,20 @@ def test_shapes_and_levels(mixture_scene):
     assert np.all(np.diff(res.mass[0]) <= 0)
 
 
-@pytest.mark.parametrize("t", [[-1.0, 2.0], [np.nan], [[1.0, 2.0]]])
+@pytest.mark.parametrize("t", [[np.nan], [np.inf, 1.0], [[1.0, 2.0]]])
 def test_bad_times_raise(mixture_scene, t):
     with pytest.raises(ValueError, match="t must"):
         model.simulate(mixture_scene, NOMINAL, t)
+
+
+@pytest.mark.parametrize("scene", [model.Scene("mixture", 4.3e-3, 250e-6), model.Scene("dry", 4.3e-3, 250e-6),
+                                   model.Scene("water", 4.3e-3)], ids=lambda s: s.kind)
+def test_before_the_opening_the_silo_is_full_and_still(scene):
+    res = model.simulate(scene, NOMINAL, [-5.0, -1e-9, 0.0, 1.0])
+    m0 = full_silo_mass(scene, NOMINAL)
+    np.testing.assert_allclose(res.mass[0, :3], m0, rtol=1e-14)
+    assert np.all(res.flow_rate[0, :2] == 0) and res.flow_rate[0, 2] > 0 and res.mass[0, 3] < m0
+    assert list(res.t) == [-5.0, -1e-9, 0.0, 1.0]
 
 
 def test_nearly_clogged_dry_orifice_curve_is_finite():

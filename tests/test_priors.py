@@ -5,7 +5,8 @@ import pytest
 from scipy import stats
 
 import priors as bundled
-from uq.priors import PHYSICAL, PriorsError, load_priors, parse_priors
+import model
+from uq.priors import PriorsError, load_priors, parse_priors
 
 BASE = """
 [phi]
@@ -20,7 +21,7 @@ source = "paper Fig. 6"
 
 def test_bundled_priors_cover_every_parameter_with_a_source():
     p = load_priors()
-    assert set(PHYSICAL) <= set(p.names)
+    assert set(model.registry.parameter_limits()) <= set(p.names)
     assert {"sigma_dry", "sigma_water", "sigma_mixture"} <= set(p.names)
     assert all(len(s) > 10 for s in p.sources.values())
     assert bundled.path().is_file()

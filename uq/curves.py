@@ -15,12 +15,29 @@ from pathlib import Path
 import numpy as np
 
 import model
-import priors
 
 REQUIRED = ("curve", "scene", "aperture_mm", "grain_um", "time_s", "mass_g")
-OPTIONAL = ("mass_sd_g", "time_sd_s", "level_liquid_cm", "level_grains_cm")
+#: The set-up of each curve (SPEC §8.1): column → (Scene field, factor to SI,
+#: plausible range in the column's unit, what a value off by 10³ suggests).
+#: Empty cells take the paper's set-up; cells where the field does not apply
+#: (e.g. fill_liquid_cm of a dry curve) must stay empty.
+SETUP = {
+    "silo_diameter_mm": ("silo_diameter", 1e-3, (3.0, 3000.0), ("m", "um")),
+    "fill_liquid_cm": ("fill_liquid", 1e-2, (0.3, 3000.0), ("m", "um")),
+    "fill_grains_cm": ("fill_grains", 1e-2, (0.3, 3000.0), ("m", "um")),
+    "rho_grain_kg_m3": ("rho_grain", 1.0, (50.0, 25000.0), ("g/cm3", "g/m3")),
+    "rho_liquid_kg_m3": ("rho_liquid", 1.0, (50.0, 25000.0), ("g/cm3", "g/m3")),
+    "viscosity_mpa_s": ("viscosity", 1e-3, (0.005, 1e7), ("Pa s", "uPa s")),
+}
+OPTIONAL = ("mass_sd_g", "time_sd_s", "level_liquid_cm", "level_grains_cm") + tuple(SETUP)
 COLUMNS = REQUIRED + OPTIONAL
 _NUMERIC = ("aperture_mm", "grain_um", "time_s", "mass_g") + OPTIONAL
+#: Noise is data: a curve may dip below zero mass by this many noise widths,
+#: but at least this share of a full silo and at most ten times it ...
+_NEGATIVE_NOISE_WIDTHS = 5.0
+_NEGATIVE_SHARE = 0.01
+#: ... and start this share of its time span before t = 0 (digitizing jitter).
+_EARLY_SHARE = 0.01
 #: Digitized curves, even raw 5 Hz records of every curve of a study, stay far
 #: below this; a larger file is almost surely the wrong one.
 MAX_BYTES = 20 * 2**20
@@ -37,7 +54,9 @@ class DataError(ValueError):
 class Curve:
     """One digitized discharge curve, in SI units, sorted by time.
 
-    ``time`` [s] and ``mass`` [kg] are 1-D; ``mass_sd`` [kg] and ``time_sd``
+    ``time`` [s] (data time; a digitizing jitter may put the first points a
+    little below 0) and ``mass`` [kg] (noise may put the last ones a little
+    below 0) are 1-D; ``mass_sd`` [kg] and ``time_sd``
     [s] are per-point uncertainties or None; ``level_liquid`` and
     ``level_grains`` [m] are NaN where a point has no level reading, or None
     when the curve has none at all.
@@ -78,9 +97,52 @@ class CurveSet:
         return len(self.curves)
 
 
+def scene_from_columns(kind: str, aperture_mm: float, grain_um: float | None, setup: dict | None = None,
+                       variant: str = "paper") -> model.Scene:
+    """The :class:`model.Scene` of a curve given in the file's units: the set-up
+    columns (``SETUP``; None or absent = the paper's) converted to SI.
+    ``ValueError`` as :class:`model.Scene` raises it."""
+    overrides = {SETUP[col][0]: value * SETUP[col][1] for col, value in (setup or {}).items() if value is not None}
+    grain = None if grain_um is None else grain_um * 1e-6
+    return model.Scene(kind, aperture=aperture_mm * 1e-3, grain=grain, variant=variant, **overrides)
+
+
+def scene_columns(scene: model.Scene) -> dict:
+    """The columns that name a scene in every result table: kind, aperture_mm, grain_um."""
+    return {"kind": scene.kind, "aperture_mm": round(scene.aperture * 1e3, 9),
+            "grain_um": None if scene.grain is None else round(scene.grain * 1e6, 9)}
+
+
+def setup_columns(scene: model.Scene) -> dict:
+    """The set-up columns of ``scene`` in the file's units (SPEC §8.1), None
+    where the field does not apply to its kind: the inverse of
+    :func:`scene_from_columns`, and the set-up columns of every result table."""
+    return {col: (round(getattr(scene, field) / factor, 9) if field in scene.physics.SETUP else None)
+            for col, (field, factor, _, _) in SETUP.items()}
+
+
+def _check_setup(path, lineno, kind, column, value):
+    """A set-up value that applies to the kind and lies in its plausible range."""
+    field, factor, (lo, hi), (big_unit, small_unit) = SETUP[column]
+    physics = model.registry.physics(kind)
+    if field not in physics.SETUP:
+        raise DataError(f"{path}, line {lineno}, column {column}: a {kind} curve has no {field.replace('_', ' ')} "
+                        "(leave it empty)")
+    if value <= 0:
+        raise DataError(f"{path}, line {lineno}, column {column}: {value:g} must be positive")
+    if not (lo <= value <= hi):
+        hint = ""
+        if lo <= value * 1e3 <= hi:
+            hint = f"; is it in {big_unit}? ({value:g} {big_unit} = {value * 1e3:g} in this column's unit)"
+        elif lo <= value * 1e-3 <= hi:
+            hint = f"; is it in {small_unit}?"
+        raise DataError(f"{path}, line {lineno}, column {column}: {value:g} is outside the plausible range "
+                        f"{lo:g}-{hi:g}{hint}")
+
+
 def nominal_initial_mass(scene: model.Scene) -> float:
     """Mass [kg] of a full silo at the paper's nominal parameters."""
-    return float(model.initial_mass(scene, priors.NOMINAL)[0])
+    return float(model.initial_mass(scene, model.NOMINAL)[0])
 
 
 def _decode(path: Path) -> str:
@@ -174,7 +236,10 @@ def _check_row(path, lineno, row):
     for column in ("aperture_mm", "time_s", "mass_g"):
         if row[column] is None:
             raise DataError(f"{path}, line {lineno}, column {column}: empty")
-    for column in ("time_s", "mass_g", "level_liquid_cm", "level_grains_cm"):
+    for column in SETUP:
+        if row.get(column) is not None:
+            _check_setup(path, lineno, row["scene"], column, row[column])
+    for column in ("level_liquid_cm", "level_grains_cm"):  # mass and time: see _check_signs
         if row.get(column) is not None and row[column] < 0:
             raise DataError(f"{path}, line {lineno}, column {column}: {row[column]:g} is negative")
     for column in ("aperture_mm", "grain_um", "mass_sd_g", "time_sd_s"):
@@ -201,21 +266,21 @@ def _column(path, curve_id, rows, name, scale, all_or_none):
 def _build_curve(path, curve_id, rows):
     first_line, first = rows[0]
     for lineno, row in rows[1:]:
-        for column in ("scene", "aperture_mm", "grain_um"):
-            if row[column] != first[column]:
+        for column in ("scene", "aperture_mm", "grain_um", *SETUP):
+            if row.get(column) != first.get(column):
                 what = "appears with two scenes" if column == "scene" else f"has two values of {column}"
                 raise DataError(f"{path}, line {lineno}, column {column}: curve {curve_id!r} {what} "
-                                f"({first[column]!r} on line {first_line}, {row[column]!r} here); "
+                                f"({first.get(column)!r} on line {first_line}, {row.get(column)!r} here); "
                                 "curve ids must be unique and a curve's metadata must agree on all its rows")
     try:
-        grain = None if first["grain_um"] is None else first["grain_um"] * 1e-6
-        scene = model.Scene(first["scene"], aperture=first["aperture_mm"] * 1e-3, grain=grain)
+        scene = scene_from_columns(first["scene"], first["aperture_mm"], first["grain_um"],
+                                   {col: first.get(col) for col in SETUP})
     except ValueError as exc:
         raise DataError(f"{path}, line {first_line}: curve {curve_id!r}: {exc}") from None
     lines = (first_line, rows[-1][0])
     where = f"{path}, curve {curve_id!r} (lines {lines[0]}-{lines[1]})"
     if scene.kind == "dry":  # a dry orifice that cannot flow has no discharge curve
-        nominal = model.qoi(scene, priors.NOMINAL)
+        nominal = model.qoi(scene, model.NOMINAL)
         if not nominal.valid[0]:
             raise DataError(f"{where}: D = {first['aperture_mm']:g} mm, d = {first['grain_um']:g} um: "
                             f"{nominal.reason[0]}; are aperture_mm and grain_um in mm and um?")
@@ -226,19 +291,50 @@ def _build_curve(path, curve_id, rows):
         raise DataError(f"{where}: all {time.size} points have the same time {time[0]:g} s")
     mass = np.array([r["mass_g"] for _, r in rows]) * 1e-3
     full = nominal_initial_mass(scene)
+    order = np.argsort(time, kind="stable")
+    mass_sd = _column(path, curve_id, rows, "mass_sd_g", 1e-3, True)
+    _check_signs(path, curve_id, rows, time[order], mass[order], None if mass_sd is None else mass_sd[order], full)
     if not (_MASS_RANGE[0] * full <= mass.max() <= _MASS_RANGE[1] * full):
         unit = "kg" if mass.max() < _MASS_RANGE[0] * full else "mg, or includes the container"
         raise DataError(f"{where}, column mass_g: largest mass {mass.max() * 1e3:.4g} g, but a full silo holds "
-                        f"about {full * 1e3:.0f} g: is the column in {unit}?")
-    order = np.argsort(time, kind="stable")
+                        f"about {full * 1e3:.0f} g (set-up: {scene.setup_label()}): is the column in {unit}?")
     optional = {
-        "mass_sd": _column(path, curve_id, rows, "mass_sd_g", 1e-3, True),
+        "mass_sd": mass_sd,
         "time_sd": _column(path, curve_id, rows, "time_sd_s", 1.0, True),
         "level_liquid": _column(path, curve_id, rows, "level_liquid_cm", 1e-2, False),
         "level_grains": _column(path, curve_id, rows, "level_grains_cm", 1e-2, False),
     }
     optional = {k: (None if v is None else v[order]) for k, v in optional.items()}
     return Curve(id=curve_id, scene=scene, time=time[order], mass=mass[order], lines=lines, **optional)
+
+
+def noise_width(mass, mass_sd=None) -> float:
+    """A robust estimate of a curve's noise [kg]: its largest ``mass_sd`` if
+    given, else the median absolute second difference of consecutive points
+    divided by 0.6745·√6 (Gaussian noise; a smooth curve adds little)."""
+    if mass_sd is not None:
+        return float(np.max(mass_sd))
+    if mass.size < 3:
+        return 0.0
+    return float(np.median(np.abs(np.diff(mass, 2))) / (0.6745 * np.sqrt(6.0)))
+
+
+def _check_signs(path, curve_id, rows, time, mass, mass_sd, full):
+    """Noise is data: masses a few noise widths below zero and times a little
+    below zero are accepted; a clearly negative curve is refused with a hint."""
+    floor = float(np.clip(_NEGATIVE_NOISE_WIDTHS * noise_width(mass, mass_sd), _NEGATIVE_SHARE * full,
+                          10 * _NEGATIVE_SHARE * full))
+    if mass.min() < -floor:
+        lineno = next(n for n, r in rows if r["mass_g"] * 1e-3 == mass.min())
+        hint = ("is the sign convention inverted (mass read as negative)?" if np.median(mass) < 0 else
+                "is the gauge tared at the full silo, or is this the mass that has left the silo?")
+        raise DataError(f"{path}, line {lineno}, column mass_g: curve {curve_id!r}: {mass.min() * 1e3:.4g} g is far below zero "
+                        f"(noise may reach about -{floor * 1e3:.2g} g); {hint}")
+    span = time.max() - max(time.min(), 0.0)
+    if time.min() < -_EARLY_SHARE * span:
+        lineno = next(n for n, r in rows if r["time_s"] == time.min())
+        raise DataError(f"{path}, line {lineno}, column time_s: {time.min():g} is negative (beyond a digitizing "
+                        f"jitter of {_EARLY_SHARE * span:.2g} s); times count from the start of the recording")
 
 
 def parse_curves(text: str, path="<text>") -> CurveSet:
@@ -259,8 +355,11 @@ def load_curves(path) -> CurveSet:
     ------
     DataError
         With the file, line and column of the first problem: missing or
-        unknown columns, non-numeric or non-finite values, negative times or
-        masses, metadata that disagree within a curve, a curve id reused across
+        unknown columns, non-numeric or non-finite values, times or masses
+        clearly below zero (noise and digitizing jitter just below it are
+        accepted), a set-up value that does not apply to the kind or is
+        implausible (with a hint when its unit is off by 10³), metadata or
+        set-up that disagree within a curve, a curve id reused across
         scenes, a dry or mixture curve without a grain size, an unknown scene,
         a curve of fewer than 2 points or with all-equal times, a mass column
         in the wrong unit.  Points out of order are sorted, not refused.

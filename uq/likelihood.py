@@ -21,9 +21,8 @@ import warnings
 import numpy as np
 
 import model
-from model import mixture
 
-from .priors import PriorSet
+from .priors import PriorSet, noise_name
 
 NOISE_UNIT_KG = 1e-3  # noise parameters are given in grams
 
@@ -41,7 +40,7 @@ class Likelihood:
         self.excluded: list[tuple[str, str]] = []
         kept = []
         for curve in curves:
-            reason = _outside_under_prior(curve.scene, priors)
+            reason = priors.outside_reason(curve.scene)
             if reason:
                 self.excluded.append((curve.id, reason))
                 warnings.warn(f"curve {curve.id!r} left out: {reason}", stacklevel=2)
@@ -58,28 +57,34 @@ class Likelihood:
         known = np.concatenate([c.mass_sd if c.mass_sd is not None else np.full(len(c), np.nan) for c in kept])
         self.known_variance = known**2
         kinds = np.concatenate([[c.scene.kind] * len(c) for c in kept])
-        self.noise_names = sorted({f"sigma_{k}" for k in kinds[np.isnan(known)]})
+        self.noise_names = [noise_name(k) for k in model.KINDS if np.any((kinds == k) & np.isnan(known))]
         missing = [n for n in self.noise_names if n not in priors]
         if missing:
             raise ValueError(f"the priors lack the noise parameter(s) {', '.join(missing)} "
                              "(points without mass_sd_g need one per scene kind)")
-        self._noise_of_point = {n: (kinds == n[len("sigma_"):]) & np.isnan(known) for n in self.noise_names}
+        self._noise_of_point = {noise_name(k): (kinds == k) & np.isnan(known) for k in model.KINDS
+                                if noise_name(k) in self.noise_names}
         time_sd = np.concatenate([c.time_sd if c.time_sd is not None else np.zeros(len(c)) for c in kept])
         self.time_variance = time_sd**2 if errors_in_variables else None
         self.n_points = self.mass.size
+        #: For each data point, the id of its curve (the ``point`` axis of the pointwise log-likelihood).
+        self.point_curve = np.concatenate([[c.id] * len(c) for c in kept])
 
     @property
     def parameters(self) -> tuple[str, ...]:
-        """Every parameter the likelihood depends on (physical, then noise)."""
-        physical = [n for n in ("phi", "Cd", "C", "k", "kozeny", "beta") if any(n in c.scene.parameters for c in self.curves)]
-        return tuple(physical + self.noise_names)
+        """Every parameter the likelihood depends on (physical, in the
+        registry's order, then noise)."""
+        used = {name for c in self.curves for name in c.scene.parameters}
+        return tuple(n for n in model.registry.parameter_limits() if n in used) + tuple(self.noise_names)
 
     def simulate(self, params):
         """:class:`model.SimulationResult` of every kept curve, in order."""
         return model.simulate_many([c.scene for c in self.curves], params, [c.time for c in self.curves])
 
-    def __call__(self, params) -> np.ndarray:
-        """Log-likelihood (n,) of a batch of parameter sets (name → (n,) array)."""
+    def pointwise(self, params) -> np.ndarray:
+        """Log-density of each data point (n, n_points) for a batch of
+        parameter sets (name → (n,) array); −inf where a set is outside the
+        domain of any curve."""
         results = self.simulate(params)
         mass = np.concatenate([r.mass for r in results], axis=1)
         valid = np.all([r.valid for r in results], axis=0)
@@ -92,24 +97,10 @@ class Likelihood:
             flow = np.concatenate([r.flow_rate for r in results], axis=1)
             variance = variance + flow**2 * self.time_variance
         with np.errstate(invalid="ignore", divide="ignore"):
-            ll = -0.5 * np.sum((self.mass - mass) ** 2 / variance + np.log(2 * np.pi * variance), axis=1)
-        return np.where(valid & np.isfinite(ll), ll, -np.inf)
+            ll = -0.5 * ((self.mass - mass) ** 2 / variance + np.log(2 * np.pi * variance))
+        ok = valid & np.all(np.isfinite(ll), axis=1)
+        return np.where(ok[:, None], ll, -np.inf)
 
-
-def _outside_under_prior(scene, priors: PriorSet) -> str:
-    """Why ``scene`` is outside the domain for every prior draw, or ""."""
-    if scene.kind != "mixture":
-        return ""
-    limit = mixture.beta_limit(scene)
-    if "beta" in priors.fixed:
-        lowest = priors.fixed["beta"]
-        if lowest < limit:
-            return ""
-    elif "beta" in priors.free:
-        lowest = priors.free["beta"].support[0]
-        if lowest < limit:
-            return ""
-    else:
-        return ""
-    return (f"{scene.label()} is outside the model's domain for every prior draw: beta >= {lowest:g} makes "
-            f"a <= 0 (limit {limit:.3g}), the liquid level reaches the grain bed first")
+    def __call__(self, params) -> np.ndarray:
+        """Log-likelihood (n,) of a batch of parameter sets (name → (n,) array)."""
+        return self.pointwise(params).sum(axis=1)

@@ -24,13 +24,18 @@ from pathlib import Path
 import numpy as np
 from scipy import special, stats
 
-#: The model's parameters (SPEC §2) and their physical ranges (open intervals).
-PHYSICAL = {"phi": (0.0, 1.0), "Cd": (0.0, math.inf), "C": (0.0, math.inf), "k": (0.0, math.inf),
-            "kozeny": (0.0, math.inf), "beta": (0.0, math.inf)}
-#: Noise of the likelihood: standard deviation of the mass residuals per scene
-#: kind, in grams (used where a point carries no mass_sd_g of its own).
-NOISE = {f"sigma_{kind}": (0.0, math.inf) for kind in ("dry", "water", "mixture")}
-KNOWN = PHYSICAL | NOISE
+import model
+
+def noise_name(kind: str) -> str:
+    """The noise parameter of a scene kind: the standard deviation of its mass
+    residuals [g], used where a point carries no mass_sd_g of its own."""
+    return f"sigma_{kind}"
+
+
+def known_parameters() -> dict[str, tuple[float, float]]:
+    """Every parameter a priors file may name, with its open physical range:
+    the registered physics' parameters (``model.registry``), then the noise."""
+    return model.registry.parameter_limits() | {noise_name(kind): (0.0, math.inf) for kind in model.KINDS}
 
 DIST_ARGS = {
     "uniform": ("lower", "upper"),
@@ -150,6 +155,35 @@ class PriorSet:
                         {k: v for k, v in self.fixed.items() if k in names},
                         {k: v for k, v in self.sources.items() if k in names}, self.path)
 
+    def scene_bounds(self, scene) -> dict[str, tuple[float, float, float]]:
+        """name → (lo, hi, p) for each parameter whose scene-dependent limits
+        (``scene.physics.scene_limits``, e.g. β below the value at which the
+        liquid meets the bed) apply: p is its prior probability inside them
+        (0 or 1 for a fixed value)."""
+        out = {}
+        for name, (lo, hi) in scene.physics.scene_limits(scene).items():
+            if name in self.fixed:
+                out[name] = (lo, hi, float(lo < self.fixed[name] < hi))
+            elif name in self.free:
+                dist = self.free[name].frozen
+                out[name] = (lo, hi, float(dist.cdf(hi) - dist.cdf(lo)))
+        return out
+
+    def outside_reason(self, scene) -> str:
+        """Why ``scene`` is outside the model's domain for every prior draw, or ""."""
+        for name, (lo, hi, p) in self.scene_bounds(scene).items():
+            if p == 0.0:
+                return (f"{scene.label()} is outside the model's domain for every prior draw: {name} must lie "
+                        f"in ({lo:.3g}, {hi:.3g}) for this scene; {scene.physics.LIMIT_REASONS[name]}")
+        return ""
+
+    def to_tables(self) -> dict:
+        """The priors as the tables of a priors file (TOML-ready; see :func:`priors_from_tables`)."""
+        tables = {name: {"dist": p.dist, **p.args, "source": p.source} | ({"unit": p.unit} if p.unit else {})
+                  for name, p in self.free.items()}
+        tables |= {name: {"dist": "fixed", "value": v, "source": self.sources[name]} for name, v in self.fixed.items()}
+        return tables
+
     def _columns(self, X):
         X = np.atleast_2d(np.asarray(X, dtype=float))
         if X.shape[-1] != len(self.free):
@@ -197,10 +231,11 @@ def _field(where, table, name, value):
 
 
 def _parse_table(where, name, table):
-    if name not in KNOWN:
-        hint = difflib.get_close_matches(name, KNOWN, n=1, cutoff=0.5)
+    known = known_parameters()
+    if name not in known:
+        hint = difflib.get_close_matches(name, known, n=1, cutoff=0.5)
         advice = f" (did you mean [{hint[0]}]?)" if hint else ""
-        raise PriorsError(f"{where}, [{name}]: unknown parameter{advice}; known: {', '.join(KNOWN)}")
+        raise PriorsError(f"{where}, [{name}]: unknown parameter{advice}; known: {', '.join(known)}")
     if not isinstance(table, dict):
         raise PriorsError(f"{where}, {name}: must be a table [{name}] with dist, its arguments and source")
     dist = table.get("dist")
@@ -225,7 +260,7 @@ def _parse_table(where, name, table):
             raise PriorsError(f"{where}, [{name}] {key}: must be positive, got {args[key]:g}")
     if "lower" in args and args["lower"] >= args["upper"]:
         raise PriorsError(f"{where}, [{name}] lower: {args['lower']:g} is not below upper {args['upper']:g}")
-    lo, hi = KNOWN[name]
+    lo, hi = known[name]
     if dist == "fixed" and not (lo < args["value"] < hi):
         raise PriorsError(f"{where}, [{name}] value: {args['value']:g} is outside {name}'s physical range ({lo:g}, {hi:g})")
     for key in ("lower", "upper"):
@@ -240,6 +275,11 @@ def parse_priors(text: str, where: str = "<priors>") -> PriorSet:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise PriorsError(f"{where}: not valid TOML ({exc})") from None
+    return priors_from_tables(data, where)
+
+
+def priors_from_tables(data: dict, where: str = "<priors>") -> PriorSet:
+    """A :class:`PriorSet` from the tables of a priors file (parsed TOML)."""
     if not data:
         raise PriorsError(f"{where}: no parameter tables")
     free, fixed, sources = {}, {}, {}

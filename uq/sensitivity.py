@@ -23,8 +23,9 @@ from scipy import stats
 from scipy.stats import qmc
 
 import model
-from model import mixture
 
+from .curves import SETUP, scene_columns, setup_columns
+from .executor import run_tasks
 from .priors import PriorSet
 
 
@@ -232,22 +233,21 @@ class SceneSobol:
 
 
 def scene_inputs(priors: PriorSet, scene: model.Scene, names):
-    """The priors of ``names`` for ``scene``, with β conditioned on the scene's
-    domain (β below the value at which a = 0), the inverse CDF that does it,
-    and the prior probability of the domain."""
+    """The priors of ``names`` for ``scene``, each conditioned on the scene's
+    domain (``PriorSet.scene_bounds``: e.g. β below the value at which a = 0),
+    the inverse CDF that does it, and the prior probability of the domain."""
     sub = priors.subset(names)
-    limit = mixture.beta_limit(scene) if scene.kind == "mixture" else np.inf
-    if "beta" not in sub.free or limit >= sub.free["beta"].support[1]:
-        if "beta" in sub.fixed and sub.fixed["beta"] >= limit:
-            return sub, sub.ppf, 0.0
-        return sub, sub.ppf, 1.0
-    beta = sub.free["beta"]
-    p_domain = float(beta.frozen.cdf(limit))
-    j = sub.names.index("beta")
+    bounds = priors.subset(scene.parameters).scene_bounds(scene)
+    p_domain = float(np.prod([p for _, _, p in bounds.values()]))
+    cut = {name: b for name, b in bounds.items() if name in sub.free and b[2] < 1.0}
+    if p_domain == 0.0 or not cut:
+        return sub, sub.ppf, p_domain
+    columns = [(sub.names.index(name), float(sub.free[name].frozen.cdf(lo)), p) for name, (lo, _, p) in cut.items()]
 
     def inverse_cdf(U):
         U = np.array(U, dtype=float, copy=True)
-        U[:, j] *= p_domain
+        for j, below, p in columns:
+            U[:, j] = below + U[:, j] * p
         return sub.ppf(U)
 
     return sub, inverse_cdf, p_domain
@@ -285,8 +285,8 @@ def scene_sobol(priors: PriorSet, scene: model.Scene, output: str, *, seed: int,
     sub, inverse_cdf, p_domain = scene_inputs(priors, scene, [n for n in reachable if n in priors.free])
     active = sub.names
     if p_domain == 0.0:
-        return SceneSobol(scene, output, active, None, 0.0,
-                          "outside the model's domain for every prior draw (the liquid level reaches the grain bed first)")
+        return SceneSobol(scene, output, active, None, 0.0, "outside the model's domain for every prior draw ("
+                          + priors.subset(scene.parameters).outside_reason(scene).split("; ", 1)[-1] + ")")
     if not active:
         return SceneSobol(scene, output, (), None, p_domain, "every parameter that reaches it is fixed")
 
@@ -311,7 +311,7 @@ def default_tasks(qois, scenes=None):
     tasks = []
     for name in qois:
         if scenes is not None:
-            chosen = scenes
+            chosen = list(dict.fromkeys(scenes))  # a scene named twice is analysed once
         elif name in ("t_surge", "flow_ratio"):
             chosen = model.paper_grid("mixture")
         else:
@@ -320,50 +320,22 @@ def default_tasks(qois, scenes=None):
     return tasks
 
 
-def _single_threaded_blas():
-    """Worker processes already use every core: BLAS threads would fight them."""
-    from threadpoolctl import threadpool_limits
-
-    global _blas_limit
-    _blas_limit = threadpool_limits(limits=1)
-
-
 def _run_one(task):
     priors, scene, output, seed, times, options = task
     return scene_sobol(priors, scene, output, seed=seed, times=times, **options)
 
 
-def run_many(priors: PriorSet, tasks, *, seed: int, workers: int = 1, progress=None, **options) -> list[SceneSobol]:
+def run_many(priors: PriorSet, tasks, *, seed: int, workers: int = 1, executor=None, progress=None,
+             **options) -> list[SceneSobol]:
     """:func:`scene_sobol` for each ``(scene, output[, times])`` task, in task
-    order, on ``workers`` processes; ``progress`` is called once per task done."""
+    order, on ``executor`` (or ``workers`` processes); ``progress`` is called
+    once per task done."""
     jobs = [(priors, t[0], t[1], seed, t[2] if len(t) > 2 else None, options) for t in tasks]
-    if workers <= 1 or len(jobs) <= 1:
-        results = []
-        for job in jobs:
-            results.append(_run_one(job))
-            if progress:
-                progress()
-        return results
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"),
-                             initializer=_single_threaded_blas) as pool:
-        futures = [pool.submit(_run_one, job) for job in jobs]
-        results = []
-        for future in futures:
-            results.append(future.result())
-            if progress:
-                progress()
-    return results
+    return run_tasks(_run_one, jobs, workers=workers, executor=executor, progress=progress)
 
 
-SOBOL_COLUMNS = ("kind", "aperture_mm", "grain_um", "qoi", "parameter", "S1", "S1_conf", "ST", "ST_conf")
-
-
-def scene_columns(scene: model.Scene) -> dict:
-    return {"kind": scene.kind, "aperture_mm": round(scene.aperture * 1e3, 6),
-            "grain_um": None if scene.grain is None else round(scene.grain * 1e6, 6)}
+SOBOL_COLUMNS = ("kind", "aperture_mm", "grain_um", "qoi", "parameter", "S1", "S1_conf", "ST", "ST_conf",
+                 *SETUP)
 
 
 def indices_table(results: list[SceneSobol]):
@@ -376,7 +348,8 @@ def indices_table(results: list[SceneSobol]):
             continue
         for j, name in enumerate(r.active):
             rows.append({**scene_columns(r.scene), "qoi": r.qoi, "parameter": name,
-                         **{key: float(getattr(r.result, key)[j]) for key in ("S1", "S1_conf", "ST", "ST_conf")}})
+                         **{key: float(getattr(r.result, key)[j]) for key in ("S1", "S1_conf", "ST", "ST_conf")},
+                         **setup_columns(r.scene)})
     return pd.DataFrame(rows, columns=SOBOL_COLUMNS)
 
 
@@ -392,7 +365,7 @@ def runs_table(results: list[SceneSobol]):
                      "n_base": res.n_base if res else 0, "evaluations": res.evaluations if res else 0,
                      "max_ST_conf": float(np.nanmax(res.ST_conf)) if res else np.nan,
                      "converged": bool(res.converged) if res else False, "p_domain": r.p_domain,
-                     "note": r.reason or ("; ".join(res.notes) if res else "")})
+                     "note": r.reason or ("; ".join(res.notes) if res else ""), **setup_columns(r.scene)})
     return pd.DataFrame(rows)
 
 

@@ -6,7 +6,6 @@ from pathlib import Path
 import numpy as np
 
 import model
-import priors
 
 from .. import __version__
 from ..common import UsageError, positive_number
@@ -20,7 +19,7 @@ def add(sub):
     p.add_argument("--scene", required=True, choices=model.KINDS, help="what is in the silo")
     p.add_argument("--aperture-mm", required=True, type=positive_number, help="orifice diameter D [mm]")
     p.add_argument("--grain-um", type=positive_number, help="grain diameter d [µm] (dry and mixture)")
-    for name, value in priors.NOMINAL.items():
+    for name, value in model.NOMINAL.items():
         p.add_argument(f"--{name}", type=float, default=value, help=f"parameter {name} (default {value:g})")
     p.add_argument("--silo-diameter-mm", type=positive_number, default=44.0, help="inner silo diameter [mm] (default 44)")
     p.add_argument("--fill-liquid-cm", type=positive_number, default=52.0, help="initial liquid level [cm] (default 52)")
