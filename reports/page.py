@@ -28,3 +28,28 @@ def page(title, facts, sentences, images, tables=()):
         parts.append(f"<h3>{esc(caption)}</h3>" + frame.to_html(index=False, float_format=lambda x: f"{x:.3g}"))
     parts.append("</body></html>")
     return "\n".join(parts)
+
+
+def setup_table(scenes, *, listed: int = 8):
+    """One row per distinct set-up of ``scenes`` (every Scene field but the
+    kind, the sizes and the variant, in the file's units) with the kinds and
+    the scenes that use it: what every page shows of the silo it models."""
+    import pandas as pd
+
+    from uq.curves import SETUP
+
+    groups: dict[tuple, list] = {}
+    for scene in scenes:
+        values = tuple(round(getattr(scene, field) / factor, 9) for field, factor, _, _ in SETUP.values())
+        groups.setdefault(values + (scene.g, scene.variant), []).append(scene)
+    rows = []
+    for key, members in groups.items():
+        labels = [s.label() for s in members]
+        shown = "; ".join(labels[:listed]) + (f"; ... ({len(labels)} in all)" if len(labels) > listed else "")
+        rows.append({**dict(zip(SETUP, key[:-2])), "g_m_s2": key[-2], "variant": key[-1],
+                     "kinds": ", ".join(dict.fromkeys(s.kind for s in members)), "scenes": shown})
+    return pd.DataFrame(rows)
+
+
+SETUP_CAPTION = ("Set-up of the scenes (each kind reads only its own fields: a dry silo has no liquid, "
+                 "a water silo no grains)")

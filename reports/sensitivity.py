@@ -2,11 +2,15 @@
 short HTML page that says in words what dominates where."""
 from __future__ import annotations
 
+import hashlib
+
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+from uq.curves import SETUP, setup_difference  # noqa: E402
 
 PARAM_COLORS = {"phi": "C0", "Cd": "C1", "C": "C2", "k": "C3", "kozeny": "C4", "beta": "C5"}
 PARAM_LABELS = {"phi": "φ", "Cd": "C_d", "C": "C", "k": "k", "kozeny": "K", "beta": "β"}
@@ -23,14 +27,20 @@ def _grid_layout(fig, rows):
 
 
 def _scene_name(row):
+    """D and d, and the set-up where it is not the paper's."""
     text = f"D={row.aperture_mm:g} mm"
     if row.grain_um == row.grain_um and row.grain_um is not None:  # not NaN
         text += f", d={row.grain_um:g} µm"
-    return text
+    other = setup_difference(row.kind, row)
+    return text + (f" ({other})" if other else "")
 
 
-def _groups(df, keys=("kind", "aperture_mm", "grain_um")):
-    return df.groupby(list(keys), dropna=False, sort=True)
+#: The columns that identify a scene in a table: kind, D, d and the whole set-up.
+SCENE_KEYS = ("kind", "aperture_mm", "grain_um", *SETUP)
+
+
+def _groups(df, keys=SCENE_KEYS):
+    return df.groupby([k for k in keys if k in df], dropna=False, sort=True)
 
 
 def bar_chart(by_qoi, qoi, save):
@@ -65,8 +75,9 @@ def bar_chart(by_qoi, qoi, save):
     return name
 
 
-def heatmap(part, kind, qoi, save):
-    """One kind and QoI over the D×d grid: each parameter's ST."""
+def heatmap(part, kind, qoi, setup, save):
+    """One kind, QoI and set-up (in words; "" for the paper's) over the D×d
+    grid: each parameter's ST."""
     params = list(dict.fromkeys(part.parameter))
     apertures = sorted(part.aperture_mm.unique())
     grains = sorted(part.grain_um.unique())
@@ -88,8 +99,9 @@ def heatmap(part, kind, qoi, save):
         ax.set_title(f"ST of {PARAM_LABELS.get(p, p)}")
     axes[0, 0].set_ylabel("aperture D [mm]")
     fig.colorbar(image, ax=axes[0, -1], shrink=0.8, label="total index ST")
-    fig.suptitle(f"{QOI_LABELS.get(qoi, qoi)} ({kind}): which parameter matters where")
-    name = f"sobol_heatmap_{kind}_{qoi}.png"
+    fig.suptitle(f"{QOI_LABELS.get(qoi, qoi)} ({kind}{'; ' + setup if setup else ''}): which parameter matters where")
+    tag = hashlib.sha1(setup.encode()).hexdigest()[:8] if setup else ""
+    name = f"sobol_heatmap_{kind}_{qoi}" + (f"_{tag}" if tag else "") + ".png"
     save(fig, name)
     return name
 
@@ -132,8 +144,14 @@ def figure_jobs(indices, timed=None):
                  for k, part in timed.groupby("kind", sort=False)]
     jobs += [(f"Indices of the {QOI_LABELS.get(q, q)}", bar_chart, (part, q))
             for q, part in indices.groupby("qoi", sort=False)]
-    jobs += [(f"Total index over the D x d grid: {QOI_LABELS.get(q, q)} ({k})", heatmap, (part, k, q))
-             for (k, q), part in indices.groupby(["kind", "qoi"], sort=False) if not part.grain_um.isna().all()]
+    setups = [c for c in SETUP if c in indices]
+    for (k, q, *setup), part in indices.groupby(["kind", "qoi", *setups], sort=False, dropna=False):
+        if not part.grain_um.isna().all():
+            other = setup_difference(k, dict(zip(setups, setup)))
+            where = f"{k}" + (f"; {other}" if other else "")
+            jobs.append((f"Total index over the D x d grid: {QOI_LABELS.get(q, q)} ({where})", heatmap,
+                         (part, k, q, other)))
+    return jobs
     return jobs
 
 
@@ -145,7 +163,7 @@ def summary_sentences(indices, runs):
     """What dominates each QoI, and where in the grid that changes, in words."""
     sentences = []
     for (kind, qoi), part in indices.groupby(["kind", "qoi"], sort=False):
-        top = part.loc[part.groupby(["aperture_mm", "grain_um"], dropna=False).ST.idxmax()]
+        top = part.loc[part.groupby([k for k in SCENE_KEYS[1:] if k in part], dropna=False).ST.idxmax()]
         counts = top.parameter.value_counts()
         leader = counts.index[0]
         lead_rows = top[top.parameter == leader]

@@ -10,6 +10,7 @@ import sys
 
 from uq.curves import DataError
 from uq.priors import PriorsError
+from uq.study import StudyError
 from uq.wpd import WPDError
 
 from . import __version__
@@ -36,7 +37,7 @@ def main(argv=None) -> int:
     try:
         args = parser.parse_args(argv)
         args.run(args)
-    except (UsageError, DataError, PriorsError, WPDError) as exc:
+    except (UsageError, DataError, PriorsError, WPDError, StudyError) as exc:
         print(f"silo-uq: error: {exc}", file=sys.stderr)
         return 2
     return 0

@@ -34,3 +34,56 @@ def _umask() -> int:
 def write_text(target, text: str) -> None:
     with atomic_path(target) as tmp:
         tmp.write_text(text, encoding="utf-8")
+
+
+class Staging:
+    """The result files of one run, written under ``OUT/.staging-<name>/``
+    and moved into OUT only once the run is complete (:meth:`publish`).
+
+    A run that stops at any point leaves OUT as it was: the previous run's
+    files, whole.  Publishing first removes the files of the run(s) it
+    replaces (``replaces``: the manifests of those commands; pages first),
+    then moves the new files in (pages last) and records them in
+    ``OUT/.<name>.manifest.json``, so OUT never holds files of two runs side
+    by side.  The staging folder persists across a stop: a resumable chain
+    store in it (``chain.h5``) is picked up by the next run.
+    """
+
+    def __init__(self, out, name: str, replaces=()):
+        self.out = Path(out)
+        self.name = name
+        self.dir = self.out / f".staging-{name}"
+        self.replaces = tuple(dict.fromkeys((name, *replaces)))
+
+    def path(self, filename: str) -> Path:
+        self.dir.mkdir(parents=True, exist_ok=True)
+        return self.dir / filename
+
+    def published(self, filename: str) -> Path:
+        return self.out / filename
+
+    def _manifest(self, name: str) -> Path:
+        return self.out / f".{name}.manifest.json"
+
+    def publish(self) -> list[Path]:
+        """Move the staged files into OUT; the paths now there."""
+        import json
+
+        new = sorted(p.name for p in self.dir.iterdir() if p.is_file() and not p.name.startswith("."))
+        pages_last = sorted(new, key=lambda n: n.endswith(".html"))
+        old = []
+        for name in self.replaces:
+            manifest = self._manifest(name)
+            if manifest.is_file():
+                old += json.loads(manifest.read_text(encoding="utf-8"))
+        for filename in sorted(set(old), key=lambda n: not n.endswith(".html")):  # pages first
+            (self.out / filename).unlink(missing_ok=True)
+        for name in self.replaces:
+            self._manifest(name).unlink(missing_ok=True)
+        for filename in pages_last:
+            os.replace(self.dir / filename, self.out / filename)
+        write_text(self._manifest(self.name), json.dumps(new) + "\n")
+        for leftover in self.dir.iterdir():  # temporary files of an earlier, killed write
+            leftover.unlink()
+        self.dir.rmdir()
+        return [self.out / n for n in new]

@@ -130,7 +130,7 @@ def test_killed_run_leaves_a_complete_store(tmp_path):
     out = tmp_path / "cal"
     proc = subprocess.Popen([sys.executable, "-m", "silo_uq", "calibrate", "--max-steps", "20000", "--min-ess", "1e9",
                              "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    store = out / "chain.h5"
+    store = out / ".staging-calibrate" / "chain.h5"  # the run's chain, until it publishes
     deadline = time.time() + 120
     while not store.exists() and time.time() < deadline:
         time.sleep(0.2)

@@ -8,7 +8,9 @@ from silo_uq.cli import main
 
 from conftest import image_sources
 
-COLUMNS = ["kind", "aperture_mm", "grain_um", "qoi", "parameter", "S1", "S1_conf", "ST", "ST_conf"]
+SETUP = ["silo_diameter_mm", "fill_liquid_cm", "fill_grains_cm", "rho_grain_kg_m3", "rho_liquid_kg_m3", "viscosity_mpa_s"]
+# SPEC section 5's columns, then the set-up of each scene (section 8.1)
+COLUMNS = ["kind", "aperture_mm", "grain_um", "qoi", "parameter", "S1", "S1_conf", "ST", "ST_conf", *SETUP]
 
 
 
@@ -45,7 +47,9 @@ def test_same_seed_gives_identical_csv(tmp_path):
     (["--qoi", "t_surge,bogus"], "unknown bogus"),
     (["--n", "1000"], "not a power of two"),
     (["--scenes", "sand:4.3"], "unknown kind 'sand'"),
-    (["--scenes", "mixture:4.3"], "needs a grain size"),
+    (["--scenes", "mixture:4.3"], "a mixture scene is written mixture:D_mm:d_um"),
+    (["--scenes", "mixture:5:300:50"], "a mixture scene is written mixture:D_mm:d_um"),
+    (["--scenes", "water:4.3:250"], "a water scene is written water:D_mm"),
     (["--tol", "-1"], "--tol must be >= 0"),
     (["--priors", "missing.toml"], "cannot read"),
 ])

@@ -88,7 +88,7 @@ def test_generator_is_reproducible_labelled_and_matches_the_bundled_file():
     assert text == make_synthetic.generate(make_synthetic.SEED)
     assert text != make_synthetic.generate(make_synthetic.SEED + 1)
     assert text.startswith("# SYNTHETIC DATA")
-    assert f"seed {make_synthetic.SEED}" in text and "truth: phi=0.635, Cd=0.9, C=0.58, k=1.5, kozeny=180, beta=5.9" in text
+    assert f"seed {make_synthetic.SEED}" in text and "truth: phi=0.635, C=0.58, k=1.5, Cd=0.9, kozeny=180, beta=5.9" in text
     assert bundled_data_path().read_text() == text
     curves = parse_curves(text)
     kinds = [c.scene.kind for c in curves]

@@ -12,6 +12,7 @@ from silo_uq.cli import main
 from conftest import image_sources
 from uq import propagation
 from uq.curves import Curve
+from uq.study import paper_scenes
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_calibration import SCENES, TRUTH, synthetic_curves  # noqa: E402
@@ -55,7 +56,7 @@ def test_predictive_coverage_is_close_to_nominal():
 
 def test_qoi_table_has_the_spec_columns_and_contains_the_truth():
     params = spread(TRUTH, 500, 2)
-    table = propagation.qoi_table(propagation.paper_scenes(), params, spread(TRUTH, 500, 3, rel=0.05))
+    table = propagation.qoi_table(paper_scenes(), params, spread(TRUTH, 500, 3, rel=0.05))
     assert list(table.columns) == propagation.QOI_COLUMNS
     assert set(table[table.kind == "water"].qoi) == {"t_empty", "q_initial"}
     mix = table[(table.kind == "mixture") & (table.aperture_mm == 4.3) & (table.grain_um == 250)].set_index("qoi")
@@ -178,7 +179,7 @@ def test_a_killed_study_leaves_complete_files_and_resumes(tmp_path):
                     assert f["chain"].shape[0] == f.attrs["iteration"]
             elif path.suffix == ".html":
                 assert path.read_text().rstrip().endswith("</html>")
-    store = out / "chain.h5"
+    store = out / ".staging-study" / "chain.h5"  # the interrupted study's chain, not yet published
     resumed_from = h5py.File(store).attrs["iteration"] if store.exists() else 0
     proc = subprocess.run(args, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr

@@ -20,6 +20,7 @@ targets, or at ``max_steps``; then it drops 5·τ of burn-in and thins by τ/2.
 from __future__ import annotations
 
 import hashlib
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,6 +29,7 @@ import numpy as np
 from scipy import optimize
 
 from .chainstore import ResumableBackend
+from .curves import curves_digest
 from .likelihood import Likelihood
 from .priors import PriorSet
 
@@ -134,15 +136,12 @@ class CalibrationResult:
 
 
 def fingerprint(posterior: Posterior, walkers: int, seed: int, start: str) -> dict:
-    """What identifies a run, so a stored chain is only resumed by the same one."""
-    data = hashlib.sha256()
-    for c in posterior.likelihood.curves:
-        data.update(c.id.encode())
-        data.update(np.ascontiguousarray(c.time).tobytes())
-        data.update(np.ascontiguousarray(c.mass).tobytes())
-    priors = {n: [p.dist, sorted(p.args.items())] for n, p in posterior.priors.free.items()}
+    """What identifies a run, so a stored chain is only resumed by the same
+    one: every number and the whole scene of every curve, every prior (free
+    and fixed, with all its arguments) and the sampler's settings."""
+    tables = json.dumps(posterior.priors.to_tables(), sort_keys=True)
     return {"names": list(posterior.names), "walkers": walkers, "seed": seed, "start": start,
-            "data": data.hexdigest(), "priors": repr(priors), "fixed": repr(sorted(posterior.priors.fixed.items())),
+            "data": curves_digest(posterior.likelihood.curves), "priors": hashlib.sha256(tables.encode()).hexdigest(),
             "errors_in_variables": posterior.likelihood.errors_in_variables}
 
 
@@ -196,7 +195,7 @@ def _diagnostics(Z):
 def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, max_steps: int = 20000,
               start: str = "map", check_every: int = 50, tau_multiple: float = 50.0, tau_rtol: float = 0.05,
               rhat_max: float = 1.01, min_ess: float = 1000.0, adapt_at=(100,), store=None,
-              progress=None) -> CalibrationResult:
+              identity: dict | None = None, progress=None) -> CalibrationResult:
     """Sample the posterior with emcee until converged (see the module docstring).
 
     Converged means: the chain is longer than ``tau_multiple`` integrated
@@ -216,6 +215,9 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
         HDF5 chain store: saved every ``check_every`` steps; an existing store
         of the same run is resumed (no new MAP search), one of another run
         refused.
+    identity : dict, optional
+        More of what identifies the run (e.g. ``Study.fingerprint()``),
+        added to :func:`fingerprint`.
     progress : callable, optional
         ``progress(steps_done, max_steps, tau_max)`` after each check.
     """
@@ -223,7 +225,7 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
     walkers = walkers or max(32, 4 * k)
     if start not in ("map", "prior"):
         raise ValueError(f"start must be 'map' or 'prior', got {start!r}")
-    stamp = fingerprint(posterior, walkers, seed, start)
+    stamp = fingerprint(posterior, walkers, seed, start) | (identity or {})
     rng = np.random.default_rng(seed)
     if store is not None and Path(store).is_file():
         backend = ResumableBackend.load(store, stamp)

@@ -121,6 +121,27 @@ def setup_columns(scene: model.Scene) -> dict:
             for col, (field, factor, _, _) in SETUP.items()}
 
 
+#: Set-up column → (short word, unit) for labels.
+SETUP_WORDS = {"silo_diameter_mm": ("silo", "mm"), "fill_liquid_cm": ("liquid", "cm"),
+                "fill_grains_cm": ("grains", "cm"), "rho_grain_kg_m3": ("rho_s", "kg/m3"),
+                "rho_liquid_kg_m3": ("rho_l", "kg/m3"), "viscosity_mpa_s": ("eta", "mPa s")}
+
+
+def setup_difference(kind: str, columns) -> str:
+    """In words, where a set-up (its columns, in the file's units; a mapping
+    or a table row) differs from the paper's, e.g. ``silo 50 mm, liquid 40
+    cm``; "" for the paper's set-up."""
+    paper = setup_columns(model.Scene(kind, 1e-3, None if kind == "water" else 1e-4))
+    get = columns.get if hasattr(columns, "get") else (lambda k: getattr(columns, k, None))
+    parts = []
+    for col, default in paper.items():
+        value = get(col)
+        if default is not None and value is not None and value == value and abs(value - default) > 1e-9 * default:
+            word, unit = SETUP_WORDS[col]
+            parts.append(f"{word} {value:g} {unit}")
+    return ", ".join(parts)
+
+
 def _check_setup(path, lineno, kind, column, value):
     """A set-up value that applies to the kind and lies in its plausible range."""
     field, factor, (lo, hi), (big_unit, small_unit) = SETUP[column]
@@ -138,6 +159,21 @@ def _check_setup(path, lineno, kind, column, value):
             hint = f"; is it in {small_unit}?"
         raise DataError(f"{path}, line {lineno}, column {column}: {value:g} is outside the plausible range "
                         f"{lo:g}-{hi:g}{hint}")
+
+
+def curves_digest(curves) -> str:
+    """SHA-256 of everything the curves say: each id, its whole scene (set-up
+    and variant) and every number of every point."""
+    import dataclasses
+    import hashlib
+    import json
+
+    digest = hashlib.sha256()
+    for c in curves:
+        digest.update(json.dumps([c.id, dataclasses.asdict(c.scene)], sort_keys=True).encode())
+        for array in (c.time, c.mass, c.mass_sd, c.time_sd, c.level_liquid, c.level_grains):
+            digest.update(b"-" if array is None else np.ascontiguousarray(array, dtype=float).tobytes())
+    return digest.hexdigest()
 
 
 def nominal_initial_mass(scene: model.Scene) -> float:

@@ -1,6 +1,7 @@
 """The posterior on disk: an ArviZ InferenceData (SPEC §5: posterior,
-sample_stats, observed_data, prior; plus constant_data with each curve's
-times) and its summary table."""
+sample_stats, observed_data, prior; SPEC §8.3: log_likelihood; plus
+constant_data with each curve's times and the study's description) and its
+summary table."""
 from __future__ import annotations
 
 import json
@@ -19,24 +20,49 @@ def _point_dim(curve_id):
     return f"point_{curve_id}"
 
 
-def inference_data(result, posterior, *, prior_draws: int = 2000, seed: int = 0, attrs=None) -> az.InferenceData:
+def pointwise_log_likelihood(posterior, samples, chunk: int = 4096) -> np.ndarray:
+    """Log-density of each data point under each sample (SPEC §8.3):
+    samples (draws, walkers, k) in physical units → (walkers, draws, points),
+    evaluated in vectorized chunks."""
+    draws, walkers, k = samples.shape
+    flat = np.moveaxis(samples, 1, 0).reshape(-1, k)
+    out = np.empty((flat.shape[0], posterior.likelihood.n_points))
+    for start in range(0, flat.shape[0], chunk):
+        block = flat[start:start + chunk]
+        out[start:start + chunk] = posterior.likelihood.pointwise(posterior.priors.as_params(block))
+    return out.reshape(walkers, draws, -1)
+
+
+def inference_data(result, posterior, study=None, *, prior_draws: int = 2000, attrs=None) -> az.InferenceData:
     """InferenceData of a :class:`~uq.calibration.CalibrationResult`: walkers
-    as chains, physical units; observed masses [kg] and times [s] per curve."""
+    as chains, physical units; observed masses [kg] and times [s] per curve;
+    the pointwise log-likelihood (group ``log_likelihood``, variable
+    ``mass``, dims chain, draw, point: ``arviz.loo`` works on it); and the
+    :class:`~uq.study.Study` as JSON (attribute ``study``; by default the
+    study of the likelihood's curves and priors)."""
     curves = posterior.likelihood.curves
+    if study is None:
+        from .curves import CurveSet
+        from .study import Study
+
+        study = Study(CurveSet("<curves in memory>", tuple(curves)), posterior.likelihood.priors, seed=0)
     samples = np.moveaxis(result.samples, 1, 0)  # (walkers, draws, k)
     post = {name: samples[:, :, j] for j, name in enumerate(result.names)}
-    draws = posterior.priors.sample(np.random.default_rng(seed), prior_draws)
+    draws = posterior.priors.sample(np.random.default_rng(study.seed), prior_draws)
     prior = {name: draws[None, :, j] for j, name in enumerate(posterior.names)}
     observed = {f"mass_{c.id}": c.mass for c in curves}
     constant = {f"time_{c.id}": c.time for c in curves}
     dims = {f"mass_{c.id}": [_point_dim(c.id)] for c in curves} | {f"time_{c.id}": [_point_dim(c.id)] for c in curves}
     for c in curves:
-        if c.mass_sd is not None:
-            constant[f"mass_sd_{c.id}"] = c.mass_sd
-            dims[f"mass_sd_{c.id}"] = [_point_dim(c.id)]
+        for name, values in (("mass_sd", c.mass_sd), ("time_sd", c.time_sd)):
+            if values is not None:
+                constant[f"{name}_{c.id}"] = values
+                dims[f"{name}_{c.id}"] = [_point_dim(c.id)]
+    log_likelihood = {"mass": pointwise_log_likelihood(posterior, result.samples)}
+    dims["mass"] = ["point"]
     meta = {
-        "curves": json.dumps([{"id": c.id, "kind": c.scene.kind, "aperture": c.scene.aperture, "grain": c.scene.grain}
-                              for c in curves]),
+        "study": study.to_json(),
+        "curves": json.dumps([c.id for c in curves]),
         "excluded_curves": json.dumps(posterior.likelihood.excluded),
         "fixed_parameters": json.dumps(posterior.priors.fixed),
         "steps": result.steps, "burn": result.burn, "thin": result.thin,
@@ -46,7 +72,23 @@ def inference_data(result, posterior, *, prior_draws: int = 2000, seed: int = 0,
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
         return az.from_dict(posterior=post, sample_stats={"lp": result.log_prob.T}, prior=prior,
-                            observed_data=observed, constant_data=constant, dims=dims, attrs=meta)
+                            observed_data=observed, constant_data=constant, log_likelihood=log_likelihood,
+                            coords={"point": posterior.likelihood.point_curve}, dims=dims, attrs=meta)
+
+
+def study_of(idata):
+    """The :class:`~uq.study.Study` a posterior was computed for, with its
+    curves rebuilt from the file's groups."""
+    from .study import Study
+
+    def arrays(curve_id):
+        const = idata.constant_data
+        optional = {name: const[f"{name}_{curve_id}"].values if f"{name}_{curve_id}" in const else None
+                    for name in ("mass_sd", "time_sd")}
+        return {"time": const[f"time_{curve_id}"].values, "mass": idata.observed_data[f"mass_{curve_id}"].values,
+                **optional}
+
+    return Study.from_json(idata.attrs["study"], arrays)
 
 
 def summary(idata: az.InferenceData):
@@ -63,6 +105,6 @@ def load(path) -> az.InferenceData:
         idata = az.from_netcdf(str(path))
     except Exception as exc:  # noqa: BLE001  (netCDF/HDF5 raise many kinds)
         raise ValueError(f"{path}: not a readable posterior file ({type(exc).__name__}: {exc})") from None
-    if "posterior" not in idata.groups() or "curves" not in idata.attrs:
-        raise ValueError(f"{path}: not a silo-uq posterior (no posterior group with curve metadata)")
+    if "posterior" not in idata.groups() or "study" not in idata.attrs:
+        raise ValueError(f"{path}: not a silo-uq posterior of this version (no posterior group with its study)")
     return idata

@@ -11,9 +11,14 @@ import numpy as np
 import model
 from model.scene import APERTURES, GRAINS
 
+from .curves import SETUP, scene_columns, setup_columns
+from .priors import noise_name
+
 BAND_LEVELS = (0.5, 0.9, 0.95)
+#: qoi.csv (SPEC §5), then the set-up of each scene (SPEC §8.1).
 QOI_COLUMNS = ["kind", "aperture_mm", "grain_um", "qoi", "mean", "sd", "q2.5", "q50", "q97.5",
-               "prior_q2.5", "prior_q97.5"]
+               "prior_q2.5", "prior_q97.5", *SETUP]
+_STAT_COLUMNS = QOI_COLUMNS[4:11]
 
 
 def thinned_draws(samples, names, fixed, n: int, seed: int) -> dict[str, np.ndarray]:
@@ -49,30 +54,6 @@ def band_probabilities(levels=BAND_LEVELS):
     return tuple(tails) + (0.5,) + tuple(1 - t for t in reversed(tails))
 
 
-def paper_scenes():
-    """Every scene of the paper's grid: 16 dry, 4 water, 16 mixture."""
-    return model.paper_grid("dry") + model.paper_grid("water") + model.paper_grid("mixture")
-
-
-def scene_key(scene):
-    """(kind, D [mm], d [µm]) rounded: one scene whatever the unit conversion
-    it came through (3.1 mm * 1e-3 and 3.1e-3 differ in the last bit)."""
-    return (scene.kind, round(scene.aperture * 1e3, 6), None if scene.grain is None else round(scene.grain * 1e6, 6))
-
-
-def unique_scenes(scenes):
-    """``scenes`` without repeats (by :func:`scene_key`), first kept."""
-    seen = {}
-    for scene in scenes:
-        seen.setdefault(scene_key(scene), scene)
-    return list(seen.values())
-
-
-def _scene_row(scene):
-    return {"kind": scene.kind, "aperture_mm": round(scene.aperture * 1e3, 6),
-            "grain_um": None if scene.grain is None else round(scene.grain * 1e6, 6)}
-
-
 def qoi_table(scenes, posterior_params, prior_params):
     """Rows of qoi.csv (SPEC §5): posterior mean, sd, 2.5/50/97.5% and prior
     2.5/97.5% of every QoI a scene defines, over the draws inside the domain."""
@@ -86,14 +67,14 @@ def qoi_table(scenes, posterior_params, prior_params):
             if not model.qoi_parameters(scene, name):
                 continue
             x, y = post[name][np.isfinite(post[name])], prior[name][np.isfinite(prior[name])]
-            stats = dict.fromkeys(QOI_COLUMNS[4:], np.nan)
+            stats = dict.fromkeys(_STAT_COLUMNS, np.nan)
             if x.size:
                 stats.update({"mean": x.mean(), "sd": x.std(ddof=1) if x.size > 1 else 0.0,
                               "q2.5": np.quantile(x, 0.025), "q50": np.quantile(x, 0.5),
                               "q97.5": np.quantile(x, 0.975)})
             if y.size:
                 stats.update({"prior_q2.5": np.quantile(y, 0.025), "prior_q97.5": np.quantile(y, 0.975)})
-            rows.append({**_scene_row(scene), "qoi": name, **stats})
+            rows.append({**scene_columns(scene), "qoi": name, **stats, **setup_columns(scene)})
     return pd.DataFrame(rows, columns=QOI_COLUMNS)
 
 
@@ -132,13 +113,13 @@ def predictive_coverage(curves, params, noise, seed: int, levels=BAND_LEVELS):
         if c.mass_sd is not None:
             sd = np.broadcast_to(c.mass_sd, r.mass.shape)
         else:
-            sd = np.broadcast_to(noise[f"sigma_{c.scene.kind}"][:, None] * 1e-3, r.mass.shape)
+            sd = np.broadcast_to(noise[noise_name(c.scene.kind)][:, None] * 1e-3, r.mass.shape)
         predictive = (r.mass + rng.standard_normal(r.mass.shape) * sd)[keep]
-        row = {**_scene_row(c.scene), "curve": c.id, "points": len(c)}
+        row = {**scene_columns(c.scene), "curve": c.id, "points": len(c)}
         for level in levels:
             lo, hi = np.quantile(predictive, [(1 - level) / 2, (1 + level) / 2], axis=0)
             row[f"inside_{round(100 * level)}%"] = float(np.mean((c.mass >= lo) & (c.mass <= hi)))
-        rows.append(row)
+        rows.append(row | setup_columns(c.scene))
     return pd.DataFrame(rows)
 
 
@@ -147,20 +128,31 @@ def _mean_flow(scene, params):
     return model.initial_mass(scene, params) / model.qoi(scene, params)["t_empty"]
 
 
-def claims(params) -> list[dict]:
+def claim_parameters(variant: str = "paper") -> tuple[str, ...]:
+    """The parameters the paper's claims need: those of all three kinds."""
+    return tuple(dict.fromkeys(n for kind in model.KINDS for n in _claim_scene(kind, 4.3e-3, 250e-6, variant).parameters))
+
+
+def _claim_scene(kind, D, d, variant):
+    variant = variant if model.registry.has(kind, variant) else "paper"
+    return model.Scene(kind, D, None if kind == "water" else d, variant=variant)
+
+
+def claims(params, variant: str = "paper") -> list[dict]:
     """The paper's three claims, each with the share of ``params`` draws for
-    which the model makes it true (over the in-domain scenes of the grid)."""
+    which the model makes it true (over the in-domain scenes of the paper's
+    grid and set-up); ``params`` must hold :func:`claim_parameters`."""
     n = np.size(next(iter(params.values())))
     order_all = np.ones(n, dtype=bool)
     ratio_ok = np.ones(n, dtype=bool)
     ratios, d_over_D, headline = [], [], None
     for D in APERTURES:
-        q_l = _mean_flow(model.Scene("water", D), params)
+        q_l = _mean_flow(_claim_scene("water", D, None, variant), params)
         for d in GRAINS:
-            mix = model.Scene("mixture", D, d)
+            mix = _claim_scene("mixture", D, d, variant)
             q_m = _mean_flow(mix, params)
             inside = np.isfinite(q_m)
-            q_g = _mean_flow(model.Scene("dry", D, d), params)
+            q_g = _mean_flow(_claim_scene("dry", D, d, variant), params)
             order_all &= ~inside | ((q_g < q_m) & (q_m < q_l))
             b = params["beta"] * d / D
             ratio_ok &= ~inside | (np.abs((1 + b) / (1 + 6 * d / D) - 1) <= 0.05)

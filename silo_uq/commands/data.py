@@ -4,11 +4,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import model
-from uq.curves import REQUIRED, load_curves, parse_curves
+from uq.curves import REQUIRED, SETUP, load_curves, parse_curves, setup_columns, setup_difference
 from uq.wpd import read_export
 
 from ..common import UsageError, positive_number
 from ..files import write_text
+from .simulate import add_setup_arguments, setup_from_args
 
 
 def _add_check_data(sub):
@@ -22,11 +23,14 @@ def _add_check_data(sub):
 
 def _run_check_data(args) -> None:
     curves = load_curves(args.file)
-    print(f"{'curve':<22} {'scene':<8} {'D [mm]':>6} {'d [um]':>6} {'points':>6} {'t range [s]':>16} {'M range [g]':>17}")
+    print(f"{'curve':<22} {'scene':<8} {'D [mm]':>6} {'d [um]':>6} {'points':>6} {'t range [s]':>16} "
+          f"{'M range [g]':>17}  set-up")
     for c in curves:
         grain = "" if c.scene.grain is None else f"{c.scene.grain * 1e6:g}"
+        setup = setup_difference(c.scene.kind, setup_columns(c.scene)) or "the paper's"
         print(f"{c.id:<22} {c.scene.kind:<8} {c.scene.aperture * 1e3:>6g} {grain:>6} {len(c):>6} "
-              f"{c.time.min():>7.1f} - {c.time.max():<7.1f} {1e3 * c.mass.min():>7.1f} - {1e3 * c.mass.max():<7.1f}")
+              f"{c.time.min():>7.1f} - {c.time.max():<7.1f} {1e3 * c.mass.min():>7.1f} - {1e3 * c.mass.max():<7.1f}"
+              f"  {setup}")
     note = " (SYNTHETIC data, says its header)" if curves.synthetic else ""
     print(f"{args.file}: {len(curves)} curves, {sum(len(c) for c in curves)} points, all valid{note}")
 
@@ -49,6 +53,7 @@ def _add_import_wpd(sub):
     p.add_argument("--dataset", help="which dataset of the export (required when it has several)")
     p.add_argument("--x-unit", choices=_TIME_UNITS, default="s", help="unit of the export's x axis (default s)")
     p.add_argument("--y-unit", choices=_MASS_UNITS, default="g", help="unit of the export's y axis (default g)")
+    add_setup_arguments(p)
     p.add_argument("--to", required=True, type=Path, help="tidy CSV to append to (created if missing)")
     p.add_argument("--seed", type=int, default=0, help="accepted for uniformity; nothing is random here")
     p.set_defaults(run=_run_import_wpd)
@@ -69,14 +74,25 @@ def _run_import_wpd(args) -> None:
             raise UsageError(f"{args.export} has no dataset {args.dataset!r}; it has "
                              + ", ".join(repr(n) for n, _, _ in datasets))
         name, xs, ys = matches[0]
+    setup = {col: f"{value:g}" for col, value in setup_from_args(args, args.scene).items()}
     existing = args.to.read_bytes().decode("utf-8-sig") if args.to.exists() else ""
-    header_line = next((ln for ln in existing.splitlines() if ln.strip() and not ln.lstrip().startswith("#")), None)
-    columns = [c.strip() for c in header_line.split(",")] if header_line else list(REQUIRED)
+    lines = existing.splitlines()
+    at = next((i for i, ln in enumerate(lines) if ln.strip() and not ln.lstrip().startswith("#")), None)
+    columns = [c.strip() for c in lines[at].split(",")] if at is not None else list(REQUIRED)
+    widened = columns + [col for col in SETUP if col in setup and col not in columns]
+    if at is not None and widened != columns:  # the file gains the set-up columns this curve needs
+        pad = "," * (len(widened) - len(columns))
+        lines = [ln if i < at or not ln.strip() or ln.lstrip().startswith("#") else ln + pad
+                 for i, ln in enumerate(lines)]
+        lines[at] = ",".join(widened)
+        existing = "\n".join(lines) + "\n"
+    columns = widened
     grain = "" if args.grain_um is None else f"{args.grain_um:g}"
     new_rows = []
     for x, y in zip(xs, ys):
         row = {"curve": args.curve, "scene": args.scene, "aperture_mm": f"{args.aperture_mm:g}", "grain_um": grain,
-               "time_s": f"{x * _TIME_UNITS[args.x_unit]:.12g}", "mass_g": f"{y * _MASS_UNITS[args.y_unit]:.12g}"}
+               "time_s": f"{x * _TIME_UNITS[args.x_unit]:.12g}", "mass_g": f"{y * _MASS_UNITS[args.y_unit]:.12g}",
+               **setup}
         new_rows.append(",".join(row.get(c, "") for c in columns))
     provenance = f"# {args.curve}: imported by silo-uq import-wpd from {args.export.name}, dataset {name!r}"
     if existing:

@@ -21,9 +21,8 @@ def add(sub):
     p.add_argument("--grain-um", type=positive_number, help="grain diameter d [µm] (dry and mixture)")
     for name, value in model.NOMINAL.items():
         p.add_argument(f"--{name}", type=float, default=value, help=f"parameter {name} (default {value:g})")
-    p.add_argument("--silo-diameter-mm", type=positive_number, default=44.0, help="inner silo diameter [mm] (default 44)")
-    p.add_argument("--fill-liquid-cm", type=positive_number, default=52.0, help="initial liquid level [cm] (default 52)")
-    p.add_argument("--fill-grains-cm", type=positive_number, default=26.0, help="initial grain-bed height [cm] (default 26)")
+    add_setup_arguments(p)
+    p.add_argument("--variant", default="paper", help="model variant of the physics (default: paper)")
     p.add_argument("--points", type=int, default=400, help="number of output times (default 400)")
     p.add_argument("--t-max", type=positive_number, help="last output time [s] (default: the emptying time)")
     p.add_argument("--seed", type=int, default=0, help="accepted for uniformity; the model is deterministic")
@@ -32,24 +31,39 @@ def add(sub):
     p.set_defaults(run=_run_simulate)
 
 
+def add_setup_arguments(p) -> None:
+    """One option per set-up column of the curve file (SPEC §8.1), same names
+    and units; unset = the paper's set-up."""
+    from uq.curves import SETUP, SETUP_WORDS
+
+    for column, (field, factor, _, _) in SETUP.items():
+        default = getattr(model.Scene("mixture", 1e-3, 1e-4), field) / factor
+        p.add_argument(f"--{column.replace('_', '-')}", dest=column, type=positive_number,
+                       help=f"{field.replace('_', ' ')} [{SETUP_WORDS[column][1]}] (default {default:g}, the paper's)")
+
+
+def setup_from_args(args, kind) -> dict:
+    """The set-up columns given on the command line for a scene of ``kind``
+    (refusing those that do not apply to it)."""
+    from uq.curves import SETUP
+
+    given = {col: getattr(args, col) for col in SETUP if getattr(args, col, None) is not None}
+    for col in given:
+        if SETUP[col][0] not in model.registry.physics(kind).SETUP:
+            raise UsageError(f"--{col.replace('_', '-')} does not apply to a {kind} scene")
+    return given
+
+
 def _scene_from_args(args) -> model.Scene:
-    overrides = {}
-    if args.scene != "water":
-        overrides["fill_grains"] = args.fill_grains_cm / 100
-        if args.grain_um is None:
-            raise UsageError(f"--grain-um is required for a {args.scene} scene")
-    elif args.grain_um is not None:
+    from uq.curves import scene_from_columns
+
+    if args.scene != "water" and args.grain_um is None:
+        raise UsageError(f"--grain-um is required for a {args.scene} scene")
+    if args.scene == "water" and args.grain_um is not None:
         raise UsageError("--grain-um does not apply to a water scene")
-    if args.scene != "dry":
-        overrides["fill_liquid"] = args.fill_liquid_cm / 100
     try:
-        return model.Scene(
-            args.scene,
-            aperture=args.aperture_mm / 1000,
-            grain=None if args.grain_um is None else args.grain_um * 1e-6,
-            silo_diameter=args.silo_diameter_mm / 1000,
-            **overrides,
-        )
+        return scene_from_columns(args.scene, args.aperture_mm, args.grain_um, setup_from_args(args, args.scene),
+                                  variant=args.variant)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
 
@@ -70,6 +84,7 @@ def _run_simulate(args) -> None:
     header = [
         "# silo-uq simulate: MODEL OUTPUT (computed, not measured)",
         f"# silo-uq {__version__}; scene: {scene.label()}",
+        f"# set-up: {scene.setup_label()}",
         "# parameters: " + ", ".join(f"{k}={v:g}" for k, v in params.items()),
         f"# t_surge_s={res.t_surge[0]:.10g}, t_empty_s={res.t_empty[0]:.10g}",
     ]

@@ -3,78 +3,83 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..common import load_inputs, power_of_two
-from ..files import write_text
-from .calibrate import calibration_images
-from .propagate import propagation_stage, write_propagation
+from ..common import add_study_arguments, load_study, power_of_two
+from ..files import Staging, write_text
+from .calibrate import (add_sampler_arguments, calibration_stage, prepare_posterior, sampler_options,
+                        synthetic_banner, write_calibration)
+from .propagate import PropagationOptions, check_evaluable, propagation_stage, write_propagation
+from .sobol import SobolOptions, sobol_stage, tasks_of
+
+#: The commands whose files a study replaces when it publishes.
+_REPLACES = ("sobol", "calibrate", "propagate")
 
 
 def add(sub):
     """Register the command."""
     p = sub.add_parser("study", help="sobol + calibrate + propagate, and OUT/index.html: the page to read first",
                        description="The whole study: Sobol sensitivity, MCMC calibration (resumed if interrupted) and "
-                                   "posterior propagation, summarized in OUT/index.html.")
-    p.add_argument("--data", type=Path, help="tidy CSV of curves (default: the bundled SYNTHETIC dataset)")
-    p.add_argument("--priors", type=Path, help="priors file (default: the bundled priors/paper.toml)")
-    p.add_argument("--seed", type=int, default=2018, help="seed of every random step (default 2018)")
-    p.add_argument("--max-steps", type=int, default=20000, help="MCMC step budget (default 20000)")
-    p.add_argument("--min-ess", type=float, default=1000.0, help="bulk ESS every parameter must reach (default 1000)")
+                                   "posterior propagation, summarized in OUT/index.html. Every input is checked "
+                                   "before anything is written, and OUT keeps the previous study whole until this "
+                                   "one is complete.")
+    add_study_arguments(p)
+    add_sampler_arguments(p)
     p.add_argument("--sobol-n-max", type=power_of_two, default=2**16, help="cap on the Sobol N (default 65536)")
     p.add_argument("--draws", type=int, default=1000, help="posterior and prior draws propagated (default 1000)")
-    p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
-    p.add_argument("--out", required=True, type=Path, help="output directory")
     p.set_defaults(run=_run_study)
 
 
 def _run_study(args) -> None:
     import time
-
     from importlib.metadata import version
 
-    from reports.page import page
+    from reports.page import SETUP_CAPTION, page, setup_table
     from uq import posterior as post_io
+    from uq.executor import open_executor
 
-    from ..cli import build_parser  # the study runs the other commands with their own defaults
+    # Every input is validated before the first write.
+    study = load_study(args)
+    sobol_options = SobolOptions(n=min(1024, args.sobol_n_max), n_max=args.sobol_n_max)
+    tasks = tasks_of(study, sobol_options)
+    sampler = sampler_options(args)
+    posterior = prepare_posterior(study)
+    propagation = PropagationOptions(draws=args.draws)
+    if propagation.draws < 10:
+        from ..common import UsageError
 
-    curves, prior_set = load_inputs(args)  # bad input: exit 2 before anything is written
-    parser = build_parser()
-    common = ["--seed", str(args.seed), "--out", str(args.out), "--workers", str(args.workers)]
-    if args.priors:
-        common += ["--priors", str(args.priors)]
+        raise UsageError("--draws must be at least 10")
+
+    staging = Staging(args.out, "study", replaces=_REPLACES)
     times = {}
     started = time.perf_counter()
-    sobol_args = parser.parse_args(["sobol", *common, "--n-max", str(args.sobol_n_max)])
-    if sobol_args.n > sobol_args.n_max:
-        sobol_args.n = sobol_args.n_max
-    sensitivity = sobol_args.run(sobol_args)
-    times["sensitivity (sobol)"] = time.perf_counter() - started
-    cal_args = parser.parse_args(["calibrate", *common[:4], *(["--priors", str(args.priors)] if args.priors else []),
-                                  "--max-steps", str(args.max_steps), "--min-ess", str(args.min_ess)]
-                                 + (["--data", str(args.data)] if args.data else []))
-    mark = time.perf_counter()
-    result, posterior, idata, _ = cal_args.run(cal_args)
-    times["calibration (MCMC + report)"] = time.perf_counter() - mark
-    mark = time.perf_counter()
-    prop_args = parser.parse_args(["propagate", "--posterior", str(args.out / "posterior.nc"), "--draws",
-                                   str(args.draws), *common])
-    summary = propagation_stage(idata, prop_args)
-    write_propagation(args.out, summary, args.workers)
-    times["propagation (QoIs, bands, claims)"] = time.perf_counter() - mark
+    with open_executor(study.workers) as executor:
+        sensitivity = sobol_stage(study, sobol_options, tasks, staging, executor)
+        times["sensitivity (sobol)"] = time.perf_counter() - started
+        mark = time.perf_counter()
+        result, posterior, idata, seconds = calibration_stage(study, sampler, staging, posterior)
+        calibration_images = write_calibration(study, staging, result, posterior, idata, seconds, executor)
+        times["calibration (MCMC + report)"] = time.perf_counter() - mark
+        mark = time.perf_counter()
+        check_evaluable(study, idata)
+        summary = propagation_stage(study, idata, propagation)
+        write_propagation(staging, summary, study.workers, executor)
+        times["propagation (QoIs, bands, claims)"] = time.perf_counter() - mark
     times["total"] = time.perf_counter() - started
+
+    curves = study.curves
     table = post_io.summary(idata)
     qoi = summary["qoi"]
     headline = qoi[(qoi.kind == "mixture") & qoi.qoi.isin(["t_surge", "flow_ratio"])]
     coverage = summary["coverage"]
-    mean_coverage = coverage.drop(columns=["aperture_mm", "grain_um", "points"]).groupby("kind").mean(numeric_only=True)
-    facts = ([f"SYNTHETIC data: {curves.path} was generated by silo-uq's own model (data/make_synthetic.py), "
-              "not measured; every result below is a test of the method, not of the physics"]
-             if curves.synthetic else [])
+    mean_coverage = coverage.groupby("kind")[[c for c in coverage if c.startswith("inside")]].mean()
+    facts = synthetic_banner(curves)
     facts += [f"data: {curves.path}: {len(curves)} curves, {sum(len(c) for c in curves)} points"]
     facts += [f"data header: {line.lstrip('# ')}" for line in curves.comments[:6]]
-    facts += [f"priors: {prior_set.path}",
+    facts += [f"priors: {study.priors.path}; model variant: {study.variant}; noise model: {study.noise}",
+              f"scenes reported: {len(summary['scenes'])} ({'as asked' if study.scenes else 'the data own'}); "
+              "their set-up is in the table at the end",
               "versions: " + ", ".join(f"{name} {version(name)}" for name in
                                        ("silo-uq", "numpy", "scipy", "SALib", "emcee", "arviz", "pandas")),
-              f"seed {args.seed} for every stage; MCMC {result.steps} steps x {result.samples.shape[1]} walkers "
+              f"seed {study.seed} for every stage; MCMC {result.steps} steps x {result.samples.shape[1]} walkers "
               f"(resumed from step {result.resumed_from}), {'converged' if result.converged else 'NOT converged'}",
               "stage times: " + ", ".join(f"{k} {v:.1f} s" for k, v in times.items()),
               "details: sensitivity.html (Sobol), calibration.html (posterior fit); tables: sobol.csv, summary.csv, "
@@ -83,21 +88,23 @@ def _run_study(args) -> None:
     findings = sensitivity["sentences"] + [
         f"{row.claim}: probability {row.prior_probability:.2f} under the prior, {row.posterior_probability:.2f} "
         f"under the posterior" + (" - the model cannot reproduce this claim" if row.posterior_probability < 0.05
-                                   else "") for row in claims.itertuples()]
+                                   else "") for row in claims.itertuples() if row.posterior_probability is not None
+        and row.posterior_probability == row.posterior_probability]
     images = (summary["images"][:2] + [img for img in sensitivity["images"] if "heatmap_mixture" in img[1]]
               + [img for img in calibration_images if "fit_mixture" in img[1] or "corner" in img[1]]
               + summary["images"][2:])
-    prior_table = _priors_table(prior_set)
-    write_text(args.out / "index.html", page(
+    write_text(staging.path("index.html"), page(
         "silo-uq study: surge timing and flow-rate ratio of a silo discharging grains and water", facts, findings,
         images, [("The paper's claims: probability under prior and posterior", claims),
                  ("Posterior summary (94% HDI)", table),
-                 ("Posterior t_surge [s] and flow_ratio across the grid", headline),
+                 ("Posterior t_surge [s] and flow_ratio across the scenes", headline),
                  ("Posterior-predictive coverage (share of data points inside each band), mean per kind",
                   mean_coverage.reset_index()),
-                 ("Priors", prior_table)]))
+                 ("Priors", _priors_table(study.priors)),
+                 (SETUP_CAPTION, setup_table(summary["scenes"]))]))
+    staging.publish()
     print(f"study: {times['total']:.1f} s ({', '.join(f'{k} {v:.1f} s' for k, v in times.items() if k != 'total')});"
-          f" open {args.out / 'index.html'}")
+          f" open {Path(args.out) / 'index.html'}")
 
 
 def _priors_table(prior_set):

@@ -1,0 +1,167 @@
+"""One description of a study, carried through sensitivity → calibration →
+propagation (in the spirit of SALib's ``ProblemSpec``).
+
+A :class:`Study` holds the curves with their full scenes, the priors, the
+model variant, the noise model, the scenes to report, the seed and the
+executor.  It is validated once, at construction, before anything is
+written; it is stored in ``posterior.nc`` (``to_json``; the curves' arrays
+live in the file's own groups) and read back by ``propagate``; and its
+:meth:`~Study.fingerprint` identifies the chain it determines, so that a
+stored chain is resumed only by the same study.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+
+import model
+
+from .curves import Curve, CurveSet
+from .likelihood import Likelihood
+from .priors import PriorSet, priors_from_tables
+
+NOISE_MODELS = ("iid",)
+
+
+class StudyError(ValueError):
+    """A study that cannot be run as described, with why in one line."""
+
+
+def scene_to_dict(scene: model.Scene) -> dict:
+    return dataclasses.asdict(scene)
+
+
+def scene_from_dict(fields: dict) -> model.Scene:
+    return model.Scene(**fields)
+
+
+def paper_scenes(kinds=None, variant: str = "paper") -> list[model.Scene]:
+    """The paper's grid (16 dry, 4 water, 16 mixture), of ``kinds`` only if given."""
+    return [s for kind in model.KINDS if kinds is None or kind in kinds
+            for s in model.paper_grid(kind, variant if model.registry.has(kind, variant) else "paper")]
+
+
+@dataclass(eq=False)
+class Study:
+    """What a study is run on, and how.
+
+    Parameters
+    ----------
+    curves : CurveSet or None
+        The data; None for a sensitivity analysis of ``scenes`` alone.
+    priors : PriorSet
+    variant : str
+        Model variant of the physics (``model.registry``), applied to every
+        scene whose kind has it; "paper" (SPEC §2) by default.
+    noise : str
+        Observation model of the likelihood (``NOISE_MODELS``).
+    scenes : sequence of Scene, optional
+        The scenes to report; default: the data's own scenes.
+    seed : int
+    workers : int
+        Processes of the executor (``uq.executor``).
+    sampler : dict
+        Settings of the MCMC that change its chain (walkers, start,
+        errors_in_variables).
+    """
+
+    curves: CurveSet | None
+    priors: PriorSet
+    variant: str = "paper"
+    noise: str = "iid"
+    scenes: tuple | None = None
+    seed: int = 2018
+    workers: int = 2
+    sampler: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if not any(model.registry.has(kind, self.variant) for kind in model.KINDS):
+            known = sorted({v for k in model.KINDS for v in model.registry.variants(k)})
+            raise StudyError(f"unknown model variant {self.variant!r}; known: {', '.join(known)}")
+        if self.noise not in NOISE_MODELS:
+            raise StudyError(f"unknown noise model {self.noise!r}; one of {', '.join(NOISE_MODELS)}")
+        if self.workers < 1:
+            raise StudyError(f"workers must be at least 1, got {self.workers}")
+        if self.curves is not None:
+            self.curves = dataclasses.replace(self.curves, curves=tuple(
+                dataclasses.replace(c, scene=self.with_variant(c.scene)) for c in self.curves))
+        if self.scenes is not None:
+            self.scenes = tuple(dict.fromkeys(self.with_variant(s) for s in self.scenes))
+            if not self.scenes:
+                raise StudyError("no scene to report")
+        self.check_priors()
+
+    def with_variant(self, scene: model.Scene) -> model.Scene:
+        """``scene`` computed by the study's variant where its kind has one."""
+        if model.registry.has(scene.kind, self.variant):
+            return scene.with_variant(self.variant)
+        return scene
+
+    def check_priors(self) -> None:
+        """Every parameter the curves and the reported scenes need has a prior."""
+        missing = {}
+        for scene in [c.scene for c in self.curves or ()] + list(self.scenes or ()):
+            for name in scene.parameters:
+                if name not in self.priors:
+                    missing.setdefault(name, scene.label())
+        if missing:
+            where = "; ".join(f"{name} (needed by {label})" for name, label in missing.items())
+            raise StudyError(f"the priors lack {where}; add them to {self.priors.path}")
+
+    @property
+    def report_scenes(self) -> tuple:
+        """The scenes to report: those asked for, else the data's own (in order)."""
+        if self.scenes is not None:
+            return self.scenes
+        if self.curves is None:
+            return tuple(paper_scenes(variant=self.variant))
+        return tuple(dict.fromkeys(c.scene for c in self.curves))
+
+    def likelihood(self) -> Likelihood:
+        """The likelihood of the curves (``StudyError`` if there are none)."""
+        if self.curves is None:
+            raise StudyError("the study has no curves to calibrate against")
+        return Likelihood(self.curves.curves, self.priors,
+                          errors_in_variables=bool(self.sampler.get("errors_in_variables", False)))
+
+    def fingerprint(self) -> dict:
+        """What determines the chain beyond the posterior itself (which
+        ``uq.calibration.fingerprint`` covers: every number of every curve and
+        its whole scene, every prior, the seed): the variant, the noise model
+        and the sampler's settings.  The scenes to report and the executor
+        change no number of the chain, so a stored chain survives a change of
+        either."""
+        return {"variant": self.variant, "noise": self.noise, "seed": self.seed,
+                **{f"sampler_{k}": self.sampler[k] for k in sorted(self.sampler)}}
+
+    def to_json(self) -> str:
+        """The description as JSON; the curves' arrays are not included (they
+        are stored beside it, see ``uq.posterior``)."""
+        curves = None if self.curves is None else {
+            "path": self.curves.path, "comments": list(self.curves.comments),
+            "curves": [{"id": c.id, "scene": scene_to_dict(c.scene), "lines": list(c.lines)} for c in self.curves]}
+        return json.dumps({
+            "curves": curves, "priors": {"path": self.priors.path, "tables": self.priors.to_tables()},
+            "variant": self.variant, "noise": self.noise,
+            "scenes": None if self.scenes is None else [scene_to_dict(s) for s in self.scenes],
+            "seed": self.seed, "workers": self.workers, "sampler": self.sampler}, sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str, arrays=None) -> Study:
+        """The study of :meth:`to_json`; ``arrays(curve_id)`` gives each curve's
+        {time, mass, mass_sd, time_sd} (None: a study without curves)."""
+        d = json.loads(text)
+        priors = priors_from_tables(d["priors"]["tables"], d["priors"]["path"])
+        curves = None
+        if d["curves"] is not None:
+            rebuilt = tuple(Curve(id=c["id"], scene=scene_from_dict(c["scene"]), lines=tuple(c["lines"]),
+                                  **arrays(c["id"])) for c in d["curves"]["curves"])
+            curves = CurveSet(path=d["curves"]["path"], curves=rebuilt, comments=tuple(d["curves"]["comments"]))
+        scenes = None if d["scenes"] is None else tuple(scene_from_dict(s) for s in d["scenes"])
+        return cls(curves=curves, priors=priors, variant=d["variant"], noise=d["noise"], scenes=scenes,
+                   seed=d["seed"], workers=d["workers"], sampler=d["sampler"])
+
+    def replace(self, **changes) -> Study:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
