@@ -31,23 +31,23 @@ def page(title, facts, sentences, images, tables=()):
 
 
 def setup_table(scenes, *, listed: int = 8):
-    """One row per distinct set-up of ``scenes`` (every Scene field but the
-    kind, the sizes and the variant, in the file's units) with the kinds and
-    the scenes that use it: what every page shows of the silo it models."""
+    """One row per distinct set-up of ``scenes`` (the fields each kind reads,
+    in the file's units; "—" where a field does not apply) with the scenes
+    that use it: what every page shows of the silo it models."""
     import pandas as pd
 
-    from uq.curves import SETUP
+    from uq.curves import setup_columns
 
     groups: dict[tuple, list] = {}
     for scene in scenes:
-        values = tuple(round(getattr(scene, field) / factor, 9) for field, factor, _, _ in SETUP.values())
-        groups.setdefault(values + (scene.g, scene.variant), []).append(scene)
+        key = (scene.kind, *setup_columns(scene).items(), ("g_m_s2", scene.g), ("variant", scene.variant))
+        groups.setdefault(key, []).append(scene)
     rows = []
-    for key, members in groups.items():
+    for (kind, *fields), members in groups.items():
         labels = [s.label() for s in members]
         shown = "; ".join(labels[:listed]) + (f"; ... ({len(labels)} in all)" if len(labels) > listed else "")
-        rows.append({**dict(zip(SETUP, key[:-2])), "g_m_s2": key[-2], "variant": key[-1],
-                     "kinds": ", ".join(dict.fromkeys(s.kind for s in members)), "scenes": shown})
+        rows.append({"kind": kind, **{name: "—" if v is None else (f"{v:g}" if not isinstance(v, str) else v)
+                                      for name, v in fields}, "scenes": shown})
     return pd.DataFrame(rows)
 
 

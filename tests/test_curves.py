@@ -60,7 +60,7 @@ BAD = [
     ("inf", ["c1,dry,4.3,250,0,inf", "c1,dry,4.3,250,10,900"], HEADER, "line 2, column mass_g: 'inf' is not a finite"),
     ("negative time", ["c1,dry,4.3,250,-1,1000", "c1,dry,4.3,250,10,900"], HEADER, "line 2, column time_s: -1 is negative"),
     ("negative mass", ["c1,dry,4.3,250,0,1000", "c1,dry,4.3,250,10,-300"], HEADER,
-     "line 3, column mass_g: -300 g is far below zero"),
+     "line 3, column mass_g: curve 'c1': -300 g is far below zero"),
     ("negative curve", ["c1,dry,4.3,250,0,-1000", "c1,dry,4.3,250,10,-900"], HEADER, "sign convention"),
     ("metadata disagree", ["c1,dry,4.3,250,0,1000", "c1,dry,5.4,250,10,900"], HEADER,
      "line 3, column aperture_mm: curve 'c1' has two values of aperture_mm"),

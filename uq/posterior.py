@@ -30,7 +30,7 @@ def pointwise_log_likelihood(posterior, samples, chunk: int = 4096) -> np.ndarra
     for start in range(0, flat.shape[0], chunk):
         block = flat[start:start + chunk]
         out[start:start + chunk] = posterior.likelihood.pointwise(posterior.priors.as_params(block))
-    return out.reshape(walkers, draws, -1)
+    return out.reshape(walkers, draws, posterior.likelihood.n_points)
 
 
 def inference_data(result, posterior, study=None, *, prior_draws: int = 2000, attrs=None) -> az.InferenceData:
