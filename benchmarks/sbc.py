@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing
 import time
 from pathlib import Path
 
@@ -25,8 +24,9 @@ import numpy as np
 import model
 from uq.calibration import Posterior, calibrate
 from uq.curves import Curve
+from uq.executor import run_tasks
 from uq.likelihood import Likelihood
-from uq.priors import load_priors
+from uq.priors import load_priors, noise_name
 
 SCENES = [model.Scene("dry", 3.1e-3, 250e-6), model.Scene("dry", 6.3e-3, 690e-6), model.Scene("water", 4.3e-3),
           model.Scene("mixture", 4.3e-3, 250e-6), model.Scene("mixture", 6.3e-3, 100e-6)]
@@ -46,7 +46,7 @@ def replication(r: int):
     curves = []
     for i, scene in enumerate(SCENES):
         t = np.sort(rng.uniform(0, 0.9 * model.qoi(scene, draw)["t_empty"][0], POINTS))
-        sigma = draw[f"sigma_{scene.kind}"] * 1e-3
+        sigma = draw[noise_name(scene.kind)] * 1e-3
         mass = model.simulate(scene, draw, t).mass[0] + rng.normal(0, sigma, POINTS)
         curves.append(Curve(id=f"c{i}", scene=scene, time=t, mass=mass))
     posterior = Posterior(Likelihood(curves, priors), priors)
@@ -100,12 +100,15 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print):
     from silo_uq.files import atomic_path, write_text
 
     started = time.perf_counter()
-    with multiprocessing.get_context("fork").Pool(workers) as pool:
-        results = []
-        for i, res in enumerate(pool.imap(replication, range(replications)), start=1):
-            results.append(res)
-            if i % 10 == 0:
-                progress(f"{i}/{replications} replications, {time.perf_counter() - started:.0f} s", flush=True)
+    done = 0
+
+    def tick():
+        nonlocal done
+        done += 1
+        if done % 10 == 0:
+            progress(f"{done}/{replications} replications, {time.perf_counter() - started:.0f} s", flush=True)
+
+    results = run_tasks(replication, range(replications), workers=workers, progress=tick)
     names = results[0][0]
     ranks = np.array([r[1] for r in results])
     table = pd.DataFrame([{"parameter": n, "chi2_p_value": uniformity(ranks[:, j])[0],

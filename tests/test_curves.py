@@ -127,3 +127,21 @@ def test_check_data_summarises_the_bundled_synthetic_data():
 def test_parse_curves_from_text():
     curves = parse_curves("\n".join([HEADER, *GOOD]))
     assert len(curves) == 2
+
+
+def test_noise_below_zero_and_digitizing_jitter_are_data(tmp_path):
+    """A tared gauge reads a few grams below zero once the silo is empty, and a
+    digitized first point may sit at t = -0.03 s: both are accepted as they are."""
+    import model
+
+    scene = model.Scene("water", 4.3e-3)
+    rng = np.random.default_rng(2)
+    t = np.concatenate([[-0.03], np.linspace(0.5, 400, 80)])
+    mass = model.simulate(scene, model.NOMINAL, t).mass[0] + rng.normal(0, 3e-3, t.size)
+    assert mass.min() < -4e-3  # the empty silo reads below zero
+    lines = [f"w,water,4.3,,{ti:.3f},{1e3 * mi:.2f}" for ti, mi in zip(t, mass)]
+    curve = load_curves(write(tmp_path, lines)).curves[0]
+    assert curve.time[0] == pytest.approx(-0.03) and curve.mass.min() < -4e-3
+    # and the model reads t < 0 as "not yet open": full and still
+    res = model.simulate(scene, model.NOMINAL, curve.time[:1])
+    assert res.flow_rate[0, 0] == 0 and res.mass[0, 0] == pytest.approx(model.initial_mass(scene, model.NOMINAL)[0])
