@@ -47,10 +47,10 @@ SETUP = ("silo_diameter", "fill_liquid", "fill_grains", "rho_grain", "rho_liquid
 LIMIT_REASONS = {"beta": "a larger beta makes a <= 0: the liquid level reaches the grain bed first",
                  "Cd": "a larger Cd makes the orifice area S2 not smaller than the silo area S1"}
 QOI_PARAMETERS = {
-    "t_surge": ("phi", "Cd", "kozeny", "beta"),
+    "t_surge": PARAMETERS,
     "flow_ratio": ("phi", "Cd", "beta"),
-    "t_empty": ("phi", "Cd", "kozeny", "beta"),
-    "q_initial": ("phi", "Cd", "kozeny", "beta"),
+    "t_empty": PARAMETERS,
+    "q_initial": PARAMETERS,
 }
 #: Gauss–Legendre nodes for t_surge (see the module docstring).
 QOI_NODES = 24

@@ -9,6 +9,8 @@ import warnings
 
 import numpy as np
 
+from .executor import SerialExecutor, run_tasks
+
 with warnings.catch_warnings():  # ArviZ 0.2x announces its 1.0 refactor on import
     warnings.simplefilter("ignore", FutureWarning)
     import arviz as az
@@ -20,20 +22,28 @@ def _point_dim(curve_id):
     return f"point_{curve_id}"
 
 
-def pointwise_log_likelihood(posterior, samples, chunk: int = 4096) -> np.ndarray:
+def _pointwise_block(task):
+    posterior, block = task
+    return posterior.likelihood.pointwise(posterior.priors.as_params(block)).astype(np.float32)
+
+
+def pointwise_log_likelihood(posterior, samples, *, executor=None, blocks: int = 8) -> np.ndarray:
     """Log-density of each data point under each sample (SPEC §8.3):
     samples (draws, walkers, k) in physical units → (walkers, draws, points),
-    evaluated in vectorized chunks."""
+    float32 (ample for PSIS-LOO, half the file), evaluated in ``blocks``
+    vectorized blocks on ``executor`` (serial by default)."""
     draws, walkers, k = samples.shape
     flat = np.moveaxis(samples, 1, 0).reshape(-1, k)
-    out = np.empty((flat.shape[0], posterior.likelihood.n_points))
-    for start in range(0, flat.shape[0], chunk):
-        block = flat[start:start + chunk]
-        out[start:start + chunk] = posterior.likelihood.pointwise(posterior.priors.as_params(block))
-    return out.reshape(walkers, draws, posterior.likelihood.n_points)
+    edges = np.linspace(0, flat.shape[0], blocks + 1).astype(int)
+    parts = run_tasks(_pointwise_block, [(posterior, flat[a:b]) for a, b in zip(edges[:-1], edges[1:]) if b > a],
+                      executor=executor or SerialExecutor())
+    n = posterior.likelihood.n_points
+    out = np.concatenate(parts) if parts else np.empty((0, n), dtype=np.float32)
+    return out.reshape(walkers, draws, n)
 
 
-def inference_data(result, posterior, study=None, *, prior_draws: int = 2000, attrs=None) -> az.InferenceData:
+def inference_data(result, posterior, study=None, *, prior_draws: int = 2000, attrs=None,
+                   executor=None) -> az.InferenceData:
     """InferenceData of a :class:`~uq.calibration.CalibrationResult`: walkers
     as chains, physical units; observed masses [kg] and times [s] per curve;
     the pointwise log-likelihood (group ``log_likelihood``, variable
@@ -58,7 +68,7 @@ def inference_data(result, posterior, study=None, *, prior_draws: int = 2000, at
             if values is not None:
                 constant[f"{name}_{c.id}"] = values
                 dims[f"{name}_{c.id}"] = [_point_dim(c.id)]
-    log_likelihood = {"mass": pointwise_log_likelihood(posterior, result.samples)}
+    log_likelihood = {"mass": pointwise_log_likelihood(posterior, result.samples, executor=executor)}
     dims["mass"] = ["point"]
     meta = {
         "study": study.to_json(),

@@ -304,20 +304,21 @@ def scene_sobol(priors: PriorSet, scene: model.Scene, output: str, *, seed: int,
     return SceneSobol(scene, output, active, result, p_domain)
 
 
-def default_tasks(qois, scenes=None):
-    """(scene, qoi) pairs: each QoI on each scene that defines it; by default
-    the mixture grid for t_surge and flow_ratio and the dry and water scenes
-    for t_empty and q_initial."""
-    tasks = []
-    for name in qois:
-        if scenes is not None:
-            chosen = list(dict.fromkeys(scenes))  # a scene named twice is analysed once
-        elif name in ("t_surge", "flow_ratio"):
-            chosen = model.paper_grid("mixture")
-        else:
-            chosen = model.paper_grid("dry") + model.paper_grid("water")
-        tasks += [(scene, name) for scene in chosen if model.qoi_parameters(scene, name)]
-    return tasks
+#: Which QoIs each kind reports by default: the surge for mixtures, the
+#: emptying and the initial rate for dry grains and water.
+DEFAULT_QOIS = {"mixture": ("t_surge", "flow_ratio"), "dry": ("t_empty", "q_initial"),
+                "water": ("t_empty", "q_initial")}
+
+
+def default_tasks(qois, scenes=None, *, every_qoi: bool = False):
+    """(scene, qoi) pairs: each QoI on each scene that defines it, by default
+    on the paper's grid.  Unless ``every_qoi``, a kind reports only its
+    ``DEFAULT_QOIS`` (t_surge and flow_ratio for mixtures, t_empty and
+    q_initial for dry and water scenes).  A scene named twice is analysed once."""
+    scenes = [s for kind in model.KINDS for s in model.paper_grid(kind)] if scenes is None else scenes
+    scenes = list(dict.fromkeys(scenes))
+    return [(scene, name) for name in qois for scene in scenes if model.qoi_parameters(scene, name)
+            and (every_qoi or name in DEFAULT_QOIS.get(scene.kind, model.QOI_NAMES))]
 
 
 def _run_one(task):

@@ -56,8 +56,11 @@ def _run_calibrate(args) -> None:
     sampler = {"walkers": args.walkers, "start": args.start, "errors_in_variables": args.errors_in_variables}
     study = load_study(args, sampler={k: v for k, v in sampler.items() if v})
     staging = Staging(args.out, "calibrate")
-    result, posterior, idata, seconds = calibration_stage(study, options, staging)
-    write_calibration(study, staging, result, posterior, idata, seconds)
+    from uq.executor import open_executor
+
+    with open_executor(study.workers) as executor:
+        result, posterior, idata, seconds = calibration_stage(study, options, staging, executor=executor)
+        write_calibration(study, staging, result, posterior, idata, seconds, executor)
     staging.publish()
     print(f"calibrate: {result.steps} steps, {'converged' if result.converged else 'NOT converged'}, "
           f"{seconds:.1f} s; wrote {args.out / 'posterior.nc'}, {args.out / 'summary.csv'} and "
@@ -89,7 +92,7 @@ def prepare_posterior(study):
     return posterior
 
 
-def calibration_stage(study, options: SamplerOptions, staging, posterior=None):
+def calibration_stage(study, options: SamplerOptions, staging, posterior=None, executor=None):
     """Run the calibration and build the InferenceData.  The chain is stored in
     the staging folder; an interrupted run of the same study resumes it, as
     does a rerun of a finished one (its published chain); a chain of another
@@ -134,7 +137,7 @@ def calibration_stage(study, options: SamplerOptions, staging, posterior=None):
     seconds = time.perf_counter() - started
     attrs = {"data": str(study.curves.path), "synthetic": int(study.curves.synthetic), "priors": str(study.priors.path),
              "seed": study.seed, "silo_uq_version": __version__, "seconds": seconds}
-    idata = post_io.inference_data(result, posterior, study, attrs=attrs)
+    idata = post_io.inference_data(result, posterior, study, attrs=attrs, executor=executor)
     if not result.converged:
         print(f"silo-uq: warning: {'; '.join(result.notes)}", file=sys.stderr)
     return result, posterior, idata, seconds

@@ -10,6 +10,9 @@ from ..common import UsageError, add_study_arguments, draw_figures, load_study, 
 from ..files import Staging, write_text
 
 
+QOI_DEFAULT = ",".join(model.QOI_NAMES)
+
+
 @dataclass(frozen=True)
 class SobolOptions:
     """How far the Sobol analysis goes (see ``uq.sensitivity.sobol_indices``)."""
@@ -31,9 +34,9 @@ def add(sub):
                                    "that reach it; writes OUT/sobol.csv and a sensitivity report. Scenes: --scenes, "
                                    "else those of --data, else the paper's grid.")
     add_study_arguments(p)
-    p.add_argument("--qoi", default="t_surge,flow_ratio,t_empty,q_initial",
-                   help="comma-separated QoIs (default: all four; without --data or --scenes, t_surge and "
-                        "flow_ratio on the mixture grid, t_empty and q_initial on the dry and water scenes)")
+    p.add_argument("--qoi", default=QOI_DEFAULT,
+                   help="comma-separated QoIs (default: t_surge and flow_ratio on mixture scenes, t_empty and "
+                        "q_initial on dry and water scenes; with --qoi or --scenes, every QoI named on every scene)")
     p.add_argument("--n", type=power_of_two, default=1024, help="starting base sample N (default 1024)")
     p.add_argument("--n-max", type=power_of_two, default=2**16, help="cap on N (default 65536)")
     p.add_argument("--tol", type=float, default=0.02,
@@ -62,15 +65,13 @@ def options_from(args) -> SobolOptions:
                         time_n=args.time_n, times=args.times, time_resolved=not args.no_time_resolved)
 
 
-def tasks_of(study, options: SobolOptions):
-    """(scene, QoI) tasks: the study's scenes when it names them or has data,
-    else the paper's defaults (``uq.sensitivity.default_tasks``)."""
+def tasks_of(study, options: SobolOptions, every_qoi: bool = False):
+    """(scene, QoI) tasks on the study's scenes (those it names, else its
+    data's, else the paper's grid): every QoI when ``every_qoi``, else each
+    kind's default QoIs (``uq.sensitivity.default_tasks``)."""
     from uq import sensitivity
 
-    if study.scenes is None and study.curves is None:
-        tasks = [(study.with_variant(scene), q) for scene, q in sensitivity.default_tasks(options.qois)]
-    else:
-        tasks = sensitivity.default_tasks(options.qois, study.report_scenes)
+    tasks = sensitivity.default_tasks(options.qois, study.report_scenes, every_qoi=every_qoi)
     if not tasks:
         raise UsageError(f"no scene of the study defines {', '.join(options.qois)}")
     return tasks
@@ -79,7 +80,7 @@ def tasks_of(study, options: SobolOptions):
 def _run_sobol(args) -> None:
     options = options_from(args)
     study = load_study(args, need_data=False)
-    tasks = tasks_of(study, options)
+    tasks = tasks_of(study, options, every_qoi=bool(args.scenes) or args.qoi != QOI_DEFAULT)
     staging = Staging(args.out, "sobol")
     report = sobol_stage(study, options, tasks, staging)
     staging.publish()

@@ -39,7 +39,7 @@ def _run_study(args) -> None:
     # Every input is validated before the first write.
     study = load_study(args)
     sobol_options = SobolOptions(n=min(1024, args.sobol_n_max), n_max=args.sobol_n_max)
-    tasks = tasks_of(study, sobol_options)
+    tasks = tasks_of(study, sobol_options, every_qoi=bool(args.scenes))
     sampler = sampler_options(args)
     posterior = prepare_posterior(study)
     propagation = PropagationOptions(draws=args.draws)
@@ -55,7 +55,7 @@ def _run_study(args) -> None:
         sensitivity = sobol_stage(study, sobol_options, tasks, staging, executor)
         times["sensitivity (sobol)"] = time.perf_counter() - started
         mark = time.perf_counter()
-        result, posterior, idata, seconds = calibration_stage(study, sampler, staging, posterior)
+        result, posterior, idata, seconds = calibration_stage(study, sampler, staging, posterior, executor)
         calibration_images = write_calibration(study, staging, result, posterior, idata, seconds, executor)
         times["calibration (MCMC + report)"] = time.perf_counter() - mark
         mark = time.perf_counter()
@@ -75,7 +75,7 @@ def _run_study(args) -> None:
     facts += [f"data: {curves.path}: {len(curves)} curves, {sum(len(c) for c in curves)} points"]
     facts += [f"data header: {line.lstrip('# ')}" for line in curves.comments[:6]]
     facts += [f"priors: {study.priors.path}; model variant: {study.variant}; noise model: {study.noise}",
-              f"scenes reported: {len(summary['scenes'])} ({'as asked' if study.scenes else 'the data own'}); "
+              f"scenes reported: {len(summary['scenes'])} ({'as asked' if study.scenes else "the data's own"}); "
               "their set-up is in the table at the end",
               "versions: " + ", ".join(f"{name} {version(name)}" for name in
                                        ("silo-uq", "numpy", "scipy", "SALib", "emcee", "arviz", "pandas")),
