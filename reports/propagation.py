@@ -8,6 +8,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from uq.curves import SETUP, setup_difference  # noqa: E402
+
 from .sensitivity import QOI_LABELS  # noqa: E402
 
 BAND_ALPHAS = {0.95: 0.18, 0.9: 0.3, 0.5: 0.5}
@@ -18,14 +20,17 @@ def qoi_grid(table, qoi, save):
     95% interval (bars), prior 95% interval (light band)."""
     part = table[(table.qoi == qoi) & (table.kind == "mixture")]
     fig, ax = plt.subplots(figsize=(7.5, 4.6))
-    for i, (D, rows) in enumerate(part.groupby("aperture_mm")):
+    for i, ((D, *setup), rows) in enumerate(part.groupby(["aperture_mm", *SETUP], dropna=False)):
         rows = rows.sort_values("grain_um")
         x = rows.grain_um * (1 + 0.03 * (i - 1.5))
+        other = setup_difference("mixture", dict(zip(SETUP, setup)))  # "" for the paper's set-up
         ax.fill_between(rows.grain_um, rows["prior_q2.5"], rows["prior_q97.5"], color=f"C{i}", alpha=0.08, lw=0)
         ax.errorbar(x, rows.q50, yerr=[rows.q50 - rows["q2.5"], rows["q97.5"] - rows.q50], fmt="o-", ms=4,
-                    capsize=3, color=f"C{i}", label=f"D = {D:g} mm")
+                    capsize=3, color=f"C{i}", label=f"D = {D:g} mm" + (f" ({other})" if other else ""))
     ax.set_xscale("log")
-    ax.set_xticks([100, 250, 480, 690], ["100", "250", "480", "690"])
+    grains = sorted(part.grain_um.dropna().unique())
+    ax.set_xticks(grains, [f"{g:g}" for g in grains])
+    ax.minorticks_off()
     ax.set_xlabel("grain diameter d [µm]")
     ax.set_ylabel(QOI_LABELS.get(qoi, qoi) + (" [s]" if qoi.startswith("t_") else ""))
     ax.set_title(f"Posterior {QOI_LABELS.get(qoi, qoi)}: median and 95% interval\n(light bands: prior 95%; "
