@@ -43,6 +43,27 @@ def test_import_wpd_creates_then_appends(tmp_path):
     assert "imported by silo-uq import-wpd" in target.read_text()
 
 
+def test_import_wpd_carries_the_setup_and_widens_an_older_file(tmp_path):
+    target = tmp_path / "curves.csv"
+    common = ["--scene", "mixture", "--aperture-mm", "4.3", "--grain-um", "250", "--to", str(target)]
+    assert main(["import-wpd", str(FIXTURES / "wpd_export.csv"), *common, "--curve", "paper",
+                 "--dataset", "D=4.3 mm d=250 um"]) == 0
+    assert "silo_diameter_mm" not in target.read_text()  # the paper's set-up needs no columns
+    assert main(["import-wpd", str(FIXTURES / "wpd_export.csv"), *common, "--curve", "ours", "--dataset",
+                 "D=4.3 mm d=250 um", "--silo-diameter-mm", "50", "--fill-liquid-cm", "40"]) == 0
+    paper, ours = load_curves(target).curves
+    assert (paper.scene.silo_diameter, paper.scene.fill_liquid) == (0.044, 0.52)
+    assert (ours.scene.silo_diameter, ours.scene.fill_liquid) == (0.05, 0.4)
+    assert paper.scene != ours.scene  # same kind, D and d; another silo
+    out = tmp_path / "never"
+    proc = subprocess.run([sys.executable, "-m", "silo_uq", "import-wpd", str(FIXTURES / "wpd_export.csv"),
+                           "--scene", "dry", "--aperture-mm", "4.3", "--grain-um", "250", "--curve", "d",
+                           "--dataset", "D=4.3 mm d=250 um", "--fill-liquid-cm", "40", "--to", str(out)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2 and "--fill-liquid-cm does not apply to a dry scene" in proc.stderr
+    assert not out.exists()
+
+
 @pytest.mark.parametrize(
     "extra, words",
     [

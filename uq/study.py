@@ -126,14 +126,12 @@ class Study:
                           errors_in_variables=bool(self.sampler.get("errors_in_variables", False)))
 
     def fingerprint(self) -> dict:
-        """What determines the chain beyond the posterior itself (which
-        ``uq.calibration.fingerprint`` covers: every number of every curve and
-        its whole scene, every prior, the seed): the variant, the noise model
-        and the sampler's settings.  The scenes to report and the executor
-        change no number of the chain, so a stored chain survives a change of
-        either."""
-        return {"variant": self.variant, "noise": self.noise, "seed": self.seed,
-                **{f"sampler_{k}": self.sampler[k] for k in sorted(self.sampler)}}
+        """What identifies the chain beyond what ``uq.calibration.fingerprint``
+        covers (every number and the whole scene of every curve, every prior,
+        the seed and the sampler's settings): the variant and the noise model,
+        by name.  The scenes to report and the executor change no number of
+        the chain, so a stored chain survives a change of either."""
+        return {"variant": self.variant, "noise": self.noise}
 
     def to_json(self) -> str:
         """The description as JSON; the curves' arrays are not included (they

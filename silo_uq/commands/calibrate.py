@@ -147,8 +147,14 @@ def synthetic_banner(curves) -> list[str]:
     """The warning line of a page whose data say they are synthetic."""
     if not curves.synthetic:
         return []
-    line = next(c for c in curves.comments if "synthetic" in c.lower()).lstrip("# ")
-    return [f"SYNTHETIC data: {curves.path} says of itself \"{line}\"; every result is a test of the method, "
+    lines = [c.lstrip("# ").strip() for c in curves.comments]
+    first = next(i for i, c in enumerate(lines) if "synthetic" in c.lower())
+    sentence = lines[first]
+    for more in lines[first + 1:]:  # the sentence may run on over the next header lines
+        if sentence.endswith((".", ")", ";")) or not more:
+            break
+        sentence += " " + more
+    return [f"SYNTHETIC data: {curves.path} says of itself \"{sentence}\"; every result is a test of the method, "
             "not of the physics"]
 
 

@@ -72,10 +72,11 @@ def _run_study(args) -> None:
     coverage = summary["coverage"]
     mean_coverage = coverage.groupby("kind")[[c for c in coverage if c.startswith("inside")]].mean()
     facts = synthetic_banner(curves)
+    which_scenes = "as asked" if study.scenes else "the data's own"
     facts += [f"data: {curves.path}: {len(curves)} curves, {sum(len(c) for c in curves)} points"]
     facts += [f"data header: {line.lstrip('# ')}" for line in curves.comments[:6]]
     facts += [f"priors: {study.priors.path}; model variant: {study.variant}; noise model: {study.noise}",
-              f"scenes reported: {len(summary['scenes'])} ({'as asked' if study.scenes else "the data's own"}); "
+              f"scenes reported: {len(summary['scenes'])} ({which_scenes}); "
               "their set-up is in the table at the end",
               "versions: " + ", ".join(f"{name} {version(name)}" for name in
                                        ("silo-uq", "numpy", "scipy", "SALib", "emcee", "arviz", "pandas")),
