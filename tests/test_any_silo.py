@@ -139,7 +139,7 @@ def test_arviz_loo_works_on_the_posterior_file(other_silo):
     priors = load_priors()
     like = Likelihood(curves.curves, priors)
     draw = {n: np.array([float(idata.posterior[n][0, 0])]) for n in like.parameters}
-    np.testing.assert_allclose(float(ll[0, 0].sum()), like(draw)[0], rtol=1e-12)
+    np.testing.assert_allclose(float(ll[0, 0].astype(float).sum()), like(draw)[0], rtol=1e-6)  # stored as float32
     loo = az.loo(idata, pointwise=True)
     assert np.isfinite(loo.elpd_loo) and loo.pareto_k.shape == (6 * 30,)
     assert float(np.max(loo.pareto_k)) < 0.7
