@@ -2,7 +2,9 @@
 
 Each curve is simulated at its own times for every parameter set of a batch
 (all curves of a kind in one vectorized call, :func:`model.simulate_many`).
-The mass residuals are Gaussian with standard deviation
+The mass residuals are Gaussian, independent (the priors file's noise model
+"iid", the default) or an Ornstein–Uhlenbeck process along each curve
+("ou": correlation exp(−Δt/tcorr_<kind>), SPEC §8.2), with standard deviation
 
 * the point's own ``mass_sd`` where the file gives one, else the noise
   parameter of the curve's scene kind (``sigma_dry``, ``sigma_water``,
@@ -22,7 +24,7 @@ import numpy as np
 
 import model
 
-from .priors import PriorSet, noise_name
+from .priors import PriorSet, correlation_name, noise_name
 
 NOISE_UNIT_KG = 1e-3  # noise parameters are given in grams
 
@@ -64,18 +66,40 @@ class Likelihood:
                              "(points without mass_sd_g need one per scene kind)")
         self._noise_of_point = {noise_name(k): (kinds == k) & np.isnan(known) for k in model.KINDS
                                 if noise_name(k) in self.noise_names}
+        self.noise = priors.noise_model
+        self.correlation_names, self._correlation_of_point, self._gap = [], {}, None
+        if self.noise == "ou":
+            self._setup_ou(kept, kinds, priors)
         time_sd = np.concatenate([c.time_sd if c.time_sd is not None else np.zeros(len(c)) for c in kept])
         self.time_variance = time_sd**2 if errors_in_variables else None
         self.n_points = self.mass.size
         #: For each data point, the id of its curve (the ``point`` axis of the pointwise log-likelihood).
         self.point_curve = np.concatenate([[c.id] * len(c) for c in kept])
 
+    def _setup_ou(self, kept, kinds, priors):
+        """Per point: the time since the previous point of its curve (inf for
+        a curve's first point) and which correlation time applies."""
+        for c in kept:
+            repeated = np.flatnonzero(np.diff(c.time) == 0)
+            if repeated.size:
+                raise ValueError(f"curve {c.id!r} has two points at t = {c.time[repeated[0]]:g} s; the OU noise "
+                                 "model (correlation exp(-dt/tcorr)) cannot describe two readings at one time")
+        self._gap = np.concatenate([np.concatenate([[np.inf], np.diff(c.time)]) for c in kept])
+        self.correlation_names = [correlation_name(k) for k in model.KINDS if np.any(kinds == k)]
+        missing = [n for n in self.correlation_names if n not in priors]
+        if missing:
+            raise ValueError(f"the priors lack the correlation time(s) {', '.join(missing)} that the OU noise model "
+                             "needs (one per scene kind, in s)")
+        self._correlation_of_point = {correlation_name(k): kinds == k for k in model.KINDS
+                                      if correlation_name(k) in self.correlation_names}
+
     @property
     def parameters(self) -> tuple[str, ...]:
         """Every parameter the likelihood depends on (physical, in the
         registry's order, then noise)."""
         used = {name for c in self.curves for name in c.scene.parameters}
-        return tuple(n for n in model.registry.parameter_limits() if n in used) + tuple(self.noise_names)
+        return (tuple(n for n in model.registry.parameter_limits() if n in used) + tuple(self.noise_names)
+                + tuple(self.correlation_names))
 
     def simulate(self, params):
         """:class:`model.SimulationResult` of every kept curve, in order."""
@@ -97,9 +121,31 @@ class Likelihood:
             flow = np.concatenate([r.flow_rate for r in results], axis=1)
             variance = variance + flow**2 * self.time_variance
         with np.errstate(invalid="ignore", divide="ignore"):
-            ll = -0.5 * ((self.mass - mass) ** 2 / variance + np.log(2 * np.pi * variance))
+            if self.noise == "ou":
+                ll = self._ou_pointwise(self.mass - mass, variance, params)
+            else:
+                ll = -0.5 * ((self.mass - mass) ** 2 / variance + np.log(2 * np.pi * variance))
         ok = valid & np.all(np.isfinite(ll), axis=1)
         return np.where(ok[:, None], ll, -np.inf)
+
+    def _ou_pointwise(self, residual, variance, params):
+        """log p(r_i | r_{i-1}) of each point along its curve under OU noise:
+        z = r/σ is a unit OU process, z_i | z_{i-1} ~ N(ρ z_{i-1}, 1 − ρ²) with
+        ρ = exp(−Δt/tcorr) (ρ = 0 at a curve's first point), so the sum over a
+        curve is its exact Gaussian log-density with covariance
+        σ_i σ_j exp(−|t_i − t_j|/tcorr), in O(n), never a dense matrix."""
+        n = residual.shape[0]
+        tcorr = np.empty_like(residual)
+        for name, points in self._correlation_of_point.items():
+            tcorr[:, points] = np.broadcast_to(np.asarray(params[name], dtype=float), (n,))[:, None]
+        scale = np.sqrt(variance)
+        z = residual / scale
+        previous = np.zeros_like(z)
+        previous[:, 1:] = z[:, :-1]  # the first point of a curve has Δt = inf: ρ = 0 cuts the link
+        ratio = self._gap / tcorr
+        rho = np.exp(-ratio)
+        innovation = -np.expm1(-2 * ratio)  # 1 − ρ², accurate when Δt ≪ tcorr
+        return -0.5 * ((z - rho * previous) ** 2 / innovation + np.log(2 * np.pi * innovation)) - np.log(scale)
 
     def __call__(self, params) -> np.ndarray:
         """Log-likelihood (n,) of a batch of parameter sets (name → (n,) array)."""

@@ -26,6 +26,16 @@ from scipy import special, stats
 
 import model
 
+#: Observation models of the likelihood (SPEC §8.2): independent Gaussian
+#: residuals, or an Ornstein–Uhlenbeck process along each curve.
+NOISE_MODELS = ("iid", "ou")
+
+
+def correlation_name(kind: str) -> str:
+    """The OU noise's correlation time [s] of a scene kind (SPEC §8.2)."""
+    return f"tcorr_{kind}"
+
+
 def noise_name(kind: str) -> str:
     """The noise parameter of a scene kind: the standard deviation of its mass
     residuals [g], used where a point carries no mass_sd_g of its own."""
@@ -35,7 +45,8 @@ def noise_name(kind: str) -> str:
 def known_parameters() -> dict[str, tuple[float, float]]:
     """Every parameter a priors file may name, with its open physical range:
     the registered physics' parameters (``model.registry``), then the noise."""
-    return model.registry.parameter_limits() | {noise_name(kind): (0.0, math.inf) for kind in model.KINDS}
+    noise = {name(kind): (0.0, math.inf) for name in (noise_name, correlation_name) for kind in model.KINDS}
+    return model.registry.parameter_limits() | noise
 
 DIST_ARGS = {
     "uniform": ("lower", "upper"),
@@ -135,11 +146,14 @@ class PriorSet:
     ``fixed`` (name → value).  Vectors are arrays (n, len(names)) in the order
     of ``names``."""
 
-    def __init__(self, free: dict[str, Prior], fixed: dict[str, float], sources: dict[str, str], path: str = ""):
+    def __init__(self, free: dict[str, Prior], fixed: dict[str, float], sources: dict[str, str], path: str = "",
+                 noise_model: str = "iid"):
         self.free = dict(free)
         self.fixed = dict(fixed)
         self.sources = dict(sources)
         self.path = path
+        #: The observation model of the likelihood (the file's [noise] table; SPEC §8.2).
+        self.noise_model = noise_model
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -153,7 +167,7 @@ class PriorSet:
         names = set(names)
         return PriorSet({k: v for k, v in self.free.items() if k in names},
                         {k: v for k, v in self.fixed.items() if k in names},
-                        {k: v for k, v in self.sources.items() if k in names}, self.path)
+                        {k: v for k, v in self.sources.items() if k in names}, self.path, self.noise_model)
 
     def scene_bounds(self, scene) -> dict[str, tuple[float, float, float]]:
         """name → (lo, hi, p) for each parameter whose scene-dependent limits
@@ -182,6 +196,8 @@ class PriorSet:
         tables = {name: {"dist": p.dist, **p.args, "source": p.source} | ({"unit": p.unit} if p.unit else {})
                   for name, p in self.free.items()}
         tables |= {name: {"dist": "fixed", "value": v, "source": self.sources[name]} for name, v in self.fixed.items()}
+        if self.noise_model != "iid":
+            tables["noise"] = {"model": self.noise_model}
         return tables
 
     def _columns(self, X):
@@ -282,6 +298,10 @@ def priors_from_tables(data: dict, where: str = "<priors>") -> PriorSet:
     """A :class:`PriorSet` from the tables of a priors file (parsed TOML)."""
     if not data:
         raise PriorsError(f"{where}: no parameter tables")
+    data = dict(data)
+    noise_model = _noise_model(where, data.pop("noise", {"model": "iid"}))
+    if not data:
+        raise PriorsError(f"{where}: no parameter tables")
     free, fixed, sources = {}, {}, {}
     for name, table in data.items():
         dist, args, source, unit = _parse_table(where, name, table)
@@ -290,7 +310,20 @@ def priors_from_tables(data: dict, where: str = "<priors>") -> PriorSet:
             fixed[name] = args["value"]
         else:
             free[name] = Prior(name, dist, args, source, unit)
-    return PriorSet(free, fixed, sources, where)
+    return PriorSet(free, fixed, sources, where, noise_model)
+
+
+def _noise_model(where, table) -> str:
+    """The [noise] table: ``model = "iid" | "ou"`` (and an optional source)."""
+    if not isinstance(table, dict):
+        raise PriorsError(f"{where}, noise: must be a table [noise] with model = one of {', '.join(NOISE_MODELS)}")
+    for key in table:
+        if key not in ("model", "source", "description"):
+            raise PriorsError(f"{where}, [noise] {key}: unknown key; [noise] takes model (and source)")
+    model_name = table.get("model", "iid")
+    if model_name not in NOISE_MODELS:
+        raise PriorsError(f"{where}, [noise] model: unknown noise model {model_name!r}; one of {', '.join(NOISE_MODELS)}")
+    return model_name
 
 
 def load_priors(path=None) -> PriorSet:

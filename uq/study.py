@@ -21,9 +21,6 @@ from .curves import Curve, CurveSet
 from .likelihood import Likelihood
 from .priors import PriorSet, priors_from_tables
 
-NOISE_MODELS = ("iid",)
-
-
 class StudyError(ValueError):
     """A study that cannot be run as described, with why in one line."""
 
@@ -54,8 +51,6 @@ class Study:
     variant : str
         Model variant of the physics (``model.registry``), applied to every
         scene whose kind has it; "paper" (SPEC §2) by default.
-    noise : str
-        Observation model of the likelihood (``NOISE_MODELS``).
     scenes : sequence of Scene, optional
         The scenes to report; default: the data's own scenes.
     seed : int
@@ -69,7 +64,6 @@ class Study:
     curves: CurveSet | None
     priors: PriorSet
     variant: str = "paper"
-    noise: str = "iid"
     scenes: tuple | None = None
     seed: int = 2018
     workers: int = 2
@@ -79,8 +73,6 @@ class Study:
         if not any(model.registry.has(kind, self.variant) for kind in model.KINDS):
             known = sorted({v for k in model.KINDS for v in model.registry.variants(k)})
             raise StudyError(f"unknown model variant {self.variant!r}; known: {', '.join(known)}")
-        if self.noise not in NOISE_MODELS:
-            raise StudyError(f"unknown noise model {self.noise!r}; one of {', '.join(NOISE_MODELS)}")
         if self.workers < 1:
             raise StudyError(f"workers must be at least 1, got {self.workers}")
         if self.curves is not None:
@@ -91,6 +83,11 @@ class Study:
             if not self.scenes:
                 raise StudyError("no scene to report")
         self.check_priors()
+
+    @property
+    def noise(self) -> str:
+        """The observation model of the likelihood: the priors file's [noise] model."""
+        return self.priors.noise_model
 
     def with_variant(self, scene: model.Scene) -> model.Scene:
         """``scene`` computed by the study's variant where its kind has one."""
@@ -157,7 +154,7 @@ class Study:
                                   **arrays(c["id"])) for c in d["curves"]["curves"])
             curves = CurveSet(path=d["curves"]["path"], curves=rebuilt, comments=tuple(d["curves"]["comments"]))
         scenes = None if d["scenes"] is None else tuple(scene_from_dict(s) for s in d["scenes"])
-        return cls(curves=curves, priors=priors, variant=d["variant"], noise=d["noise"], scenes=scenes,
+        return cls(curves=curves, priors=priors, variant=d["variant"], scenes=scenes,
                    seed=d["seed"], workers=d["workers"], sampler=d["sampler"])
 
     def replace(self, **changes) -> Study:

@@ -1,0 +1,160 @@
+"""The Ornstein–Uhlenbeck observation model (SPEC §8.2): exact against a dense
+Gaussian, O(n) along each curve, and checked on data from another process
+(the lab-like generator's gauge: OU on a 5 Hz grid, rounded, subsampled)."""
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy import stats
+
+import model
+from data import make_lablike
+from uq.curves import Curve, load_curves, parse_curves
+from uq.likelihood import Likelihood
+from uq.priors import PriorsError, load_priors, parse_priors
+
+TRUTH = {"phi": 0.62, "Cd": 0.86, "C": 0.60, "k": 1.9, "kozeny": 205.0, "beta": 6.05}
+OU_TABLES = '''
+[noise]
+model = "ou"
+[tcorr_water]
+dist = "lognormal"
+median = 1.0
+sigma = 1.5
+source = "SPEC 8.2"
+[tcorr_dry]
+dist = "lognormal"
+median = 1.0
+sigma = 1.5
+source = "SPEC 8.2"
+[tcorr_mixture]
+dist = "lognormal"
+median = 1.0
+sigma = 1.5
+source = "SPEC 8.2"
+'''
+
+
+def ou_priors():
+    from pathlib import Path
+
+    import priors
+
+    return parse_priors(Path(str(priors.path())).read_text() + OU_TABLES, "ou.toml")
+
+
+def two_curves(rng, sd=None):
+    curves = []
+    for i, scene in enumerate([model.Scene("water", 4.3e-3), model.Scene("dry", 4.3e-3, 250e-6)]):
+        t = np.sort(rng.uniform(0, 0.8 * model.qoi(scene, TRUTH)["t_empty"][0], 12))
+        mass = model.simulate(scene, TRUTH, t).mass[0] + rng.normal(0, 3e-3, t.size)
+        curves.append(Curve(id=f"c{i}", scene=scene, time=t, mass=mass,
+                            mass_sd=None if sd is None else rng.uniform(1e-3, 5e-3, t.size)))
+    return curves
+
+
+def dense_log_density(curve, sigma_kg, tcorr):
+    """log N(r; 0, Σ) with Σ_ij = s_i s_j exp(-|t_i - t_j| / tcorr), from a dense matrix."""
+    r = curve.mass - model.simulate(curve.scene, TRUTH, curve.time).mass[0]
+    s = curve.mass_sd if curve.mass_sd is not None else np.full(r.size, sigma_kg)
+    cov = np.outer(s, s) * np.exp(-np.abs(curve.time[:, None] - curve.time[None, :]) / tcorr)
+    return r, cov
+
+
+@pytest.mark.parametrize("with_sd", [False, True], ids=["sigma", "mass_sd"])
+def test_ou_equals_the_dense_gaussian_and_its_conditionals(with_sd):
+    rng = np.random.default_rng(4)
+    curves = two_curves(rng, sd=with_sd or None)
+    like = Likelihood(curves, ou_priors())
+    assert like.parameters[-2:] == ("tcorr_dry", "tcorr_water") or "tcorr_water" in like.parameters
+    tcorr = np.array([0.5, 3.0, 40.0])
+    params = {**{k: np.full(3, v) for k, v in TRUTH.items()}, "sigma_water": np.full(3, 2.5),
+              "sigma_dry": np.full(3, 3.5), "tcorr_water": tcorr, "tcorr_dry": 2 * tcorr}
+    pointwise = like.pointwise(params)
+    for j in range(3):
+        start = 0
+        for c, sigma, tc in zip(curves, (2.5e-3, 3.5e-3), (tcorr[j], 2 * tcorr[j])):
+            r, cov = dense_log_density(c, sigma, tc)
+            mine = pointwise[j, start:start + len(c)]
+            np.testing.assert_allclose(mine.sum(), stats.multivariate_normal(cov=cov).logpdf(r), rtol=1e-10)
+            # each term is log p(r_i | r_1..r_{i-1}) of the dense Gaussian
+            for i in (1, len(c) // 2, len(c) - 1):
+                whole = stats.multivariate_normal(cov=cov[:i + 1, :i + 1]).logpdf(r[:i + 1])
+                part = stats.multivariate_normal(cov=cov[:i, :i]).logpdf(r[:i])
+                np.testing.assert_allclose(mine[i], whole - part, rtol=1e-8, atol=1e-9)
+            start += len(c)
+
+
+def test_ou_tends_to_iid_as_the_correlation_time_vanishes():
+    rng = np.random.default_rng(5)
+    curves = two_curves(rng)
+    base = {**TRUTH, "sigma_water": 3.0, "sigma_dry": 3.0}
+    iid = Likelihood(curves, load_priors())(base)
+    ou = Likelihood(curves, ou_priors())({**base, "tcorr_water": 1e-6, "tcorr_dry": 1e-6})
+    np.testing.assert_allclose(ou, iid, rtol=1e-12)
+
+
+def test_noise_tables_and_their_errors():
+    assert ou_priors().noise_model == "ou" and load_priors().noise_model == "iid"
+    assert "noise" in ou_priors().to_tables()
+    with pytest.raises(PriorsError, match=r"\[noise\] model: unknown noise model 'ar2'"):
+        parse_priors('[noise]\nmodel = "ar2"\n[phi]\ndist = "fixed"\nvalue = 0.6\nsource = "x"\n')
+    with pytest.raises(PriorsError, match=r"\[noise\] lag: unknown key"):
+        parse_priors('[noise]\nmodel = "ou"\nlag = 2\n[phi]\ndist = "fixed"\nvalue = 0.6\nsource = "x"\n')
+    curves = two_curves(np.random.default_rng(6))
+    from pathlib import Path
+
+    import priors
+
+    lacking = parse_priors(Path(str(priors.path())).read_text() + '[noise]\nmodel = "ou"\n')
+    with pytest.raises(ValueError, match="lack the correlation time"):
+        Likelihood(curves, lacking)
+    twice = dataclasses.replace(curves[0], time=np.repeat(curves[0].time[:6], 2), mass=np.repeat(curves[0].mass[:6], 2))
+    with pytest.raises(ValueError, match="two points at t ="):
+        Likelihood([twice], ou_priors())
+
+
+def test_the_lablike_dataset_is_labelled_reproducible_and_loads():
+    text = make_lablike.generate()
+    assert text == make_lablike.generate() and text.startswith("# SYNTHETIC DATA (lab-like)")
+    from importlib.resources import files
+
+    assert (files("data") / "lablike_paper.csv").read_text() == text
+    curves = parse_curves(text, "lablike")
+    truths = make_lablike.truths(text)
+    assert len(curves) == 35 and set(truths) == {c.id for c in curves}
+    assert min(c.mass.min() for c in curves) < 0  # the tared gauge reads below zero once empty
+    flat = 0
+    for c in curves:  # a flat start: the readings before the opening are the full silo
+        before = c.time < truths[c.id]["t0"]
+        if before.any():
+            flat += 1
+            assert np.ptp(c.mass[before]) < 0.03  # noise of ~3 g only
+    assert flat >= len(curves) // 2
+
+
+def test_ou_recovers_the_lablike_gauge_noise():
+    """On the lab-like water curves at their known opening, tare and physics,
+    the OU maximum-likelihood σ and tcorr land near the generator's 3 g and 2 s
+    (the generator rounds and subsamples: it is not the model's process), and
+    the iid model's σ is what the issue saw go wrong."""
+    from importlib.resources import files
+
+    text = (files("data") / "lablike_paper.csv").read_text()
+    truths = make_lablike.truths(text)
+    water = []
+    for c in parse_curves(text, "lablike"):
+        if c.scene.kind == "water":
+            t0, tare = truths[c.id]["t0"], truths[c.id]["tare"]
+            water.append(dataclasses.replace(c, time=c.time - t0, mass=c.mass - tare * 1e-3))
+    like = Likelihood(water, ou_priors())
+    sig, tc = np.meshgrid(np.linspace(1.5, 6.0, 46), np.exp(np.linspace(np.log(0.2), np.log(20), 61)))
+    params = {"Cd": np.full(sig.size, make_lablike.TRUTH["Cd"]), "sigma_water": sig.ravel(), "tcorr_water": tc.ravel()}
+    ll = like(params)
+    best = np.argmax(ll)
+    assert abs(sig.ravel()[best] / make_lablike.OU_SIGMA_G - 1) <= 0.3
+    assert 0.5 <= tc.ravel()[best] / make_lablike.OU_TCORR_S <= 2.0
+    # the OU model is decisively preferred to independent noise on these data
+    iid = Likelihood(water, load_priors())({"Cd": np.full(46, make_lablike.TRUTH["Cd"]),
+                                           "sigma_water": np.linspace(1.5, 6.0, 46)})
+    assert ll.max() - iid.max() > 10
