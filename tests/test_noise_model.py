@@ -158,3 +158,78 @@ def test_ou_recovers_the_lablike_gauge_noise():
     iid = Likelihood(water, load_priors())({"Cd": np.full(46, make_lablike.TRUTH["Cd"]),
                                            "sigma_water": np.linspace(1.5, 6.0, 46)})
     assert ll.max() - iid.max() > 10
+
+
+TARE = '\n[tare]\nper = "curve"\ndist = "normal"\nmean = 1.0\nsd = 4.0\nsource = "a tared gauge: a few grams"\n'
+
+
+@pytest.mark.parametrize("noise", ["iid", "ou"])
+def test_the_tare_is_integrated_out_exactly(noise):
+    """With a Gaussian tare per curve the likelihood is the dense Gaussian
+    N(μ·1, Σ + s²·11ᵀ) of each curve, point by point, and the tare's
+    conditional posterior is the dense one."""
+    from pathlib import Path
+
+    import priors
+
+    text = Path(str(priors.path())).read_text() + (OU_TABLES if noise == "ou" else "") + TARE
+    rng = np.random.default_rng(8)
+    curves = two_curves(rng)
+    like = Likelihood(curves, parse_priors(text))
+    assert "tare" not in like.parameters  # no dimension added to the sampler
+    params = {**{k: np.full(2, v) for k, v in TRUTH.items()}, "sigma_water": np.array([2.5, 4.0]),
+              "sigma_dry": np.array([3.5, 2.0]), "tcorr_water": np.array([3.0, 0.7]),
+              "tcorr_dry": np.array([6.0, 1.5])}
+    pointwise = like.pointwise(params)
+    tare_mean, tare_sd = like.tare_posterior(params)
+    mu, s = 1e-3, 4e-3
+    for j in range(2):
+        start = 0
+        for i_curve, (c, sigma, tc) in enumerate(zip(curves, ("sigma_water", "sigma_dry"), ("tcorr_water", "tcorr_dry"))):
+            tcorr = params[tc][j] if noise == "ou" else 1e-300
+            r, cov = dense_log_density(c, params[sigma][j] * 1e-3, tcorr)
+            full = cov + s**2
+            mine = pointwise[j, start:start + len(c)]
+            np.testing.assert_allclose(mine.sum(), stats.multivariate_normal(mean=np.full(r.size, mu), cov=full).logpdf(r),
+                                       rtol=1e-10)
+            for i in (1, len(c) - 1):
+                whole = stats.multivariate_normal(mean=np.full(i + 1, mu), cov=full[:i + 1, :i + 1]).logpdf(r[:i + 1])
+                part = stats.multivariate_normal(mean=np.full(i, mu), cov=full[:i, :i]).logpdf(r[:i])
+                np.testing.assert_allclose(mine[i], whole - part, rtol=1e-8, atol=1e-9)
+            inv = np.linalg.inv(cov)
+            precision = 1 / s**2 + inv.sum()
+            np.testing.assert_allclose(tare_mean[j, i_curve], 1e3 * (mu / s**2 + (inv @ r).sum()) / precision, rtol=1e-9)
+            np.testing.assert_allclose(tare_sd[j, i_curve], 1e3 / np.sqrt(precision), rtol=1e-9)
+            start += len(c)
+
+
+def test_the_tare_prior_must_be_per_curve_and_gaussian():
+    base = '[Cd]\ndist = "fixed"\nvalue = 0.9\nsource = "x"\n'
+    with pytest.raises(PriorsError, match=r'\[tare\] per: tare has one value per curve'):
+        parse_priors(base + '[tare]\ndist = "normal"\nmean = 0.0\nsd = 5.0\nsource = "x"\n')
+    with pytest.raises(PriorsError, match="needs dist = 'normal'"):
+        parse_priors(base + '[tare]\nper = "curve"\ndist = "uniform"\nlower = -5.0\nupper = 5.0\nsource = "x"\n')
+    with pytest.raises(PriorsError, match=r"\[Cd\] per: one value per curve is supported for tare"):
+        parse_priors('[Cd]\nper = "curve"\ndist = "fixed"\nvalue = 0.9\nsource = "x"\n')
+
+
+def test_the_tare_of_the_lablike_curves_is_recovered():
+    """At the lab-like generator's physics and opening times, the conditional
+    posterior of each curve's tare (OU noise at the generator's 3 g, 2 s)
+    covers the true tare: the 95% intervals hold it for (nearly) every curve."""
+    from importlib.resources import files
+    from pathlib import Path
+
+    import priors
+
+    text = (files("data") / "lablike_paper.csv").read_text()
+    truths = make_lablike.truths(text)
+    chosen = [c for c in parse_curves(text, "lablike") if c.scene.kind == "water"]
+    curves = [dataclasses.replace(c, time=c.time - truths[c.id]["t0"]) for c in chosen]
+    prior_text = Path(str(priors.path())).read_text() + OU_TABLES + TARE.replace("mean = 1.0", "mean = 0.0")
+    like = Likelihood(curves, parse_priors(prior_text))
+    mean, sd = like.tare_posterior({"Cd": make_lablike.TRUTH["Cd"], "sigma_water": 3.0, "tcorr_water": 2.0})
+    truth = np.array([truths[c.id]["tare"] for c in chosen])
+    z = (mean[0] - truth) / sd[0]
+    assert np.all(np.abs(z) < 3), z
+    assert np.all(sd[0] < 2.5)  # the data say much more than the 4 g prior

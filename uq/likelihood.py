@@ -67,9 +67,15 @@ class Likelihood:
         self._noise_of_point = {noise_name(k): (kinds == k) & np.isnan(known) for k in model.KINDS
                                 if noise_name(k) in self.noise_names}
         self.noise = priors.noise_model
-        self.correlation_names, self._correlation_of_point, self._gap = [], {}, None
+        self.correlation_names, self._correlation_of_point = [], {}
+        self._gap = np.concatenate([np.concatenate([[np.inf], np.diff(c.time)]) for c in kept])
         if self.noise == "ou":
             self._setup_ou(kept, kinds, priors)
+        #: The Gaussian prior of each curve's tare [kg] (mean, sd), integrated out; None without one.
+        tare = priors.per_curve.get("tare")
+        self.tare = None if tare is None else (tare.args["mean"] * NOISE_UNIT_KG, tare.args["sd"] * NOISE_UNIT_KG)
+        lengths = np.array([len(c) for c in kept])
+        self._curve_start = np.repeat(np.cumsum(lengths) - lengths, lengths)  # first point of each point's curve
         time_sd = np.concatenate([c.time_sd if c.time_sd is not None else np.zeros(len(c)) for c in kept])
         self.time_variance = time_sd**2 if errors_in_variables else None
         self.n_points = self.mass.size
@@ -84,7 +90,6 @@ class Likelihood:
             if repeated.size:
                 raise ValueError(f"curve {c.id!r} has two points at t = {c.time[repeated[0]]:g} s; the OU noise "
                                  "model (correlation exp(-dt/tcorr)) cannot describe two readings at one time")
-        self._gap = np.concatenate([np.concatenate([[np.inf], np.diff(c.time)]) for c in kept])
         self.correlation_names = [correlation_name(k) for k in model.KINDS if np.any(kinds == k)]
         missing = [n for n in self.correlation_names if n not in priors]
         if missing:
@@ -105,10 +110,9 @@ class Likelihood:
         """:class:`model.SimulationResult` of every kept curve, in order."""
         return model.simulate_many([c.scene for c in self.curves], params, [c.time for c in self.curves])
 
-    def pointwise(self, params) -> np.ndarray:
-        """Log-density of each data point (n, n_points) for a batch of
-        parameter sets (name → (n,) array); −inf where a set is outside the
-        domain of any curve."""
+    def _residuals(self, params):
+        """Data minus model [kg] and each point's noise variance [kg²], both
+        (n, n_points), and which parameter sets are inside the domain."""
         results = self.simulate(params)
         mass = np.concatenate([r.mass for r in results], axis=1)
         valid = np.all([r.valid for r in results], axis=0)
@@ -120,32 +124,80 @@ class Likelihood:
         if self.time_variance is not None:
             flow = np.concatenate([r.flow_rate for r in results], axis=1)
             variance = variance + flow**2 * self.time_variance
-        with np.errstate(invalid="ignore", divide="ignore"):
-            if self.noise == "ou":
-                ll = self._ou_pointwise(self.mass - mass, variance, params)
-            else:
-                ll = -0.5 * ((self.mass - mass) ** 2 / variance + np.log(2 * np.pi * variance))
+        return self.mass - mass, variance, valid
+
+    def pointwise(self, params) -> np.ndarray:
+        """Log-density of each data point given the earlier points of its
+        curve (n, n_points) for a batch of parameter sets (name → (n,)
+        array); −inf where a set is outside the domain of any curve."""
+        residual, variance, valid = self._residuals(params)
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            ll = self._sequential(residual, variance, params)
         ok = valid & np.all(np.isfinite(ll), axis=1)
         return np.where(ok[:, None], ll, -np.inf)
 
-    def _ou_pointwise(self, residual, variance, params):
-        """log p(r_i | r_{i-1}) of each point along its curve under OU noise:
-        z = r/σ is a unit OU process, z_i | z_{i-1} ~ N(ρ z_{i-1}, 1 − ρ²) with
-        ρ = exp(−Δt/tcorr) (ρ = 0 at a curve's first point), so the sum over a
-        curve is its exact Gaussian log-density with covariance
-        σ_i σ_j exp(−|t_i − t_j|/tcorr), in O(n), never a dense matrix."""
+    def _whitened(self, residual, variance, params):
+        """The residuals whitened along each curve: ``e`` (n, N), i.i.d.
+        N(0, 1) given the tare; ``a``, how a unit tare enters ``e``; and
+        log|de/dr| per point.  iid noise: e = r/σ.  OU noise: z = r/σ is a
+        unit OU process, and e_i = (z_i − ρ_i z_{i−1})/√(1 − ρ_i²) with
+        ρ_i = exp(−Δt_i/tcorr) (0 at a curve's first point): the AR(1)
+        recursion, O(n), never a dense covariance."""
+        scale = np.sqrt(variance)
+        z = residual / scale
+        if self.noise != "ou":
+            return z, 1.0 / scale, -np.log(scale)
         n = residual.shape[0]
         tcorr = np.empty_like(residual)
         for name, points in self._correlation_of_point.items():
             tcorr[:, points] = np.broadcast_to(np.asarray(params[name], dtype=float), (n,))[:, None]
-        scale = np.sqrt(variance)
-        z = residual / scale
-        previous = np.zeros_like(z)
-        previous[:, 1:] = z[:, :-1]  # the first point of a curve has Δt = inf: ρ = 0 cuts the link
         ratio = self._gap / tcorr
         rho = np.exp(-ratio)
-        innovation = -np.expm1(-2 * ratio)  # 1 − ρ², accurate when Δt ≪ tcorr
-        return -0.5 * ((z - rho * previous) ** 2 / innovation + np.log(2 * np.pi * innovation)) - np.log(scale)
+        root = np.sqrt(-np.expm1(-2 * ratio))  # √(1 − ρ²), accurate when Δt ≪ tcorr
+        z_prev, scale_prev = np.zeros_like(z), scale.copy()
+        z_prev[:, 1:], scale_prev[:, 1:] = z[:, :-1], scale[:, :-1]  # ρ = 0 cuts the link between curves
+        e = (z - rho * z_prev) / root
+        a = (1.0 / scale - rho / scale_prev) / root
+        return e, a, -np.log(scale) - np.log(root)
+
+    def _sequential(self, residual, variance, params):
+        """log p(r_i | r_1..r_{i−1}) of each point along its curve (SPEC §8.3).
+
+        With a Gaussian tare T ~ N(μ, s²) per curve, e = a·T + η (η i.i.d.
+        N(0, 1)) is a Bayesian linear regression in T along the curve: the
+        predictive of e_i given the earlier points of its curve is
+        N(a_i m_{i−1}, a_i²/P_{i−1} + 1) with precision P = 1/s² + Σ a_j² and
+        mean m = (μ/s² + Σ a_j e_j)/P over the earlier points, both running
+        sums: T is integrated out exactly, in O(n)."""
+        e, a, log_jacobian = self._whitened(residual, variance, params)
+        if self.tare is None:
+            return -0.5 * (e * e + np.log(2 * np.pi)) + log_jacobian
+        mean, sd = self.tare
+        a = np.broadcast_to(a, e.shape)
+        precision = 1.0 / sd**2 + self._earlier_in_curve(a * a)
+        m = (mean / sd**2 + self._earlier_in_curve(a * e)) / precision
+        predictive = a * a / precision + 1.0
+        return -0.5 * ((e - a * m) ** 2 / predictive + np.log(2 * np.pi * predictive)) + log_jacobian
+
+    def _earlier_in_curve(self, x):
+        """Σ of x over the earlier points of each point's curve, (n, N)."""
+        total = np.concatenate([np.zeros((x.shape[0], 1)), np.cumsum(x, axis=1)], axis=1)
+        return total[:, :-1] - total[:, self._curve_start]
+
+    def tare_posterior(self, params):
+        """Mean and sd [g] of each curve's tare given the other parameters,
+        each (n, curves): the exact conditional, from which the tare of every
+        posterior draw is drawn for the report."""
+        if self.tare is None:
+            raise ValueError("the priors give no tare")
+        residual, variance, _ = self._residuals(params)
+        e, a, _ = self._whitened(residual, variance, params)
+        a = np.broadcast_to(a, e.shape)
+        starts = np.unique(self._curve_start)
+        mean, sd = self.tare
+        precision = 1.0 / sd**2 + np.add.reduceat(a * a, starts, axis=1)
+        m = (mean / sd**2 + np.add.reduceat(a * e, starts, axis=1)) / precision
+        return m / NOISE_UNIT_KG, 1.0 / np.sqrt(precision) / NOISE_UNIT_KG
 
     def __call__(self, params) -> np.ndarray:
         """Log-likelihood (n,) of a batch of parameter sets (name → (n,) array)."""

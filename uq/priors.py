@@ -46,7 +46,13 @@ def known_parameters() -> dict[str, tuple[float, float]]:
     """Every parameter a priors file may name, with its open physical range:
     the registered physics' parameters (``model.registry``), then the noise."""
     noise = {name(kind): (0.0, math.inf) for name in (noise_name, correlation_name) for kind in model.KINDS}
-    return model.registry.parameter_limits() | noise
+    return model.registry.parameter_limits() | noise | {"tare": (-math.inf, math.inf)}
+
+
+#: Parameters with one value per curve (SPEC §8.2, ``per = "curve"``), and the
+#: distributions each supports: a Gaussian tare [g] is integrated out of the
+#: likelihood exactly (it is linear), so it adds no dimension to the sampler.
+PER_CURVE = {"tare": ("normal",)}
 
 DIST_ARGS = {
     "uniform": ("lower", "upper"),
@@ -147,8 +153,10 @@ class PriorSet:
     of ``names``."""
 
     def __init__(self, free: dict[str, Prior], fixed: dict[str, float], sources: dict[str, str], path: str = "",
-                 noise_model: str = "iid"):
+                 noise_model: str = "iid", per_curve: dict[str, Prior] | None = None):
         self.free = dict(free)
+        #: Priors of the parameters with one value per curve (``PER_CURVE``), integrated out.
+        self.per_curve = dict(per_curve or {})
         self.fixed = dict(fixed)
         self.sources = dict(sources)
         self.path = path
@@ -160,14 +168,15 @@ class PriorSet:
         return tuple(self.free)
 
     def __contains__(self, name):
-        return name in self.free or name in self.fixed
+        return name in self.free or name in self.fixed or name in self.per_curve
 
     def subset(self, names) -> PriorSet:
         """The same priors restricted to ``names`` (free or fixed)."""
         names = set(names)
         return PriorSet({k: v for k, v in self.free.items() if k in names},
                         {k: v for k, v in self.fixed.items() if k in names},
-                        {k: v for k, v in self.sources.items() if k in names}, self.path, self.noise_model)
+                        {k: v for k, v in self.sources.items() if k in names}, self.path, self.noise_model,
+                        self.per_curve)
 
     def scene_bounds(self, scene) -> dict[str, tuple[float, float, float]]:
         """name → (lo, hi, p) for each parameter whose scene-dependent limits
@@ -196,6 +205,9 @@ class PriorSet:
         tables = {name: {"dist": p.dist, **p.args, "source": p.source} | ({"unit": p.unit} if p.unit else {})
                   for name, p in self.free.items()}
         tables |= {name: {"dist": "fixed", "value": v, "source": self.sources[name]} for name, v in self.fixed.items()}
+        for name, p in self.per_curve.items():
+            tables[name] = {"dist": p.dist, "per": "curve", **p.args, "source": p.source} | ({"unit": p.unit} if p.unit
+                                                                                            else {})
         if self.noise_model != "iid":
             tables["noise"] = {"model": self.noise_model}
         return tables
@@ -262,9 +274,19 @@ def _parse_table(where, name, table):
     source = table.get("source")
     if not isinstance(source, str) or not source.strip():
         raise PriorsError(f"{where}, [{name}] source: missing; every prior must say where its numbers come from")
+    per = table.get("per")
+    if name in PER_CURVE:
+        if per != "curve":
+            raise PriorsError(f"{where}, [{name}] per: {name} has one value per curve; write per = \"curve\"")
+        if dist not in PER_CURVE[name]:
+            raise PriorsError(f"{where}, [{name}] dist: {name} is integrated out of the likelihood exactly, which "
+                              f"needs dist = {' or '.join(map(repr, PER_CURVE[name]))}, not {dist!r}")
+    elif per is not None:
+        raise PriorsError(f"{where}, [{name}] per: one value per curve is supported for "
+                          f"{', '.join(PER_CURVE)} (t0 and phi per curve are not yet)")
     expected = DIST_ARGS[dist]
     for key in table:
-        if key not in expected and key not in _DESCRIPTIVE and key != "dist":
+        if key not in expected and key not in _DESCRIPTIVE and key not in ("dist", "per"):
             raise PriorsError(f"{where}, [{name}] {key}: not an argument of {dist} (expects {', '.join(expected)})")
     args = {}
     for key in expected:
@@ -302,15 +324,17 @@ def priors_from_tables(data: dict, where: str = "<priors>") -> PriorSet:
     noise_model = _noise_model(where, data.pop("noise", {"model": "iid"}))
     if not data:
         raise PriorsError(f"{where}: no parameter tables")
-    free, fixed, sources = {}, {}, {}
+    free, fixed, sources, per_curve = {}, {}, {}, {}
     for name, table in data.items():
         dist, args, source, unit = _parse_table(where, name, table)
         sources[name] = source
-        if dist == "fixed":
+        if name in PER_CURVE:
+            per_curve[name] = Prior(name, dist, args, source, unit)
+        elif dist == "fixed":
             fixed[name] = args["value"]
         else:
             free[name] = Prior(name, dist, args, source, unit)
-    return PriorSet(free, fixed, sources, where, noise_model)
+    return PriorSet(free, fixed, sources, where, noise_model, per_curve)
 
 
 def _noise_model(where, table) -> str:
