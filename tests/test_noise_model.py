@@ -233,3 +233,40 @@ def test_the_tare_of_the_lablike_curves_is_recovered():
     z = (mean[0] - truth) / sd[0]
     assert np.all(np.abs(z) < 3), z
     assert np.all(sd[0] < 2.5)  # the data say much more than the 4 g prior
+
+
+def test_calibrate_reports_the_tare_of_each_curve(tmp_path):
+    """A priors file with a per-curve tare: calibrate integrates it out, and
+    summary.csv and posterior.nc report tare[<curve id>] (drawn from its exact
+    conditional for every posterior draw), holding each true offset."""
+    import pandas as pd
+    from pathlib import Path
+
+    import priors
+    from silo_uq.cli import main
+    from uq import posterior as post_io
+
+    rng = np.random.default_rng(12)
+    scene = model.Scene("water", 4.3e-3)
+    tares = {"w1": -4.0, "w2": 2.0, "w3": 6.0}
+    rows = []
+    for cid, tare in tares.items():
+        t = np.sort(rng.uniform(0, 300, 30))
+        m = 1e3 * model.simulate(scene, TRUTH, t).mass[0] + tare + rng.normal(0, 3.0, t.size)
+        rows += [{"curve": cid, "scene": "water", "aperture_mm": 4.3, "grain_um": None, "time_s": ti, "mass_g": mi}
+                 for ti, mi in zip(t, m)]
+    pd.DataFrame(rows).to_csv(tmp_path / "d.csv", index=False)
+    (tmp_path / "p.toml").write_text(Path(str(priors.path())).read_text() + TARE.replace("mean = 1.0", "mean = 0.0"))
+    out = tmp_path / "out"
+    assert main(["calibrate", "--data", str(tmp_path / "d.csv"), "--priors", str(tmp_path / "p.toml"),
+                 "--max-steps", "3000", "--min-ess", "300", "--workers", "1", "--out", str(out)]) == 0
+    summary = pd.read_csv(out / "summary.csv").set_index("parameter")
+    for cid, tare in tares.items():
+        row = summary.loc[f"tare[{cid}]"]
+        assert row["hdi_3%"] <= tare <= row["hdi_97%"], (cid, row.to_dict())
+    assert summary.loc["Cd", "hdi_3%"] <= TRUTH["Cd"] <= summary.loc["Cd", "hdi_97%"]
+    idata = post_io.load(out / "posterior.nc")
+    assert idata.posterior["tare"].dims == ("chain", "draw", "curve")
+    prop = tmp_path / "prop"  # propagation draws only the model's parameters
+    assert main(["propagate", "--posterior", str(out / "posterior.nc"), "--draws", "50", "--band-draws", "20",
+                 "--workers", "1", "--out", str(prop)]) == 0

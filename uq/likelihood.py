@@ -126,15 +126,19 @@ class Likelihood:
             variance = variance + flow**2 * self.time_variance
         return self.mass - mass, variance, valid
 
-    def pointwise(self, params) -> np.ndarray:
+    def pointwise(self, params, *, with_tare: bool = False):
         """Log-density of each data point given the earlier points of its
         curve (n, n_points) for a batch of parameter sets (name → (n,)
-        array); −inf where a set is outside the domain of any curve."""
+        array); −inf where a set is outside the domain of any curve.  With
+        ``with_tare``, also the mean and sd [g] of each curve's tare given
+        the parameters, (n, curves) each (see :meth:`tare_posterior`)."""
         residual, variance, valid = self._residuals(params)
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            ll = self._sequential(residual, variance, params)
+            e, a, log_jacobian = self._whitened(residual, variance, params)
+            ll = self._sequential(e, a, log_jacobian)
         ok = valid & np.all(np.isfinite(ll), axis=1)
-        return np.where(ok[:, None], ll, -np.inf)
+        ll = np.where(ok[:, None], ll, -np.inf)
+        return (ll, *self._tare_given(e, a)) if with_tare else ll
 
     def _whitened(self, residual, variance, params):
         """The residuals whitened along each curve: ``e`` (n, N), i.i.d.
@@ -160,7 +164,7 @@ class Likelihood:
         a = (1.0 / scale - rho / scale_prev) / root
         return e, a, -np.log(scale) - np.log(root)
 
-    def _sequential(self, residual, variance, params):
+    def _sequential(self, e, a, log_jacobian):
         """log p(r_i | r_1..r_{i−1}) of each point along its curve (SPEC §8.3).
 
         With a Gaussian tare T ~ N(μ, s²) per curve, e = a·T + η (η i.i.d.
@@ -169,7 +173,6 @@ class Likelihood:
         N(a_i m_{i−1}, a_i²/P_{i−1} + 1) with precision P = 1/s² + Σ a_j² and
         mean m = (μ/s² + Σ a_j e_j)/P over the earlier points, both running
         sums: T is integrated out exactly, in O(n)."""
-        e, a, log_jacobian = self._whitened(residual, variance, params)
         if self.tare is None:
             return -0.5 * (e * e + np.log(2 * np.pi)) + log_jacobian
         mean, sd = self.tare
@@ -184,21 +187,22 @@ class Likelihood:
         total = np.concatenate([np.zeros((x.shape[0], 1)), np.cumsum(x, axis=1)], axis=1)
         return total[:, :-1] - total[:, self._curve_start]
 
+    def __call__(self, params) -> np.ndarray:
+        """Log-likelihood (n,) of a batch of parameter sets (name → (n,) array)."""
+        return self.pointwise(params).sum(axis=1)
+
     def tare_posterior(self, params):
         """Mean and sd [g] of each curve's tare given the other parameters,
-        each (n, curves): the exact conditional, from which the tare of every
-        posterior draw is drawn for the report."""
+        each (n, curves): the exact Gaussian conditional, from which the tare
+        of every posterior draw is drawn for the report."""
+        return self.pointwise(params, with_tare=True)[1:]
+
+    def _tare_given(self, e, a):
         if self.tare is None:
             raise ValueError("the priors give no tare")
-        residual, variance, _ = self._residuals(params)
-        e, a, _ = self._whitened(residual, variance, params)
         a = np.broadcast_to(a, e.shape)
         starts = np.unique(self._curve_start)
         mean, sd = self.tare
         precision = 1.0 / sd**2 + np.add.reduceat(a * a, starts, axis=1)
         m = (mean / sd**2 + np.add.reduceat(a * e, starts, axis=1)) / precision
         return m / NOISE_UNIT_KG, 1.0 / np.sqrt(precision) / NOISE_UNIT_KG
-
-    def __call__(self, params) -> np.ndarray:
-        """Log-likelihood (n,) of a batch of parameter sets (name → (n,) array)."""
-        return self.pointwise(params).sum(axis=1)

@@ -24,22 +24,31 @@ def _point_dim(curve_id):
 
 def _pointwise_block(task):
     posterior, block = task
-    return posterior.likelihood.pointwise(posterior.priors.as_params(block)).astype(np.float32)
+    like = posterior.likelihood
+    out = like.pointwise(posterior.priors.as_params(block), with_tare=like.tare is not None)
+    return (out[0].astype(np.float32), *out[1:]) if like.tare is not None else (out.astype(np.float32),)
 
 
-def pointwise_log_likelihood(posterior, samples, *, executor=None, blocks: int = 8) -> np.ndarray:
+def pointwise_log_likelihood(posterior, samples, *, executor=None, blocks: int = 8, seed: int = 0):
     """Log-density of each data point under each sample (SPEC §8.3):
     samples (draws, walkers, k) in physical units → (walkers, draws, points),
     float32 (ample for PSIS-LOO, half the file), evaluated in ``blocks``
-    vectorized blocks on ``executor`` (serial by default)."""
+    vectorized blocks on ``executor`` (serial by default).  With a tare per
+    curve, also one tare [g] per sample and curve (walkers, draws, curves),
+    drawn (seeded) from its exact conditional given the sample; else None."""
     draws, walkers, k = samples.shape
     flat = np.moveaxis(samples, 1, 0).reshape(-1, k)
     edges = np.linspace(0, flat.shape[0], blocks + 1).astype(int)
     parts = run_tasks(_pointwise_block, [(posterior, flat[a:b]) for a, b in zip(edges[:-1], edges[1:]) if b > a],
                       executor=executor or SerialExecutor())
     n = posterior.likelihood.n_points
-    out = np.concatenate(parts) if parts else np.empty((0, n), dtype=np.float32)
-    return out.reshape(walkers, draws, n)
+    ll = np.concatenate([p[0] for p in parts]) if parts else np.empty((0, n), dtype=np.float32)
+    ll = ll.reshape(walkers, draws, n)
+    if posterior.likelihood.tare is None:
+        return ll, None
+    mean, sd = (np.concatenate([p[i] for p in parts]) for i in (1, 2))
+    tare = mean + sd * np.random.default_rng(seed).standard_normal(mean.shape)
+    return ll, tare.reshape(walkers, draws, -1)
 
 
 def inference_data(result, posterior, study=None, *, prior_draws: int = 2000, attrs=None,
@@ -68,8 +77,14 @@ def inference_data(result, posterior, study=None, *, prior_draws: int = 2000, at
             if values is not None:
                 constant[f"{name}_{c.id}"] = values
                 dims[f"{name}_{c.id}"] = [_point_dim(c.id)]
-    log_likelihood = {"mass": pointwise_log_likelihood(posterior, result.samples, executor=executor)}
+    ll, tare = pointwise_log_likelihood(posterior, result.samples, executor=executor, seed=study.seed)
+    log_likelihood = {"mass": ll}
     dims["mass"] = ["point"]
+    coords = {"point": posterior.likelihood.point_curve}
+    if tare is not None:  # ArviZ names its summary rows tare[<curve id>] (SPEC §8.2)
+        post["tare"] = tare
+        dims["tare"] = ["curve"]
+        coords["curve"] = [c.id for c in curves]
     meta = {
         "study": study.to_json(),
         "curves": json.dumps([c.id for c in curves]),
@@ -83,7 +98,7 @@ def inference_data(result, posterior, study=None, *, prior_draws: int = 2000, at
         warnings.simplefilter("ignore", UserWarning)
         return az.from_dict(posterior=post, sample_stats={"lp": result.log_prob.T}, prior=prior,
                             observed_data=observed, constant_data=constant, log_likelihood=log_likelihood,
-                            coords={"point": posterior.likelihood.point_curve}, dims=dims, attrs=meta)
+                            coords=coords, dims=dims, attrs=meta)
 
 
 def study_of(idata):

@@ -36,7 +36,7 @@ def draws_from(idata, group: str, n: int, seed: int) -> dict[str, np.ndarray]:
     """Parameter sets from the ``posterior`` or ``prior`` group of a
     calibration's InferenceData, fixed parameters included."""
     data = getattr(idata, group)
-    names = list(data.data_vars)
+    names = [n for n in data.data_vars if data[n].dims == ("chain", "draw")]  # per-curve ones (tare) are not the model's
     samples = np.stack([data[name].values.reshape(-1) for name in names], axis=-1)
     return thinned_draws(samples, names, json.loads(idata.attrs["fixed_parameters"]), n, seed)
 
