@@ -9,7 +9,7 @@ from scipy import stats
 
 import model
 from data import make_lablike
-from uq.curves import Curve, load_curves, parse_curves
+from uq.curves import Curve, parse_curves
 from uq.likelihood import Likelihood
 from uq.priors import PriorsError, load_priors, parse_priors
 
