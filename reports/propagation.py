@@ -61,6 +61,10 @@ def band_plot(kind, what, panels, save):
     for ax, (title, bands, data) in zip(axes.flat, panels):
         probs = [round(p, 10) for p in bands["probabilities"]]
         x = bands["level"] * 100 if what == "flow_at_level" else bands["t"]
+        if what == "mass" and "mass_predictive" in bands:  # a new reading: the model and the gauge noise
+            lo, hi = probs.index(0.025), probs.index(0.975)
+            ax.fill_between(x, 1e3 * bands["mass_predictive"][lo], 1e3 * bands["mass_predictive"][hi], color="C1",
+                            alpha=0.25, lw=0, label="95% predictive")
         _bands(ax, x, 1e3 * bands[what], probs, "C0")
         if what == "mass" and data is not None:
             ax.plot(data[0], 1e3 * data[1], ".", ms=2.5, color="k", label="data")
@@ -79,7 +83,8 @@ def band_plot(kind, what, panels, save):
     for ax in axes[-1]:
         ax.set_xlabel(label[what][0], fontsize=8)
     name = {"mass": "M(t)", "flow_rate": "Q(t)", "flow_at_level": "Q(h_s)"}[what]
-    fig.suptitle(f"Posterior bands of {name} (50/90/95%), {kind} scenes")
+    extra = "; orange: 95% of a new reading, with the gauge noise" if what == "mass" else ""
+    fig.suptitle(f"Posterior bands of {name} (50/90/95%){extra}, {kind} scenes")
     fig.subplots_adjust(left=0.06, right=0.99, top=1 - 0.75 / fig.get_figheight(), bottom=0.5 / fig.get_figheight(),
                         hspace=0.55, wspace=0.22)
     return save(fig, f"bands_{what}_{kind}.png")

@@ -184,3 +184,33 @@ def test_a_killed_study_leaves_complete_files_and_resumes(tmp_path):
     proc = subprocess.run(args, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert f"resumed from step {resumed_from}" in (out / "index.html").read_text()
+
+
+def test_the_mass_bands_show_a_new_reading_with_its_noise():
+    scene = model.Scene("water", 4.3e-3)
+    params = {**spread(TRUTH, 2000, 9, rel=1e-4), "sigma_water": np.full(2000, 3.0)}
+    bands = propagation.curve_bands(scene, params)
+    probs = [round(p, 10) for p in bands["probabilities"]]
+    lo, hi = probs.index(0.025), probs.index(0.975)
+    model_width = bands["mass"][hi] - bands["mass"][lo]
+    reading_width = bands["mass_predictive"][hi] - bands["mass_predictive"][lo]
+    middle = slice(10, 100)  # while the silo drains
+    assert np.all(reading_width[middle] > model_width[middle])
+    np.testing.assert_allclose(np.median(reading_width[middle]), 2 * 1.96 * 3e-3, rtol=0.1)
+
+
+def test_predictive_coverage_adds_each_curves_tare():
+    rng = np.random.default_rng(17)
+    scene = model.Scene("water", 4.3e-3)
+    curves, tares = [], {"a": -8.0, "b": 9.0}
+    for cid, tare in tares.items():
+        t = np.sort(rng.uniform(0, 300, 200))
+        mass = model.simulate(scene, TRUTH, t).mass[0] + (tare + rng.normal(0, 3.0, t.size)) * 1e-3
+        curves.append(Curve(id=cid, scene=scene, time=t, mass=mass))
+    n = 2000
+    params = {k: np.full(n, v) for k, v in TRUTH.items()}
+    noise = {"sigma_water": np.full(n, 3.0)}
+    without = propagation.predictive_coverage(curves, params, noise, seed=1)
+    with_tare = propagation.predictive_coverage(curves, {**params, **{f"tare[{c}]": np.full(n, v) for c, v in
+                                                                     tares.items()}}, noise, seed=1)
+    assert (with_tare["inside_95%"] > 0.9).all() and (without["inside_95%"] < 0.5).all()

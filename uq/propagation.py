@@ -36,9 +36,15 @@ def draws_from(idata, group: str, n: int, seed: int) -> dict[str, np.ndarray]:
     """Parameter sets from the ``posterior`` or ``prior`` group of a
     calibration's InferenceData, fixed parameters included."""
     data = getattr(idata, group)
-    names = [n for n in data.data_vars if data[n].dims == ("chain", "draw")]  # per-curve ones (tare) are not the model's
-    samples = np.stack([data[name].values.reshape(-1) for name in names], axis=-1)
-    return thinned_draws(samples, names, json.loads(idata.attrs["fixed_parameters"]), n, seed)
+    names = [n for n in data.data_vars if data[n].dims == ("chain", "draw")]
+    columns = [data[name].values.reshape(-1) for name in names]
+    for name in data.data_vars:  # per-curve parameters (tare): one column tare[<curve id>] per curve
+        if data[name].dims == ("chain", "draw", "curve"):
+            values = data[name].values.reshape(-1, data[name].shape[-1])
+            for j, curve_id in enumerate(data[name].coords["curve"].values):
+                names.append(f"{name}[{curve_id}]")
+                columns.append(values[:, j])
+    return thinned_draws(np.stack(columns, axis=-1), names, json.loads(idata.attrs["fixed_parameters"]), n, seed)
 
 
 def mass_bands(scenes, params, grids, probabilities=(0.025, 0.5, 0.975)):
@@ -78,11 +84,14 @@ def qoi_table(scenes, posterior_params, prior_params):
     return pd.DataFrame(rows, columns=QOI_COLUMNS)
 
 
-def curve_bands(scene, params, n_times: int = 150, n_levels: int = 80):
+def curve_bands(scene, params, n_times: int = 150, n_levels: int = 80, seed: int = 0):
     """Quantiles (see :func:`band_probabilities`) of M(t) and Q(t) on a time
-    grid up to the 97.5% emptying time, and of Q(h_s) for mixtures on a
-    grain-level grid from 0 (the region h_s < 5 cm the paper could not
-    measure included) to h_s0.  None when every draw is outside the domain."""
+    grid up to the 97.5% emptying time, of a new reading of M(t) (the model
+    plus Gaussian noise of the draw's σ of the kind, where the draws hold
+    one: ``mass_predictive``; its marginal is the same under OU noise), and
+    of Q(h_s) for mixtures on a grain-level grid from 0 (the region h_s < 5
+    cm the paper could not measure included) to h_s0.  None when every draw
+    is outside the domain."""
     probs = band_probabilities()
     t_empty = model.qoi(scene, params)["t_empty"]
     if not np.isfinite(t_empty).any():
@@ -91,6 +100,11 @@ def curve_bands(scene, params, n_times: int = 150, n_levels: int = 80):
     res = model.simulate(scene, params, t)
     out = {"probabilities": probs, "t": t, "mass": np.nanquantile(res.mass, probs, axis=0),
            "flow_rate": np.nanquantile(res.flow_rate, probs, axis=0)}
+    noise = params.get(noise_name(scene.kind))
+    if noise is not None:  # what a new reading would show: the model plus the gauge noise of each draw
+        rng = np.random.default_rng(seed)
+        reading = res.mass + rng.standard_normal(res.mass.shape) * (np.asarray(noise)[:, None] * 1e-3)
+        out["mass_predictive"] = np.nanquantile(reading, probs, axis=0)
     if scene.kind == "mixture":
         levels = np.linspace(0.0, scene.fill_grains, n_levels)
         out["level"] = levels
@@ -102,7 +116,10 @@ def predictive_coverage(curves, params, noise, seed: int, levels=BAND_LEVELS):
     """Share of each curve's data points inside its central posterior-predictive
     bands (model plus Gaussian noise of the draw's σ, or the point's mass_sd).
 
-    ``noise``: name → (n,) noise draws [g] per kind (``sigma_<kind>``)."""
+    ``noise``: name → (n,) noise draws [g] per kind (``sigma_<kind>``);
+    ``params`` may hold each curve's tare draws [g] (``tare[<curve id>]``),
+    added to its model curve.  The marginal of each point is the same under
+    iid and OU noise, so the bands are."""
     import pandas as pd
 
     rng = np.random.default_rng(seed)
@@ -114,7 +131,8 @@ def predictive_coverage(curves, params, noise, seed: int, levels=BAND_LEVELS):
             sd = np.broadcast_to(c.mass_sd, r.mass.shape)
         else:
             sd = np.broadcast_to(noise[noise_name(c.scene.kind)][:, None] * 1e-3, r.mass.shape)
-        predictive = (r.mass + rng.standard_normal(r.mass.shape) * sd)[keep]
+        tare = np.asarray(params.get(f"tare[{c.id}]", 0.0)) * 1e-3
+        predictive = (r.mass + np.reshape(tare, (-1, 1)) + rng.standard_normal(r.mass.shape) * sd)[keep]
         row = {**scene_columns(c.scene), "curve": c.id, "points": len(c)}
         for level in levels:
             lo, hi = np.quantile(predictive, [(1 - level) / 2, (1 + level) / 2], axis=0)

@@ -110,7 +110,7 @@ def propagation_stage(study, idata, options: PropagationOptions):
     for kind in model.KINDS:
         panels = []
         for scene in [s for s in scenes if s.kind == kind]:
-            bands = propagation.curve_bands(scene, band_params)
+            bands = propagation.curve_bands(scene, band_params, seed=study.seed)
             if bands is not None:
                 other = setup_difference(kind, propagation.setup_columns(scene))
                 title = scene.label().split(" ", 1)[1] + (f"\n{other}" if other else "")
