@@ -60,3 +60,17 @@ def test_bad_arguments_exit_2_and_write_nothing(tmp_path, args, words):
     assert proc.returncode == 2 and words in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_a_scene_outside_the_domain_for_every_draw_is_reported_with_complete_files(tmp_path):
+    out = tmp_path / "out"
+    assert main(["sobol", "--scenes", "mixture:3:690,mixture:3:690", "--n", "256", "--n-max", "256", "--workers", "1",
+                 "--out", str(out)]) == 0
+    runs = pd.read_csv(out / "sobol_runs.csv")
+    assert len(runs) == len(set(runs.qoi)) == 4  # the repeated scene is analysed once
+    assert runs.note.str.contains("outside the model's domain for every prior draw").all()
+    assert (runs.p_domain == 0).all()
+    for name in ("sobol.csv", "sobol_time.csv"):
+        table = pd.read_csv(out / name)
+        assert table.empty and "kind" in table.columns and "silo_diameter_mm" in table.columns, name
+    assert "outside the model" in (out / "sensitivity.html").read_text()

@@ -380,8 +380,10 @@ def second_order_table(results: list[SceneSobol]):
         for i, a in enumerate(r.active):
             for j in range(i + 1, len(r.active)):
                 rows.append({**scene_columns(r.scene), "qoi": r.qoi, "parameter_i": a, "parameter_j": r.active[j],
-                             "S2": float(r.result.S2[i, j]), "S2_conf": float(r.result.S2_conf[i, j])})
-    return pd.DataFrame(rows)
+                             "S2": float(r.result.S2[i, j]), "S2_conf": float(r.result.S2_conf[i, j]),
+                             **setup_columns(r.scene)})
+    return pd.DataFrame(rows, columns=["kind", "aperture_mm", "grain_um", "qoi", "parameter_i", "parameter_j", "S2",
+                                       "S2_conf", *SETUP])
 
 
 def time_resolved_tasks(scenes, priors: PriorSet, n_times: int = 20):
@@ -411,5 +413,6 @@ def time_table(results: list[SceneSobol], tasks):
                 for j, name in enumerate(r.active):
                     rows.append({**scene_columns(r.scene), "output": output, "t_s": float(t), "parameter": name,
                                  **{key: float(getattr(r.result, key)[o * n_t + i, j])
-                                    for key in ("S1", "S1_conf", "ST", "ST_conf")}})
-    return pd.DataFrame(rows)
+                                    for key in ("S1", "S1_conf", "ST", "ST_conf")}, **setup_columns(r.scene)})
+    return pd.DataFrame(rows, columns=["kind", "aperture_mm", "grain_um", "output", "t_s", "parameter", "S1", "S1_conf",
+                                       "ST", "ST_conf", *SETUP])
