@@ -7,7 +7,10 @@ input raises :class:`DataError` naming the file, the line and the column.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import difflib
+import hashlib
+import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -164,10 +167,6 @@ def _check_setup(path, lineno, kind, column, value):
 def curves_digest(curves) -> str:
     """SHA-256 of everything the curves say: each id, its whole scene (set-up
     and variant) and every number of every point."""
-    import dataclasses
-    import hashlib
-    import json
-
     digest = hashlib.sha256()
     for c in curves:
         digest.update(json.dumps([c.id, dataclasses.asdict(c.scene)], sort_keys=True).encode())

@@ -75,7 +75,8 @@ class Likelihood:
         tare = priors.per_curve.get("tare")
         self.tare = None if tare is None else (tare.args["mean"] * NOISE_UNIT_KG, tare.args["sd"] * NOISE_UNIT_KG)
         lengths = np.array([len(c) for c in kept])
-        self._curve_start = np.repeat(np.cumsum(lengths) - lengths, lengths)  # first point of each point's curve
+        self._starts = np.cumsum(lengths) - lengths  # first point of each curve
+        self._curve_start = np.repeat(self._starts, lengths)  # first point of each point's curve
         time_sd = np.concatenate([c.time_sd if c.time_sd is not None else np.zeros(len(c)) for c in kept])
         self.time_variance = time_sd**2 if errors_in_variables else None
         self.n_points = self.mass.size
@@ -175,10 +176,8 @@ class Likelihood:
         sums: T is integrated out exactly, in O(n)."""
         if self.tare is None:
             return -0.5 * (e * e + np.log(2 * np.pi)) + log_jacobian
-        mean, sd = self.tare
         a = np.broadcast_to(a, e.shape)
-        precision = 1.0 / sd**2 + self._earlier_in_curve(a * a)
-        m = (mean / sd**2 + self._earlier_in_curve(a * e)) / precision
+        precision, m = self._tare_update(self._earlier_in_curve(a * a), self._earlier_in_curve(a * e))
         predictive = a * a / precision + 1.0
         return -0.5 * ((e - a * m) ** 2 / predictive + np.log(2 * np.pi * predictive)) + log_jacobian
 
@@ -201,8 +200,13 @@ class Likelihood:
         if self.tare is None:
             raise ValueError("the priors give no tare")
         a = np.broadcast_to(a, e.shape)
-        starts = np.unique(self._curve_start)
-        mean, sd = self.tare
-        precision = 1.0 / sd**2 + np.add.reduceat(a * a, starts, axis=1)
-        m = (mean / sd**2 + np.add.reduceat(a * e, starts, axis=1)) / precision
+        precision, m = self._tare_update(np.add.reduceat(a * a, self._starts, axis=1),
+                                         np.add.reduceat(a * e, self._starts, axis=1))
         return m / NOISE_UNIT_KG, 1.0 / np.sqrt(precision) / NOISE_UNIT_KG
+
+    def _tare_update(self, sum_aa, sum_ae):
+        """Precision [kg⁻²] and mean [kg] of the tare given the points summed
+        (Σ a², Σ a·e), from its N(μ, s²) prior: the conjugate update."""
+        mean, sd = self.tare
+        precision = 1.0 / sd**2 + sum_aa
+        return precision, (mean / sd**2 + sum_ae) / precision

@@ -12,8 +12,14 @@ from ..files import Staging
 
 @dataclass(frozen=True)
 class PropagationOptions:
+    """How many posterior (and prior) draws are propagated, and how many draw the bands."""
+
     draws: int = 1000
     band_draws: int = 400
+
+    def __post_init__(self):
+        if self.draws < 10 or self.band_draws < 10:
+            raise UsageError("--draws and --band-draws must be at least 10")
 
 
 def add(sub):
@@ -31,16 +37,10 @@ def add(sub):
     p.set_defaults(run=_run_propagate)
 
 
-def propagation_options(args) -> PropagationOptions:
-    if args.draws < 10 or args.band_draws < 10:
-        raise UsageError("--draws and --band-draws must be at least 10")
-    return PropagationOptions(draws=args.draws, band_draws=args.band_draws)
-
-
 def _run_propagate(args) -> None:
     from uq import posterior as post_io
 
-    options = propagation_options(args)
+    options = PropagationOptions(draws=args.draws, band_draws=args.band_draws)
     try:
         idata = post_io.load(args.posterior)
     except ValueError as exc:

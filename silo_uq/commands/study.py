@@ -43,10 +43,6 @@ def _run_study(args) -> None:
     sampler = sampler_options(args)
     posterior = prepare_posterior(study)
     propagation = PropagationOptions(draws=args.draws)
-    if propagation.draws < 10:
-        from ..common import UsageError
-
-        raise UsageError("--draws must be at least 10")
 
     staging = Staging(args.out, "study", replaces=_REPLACES)
     times = {}
