@@ -34,6 +34,8 @@ from scipy import stats
 import model
 from model import reference
 
+from .make_synthetic import scenes  # the same 35 curves: the paper's grid inside the domain
+
 SEED = 20181118
 TRUTH = {"Cd": 0.885, "C": 0.58, "k": 1.5, "kozeny": 180.0, "beta": 5.9}
 PHI = {"mean": 0.635, "sd": 0.018, "lower": 0.59, "upper": 0.68}
@@ -43,16 +45,6 @@ RATE_HZ = 5.0
 POINTS = 80
 EVERY = (2, 10)  # keep every k-th reading, k in this range, aiming at POINTS points per curve
 COLUMNS = ("curve", "scene", "aperture_mm", "grain_um", "time_s", "mass_g")
-
-
-def scenes():
-    """(curve id, scene) for every curve: the paper's grid inside the domain."""
-    out = [(f"dry-D{s.aperture * 1e3:g}-d{s.grain * 1e6:g}", s) for s in model.paper_grid("dry")]
-    out += [(f"water-D{s.aperture * 1e3:g}", s) for s in model.paper_grid("water")]
-    for s in model.paper_grid("mixture"):
-        if model.qoi(s, model.NOMINAL).valid[0]:
-            out.append((f"mixture-D{s.aperture * 1e3:g}-d{s.grain * 1e6:g}", s))
-    return out
 
 
 def true_mass(scene, p, t):

@@ -11,6 +11,7 @@ import pandas as pd
 import pytest
 
 import model
+from data import make_lablike
 from model import reference
 from silo_uq.cli import main
 from uq import posterior as post_io
@@ -33,18 +34,9 @@ COLUMNS = ["curve", "scene", "aperture_mm", "grain_um", "time_s", "mass_g", *SET
 
 
 def reference_mass(scene, p, t):
-    """M(t) [kg] written from the paper's equations, sharing no code with the
-    model: closed forms for dry and water, solve_ivp for the mixture."""
-    s1 = np.pi * scene.silo_diameter**2 / 4
-    if scene.kind == "dry":
-        m0 = p["phi"] * scene.rho_grain * s1 * scene.fill_grains
-        q = p["C"] * p["phi"] * scene.rho_grain * np.sqrt(scene.g) * (scene.aperture - p["k"] * scene.grain) ** 2.5
-        return np.maximum(m0 - q * t, 0.0)
-    if scene.kind == "water":
-        s2 = p["Cd"] * np.pi * scene.aperture**2 / 4
-        root = np.maximum(np.sqrt(scene.fill_liquid) - 0.5 * s2 * np.sqrt(2 * scene.g / (s1**2 - s2**2)) * t, 0.0)
-        return scene.rho_liquid * s1 * root**2
-    return reference.mixture_curve_ivp(scene, p, t)[0]
+    """M(t) [kg] from the paper's equations, sharing no code with the model
+    (the lab-like generator's references: closed forms, solve_ivp)."""
+    return make_lablike.true_mass(scene, p, t)
 
 
 def curve_rows(kinds=None, seed=5, points=30, setup=SETUP):
