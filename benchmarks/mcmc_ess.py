@@ -27,7 +27,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from model import reference
-from uq.calibration import Posterior, _diagnostics, _map_and_laplace, calibrate, initial_walkers
+from uq.calibration import Posterior, _diagnostics, calibrate, initial_walkers
+from uq.laplace import map_and_laplace
 from uq.curves import bundled_data_path, load_curves
 from uq.likelihood import NOISE_UNIT_KG, Likelihood
 from uq.priors import load_priors
@@ -91,7 +92,7 @@ def run(out: Path, tau_steps: int = 4000, seed: int = 2018, progress=print):
             "min_ess_bulk": ess, "max_rhat": rhat, "ess_per_second": ess / ours_seconds}
 
     progress("baseline: timing the solve_ivp log-probability ...")
-    z_map, cov = _map_and_laplace(posterior)
+    z_map, cov = map_and_laplace(posterior)
     rng = np.random.default_rng(seed)
     walkers = 36
     start_z = initial_walkers(posterior, walkers, rng, "map", z_map, cov)

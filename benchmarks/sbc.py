@@ -10,7 +10,15 @@ every parameter's ranks are uniform on 0..L: the figure shows their
 histograms against the 99% band of a uniform histogram, the table the
 chi-square uniformity p-values.
 
-    python -m benchmarks.sbc [--replications 100] [--workers 2] [--out benchmarks/results]
+``--model full`` checks the full observation model instead (priors
+``priors/gauge.toml``): each curve opens at its own t0 (a flat start before),
+sits on its own tare, holds grains at its own φ drawn around (phi_mu,
+phi_sd), and carries Ornstein–Uhlenbeck noise (σ, tcorr of its kind)
+generated exactly on its irregular times; the ranks of t0, φ and tare are
+pooled over the curves (one family each), the tare's posterior draws coming
+from its exact conditional.
+
+    python -m benchmarks.sbc [--model paper|full] [--replications 100] [--workers 2] [--out benchmarks/results]
 """
 from __future__ import annotations
 
@@ -26,13 +34,79 @@ from uq.calibration import Posterior, calibrate
 from uq.curves import Curve
 from uq.executor import run_tasks
 from uq.likelihood import Likelihood
-from uq.priors import load_priors, noise_name
+from uq.priors import correlation_name, load_priors, noise_name, split_per_curve
 
 SCENES = [model.Scene("dry", 3.1e-3, 250e-6), model.Scene("dry", 6.3e-3, 690e-6), model.Scene("water", 4.3e-3),
           model.Scene("mixture", 4.3e-3, 250e-6), model.Scene("mixture", 6.3e-3, 100e-6)]
 POINTS = 15
+FULL_POINTS = 30
 RANK_DRAWS = 99
 BINS = 10
+
+
+def _ranks(result, truth, chosen, extra=None):
+    """Rank of each true value among the chosen draws, per parameter family
+    (per-curve coordinates pooled under their family's name)."""
+    ranks = {}
+    for j, name in enumerate(result.names):
+        family = split_per_curve(name)[0] if split_per_curve(name) else name
+        ranks.setdefault(family, []).append(int(np.sum(chosen[:, j] < truth[name])))
+    for family, (draws, values) in (extra or {}).items():
+        ranks[family] = [int(np.sum(draws[:, i] < v)) for i, v in enumerate(values)]
+    return ranks
+
+
+def _ou_noise(rng, t, sigma, tcorr):
+    """Ornstein–Uhlenbeck noise of sd ``sigma`` and correlation time ``tcorr``
+    at the times ``t``, exact (AR(1) with ρ = exp(−Δt/tcorr))."""
+    e = np.empty(t.size)
+    e[0] = rng.normal(0, sigma)
+    rho = np.exp(-np.diff(t) / tcorr)
+    for i in range(1, t.size):
+        e[i] = rho[i - 1] * e[i - 1] + sigma * np.sqrt(1 - rho[i - 1] ** 2) * rng.standard_normal()
+    return e
+
+
+def full_replication(r: int):
+    """As :func:`replication`, with the full observation model (see the module docstring)."""
+    import priors as bundled
+
+    from uq.curves import Curve as DataCurve
+
+    priors = load_priors(bundled.path("gauge.toml"))
+    rng = np.random.default_rng(5000 + r)
+    ids = [f"c{i}" for i in range(len(SCENES))]
+    expanded = priors.sampled_per_curve(ids)
+    def needed(name):  # the water curve has no φ
+        split = split_per_curve(name)
+        return split is None or split[0] != "phi" or "phi" in SCENES[ids.index(split[1])].parameters
+
+    prior = expanded.subset([n for n in expanded.names if needed(n)])
+    while True:
+        draw = dict(zip(prior.names, prior.sample(rng, 1)[0]))
+        own = [{"phi": draw[f"phi[{cid}]"]} if f"phi[{cid}]" in draw else {} for cid in ids]
+        if all(model.qoi(s, draw | o).valid[0] for s, o in zip(SCENES, own)):
+            break
+    curves, tares = [], []
+    for cid, scene, o in zip(ids, SCENES, own):
+        p = draw | o
+        t0 = draw[f"t0[{cid}]"]
+        t = np.sort(rng.uniform(0, max(t0, 0) + 0.9 * model.qoi(scene, p)["t_empty"][0], FULL_POINTS))
+        tare = rng.normal(priors.per_curve["tare"].args["mean"], priors.per_curve["tare"].args["sd"])
+        noise = _ou_noise(rng, t, draw[noise_name(scene.kind)], draw[correlation_name(scene.kind)])
+        mass = model.simulate(scene, p, t - t0).mass[0] + 1e-3 * (tare + noise)
+        curves.append(DataCurve(id=cid, scene=scene, time=t, mass=mass))
+        tares.append(tare)
+    posterior = Posterior(Likelihood(curves, priors), priors)
+    start = time.perf_counter()
+    result = calibrate(posterior, seed=r, max_steps=4000, min_ess=150, rhat_max=1.05)
+    flat = result.samples.reshape(-1, result.samples.shape[-1])
+    pick = np.linspace(0, flat.shape[0] - 1, RANK_DRAWS).round().astype(int)
+    chosen = flat[np.random.default_rng(r).permutation(flat.shape[0])][pick]
+    mean, sd = posterior.likelihood.tare_posterior(posterior.priors.as_params(chosen))
+    tare_draws = mean + sd * np.random.default_rng(r).standard_normal(mean.shape)
+    ranks = _ranks(result, draw, chosen, {"tare": (tare_draws, tares)})
+    return list(ranks), ranks, time.perf_counter() - start, result.converged
 
 
 def replication(r: int):
@@ -56,8 +130,8 @@ def replication(r: int):
     flat = result.samples.reshape(-1, result.samples.shape[-1])
     pick = np.linspace(0, flat.shape[0] - 1, RANK_DRAWS).round().astype(int)
     chosen = flat[np.random.default_rng(r).permutation(flat.shape[0])][pick]
-    ranks = [int(np.sum(chosen[:, j] < draw[name])) for j, name in enumerate(result.names)]
-    return result.names, ranks, time.perf_counter() - start, result.converged
+    ranks = _ranks(result, draw, chosen)
+    return list(ranks), ranks, time.perf_counter() - start, result.converged
 
 
 def uniformity(ranks):
@@ -68,33 +142,32 @@ def uniformity(ranks):
     return float(stats.chisquare(counts).pvalue), counts
 
 
-def plot(names, ranks, path):
+def plot(names, ranks, path, title="SBC rank histograms"):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from scipy import stats
 
-    n = ranks.shape[0]
-    lo, hi = stats.binom.ppf([0.005, 0.995], n, 1 / BINS)
     cols = 3
     rows = int(np.ceil(len(names) / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(11, 2.6 * rows + 0.6), squeeze=False)
-    for ax, j in zip(axes.flat, range(len(names))):
-        p, counts = uniformity(ranks[:, j])
+    for ax, name in zip(axes.flat, names):
+        p, counts = uniformity(ranks[name])
+        lo, hi = stats.binom.ppf([0.005, 0.995], len(ranks[name]), 1 / BINS)
         ax.axhspan(lo, hi, color="0.85", lw=0)
         ax.bar(np.arange(BINS) + 0.5, counts, width=0.9, color="C0")
-        ax.set_title(f"{names[j]}: chi-square p = {p:.2f}", fontsize=9)
+        ax.set_title(f"{name} ({len(ranks[name])} ranks): chi-square p = {p:.2f}", fontsize=9)
         ax.set_xticks([])
     for ax in axes.flat[len(names):]:
         ax.set_visible(False)
-    fig.suptitle(f"SBC rank histograms, {n} replications (grey: 99% band of a uniform histogram)")
+    fig.suptitle(f"{title} (grey: 99% band of a uniform histogram)")
     fig.tight_layout()
     fig.savefig(path, dpi=110, format="png")
     plt.close(fig)
 
 
-def run(out: Path, replications: int = 100, workers: int = 2, progress=print):
+def run(out: Path, replications: int = 100, workers: int = 2, progress=print, full: bool = False):
     import pandas as pd
 
     from silo_uq.files import atomic_path, write_text
@@ -108,31 +181,37 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print):
         if done % 10 == 0:
             progress(f"{done}/{replications} replications, {time.perf_counter() - started:.0f} s", flush=True)
 
-    results = run_tasks(replication, range(replications), workers=workers, progress=tick)
+    results = run_tasks(full_replication if full else replication, range(replications), workers=workers,
+                        progress=tick)
     names = results[0][0]
-    ranks = np.array([r[1] for r in results])
-    table = pd.DataFrame([{"parameter": n, "chi2_p_value": uniformity(ranks[:, j])[0],
-                           "mean_rank": ranks[:, j].mean(), "expected_mean_rank": RANK_DRAWS / 2}
-                          for j, n in enumerate(names)])
+    ranks = {n: np.concatenate([r[1][n] for r in results]) for n in names}
+    table = pd.DataFrame([{"parameter": n, "ranks": ranks[n].size, "chi2_p_value": uniformity(ranks[n])[0],
+                           "mean_rank": ranks[n].mean(), "expected_mean_rank": RANK_DRAWS / 2} for n in names])
+    suffix = "_full" if full else ""
     out.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out / "sbc_ranks.csv") as tmp:
-        pd.DataFrame(ranks, columns=names).to_csv(tmp, index=False)
-    with atomic_path(out / "sbc_uniformity.csv") as tmp:
+    with atomic_path(out / f"sbc{suffix}_ranks.csv") as tmp:
+        pd.DataFrame([{"replication": i, "parameter": n, "rank": rank} for i, r in enumerate(results)
+                      for n in names for rank in r[1][n]]).to_csv(tmp, index=False)
+    with atomic_path(out / f"sbc{suffix}_uniformity.csv") as tmp:
         table.to_csv(tmp, index=False, float_format="%.4g")
-    with atomic_path(out / "sbc_ranks.png") as tmp:
-        plot(names, ranks, tmp)
-    summary = {"replications": replications, "converged": int(sum(r[3] for r in results)),
+    with atomic_path(out / f"sbc{suffix}_ranks.png") as tmp:
+        plot(names, ranks, tmp, f"SBC rank histograms, {replications} replications"
+             + (", full observation model" if full else ""))
+    summary = {"model": "full" if full else "paper", "replications": replications,
+               "converged": int(sum(r[3] for r in results)),
                "mean_seconds_per_calibration": float(np.mean([r[2] for r in results])),
                "wall_seconds": time.perf_counter() - started,
                "p_values": dict(zip(table.parameter, table.chi2_p_value.round(4)))}
-    write_text(out / "sbc.json", json.dumps(summary, indent=2) + "\n")
+    write_text(out / f"sbc{suffix}.json", json.dumps(summary, indent=2) + "\n")
     return summary
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", choices=("paper", "full"), default="paper",
+                        help="the paper's iid model, or the full observation model (OU, t0, tare, phi per fill)")
     parser.add_argument("--replications", type=int, default=100)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results")
     args = parser.parse_args()
-    print(json.dumps(run(args.out, args.replications, args.workers), indent=2))
+    print(json.dumps(run(args.out, args.replications, args.workers, full=args.model == "full"), indent=2))

@@ -127,7 +127,7 @@ def flow_at_level(scene: Scene, params, levels) -> np.ndarray:
     return np.where(domain.valid[:, None], q, np.nan)
 
 
-def simulate_many(scenes, params, times, *, nodes: int | None = None) -> list[SimulationResult]:
+def simulate_many(scenes, params, times, *, own=None, nodes: int | None = None) -> list[SimulationResult]:
     """:func:`simulate` of each scene at its own times, for one batch of
     parameter sets shared by all scenes, as few vectorized calls (one per
     kind) instead of one per scene.
@@ -137,8 +137,12 @@ def simulate_many(scenes, params, times, *, nodes: int | None = None) -> list[Si
     scenes : sequence of Scene
     params : mapping of str to float or (n,) array
         At least the parameters of every kind present.
-    times : sequence of 1-D arrays
-        Times [s] of each scene.
+    times : sequence of arrays
+        Times [s] of each scene, (m_i,) or (n, m_i) (one row per parameter
+        set, e.g. shifted by each set's opening time).
+    own : sequence of mappings, optional
+        Per scene, parameters that scene has of its own (e.g. the packing
+        fraction of its fill), taking the place of those in ``params``.
 
     Returns
     -------
@@ -150,14 +154,16 @@ def simulate_many(scenes, params, times, *, nodes: int | None = None) -> list[Si
     results: list = [None] * len(scenes)
     for physics in dict.fromkeys((s.kind, s.variant) for s in scenes):
         idx = [i for i, s in enumerate(scenes) if (s.kind, s.variant) == physics]
-        p, n = as_batch(scenes[idx[0]], params)
+        batches = [as_batch(scenes[i], {**params, **(own[i] if own else {})}) for i in idx]
+        n = batches[0][1]
         stack = SceneStack([scenes[i] for i in idx], n)
-        width = max(times[i].size for i in idx)
-        padded = np.concatenate([np.pad(times[i], (0, width - times[i].size), mode="edge")[None, :].repeat(n, 0)
-                                 for i in idx])
-        stacked = simulate(stack, {k: np.tile(v, len(idx)) for k, v in p.items()}, padded, nodes=nodes)
+        width = max(times[i].shape[-1] for i in idx)
+        padded = np.concatenate([np.pad(np.broadcast_to(times[i], (n, times[i].shape[-1])),
+                                        ((0, 0), (0, width - times[i].shape[-1])), mode="edge") for i in idx])
+        stacked = simulate(stack, {k: np.concatenate([p[k] for p, _ in batches]) for k in batches[0][0]}, padded,
+                           nodes=nodes)
         for j, i in enumerate(idx):
-            rows, cols = slice(j * n, (j + 1) * n), slice(0, times[i].size)
+            rows, cols = slice(j * n, (j + 1) * n), slice(0, times[i].shape[-1])
             results[i] = SimulationResult(
                 scene=scenes[i], t=times[i], mass=stacked.mass[rows, cols], flow_rate=stacked.flow_rate[rows, cols],
                 level_grains=stacked.level_grains[rows, cols], level_liquid=stacked.level_liquid[rows, cols],
@@ -174,8 +180,9 @@ def simulate(scene: Scene, params, t, *, nodes: int | None = None) -> Simulation
     scene : Scene
     params : mapping of str to float or (n,) array
         At least ``scene.parameters``; extra names are ignored.
-    t : 1-D array of float
-        Times [s] since the orifice opened; any order, repeats allowed.
+    t : array of float, (m,) or (n, m)
+        Times [s] since the orifice opened, shared by the batch or one row
+        per parameter set; any order, repeats allowed.
         Before the opening (t < 0) the silo is full and still: M = M0, Q = 0.
     nodes : int, optional
         Gauss–Legendre nodes per panel of the mixture's time table.
@@ -187,14 +194,13 @@ def simulate(scene: Scene, params, t, *, nodes: int | None = None) -> Simulation
         parameter set outside the domain does not raise: it is NaN, not valid.
     """
     t = np.asarray(t, dtype=float)
-    stacked = isinstance(scene, SceneStack)
-    if t.ndim != 1 and not stacked:
-        raise ValueError(f"t must be a 1-D array of times, got shape {t.shape}")
+    p, n = as_batch(scene, params)
+    if t.ndim not in (1, 2) or (t.ndim == 2 and t.shape[0] != n):
+        raise ValueError(f"t must be an array of times (m,) or one row per parameter set ({n}, m), got shape {t.shape}")
     if not np.all(np.isfinite(t)):
         raise ValueError("t must hold finite times [s]")
     given, waiting = t, t < 0  # before the opening
     t = np.maximum(t, 0.0)
-    p, n = as_batch(scene, params)
     domain = _domain(scene, p, n)
     t_grid = np.broadcast_to(t, (n, t.shape[-1]))
     nan_curve = np.full(t_grid.shape, np.nan)

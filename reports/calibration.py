@@ -10,7 +10,9 @@ import numpy as np  # noqa: E402
 
 from .sensitivity import PARAM_LABELS  # noqa: E402
 
-LABELS = PARAM_LABELS | {"sigma_dry": "σ dry [g]", "sigma_water": "σ water [g]", "sigma_mixture": "σ mixture [g]"}
+LABELS = PARAM_LABELS | {f"sigma_{k}": f"σ {k} [g]" for k in ("dry", "water", "mixture")} | {
+    f"tcorr_{k}": f"tcorr {k} [s]" for k in ("dry", "water", "mixture")} | {"phi_mu": "φ mean of fills",
+                                                                         "phi_sd": "φ spread of fills"}
 
 
 def trace_plot(names, samples, save):
@@ -34,7 +36,7 @@ def trace_plot(names, samples, save):
 def corner_plot(names, samples, save, max_points=3000):
     """Pairwise scatter and marginals of the physical parameters, with the
     posterior correlation in each panel (the trade-offs the data leave)."""
-    keep = [j for j, n in enumerate(names) if not n.startswith("sigma_")]
+    keep = [j for j, n in enumerate(names) if not n.startswith(("sigma_", "tcorr_"))]
     flat = samples.reshape(-1, samples.shape[2])[:, keep]
     rng = np.random.default_rng(0)
     flat_small = flat[rng.permutation(flat.shape[0])[:max_points]]
@@ -97,8 +99,35 @@ def prior_posterior_plot(names, samples, priors, save):
     return save(fig, "calibration_prior_posterior.png")
 
 
+def per_curve_plot(names, samples, save):
+    """Each curve's own parameters (t0, φ per fill): posterior median and
+    94% interval per curve, one panel per parameter."""
+    families = {}
+    for j, name in enumerate(names):
+        base, bracket, rest = name.partition("[")
+        if bracket:
+            families.setdefault(base, []).append((rest[:-1], j))
+    fig, axes = plt.subplots(1, len(families), figsize=(4.2 * len(families) + 1.5,
+                                                         0.16 * max(len(m) for m in families.values()) + 1.2),
+                             squeeze=False)
+    for ax, (family, members) in zip(axes[0], families.items()):
+        x = np.array([np.quantile(samples[:, :, j], [0.03, 0.5, 0.97]) for _, j in members])
+        y = np.arange(len(members))[::-1]
+        ax.errorbar(x[:, 1], y, xerr=[x[:, 1] - x[:, 0], x[:, 2] - x[:, 1]], fmt="o", ms=3, color="C0", lw=1)
+        ax.set_yticks(y)
+        ax.set_yticklabels([cid for cid, _ in members], fontsize=6)
+        ax.set_xlabel(LABELS.get(family, family) + (" [s] (data time of the opening)" if family == "t0" else ""),
+                      fontsize=8)
+        ax.tick_params(axis="x", labelsize=7)
+        ax.grid(alpha=0.3, axis="x")
+    fig.suptitle("Each curve's own parameters: posterior median and 94% interval")
+    fig.tight_layout()
+    return save(fig, "calibration_per_curve.png")
+
+
 def fit_plot(kind, panels, save):
-    """Data, posterior median and 95% band of M(t) for every curve of a kind.
+    """Data, posterior median and 95% band of what the gauge reads (M(t)
+    with the curve's own t0, φ and tare) for every curve of a kind.
 
     ``panels``: list of (title, t_data, m_data, t_grid, median, lo, hi) in kg.
     """

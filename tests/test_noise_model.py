@@ -266,7 +266,7 @@ def test_calibrate_reports_the_tare_of_each_curve(tmp_path):
         assert row["hdi_3%"] <= tare <= row["hdi_97%"], (cid, row.to_dict())
     assert summary.loc["Cd", "hdi_3%"] <= TRUTH["Cd"] <= summary.loc["Cd", "hdi_97%"]
     idata = post_io.load(out / "posterior.nc")
-    assert idata.posterior["tare"].dims == ("chain", "draw", "curve")
+    assert idata.posterior["tare"].dims == ("chain", "draw", "tare_curve")
     prop = tmp_path / "prop"  # propagation draws only the model's parameters
     assert main(["propagate", "--posterior", str(out / "posterior.nc"), "--draws", "50", "--band-draws", "20",
                  "--workers", "1", "--out", str(prop)]) == 0

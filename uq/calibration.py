@@ -2,11 +2,19 @@
 parameters given a set of digitized curves.
 
 The sampler works in the unconstrained coordinates of the priors' bijections
-(log-Jacobian included) and evaluates every walker in one vectorized call.
+(log-Jacobian included) and evaluates every walker in one vectorized call
+(split over processes with ``workers``).  With per-curve parameters (t0 and
+φ of each curve, tens of coordinates) it is a Metropolis-within-Gibbs scheme
+of emcee moves (:mod:`uq.moves`): the shared parameters in blocks (each
+kind's physics, its noise, the hyperparameters; all of them at once), from
+the Gaussian approximation's conditional and carrying the per-curve ones
+along their regression on them, and every curve's own coordinates at once,
+each curve accepted on its own likelihood.
+
 From the maximum a posteriori point (L-BFGS-B on the unconstrained
-log-posterior, gradients by central differences in one batch) it builds the
-Laplace approximation (Hessian by central differences, one batch) and mixes
-three moves: an independence Metropolis proposal from a Student-t around it
+log-posterior, gradients by central differences in one batch; see
+:mod:`uq.laplace`) it builds the Laplace approximation (Hessian by central
+differences, one batch).  Without per-curve parameters it mixes three moves: an independence Metropolis proposal from a Student-t around it
 (50%; near-Gaussian posteriors mix in a few steps), and differential evolution
 (DE 40%, DE-snooker 10%), which keeps the chain honest where the posterior
 is not Gaussian and handles the model's linear trade-offs (C·φ, Kozeny
@@ -21,101 +29,121 @@ from __future__ import annotations
 
 import hashlib
 import json
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import emcee
 import numpy as np
-from scipy import optimize
 
 from .chainstore import ResumableBackend
 from .curves import curves_digest
+from .executor import open_executor, run_tasks
+from .laplace import map_and_laplace
 from .likelihood import Likelihood
-from .priors import PriorSet
+from .moves import BlockDEMove, Drag, GibbsSweep, IndependenceMove, PerCurveMove
+from .priors import PriorSet, correlation_name, noise_name, split_per_curve
 
 
 class Posterior:
-    """log p(z | data) in unconstrained coordinates z, vectorized over rows."""
+    """log p(z | data) in unconstrained coordinates z, vectorized over rows.
 
-    def __init__(self, likelihood: Likelihood, priors: PriorSet):
+    The coordinates are the shared parameters (physics, noise and the
+    hyperparameters of per-curve priors) and then each curve's own ones
+    (``t0[<curve id>]``, ``phi[<curve id>]``): ``curve_columns`` indexes the
+    latter and ``column_curve`` gives the curve of each, ``shared_columns``
+    indexes the former.
+    """
+
+    def __init__(self, likelihood: Likelihood, priors: PriorSet, *, blocks: bool = True):
         self.likelihood = likelihood
-        self.priors = priors.subset(likelihood.parameters)
+        self._pool = None
+        ids = [c.id for c in likelihood.curves]
+        hyper = [h for p in priors.per_curve.values() for h in p.hyper.values()]
+        self.priors = priors.sampled_per_curve(ids).subset(tuple(likelihood.parameters) + tuple(hyper))
         self.names = self.priors.names
+        owner = [ids.index(split_per_curve(n)[1]) if split_per_curve(n) else -1 for n in self.names]
+        self.curve_columns = np.flatnonzero(np.array(owner) >= 0)
+        self.column_curve = np.array(owner, dtype=int)[self.curve_columns]
+        self.shared_columns = np.flatnonzero(np.array(owner) < 0)
+        #: Groups of shared coordinates moved together besides all at once: the
+        #: physics of each scene kind, its noise, and the hyperparameters.
+        self.shared_blocks = _shared_blocks(self.names, self.shared_columns, likelihood.curves, hyper)
+        #: Per block, the curves whose terms it changes (their physics, noise or own priors use it).
+        self.block_curves = [self._touched(block) for block in self.shared_blocks]
+        # The likelihood of each such set of curves alone, made now so that forked workers hold them.
+        self._partial = {tuple(c): Likelihood([likelihood.curves[i] for i in c], priors)
+                         for c in self.block_curves if blocks and self.curve_columns.size and 0 < len(c) < len(ids)}
+
+    def _touched(self, block):
+        names = {self.names[j] for j in block}
+        hyper = {name for name, p in self.priors.free.items() if names & set(p.hyper.values())}
+        touched = []
+        for i, c in enumerate(self.likelihood.curves):
+            uses = set(c.scene.parameters) | {noise_name(c.scene.kind), correlation_name(c.scene.kind)}
+            own = {self.names[j] for j in self.curve_columns[self.column_curve == i]}
+            if names & uses or own & hyper:
+                touched.append(i)
+        return np.array(touched, dtype=int)
 
     def physical(self, Z):
         return self.priors.from_unconstrained(Z)[0]
 
-    def __call__(self, Z):
+    @contextmanager
+    def parallel(self, workers: int):
+        """Within the block, :meth:`terms` splits each batch of rows over
+        ``workers`` forked processes.  Row by row the numbers agree to
+        rounding (numpy's SIMD loops may round a row differently by its place
+        in the batch, ~1e-13 in the log-density), so a Metropolis decision
+        could differ with ``workers`` about once in 10¹³."""
+        if workers <= 1:
+            yield self
+            return
+        _IN_WORKERS[id(self)] = self  # inherited by the processes forked below
+        try:
+            with open_executor(workers) as pool:
+                self._pool, self._workers = pool, workers
+                yield self
+        finally:
+            self._pool = None
+            del _IN_WORKERS[id(self)]
+
+    def terms(self, Z, curves=None):
+        """The log-posterior split as (shared (n,), per curve (n, curves)):
+        the shared coordinates' log prior and log-Jacobian, and for each curve
+        its log-likelihood plus its own coordinates' terms (a hierarchical
+        prior's given the row's hyperparameters); −inf outside the support or
+        the model's domain.  With ``curves`` (one of ``block_curves``), the
+        terms of those curves only, the others not evaluated."""
         Z = np.atleast_2d(Z)
-        X, log_jac = self.priors.from_unconstrained(Z)
-        lp = self.priors.logpdf(X) + log_jac
-        ok = np.isfinite(lp)
-        out = np.full(Z.shape[0], -np.inf)
+        key = None if curves is None or len(curves) == len(self.likelihood.curves) else tuple(curves)
+        if self._pool is not None and Z.shape[0] >= 2 * self._workers:
+            parts = np.array_split(Z, self._workers)
+            done = run_tasks(_terms_in_worker, [(id(self), part, key) for part in parts], executor=self._pool)
+            return np.concatenate([d[0] for d in done]), np.concatenate([d[1] for d in done])
+        return self._local_terms(Z, key)
+
+    def _local_terms(self, Z, key=None):
+        X, log_jacobian = self.priors.from_unconstrained_columns(Z)
+        with np.errstate(invalid="ignore"):
+            own = self.priors.logpdf_columns(X) + log_jacobian
+        shared = own[:, self.shared_columns].sum(axis=1)
+        per_curve = np.zeros((len(self.likelihood.curves), Z.shape[0]))
+        np.add.at(per_curve, self.column_curve, np.nan_to_num(own[:, self.curve_columns], nan=-np.inf).T)
+        per_curve = per_curve.T  # summed in a fixed order: the same numbers whatever the batch
+        likelihood = self.likelihood
+        if key is not None:
+            per_curve, likelihood = per_curve[:, list(key)], self._partial[key]
+        ok = np.isfinite(shared) & np.all(np.isfinite(per_curve), axis=1)
+        out = np.full(per_curve.shape, -np.inf)
         if ok.any():
-            out[ok] = lp[ok] + self.likelihood(self.priors.as_params(X[ok]))
+            out[ok] = per_curve[ok] + likelihood.per_curve(self.priors.as_params(X[ok]))
+        return np.where(np.isfinite(shared), shared, -np.inf), np.where(np.isfinite(out), out, -np.inf)
+
+    def __call__(self, Z):
+        shared, per_curve = self.terms(Z)
+        out = shared + per_curve.sum(axis=1)
         return np.where(np.isfinite(out), out, -np.inf)
-
-
-def find_map(posterior: Posterior, z0, step: float = 1e-5):
-    """Maximum a posteriori point in unconstrained coordinates and the inverse
-    Hessian estimate of L-BFGS-B there."""
-    k = z0.size
-    offsets = np.vstack([np.zeros(k), step * np.eye(k), -step * np.eye(k)])
-
-    def objective(z):
-        values = posterior(z + offsets)
-        if not np.all(np.isfinite(values)):
-            return np.inf, np.zeros(k)
-        grad = (values[1:k + 1] - values[k + 1:]) / (2 * step)
-        return -values[0], -grad
-
-    best = optimize.minimize(objective, z0, jac=True, method="L-BFGS-B", options={"maxiter": 500})
-    return best.x, np.asarray(best.hess_inv.todense())
-
-
-def laplace_covariance(posterior: Posterior, z, scale):
-    """Inverse of the negative Hessian of the log-posterior at ``z``, by
-    central differences with steps ``scale`` (one vectorized batch)."""
-    k = z.size
-    h = np.asarray(scale, dtype=float) * np.ones(k)
-    E = np.eye(k) * h
-    rows = [z]
-    pairs = [(i, j) for i in range(k) for j in range(i, k)]
-    for i, j in pairs:
-        rows += [z + E[i] + E[j], z + E[i] - E[j], z - E[i] + E[j], z - E[i] - E[j]]
-    f = posterior(np.array(rows))
-    if not np.all(np.isfinite(f)):
-        return None
-    H = np.empty((k, k))
-    for n, (i, j) in enumerate(pairs):
-        pp, pm, mp, mm = f[1 + 4 * n: 5 + 4 * n]
-        H[i, j] = H[j, i] = (pp - pm - mp + mm) / (4 * h[i] * h[j])
-    values, vectors = np.linalg.eigh(-H)
-    if not np.all(values > 0):
-        return None
-    return (vectors / values) @ vectors.T
-
-
-class IndependenceMove(emcee.moves.MHMove):
-    """Independence Metropolis: proposals from a multivariate Student-t
-    (``df`` degrees of freedom) around ``mean`` with scale matrix ``cov``,
-    independent of the current position."""
-
-    def __init__(self, mean, cov, df: float = 5.0):
-        self.mean, self.df = np.asarray(mean, dtype=float), float(df)
-        self.chol = np.linalg.cholesky(cov)
-        self.inv_chol = np.linalg.inv(self.chol)
-        super().__init__(self._propose, ndim=self.mean.size)
-
-    def _log_density(self, x):  # up to a constant, which cancels
-        d = (x - self.mean) @ self.inv_chol.T
-        return -0.5 * (self.df + self.mean.size) * np.log1p(np.sum(d * d, axis=1) / self.df)
-
-    def _propose(self, coords, random):
-        n, k = coords.shape
-        chi2 = random.chisquare(self.df, size=n)
-        proposal = self.mean + (random.standard_normal((n, k)) @ self.chol.T) * np.sqrt(self.df / chi2)[:, None]
-        return proposal, self._log_density(coords) - self._log_density(proposal)
 
 
 @dataclass
@@ -135,6 +163,29 @@ class CalibrationResult:
     notes: list[str] = field(default_factory=list)
 
 
+def _shared_blocks(names, shared, curves, hyper):
+    groups = []
+    for kind in dict.fromkeys(c.scene.kind for c in curves):
+        physics = {n for c in curves if c.scene.kind == kind for n in c.scene.parameters}
+        groups.append([j for j in shared if names[j] in physics])
+        groups.append([j for j in shared if names[j] in (noise_name(kind), correlation_name(kind))])
+    groups.append([j for j in shared if names[j] in hyper])
+    covered = {j for g in groups for j in g}
+    groups.append([j for j in shared if j not in covered])
+    groups = [g for g in groups if g]
+    # a group inside another (water's C_d within the mixture's C_d, K, β) moves with it
+    return [np.array(g) for i, g in enumerate(groups)
+            if not any(set(g) < set(h) or (set(g) == set(h) and k < i) for k, h in enumerate(groups) if k != i)]
+
+
+_IN_WORKERS: dict = {}  # posteriors being evaluated in forked processes (Posterior.parallel)
+
+
+def _terms_in_worker(task):
+    key, rows, curves = task
+    return _IN_WORKERS[key]._local_terms(rows, curves)
+
+
 def fingerprint(posterior: Posterior, walkers: int, seed: int, start: str) -> dict:
     """What identifies a run, so a stored chain is only resumed by the same
     one: every number and the whole scene of every curve, every prior (free
@@ -143,18 +194,6 @@ def fingerprint(posterior: Posterior, walkers: int, seed: int, start: str) -> di
     return {"names": list(posterior.names), "walkers": walkers, "seed": seed, "start": start,
             "data": curves_digest(posterior.likelihood.curves), "priors": hashlib.sha256(tables.encode()).hexdigest(),
             "errors_in_variables": posterior.likelihood.errors_in_variables}
-
-
-def _map_and_laplace(posterior: Posterior):
-    """(MAP in unconstrained coordinates, Laplace covariance or None)."""
-    k = len(posterior.names)
-    medians = posterior.priors.ppf(np.full((1, k), 0.5))
-    z_map, hess_inv = find_map(posterior, posterior.priors.to_unconstrained(medians)[0])
-    cov = laplace_covariance(posterior, z_map, 1e-4)
-    if cov is not None:  # refine the steps to a fifth of the standard deviations
-        refined = laplace_covariance(posterior, z_map, 0.2 * np.sqrt(np.diag(cov)))
-        cov = cov if refined is None else refined
-    return z_map, cov
 
 
 def initial_walkers(posterior: Posterior, walkers: int, rng, start: str, z_map=None, cov=None):
@@ -169,7 +208,9 @@ def initial_walkers(posterior: Posterior, walkers: int, rng, start: str, z_map=N
             if found >= walkers:
                 return Z[:walkers]
         raise ValueError(f"only {found} of {walkers} prior draws have a finite posterior")
-    spread = 0.01 * cov if cov is not None else 1e-6 * np.eye(k)
+    # A small ball for the ensemble moves to spread from; the whole Laplace
+    # approximation for the Gibbs moves of per-curve posteriors, which need no spread.
+    spread = (1.0 if posterior.curve_columns.size else 0.01) * cov if cov is not None else 1e-6 * np.eye(k)
     Z = rng.multivariate_normal(z_map, spread, size=walkers)
     bad = ~np.isfinite(posterior(Z))
     Z[bad] = z_map + 1e-6 * rng.standard_normal((bad.sum(), k))
@@ -195,7 +236,7 @@ def _diagnostics(Z):
 def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, max_steps: int = 20000,
               start: str = "map", check_every: int = 50, tau_multiple: float = 50.0, tau_rtol: float = 0.05,
               rhat_max: float = 1.01, min_ess: float = 1000.0, adapt_at=(100,), store=None,
-              identity: dict | None = None, progress=None) -> CalibrationResult:
+              identity: dict | None = None, progress=None, workers: int = 1) -> CalibrationResult:
     """Sample the posterior with emcee until converged (see the module docstring).
 
     Converged means: the chain is longer than ``tau_multiple`` integrated
@@ -203,8 +244,9 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
     check, and after burn-in (5τ) and thinning (τ/2) every parameter has split
     R-hat ≤ ``rhat_max`` and bulk ESS ≥ ``min_ess`` (ArviZ, walkers as chains).
 
-    At the steps in ``adapt_at`` (if not yet converged) the independence
-    proposal is refitted to the second half of the chain so far (mean and
+    At the steps in ``adapt_at`` (if not yet converged; never with per-curve
+    coordinates and a Laplace approximation, which in tens of dimensions
+    beats a covariance from a short chain) the independence proposal is refitted to the second half of the chain so far (mean and
     covariance, which captures skewed posteriors near a prior bound far better
     than the Laplace approximation); the chain before the last refit is
     burn-in, so the kept chain has one fixed kernel.
@@ -220,9 +262,20 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
         added to :func:`fingerprint`.
     progress : callable, optional
         ``progress(steps_done, max_steps, tau_max)`` after each check.
+    workers : int
+        Processes that evaluate each batch of walkers (:meth:`Posterior.parallel`).
     """
+    with posterior.parallel(workers):
+        return _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_multiple, tau_rtol, rhat_max,
+                          min_ess, adapt_at, store, identity, progress)
+
+
+def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_multiple, tau_rtol, rhat_max, min_ess,
+               adapt_at, store, identity, progress):
     k = len(posterior.names)
-    walkers = walkers or max(32, 4 * k)
+    # Gibbs moves need no large ensemble: R-hat wants long chains more than many
+    walkers = walkers or (max(24, 2 * posterior.shared_columns.size) if posterior.curve_columns.size
+                          else max(32, 4 * posterior.shared_columns.size))
     if start not in ("map", "prior"):
         raise ValueError(f"start must be 'map' or 'prior', got {start!r}")
     stamp = fingerprint(posterior, walkers, seed, start) | (identity or {})
@@ -235,12 +288,12 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
         backend.extras = {}
         z_map = cov = None
         if start == "map":
-            z_map, cov = _map_and_laplace(posterior)
+            z_map, cov = map_and_laplace(posterior)
             if cov is not None:
                 backend.extras = {"laplace_mean": z_map, "laplace_cov": cov}
         state = initial_walkers(posterior, walkers, rng, start, z_map, cov)
     def make_sampler():
-        return emcee.EnsembleSampler(walkers, k, posterior, vectorize=True, moves=_moves(backend.extras),
+        return emcee.EnsembleSampler(walkers, k, posterior, vectorize=True, moves=_moves(backend.extras, posterior),
                                      backend=backend)
 
     sampler = make_sampler()
@@ -273,8 +326,11 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
         previous = tau
     while not converged and sampler.iteration < max_steps:
         chunk = min(check_every - sampler.iteration % check_every, max_steps - sampler.iteration)
-        state = sampler.run_mcmc(state, chunk, progress=False)
-        if sampler.iteration in adapt_at and start_of_segment() < sampler.iteration:
+        state = sampler.run_mcmc(state, chunk, progress=False,  # fewer walkers than coordinates is
+                                 skip_initial_state_check=posterior.curve_columns.size > 0)  # fine in blocks
+        if sampler.iteration in adapt_at and start_of_segment() < sampler.iteration and not (
+                posterior.curve_columns.size and "laplace_cov" in backend.extras and "adapted_at" not in backend.extras
+                and start == "map"):
             # Refit the independence proposal to the second half of the chain so far;
             # everything before this point is burn-in.
             recent = sampler.get_chain()[sampler.iteration // 2:].reshape(-1, k)
@@ -303,10 +359,52 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
                              notes=notes)
 
 
-def _moves(extras):
-    """The move mixture: independence proposals (when a proposal is known) and
-    differential evolution."""
-    if "laplace_cov" not in extras:
-        return [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
-    independence = IndependenceMove(extras["laplace_mean"], 1.2**2 * extras["laplace_cov"])
-    return [(independence, 0.5), (emcee.moves.DEMove(), 0.4), (emcee.moves.DESnookerMove(), 0.1)]
+def _curve_scales(posterior: Posterior, cov, walk: bool):
+    """The scale factor of proposals of the curves' coordinates,
+    block-diagonal by curve: the Cholesky factor of each curve's conditional
+    covariance given everything else (from the precision matrix of the
+    Gaussian approximation), times 2.38/√q for a random walk (q the curve's
+    coordinates) or 1.2 for an independence proposal; a 0.1 step in each
+    without one."""
+    columns = posterior.curve_columns
+    if cov is None:
+        return 0.1 * np.eye(columns.size)
+    precision = np.linalg.inv(cov)[np.ix_(columns, columns)]
+    scale = np.zeros((columns.size, columns.size))
+    for curve in np.unique(posterior.column_curve):
+        own = np.flatnonzero(posterior.column_curve == curve)
+        factor = 2.38 / np.sqrt(own.size) if walk else 1.2
+        scale[np.ix_(own, own)] = factor * np.linalg.cholesky(np.linalg.inv(precision[np.ix_(own, own)]))
+    return scale
+
+
+def _moves(extras, posterior: Posterior):
+    """The move mixture: independence proposals (when a proposal is known)
+    and differential evolution; with per-curve coordinates, independence
+    proposals of each block of shared coordinates (a block's share of the
+    steps grows with its size; benchmarks/lablike_sampler.py measured the
+    options), differential evolution of all of them, all dragging the
+    per-curve coordinates along, and :class:`~uq.moves.PerCurveMove`."""
+    if posterior.curve_columns.size == 0:
+        if "laplace_cov" not in extras:
+            return [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
+        independence = IndependenceMove(extras["laplace_mean"], 1.2**2 * extras["laplace_cov"])
+        return [(independence, 0.5), (emcee.moves.DEMove(), 0.4), (emcee.moves.DESnookerMove(), 0.1)]
+    shared, own, cov = posterior.shared_columns, posterior.curve_columns, extras.get("laplace_cov")
+    walk = PerCurveMove(posterior, own, posterior.column_curve, _curve_scales(posterior, cov, walk=True))
+    if cov is None:
+        return [(BlockDEMove(shared), 0.5), (walk, 0.5)]
+    drag = Drag(shared, own, cov)
+    mean, scaled = extras["laplace_mean"], 1.2**2 * cov
+
+    def center(Z):  # each curve's coordinates given the shared, by the Gaussian approximation
+        return mean[own] + (Z[:, shared] - mean[shared]) @ drag.gain.T
+
+    independent = PerCurveMove(posterior, own, posterior.column_curve, _curve_scales(posterior, cov, walk=False),
+                               center=center)
+    blocks = []
+    for block, curves in zip(posterior.shared_blocks, posterior.block_curves):
+        carried = own[np.isin(posterior.column_curve, curves)]
+        blocks.append((IndependenceMove(mean, scaled, block=block, given=np.setdiff1d(shared, block),
+                                        drag=drag.restricted(block, carried)), curves))
+    return [(GibbsSweep(posterior, blocks, [independent, walk]), 0.9), (BlockDEMove(shared, drag), 0.1)]

@@ -13,6 +13,12 @@ The mass residuals are Gaussian, independent (the priors file's noise model
   σ² + (Q·σ_t)², Q the model's flow rate there (digitized points err in time
   as well as in mass).
 
+With a per-curve opening time (``t0`` in the priors, SPEC §8.2) the model is
+evaluated at each curve's data time minus its ``t0[<curve id>]``: before the
+opening the silo is full and still.  With a packing fraction per fill (a
+per-curve ``phi``) each curve that has grains uses its own ``phi[<curve id>]``.  A Gaussian per-curve ``tare`` is
+integrated out exactly (see :meth:`Likelihood._sequential`).
+
 A parameter set outside the model's domain for any curve has log-likelihood
 −inf; it never raises.
 """
@@ -24,9 +30,26 @@ import numpy as np
 
 import model
 
-from .priors import PriorSet, correlation_name, noise_name
+from .priors import PriorSet, correlation_name, noise_name, per_curve_name
 
 NOISE_UNIT_KG = 1e-3  # noise parameters are given in grams
+
+
+def simulate_curves(curves, params, times=None):
+    """:class:`model.SimulationResult` of each curve at its own data times
+    (or at ``times``, one array per curve), for a batch of parameter sets:
+    where ``params`` holds a curve's opening time
+    ``t0[<curve id>]`` [s] the model runs at the data times less it (before
+    it, the silo is full and still), and a curve's own packing fraction
+    ``phi[<curve id>]`` takes the place of the shared ``phi``."""
+    data_times = [c.time for c in curves] if times is None else times
+    times, own = [], []
+    for c, t in zip(curves, data_times):
+        t0 = params.get(per_curve_name("t0", c.id))
+        times.append(t if t0 is None else t - np.reshape(np.asarray(t0, dtype=float), (-1, 1)))
+        own.append({name: params[per_curve_name(name, c.id)] for name in c.scene.parameters
+                    if per_curve_name(name, c.id) in params})
+    return model.simulate_many([c.scene for c in curves], params, times, own=own)
 
 
 class Likelihood:
@@ -74,6 +97,11 @@ class Likelihood:
         #: The Gaussian prior of each curve's tare [kg] (mean, sd), integrated out; None without one.
         tare = priors.per_curve.get("tare")
         self.tare = None if tare is None else (tare.args["mean"] * NOISE_UNIT_KG, tare.args["sd"] * NOISE_UNIT_KG)
+        #: The coordinate of each curve's opening time, ``t0[<curve id>]``; () without a t0 prior.
+        self.t0_names = tuple(per_curve_name("t0", c.id) for c in kept) if "t0" in priors.per_curve else ()
+        #: Per curve, its own physical parameters (name → coordinate, e.g. phi → ``phi[<curve id>]``).
+        self.own = [{name: per_curve_name(name, c.id) for name in c.scene.parameters if name in priors.per_curve}
+                    for c in kept]
         lengths = np.array([len(c) for c in kept])
         self._starts = np.cumsum(lengths) - lengths  # first point of each curve
         self._curve_start = np.repeat(self._starts, lengths)  # first point of each point's curve
@@ -102,14 +130,15 @@ class Likelihood:
     @property
     def parameters(self) -> tuple[str, ...]:
         """Every parameter the likelihood depends on (physical, in the
-        registry's order, then noise)."""
-        used = {name for c in self.curves for name in c.scene.parameters}
+        registry's order, then noise, then each curve's t0)."""
+        used = {name for c, own in zip(self.curves, self.own) for name in c.scene.parameters if name not in own}
+        per_fill = tuple(coordinate for own in self.own for coordinate in own.values())
         return (tuple(n for n in model.registry.parameter_limits() if n in used) + tuple(self.noise_names)
-                + tuple(self.correlation_names))
+                + tuple(self.correlation_names) + self.t0_names + per_fill)
 
     def simulate(self, params):
         """:class:`model.SimulationResult` of every kept curve, in order."""
-        return model.simulate_many([c.scene for c in self.curves], params, [c.time for c in self.curves])
+        return simulate_curves(self.curves, params)
 
     def _residuals(self, params):
         """Data minus model [kg] and each point's noise variance [kg²], both
@@ -189,6 +218,11 @@ class Likelihood:
     def __call__(self, params) -> np.ndarray:
         """Log-likelihood (n,) of a batch of parameter sets (name → (n,) array)."""
         return self.pointwise(params).sum(axis=1)
+
+    def per_curve(self, params) -> np.ndarray:
+        """Log-likelihood of each kept curve, (n, curves): the curves are
+        independent given the parameters, so these sum to :meth:`__call__`."""
+        return np.add.reduceat(self.pointwise(params), self._starts, axis=1)
 
     def tare_posterior(self, params):
         """Mean and sd [g] of each curve's tare given the other parameters,

@@ -10,6 +10,7 @@ import warnings
 import numpy as np
 
 from .executor import SerialExecutor, run_tasks
+from .priors import split_per_curve
 
 with warnings.catch_warnings():  # ArviZ 0.2x announces its 1.0 refactor on import
     warnings.simplefilter("ignore", FutureWarning)
@@ -66,12 +67,12 @@ def inference_data(result, posterior, study=None, *, prior_draws: int = 2000, at
 
         study = Study(CurveSet("<curves in memory>", tuple(curves)), posterior.likelihood.priors, seed=0)
     samples = np.moveaxis(result.samples, 1, 0)  # (walkers, draws, k)
-    post = {name: samples[:, :, j] for j, name in enumerate(result.names)}
     draws = posterior.priors.sample(np.random.default_rng(study.seed), prior_draws)
-    prior = {name: draws[None, :, j] for j, name in enumerate(posterior.names)}
+    post, dims, coords = _variables(result.names, samples)
+    prior = _variables(posterior.names, draws[None])[0]
     observed = {f"mass_{c.id}": c.mass for c in curves}
     constant = {f"time_{c.id}": c.time for c in curves}
-    dims = {f"mass_{c.id}": [_point_dim(c.id)] for c in curves} | {f"time_{c.id}": [_point_dim(c.id)] for c in curves}
+    dims |= {f"mass_{c.id}": [_point_dim(c.id)] for c in curves} | {f"time_{c.id}": [_point_dim(c.id)] for c in curves}
     for c in curves:
         for name, values in (("mass_sd", c.mass_sd), ("time_sd", c.time_sd)):
             if values is not None:
@@ -80,11 +81,11 @@ def inference_data(result, posterior, study=None, *, prior_draws: int = 2000, at
     ll, tare = pointwise_log_likelihood(posterior, result.samples, executor=executor, seed=study.seed)
     log_likelihood = {"mass": ll}
     dims["mass"] = ["point"]
-    coords = {"point": posterior.likelihood.point_curve}
+    coords["point"] = posterior.likelihood.point_curve
     if tare is not None:  # ArviZ names its summary rows tare[<curve id>] (SPEC §8.2)
         post["tare"] = tare
-        dims["tare"] = ["curve"]
-        coords["curve"] = [c.id for c in curves]
+        dims["tare"] = [_curve_dim("tare")]
+        coords[_curve_dim("tare")] = [c.id for c in curves]
     meta = {
         "study": study.to_json(),
         "curves": json.dumps([c.id for c in curves]),
@@ -99,6 +100,31 @@ def inference_data(result, posterior, study=None, *, prior_draws: int = 2000, at
         return az.from_dict(posterior=post, sample_stats={"lp": result.log_prob.T}, prior=prior,
                             observed_data=observed, constant_data=constant, log_likelihood=log_likelihood,
                             coords=coords, dims=dims, attrs=meta)
+
+
+def _curve_dim(name):
+    """The dimension of a per-curve variable: its curves (all for t0 and
+    tare, those with grains for φ), named after it."""
+    return f"{name}_curve"
+
+
+def _variables(names, values):
+    """Posterior variables of the columns of ``values`` (chains, draws, k):
+    one (chain, draw) variable per shared parameter and one (chain, draw,
+    curve) variable per per-curve family, so that ArviZ names its summary
+    rows ``t0[<curve id>]`` (SPEC §8.2); with their dims and coords."""
+    variables, dims, coords, families = {}, {}, {}, {}
+    for j, name in enumerate(names):
+        split = split_per_curve(name)
+        if split is None:
+            variables[name] = values[:, :, j]
+        else:
+            families.setdefault(split[0], []).append((split[1], j))
+    for family, members in families.items():
+        variables[family] = values[:, :, [j for _, j in members]]
+        dims[family] = [_curve_dim(family)]
+        coords[_curve_dim(family)] = [curve_id for curve_id, _ in members]
+    return variables, dims, coords
 
 
 def study_of(idata):

@@ -46,13 +46,38 @@ def known_parameters() -> dict[str, tuple[float, float]]:
     """Every parameter a priors file may name, with its open physical range:
     the registered physics' parameters (``model.registry``), then the noise."""
     noise = {name(kind): (0.0, math.inf) for name in (noise_name, correlation_name) for kind in model.KINDS}
-    return model.registry.parameter_limits() | noise | {"tare": (-math.inf, math.inf)}
+    per_curve = {name: (-math.inf, math.inf) for name in ALWAYS_PER_CURVE}
+    return model.registry.parameter_limits() | noise | per_curve | HYPERPARAMETERS
 
 
-#: Parameters with one value per curve (SPEC §8.2, ``per = "curve"``), and the
-#: distributions each supports: a Gaussian tare [g] is integrated out of the
-#: likelihood exactly (it is linear), so it adds no dimension to the sampler.
-PER_CURVE = {"tare": ("normal",)}
+#: Parameters that may have one value per curve (SPEC §8.2, ``per = "curve"``),
+#: and the distributions each supports: a Gaussian tare [g] is integrated out of
+#: the likelihood exactly (it is linear), so it adds no dimension to the sampler;
+#: the opening time t0 [s] and the packing fraction of each fill are sampled,
+#: one coordinate ``t0[<curve id>]``, ``phi[<curve id>]`` per curve.
+PER_CURVE = {"tare": ("normal",), "t0": ("uniform", "normal", "truncnorm"), "phi": ("truncnorm",)}
+#: Those that only exist per curve (phi may be one value for all curves).
+ALWAYS_PER_CURVE = ("tare", "t0")
+#: The per-curve parameters integrated out of the likelihood (never sampled).
+INTEGRATED = ("tare",)
+#: Hyperparameters a per-curve prior may name as its mean and sd (SPEC §8.2:
+#: phi per fill ~ truncnorm(phi_mu, phi_sd)), with their physical ranges.
+HYPERPARAMETERS = {"phi_mu": (0.0, 1.0), "phi_sd": (0.0, math.inf)}
+
+
+def per_curve_name(name: str, curve_id: str) -> str:
+    """The coordinate of a per-curve parameter for one curve, ArviZ's own
+    naming (SPEC §8.2): ``t0[<curve id>]``."""
+    return f"{name}[{curve_id}]"
+
+
+def split_per_curve(name: str) -> tuple[str, str] | None:
+    """``("t0", "<curve id>")`` of ``t0[<curve id>]``; None for a parameter
+    with one value for all curves."""
+    base, bracket, rest = name.partition("[")
+    if not bracket or not rest.endswith("]") or base not in PER_CURVE:
+        return None
+    return base, rest[:-1]
 
 DIST_ARGS = {
     "uniform": ("lower", "upper"),
@@ -79,10 +104,18 @@ class Prior:
     source: str
     unit: str = ""
 
+    @property
+    def hyper(self) -> dict[str, str]:
+        """Arguments given by other parameters (argument → parameter name),
+        e.g. ``{"mean": "phi_mu", "sd": "phi_sd"}`` of a hierarchical prior."""
+        return {key: value for key, value in self.args.items() if isinstance(value, str)}
+
     @cached_property
     def frozen(self):
-        """The scipy.stats distribution."""
+        """The scipy.stats distribution (of a prior without hyperparameters)."""
         a = self.args
+        if self.hyper:
+            raise ValueError(f"the prior of {self.name} depends on {', '.join(self.hyper.values())}")
         if self.dist == "uniform":
             return stats.uniform(loc=a["lower"], scale=a["upper"] - a["lower"])
         if self.dist == "normal":
@@ -96,8 +129,23 @@ class Prior:
 
     @property
     def support(self) -> tuple[float, float]:
+        if "lower" in self.args:
+            return float(self.args["lower"]), float(self.args["upper"])
         lo, hi = self.frozen.support()
         return float(lo), float(hi)
+
+    def logpdf_given(self, x, hyper: dict):
+        """Log-density at ``x`` with the hyperparameters' values (argument →
+        array, row-wise; see :attr:`hyper`)."""
+        if not self.hyper:
+            return self.logpdf(x)
+        return _truncnorm_logpdf(x, **(self.args | hyper))
+
+    def ppf_given(self, q, hyper: dict):
+        """Inverse CDF with the hyperparameters' values (row-wise)."""
+        if not self.hyper:
+            return self.ppf(q)
+        return _truncnorm_ppf(np.asarray(q, dtype=float), **(self.args | hyper))
 
     def logpdf(self, x):
         return self.frozen.logpdf(x)
@@ -136,15 +184,28 @@ class Prior:
 def _truncnorm_ppf(q, mean, sd, lower, upper):
     """Inverse CDF of N(mean, sd²) truncated to [lower, upper], through the
     normal quantile on the tail side of the interval (no loss of precision
-    when the interval lies far in one tail)."""
+    when the interval lies far in one tail); any argument may be an array."""
     alpha, beta = (lower - mean) / sd, (upper - mean) / sd
-    if alpha > 0:  # right tail: work with survival probabilities
+    right = alpha > 0  # right tail: work with survival probabilities
+    with np.errstate(invalid="ignore", divide="ignore"):
         qa, qb = special.ndtr(-alpha), special.ndtr(-beta)
-        z = -special.ndtri(qa - q * (qa - qb))
-    else:
         pa, pb = special.ndtr(alpha), special.ndtr(beta)
-        z = special.ndtri(pa + q * (pb - pa))
+        z = np.where(right, -special.ndtri(qa - q * (qa - qb)), special.ndtri(pa + q * (pb - pa)))
     return mean + sd * np.clip(z, alpha, beta)
+
+
+def _truncnorm_logpdf(x, mean, sd, lower, upper):
+    """log-density of N(mean, sd²) truncated to [lower, upper] (−inf
+    outside), any argument an array; the normalizer log(Φ(β) − Φ(α)) on the
+    tail side, accurate far in either tail."""
+    x, mean, sd = (np.asarray(v, dtype=float) for v in (x, mean, sd))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        alpha, beta = (lower - mean) / sd, (upper - mean) / sd
+        lo, hi = np.where(alpha > 0, -beta, alpha), np.where(alpha > 0, -alpha, beta)
+        log_mass = special.log_ndtr(hi) + np.log1p(-np.exp(special.log_ndtr(lo) - special.log_ndtr(hi)))
+        z = (x - mean) / sd
+        out = -0.5 * z * z - np.log(sd) - 0.5 * math.log(2 * math.pi) - log_mass
+    return np.where((x >= lower) & (x <= upper) & (sd > 0), out, -np.inf)
 
 
 class PriorSet:
@@ -155,7 +216,8 @@ class PriorSet:
     def __init__(self, free: dict[str, Prior], fixed: dict[str, float], sources: dict[str, str], path: str = "",
                  noise_model: str = "iid", per_curve: dict[str, Prior] | None = None):
         self.free = dict(free)
-        #: Priors of the parameters with one value per curve (``PER_CURVE``), integrated out.
+        #: Priors of the parameters with one value per curve (``PER_CURVE``): those
+        #: integrated out (tare) and those sampled, until written out by :meth:`sampled_per_curve`.
         self.per_curve = dict(per_curve or {})
         self.fixed = dict(fixed)
         self.sources = dict(sources)
@@ -169,6 +231,40 @@ class PriorSet:
 
     def __contains__(self, name):
         return name in self.free or name in self.fixed or name in self.per_curve
+
+    def sampled_per_curve(self, curve_ids) -> PriorSet:
+        """The same priors with each sampled per-curve parameter (t0) written
+        out as one free parameter ``t0[<curve id>]`` per curve, after the
+        shared ones; the integrated ones (tare) stay in ``per_curve``."""
+        free = dict(self.free)
+        for name, prior in self.per_curve.items():
+            if name not in INTEGRATED:
+                free |= {per_curve_name(name, cid): Prior(per_curve_name(name, cid), prior.dist, prior.args,
+                                                          prior.source, prior.unit) for cid in curve_ids}
+        return PriorSet(free, self.fixed, self.sources, self.path, self.noise_model,
+                        {k: v for k, v in self.per_curve.items() if k in INTEGRATED})
+
+    def for_new_fill(self, draws: int = 20000, seed: int = 0) -> PriorSet:
+        """The same priors with a per-curve φ replaced by one shared φ, the
+        packing fraction of a *new* fill (for Sobol, which needs independent
+        inputs): the per-curve prior itself where its arguments are numbers,
+        else the truncated normal with the mean and sd of the hierarchical
+        prior's predictive for a new fill (``draws`` seeded draws)."""
+        prior = self.per_curve.get("phi")
+        if prior is None:
+            return self
+        args = dict(prior.args)
+        if prior.hyper:
+            hyper = self.subset(prior.hyper.values())
+            X = hyper.sample(np.random.default_rng(seed), draws)
+            phi = prior.ppf_given(np.random.default_rng(seed + 1).random(draws), hyper._hyper_values(prior, X))
+            args |= {"mean": float(np.mean(phi)), "sd": float(np.std(phi))}
+        source = (f"a new fill, from the per-curve prior ({prior.source})" if not prior.hyper else
+                  f"a new fill: truncnorm matching the predictive of phi ~ truncnorm({prior.args['mean']}, "
+                  f"{prior.args['sd']}) ({prior.source})")
+        free = {"phi": Prior("phi", prior.dist, args, source, prior.unit)} | self.free
+        return PriorSet(free, self.fixed, self.sources | {"phi": source}, self.path, self.noise_model,
+                        {k: v for k, v in self.per_curve.items() if k != "phi"})
 
     def subset(self, names) -> PriorSet:
         """The same priors restricted to ``names`` (free or fixed)."""
@@ -218,18 +314,54 @@ class PriorSet:
             raise ValueError(f"expected {len(self.free)} columns ({', '.join(self.names)}), got {X.shape[-1]}")
         return X
 
+    def _hyper_values(self, prior, X):
+        """The values of ``prior``'s hyperparameters in the rows ``X``."""
+        return {key: X[:, self.names.index(name)] if name in self.free else self.fixed[name]
+                for key, name in prior.hyper.items()}
+
+    @cached_property
+    def _alike(self) -> list[tuple[Prior, np.ndarray]]:
+        """The columns grouped by identical priors (every curve's t0 is one
+        group), each group evaluated in one vectorized call."""
+        groups = {}
+        for j, p in enumerate(self.free.values()):
+            key = (p.dist, tuple(sorted(p.args.items())))
+            groups.setdefault(key, (p, []))[1].append(j)
+        return [(p, np.array(columns)) for p, columns in groups.values()]
+
+    def logpdf_columns(self, X):
+        """Log prior density of each coordinate of each row, (n, k): a
+        hierarchical prior's with its row's hyperparameters."""
+        X = self._columns(X)
+        out = np.empty_like(X)
+        for p, columns in self._alike:
+            hyper = {k: np.reshape(v, (-1, 1)) for k, v in self._hyper_values(p, X).items()}
+            out[:, columns] = p.logpdf_given(X[:, columns], hyper)
+        return out
+
+    def from_unconstrained_columns(self, Z):
+        """``(X, log|dx/dz|)`` of each coordinate of each row, both (n, k)."""
+        Z = self._columns(Z)
+        X, log_jacobian = np.empty_like(Z), np.empty_like(Z)
+        for p, columns in self._alike:
+            X[:, columns], log_jacobian[:, columns] = p.from_unconstrained(Z[:, columns])
+        return X, log_jacobian
+
     def logpdf(self, X):
         """Joint log prior density of each row (−inf outside the support)."""
-        X = self._columns(X)
-        return sum(p.logpdf(X[:, j]) for j, p in enumerate(self.free.values()))
+        return self.logpdf_columns(X).sum(axis=1)
 
     def ppf(self, U):
-        """Rows of uniform [0, 1] numbers mapped through each inverse CDF."""
+        """Rows of uniform [0, 1] numbers mapped through each inverse CDF (a
+        hierarchical prior's given its row's hyperparameters, which come first)."""
         U = self._columns(U)
-        return np.column_stack([p.ppf(U[:, j]) for j, p in enumerate(self.free.values())])
+        X = np.empty_like(U)
+        for j, p in enumerate(self.free.values()):
+            X[:, j] = p.ppf_given(U[:, j], self._hyper_values(p, X))
+        return X
 
     def sample(self, rng: np.random.Generator, n: int):
-        return np.column_stack([p.sample(rng, n) for p in self.free.values()])
+        return self.ppf(rng.random((n, len(self.free))))
 
     def to_unconstrained(self, X):
         X = self._columns(X)
@@ -237,9 +369,8 @@ class PriorSet:
 
     def from_unconstrained(self, Z):
         """``(X, log|det J|)`` for rows of unconstrained coordinates."""
-        Z = self._columns(Z)
-        pairs = [p.from_unconstrained(Z[:, j]) for j, p in enumerate(self.free.values())]
-        return np.column_stack([x for x, _ in pairs]), sum(j for _, j in pairs)
+        X, log_jacobian = self.from_unconstrained_columns(Z)
+        return X, log_jacobian.sum(axis=1)
 
     def as_params(self, X) -> dict[str, np.ndarray]:
         """Rows as a parameter mapping for :mod:`model`, fixed values included."""
@@ -275,15 +406,17 @@ def _parse_table(where, name, table):
     if not isinstance(source, str) or not source.strip():
         raise PriorsError(f"{where}, [{name}] source: missing; every prior must say where its numbers come from")
     per = table.get("per")
-    if name in PER_CURVE:
-        if per != "curve":
-            raise PriorsError(f"{where}, [{name}] per: {name} has one value per curve; write per = \"curve\"")
+    if per is not None and per != "curve":
+        raise PriorsError(f"{where}, [{name}] per: must be \"curve\" (one value per curve), got {per!r}")
+    if name in ALWAYS_PER_CURVE and per is None:
+        raise PriorsError(f"{where}, [{name}] per: {name} has one value per curve; write per = \"curve\"")
+    if per == "curve":
+        if name not in PER_CURVE:
+            raise PriorsError(f"{where}, [{name}] per: one value per curve is supported for {', '.join(PER_CURVE)}")
         if dist not in PER_CURVE[name]:
-            raise PriorsError(f"{where}, [{name}] dist: {name} is integrated out of the likelihood exactly, which "
-                              f"needs dist = {' or '.join(map(repr, PER_CURVE[name]))}, not {dist!r}")
-    elif per is not None:
-        raise PriorsError(f"{where}, [{name}] per: one value per curve is supported for "
-                          f"{', '.join(PER_CURVE)} (t0 and phi per curve are not yet)")
+            why = "is integrated out of the likelihood exactly, which needs" if name in INTEGRATED else "takes"
+            raise PriorsError(f"{where}, [{name}] dist: {name} {why} dist = {' or '.join(map(repr, PER_CURVE[name]))}, "
+                              f"not {dist!r}")
     expected = DIST_ARGS[dist]
     for key in table:
         if key not in expected and key not in _DESCRIPTIVE and key not in ("dist", "per"):
@@ -292,11 +425,17 @@ def _parse_table(where, name, table):
     for key in expected:
         if key not in table:
             raise PriorsError(f"{where}, [{name}] {key}: missing; {dist} expects {', '.join(expected)}")
+        if per == "curve" and name not in INTEGRATED and key in ("mean", "sd") and isinstance(table[key], str):
+            if table[key] not in HYPERPARAMETERS:
+                raise PriorsError(f"{where}, [{name}] {key}: {table[key]!r} is not a hyperparameter; "
+                                  f"one of {', '.join(HYPERPARAMETERS)}")
+            args[key] = table[key]  # hierarchical: given by that parameter's own table
+            continue
         args[key] = _field(where, name, key, table[key])
     for key in ("sd", "sigma", "scale", "median"):
-        if key in args and args[key] <= 0:
+        if key in args and not isinstance(args[key], str) and args[key] <= 0:
             raise PriorsError(f"{where}, [{name}] {key}: must be positive, got {args[key]:g}")
-    if "lower" in args and args["lower"] >= args["upper"]:
+    if "lower" in args and args["lower"] >= args["upper"]:  # (never hyperparameters)
         raise PriorsError(f"{where}, [{name}] lower: {args['lower']:g} is not below upper {args['upper']:g}")
     lo, hi = known[name]
     if dist == "fixed" and not (lo < args["value"] < hi):
@@ -328,12 +467,19 @@ def priors_from_tables(data: dict, where: str = "<priors>") -> PriorSet:
     for name, table in data.items():
         dist, args, source, unit = _parse_table(where, name, table)
         sources[name] = source
-        if name in PER_CURVE:
+        if table.get("per") == "curve":
             per_curve[name] = Prior(name, dist, args, source, unit)
         elif dist == "fixed":
             fixed[name] = args["value"]
         else:
             free[name] = Prior(name, dist, args, source, unit)
+    for name, prior in per_curve.items():
+        for key, hyper in prior.hyper.items():
+            if hyper not in free and hyper not in fixed:
+                raise PriorsError(f"{where}, [{name}] {key}: names {hyper!r}, which has no table [{hyper}] of its own")
+        if prior.hyper:  # fixed hyperparameters are plain numbers
+            args = prior.args | {key: fixed[h] for key, h in prior.hyper.items() if h in fixed}
+            per_curve[name] = Prior(name, prior.dist, args, prior.source, prior.unit)
     return PriorSet(free, fixed, sources, where, noise_model, per_curve)
 
 

@@ -12,6 +12,7 @@ import model
 from model.scene import APERTURES, GRAINS
 
 from .curves import SETUP, scene_columns, setup_columns
+from .likelihood import simulate_curves
 from .priors import noise_name
 
 BAND_LEVELS = (0.5, 0.9, 0.95)
@@ -38,20 +39,71 @@ def draws_from(idata, group: str, n: int, seed: int) -> dict[str, np.ndarray]:
     data = getattr(idata, group)
     names = [n for n in data.data_vars if data[n].dims == ("chain", "draw")]
     columns = [data[name].values.reshape(-1) for name in names]
-    for name in data.data_vars:  # per-curve parameters (tare): one column tare[<curve id>] per curve
-        if data[name].dims == ("chain", "draw", "curve"):
+    for name in data.data_vars:  # per-curve parameters: one column t0[<curve id>] per curve
+        dims = data[name].dims
+        if len(dims) == 3 and dims[:2] == ("chain", "draw"):
             values = data[name].values.reshape(-1, data[name].shape[-1])
-            for j, curve_id in enumerate(data[name].coords["curve"].values):
+            for j, curve_id in enumerate(data[name].coords[dims[2]].values):
                 names.append(f"{name}[{curve_id}]")
                 columns.append(values[:, j])
     return thinned_draws(np.stack(columns, axis=-1), names, json.loads(idata.attrs["fixed_parameters"]), n, seed)
 
 
-def mass_bands(scenes, params, grids, probabilities=(0.025, 0.5, 0.975)):
-    """Quantiles over the parameter sets of M(t) on each scene's time grid:
+def with_new_fill(params, priors, seed: int) -> dict[str, np.ndarray]:
+    """The draws with the packing fraction of a *new* fill, where φ is one
+    per curve (SPEC §8.2): φ ~ truncnorm(phi_mu, phi_sd) on the per-curve
+    prior's bounds, one per draw (seeded), so that the QoI of a scene
+    include the fill-to-fill spread; the draws as they are otherwise."""
+    prior = priors.per_curve.get("phi")
+    if prior is None or "phi" in params:
+        return params
+    n = np.size(next(iter(params.values())))
+    hyper = {key: np.asarray(params[name]) for key, name in prior.hyper.items()}
+    return params | {"phi": prior.ppf_given(np.random.default_rng(seed).random(n), hyper)}
+
+
+def fill_table(curves, params):
+    """Per calibrated curve with its own packing fraction: the 95% interval
+    of each QoI of its scene for its own fill (φ = phi[<curve id>]) and for a
+    new fill (``params["phi"]``, see :func:`with_new_fill`), and how many
+    times wider the latter is."""
+    import pandas as pd
+
+    rows = []
+    for c in curves:
+        own = params.get(f"phi[{c.id}]")
+        if own is None:
+            continue
+        for fill, phi in (("own", own), ("new", params["phi"])):
+            values = model.qoi(c.scene, params | {"phi": phi})
+            for name in model.QOI_NAMES:
+                x = values[name][np.isfinite(values[name])]
+                if model.qoi_parameters(c.scene, name) and x.size:
+                    lo, mid, hi = np.quantile(x, [0.025, 0.5, 0.975])
+                    rows.append({"curve": c.id, **scene_columns(c.scene), "qoi": name, "fill": fill,
+                                 "q2.5": lo, "q50": mid, "q97.5": hi})
+    table = pd.DataFrame(rows, columns=["curve", "kind", "aperture_mm", "grain_um", "qoi", "fill", "q2.5", "q50",
+                                        "q97.5"])
+    if table.empty:
+        return table.assign(widening=[])
+    width = (table["q97.5"] - table["q2.5"]).to_numpy()
+    own = table.fill == "own"
+    ratio = width[~own.to_numpy()] / width[own.to_numpy()]
+    wide = table[own].drop(columns="fill").rename(columns={k: f"own_{k}" for k in ("q2.5", "q50", "q97.5")})
+    new = table[~own]
+    for k in ("q2.5", "q50", "q97.5"):
+        wide[f"new_{k}"] = new[k].to_numpy()
+    return wide.assign(widening=ratio).reset_index(drop=True)
+
+
+def mass_bands(curves, params, grids, probabilities=(0.025, 0.5, 0.975)):
+    """Quantiles over the parameter sets of what each curve's gauge reads
+    on a grid of its data times: M(t − t0) plus the tare, each curve's own
+    where the draws hold them (``t0[<id>]``, ``phi[<id>]``, ``tare[<id>]``),
     a list of arrays (len(probabilities), len(grid)) [kg], NaN draws ignored."""
-    results = model.simulate_many(scenes, params, grids)
-    return [np.nanquantile(r.mass, probabilities, axis=0) for r in results]
+    results = simulate_curves(curves, params, grids)
+    return [np.nanquantile(r.mass + 1e-3 * np.reshape(params.get(f"tare[{c.id}]", 0.0), (-1, 1)), probabilities,
+                           axis=0) for c, r in zip(curves, results)]
 
 
 def band_probabilities(levels=BAND_LEVELS):
@@ -118,12 +170,13 @@ def predictive_coverage(curves, params, noise, seed: int, levels=BAND_LEVELS):
 
     ``noise``: name → (n,) noise draws [g] per kind (``sigma_<kind>``);
     ``params`` may hold each curve's tare draws [g] (``tare[<curve id>]``),
-    added to its model curve.  The marginal of each point is the same under
+    added to its model curve, its opening time and its packing fraction
+    (``t0[<curve id>]``, ``phi[<curve id>]``, see :func:`~uq.likelihood.simulate_curves`).  The marginal of each point is the same under
     iid and OU noise, so the bands are."""
     import pandas as pd
 
     rng = np.random.default_rng(seed)
-    results = model.simulate_many([c.scene for c in curves], params, [c.time for c in curves])
+    results = simulate_curves(curves, params)
     rows = []
     for c, r in zip(curves, results):
         keep = r.valid

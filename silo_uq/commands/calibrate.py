@@ -119,7 +119,8 @@ def calibration_stage(study, options: SamplerOptions, staging, posterior=None, e
     def run():
         return calibrate(posterior, seed=study.seed, walkers=study.sampler.get("walkers"),
                          max_steps=options.max_steps, start=study.sampler.get("start", "map"),
-                         min_ess=options.min_ess, store=store, identity=study.fingerprint(), progress=progress)
+                         min_ess=options.min_ess, store=store, identity=study.fingerprint(), progress=progress,
+                         workers=study.workers)
 
     started = time.perf_counter()
     try:
@@ -168,7 +169,7 @@ def write_calibration(study, staging, result, posterior, idata, seconds, executo
         idata.to_netcdf(str(tmp))
     table = post_io.summary(idata)
     write_csv(staging.path("summary.csv"), table)
-    images = draw_figures(calibration_figure_jobs(result, posterior), staging.dir, study.workers, executor)
+    images = draw_figures(calibration_figure_jobs(result, posterior, idata), staging.dir, study.workers, executor)
     likelihood = posterior.likelihood
     facts = synthetic_banner(study.curves) + [
         f"silo-uq {__version__} calibrate; data: {study.curves.path} ({len(likelihood.curves)} curves, "
@@ -187,30 +188,40 @@ def write_calibration(study, staging, result, posterior, idata, seconds, executo
 
 
 def _correlations(result):
+    """Posterior correlations of the shared parameters (each curve's own are in the per-curve figure)."""
     import pandas as pd
 
-    flat = result.samples.reshape(-1, result.samples.shape[-1])
-    corr = np.corrcoef(flat.T)
-    frame = pd.DataFrame(corr, columns=result.names)
-    frame.insert(0, "parameter", result.names)
+    from uq.priors import split_per_curve
+
+    shared = [j for j, n in enumerate(result.names) if split_per_curve(n) is None]
+    names = [result.names[j] for j in shared]
+    flat = result.samples[:, :, shared].reshape(-1, len(shared))
+    frame = pd.DataFrame(np.corrcoef(flat.T), columns=names)
+    frame.insert(0, "parameter", names)
     return frame
 
 
-def calibration_figure_jobs(result, posterior, draws: int = 200):
-    """(caption, function, arguments) for the posterior-fit figures."""
+def calibration_figure_jobs(result, posterior, idata, draws: int = 200):
+    """(caption, function, arguments) for the posterior-fit figures: the
+    shared parameters' traces, pairs and priors, each curve's own
+    parameters as intervals, and every curve against its band as the gauge
+    reads it (its own t0, φ and tare included)."""
     from reports import calibration as report
-    from uq.priors import noise_name
-    from uq.propagation import mass_bands, thinned_draws
+    from uq.priors import noise_name, split_per_curve
+    from uq.propagation import draws_from, mass_bands
 
-    names, samples = result.names, result.samples
+    shared = [j for j, n in enumerate(result.names) if split_per_curve(n) is None]
+    names, samples = tuple(result.names[j] for j in shared), result.samples[:, :, shared]
     jobs = [("Traces", report.trace_plot, (names, samples)),
             ("Pairs of the physical parameters", report.corner_plot, (names, samples)),
             ("Prior against posterior", report.prior_posterior_plot, (names, samples, posterior.priors))]
+    if len(shared) < len(result.names):
+        jobs.append(("Each curve's own parameters", report.per_curve_plot, (result.names, result.samples)))
     curves = posterior.likelihood.curves
-    params = thinned_draws(samples, names, posterior.priors.fixed, draws, seed=0)
+    params = draws_from(idata, "posterior", draws, seed=0)
     grids = [np.linspace(min(0.0, c.time.min()), 1.05 * c.time.max(), 120) for c in curves]
-    bands = mass_bands([c.scene for c in curves], params, grids)
-    at_data = mass_bands([c.scene for c in curves], params, [c.time for c in curves], (0.5,))
+    bands = mass_bands(curves, params, grids)
+    at_data = mass_bands(curves, params, [c.time for c in curves], (0.5,))
     for kind in dict.fromkeys(c.scene.kind for c in curves):
         fits, residuals = [], []
         noise = noise_name(kind)

@@ -4,6 +4,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 import model
 
 from ..common import SCENES_HELP, UsageError, draw_figures, parse_scenes, positive_int, write_csv
@@ -85,11 +87,14 @@ def propagation_stage(study, idata, options: PropagationOptions):
     from uq.curves import setup_difference
 
     started = time.perf_counter()
-    post = propagation.draws_from(idata, "posterior", options.draws, study.seed)
-    prior = propagation.draws_from(idata, "prior", options.draws, study.seed + 1)
+    per_curve = propagation.draws_from(idata, "posterior", options.draws, study.seed)
+    post = propagation.with_new_fill(per_curve, study.priors, study.seed + 2)  # scenes: a new fill's φ
+    prior = propagation.with_new_fill(propagation.draws_from(idata, "prior", options.draws, study.seed + 1),
+                                      study.priors, study.seed + 3)
     curves = [c for c in study.curves if f"mass_{c.id}" in idata.observed_data]
     scenes = list(study.report_scenes)
     qoi = propagation.qoi_table(scenes, post, prior)
+    fills = propagation.fill_table(curves, post)
     needed = propagation.claim_parameters(study.variant)
     if all(n in post for n in needed):
         claims = pd.DataFrame([{**c, "prior_probability": p["probability"], "posterior_probability": c["probability"]}
@@ -104,7 +109,7 @@ def propagation_stage(study, idata, options: PropagationOptions):
     noise = {n: post[n] for n in post if n.startswith("sigma_")}
     coverage = propagation.predictive_coverage(curves, post, noise, study.seed)
     band_params = {k: v[: options.band_draws] for k, v in post.items()}
-    data_by_scene = {c.scene: (c.time, c.mass) for c in curves}
+    data_by_scene = {c.scene: _model_frame(c, post) for c in curves}
     jobs = [(f"{report.QOI_LABELS[q]} across the grid", report.qoi_grid, (qoi, q)) for q in ("t_surge", "flow_ratio")
             if (qoi.qoi == q).any()]
     for kind in model.KINDS:
@@ -118,12 +123,23 @@ def propagation_stage(study, idata, options: PropagationOptions):
         for what in ("mass", "flow_rate") + (("flow_at_level",) if kind == "mixture" else ()):
             if panels:
                 jobs.append((f"Bands of {what}, {kind}", report.band_plot, (kind, what, panels)))
-    return {"qoi": qoi, "claims": claims, "coverage": coverage, "jobs": jobs, "images": [], "scenes": scenes,
-            "seconds": time.perf_counter() - started}
+    return {"qoi": qoi, "claims": claims, "coverage": coverage, "fills": fills, "jobs": jobs, "images": [],
+            "scenes": scenes, "seconds": time.perf_counter() - started}
+
+
+def _model_frame(curve, draws):
+    """A curve's points in the model's frame, to show against the bands of
+    its scene: time since the opening and mass without the tare, at the
+    posterior medians of its own t0 and tare where it has them."""
+    t0 = np.median(draws.get(f"t0[{curve.id}]", 0.0))
+    tare = 1e-3 * np.median(draws.get(f"tare[{curve.id}]", 0.0))
+    return curve.time - t0, curve.mass - tare
 
 
 def write_propagation(staging, summary, workers, executor=None) -> None:
     write_csv(staging.path("qoi.csv"), summary["qoi"])
     write_csv(staging.path("claims.csv"), summary["claims"])
     write_csv(staging.path("coverage.csv"), summary["coverage"])
+    if not summary["fills"].empty:
+        write_csv(staging.path("qoi_fills.csv"), summary["fills"])
     summary["images"] = draw_figures(summary["jobs"], staging.dir, workers, executor)

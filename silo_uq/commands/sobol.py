@@ -95,8 +95,9 @@ def sobol_stage(study, options: SobolOptions, tasks, staging, executor=None) -> 
     from uq import sensitivity
 
     started = time.perf_counter()
+    priors = study.priors.for_new_fill()  # a packing fraction per fill: Sobol sees a new fill's
     step, close = progress_bar(len(tasks), "Sobol QoIs")
-    results = sensitivity.run_many(study.priors, tasks, seed=study.seed, workers=study.workers, executor=executor,
+    results = sensitivity.run_many(priors, tasks, seed=study.seed, workers=study.workers, executor=executor,
                                    progress=step, n_start=options.n, n_max=options.n_max, tol=options.tol,
                                    second_order=options.second_order)
     close()
@@ -104,9 +105,9 @@ def sobol_stage(study, options: SobolOptions, tasks, staging, executor=None) -> 
     timed_tasks, timed = [], None
     if options.time_resolved:
         chosen = list(dict.fromkeys(scene for scene, _ in tasks))
-        timed_tasks = sensitivity.time_resolved_tasks(chosen, study.priors, n_times=options.times)
+        timed_tasks = sensitivity.time_resolved_tasks(chosen, priors, n_times=options.times)
         step, close = progress_bar(len(timed_tasks), "Sobol M(t), Q(t)")
-        timed = sensitivity.run_many(study.priors, timed_tasks, seed=study.seed, workers=study.workers,
+        timed = sensitivity.run_many(priors, timed_tasks, seed=study.seed, workers=study.workers,
                                      executor=executor, progress=step, n_start=options.time_n, n_max=options.time_n)
         close()
     seconds = time.perf_counter() - started

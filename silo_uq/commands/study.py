@@ -87,6 +87,13 @@ def _run_study(args) -> None:
         f"under the posterior" + (" - the model cannot reproduce this claim" if row.posterior_probability < 0.05
                                    else "") for row in claims.itertuples() if row.posterior_probability is not None
         and row.posterior_probability == row.posterior_probability]
+    fills = summary["fills"]
+    if not fills.empty:
+        for name, rows in fills.groupby("qoi", sort=False):
+            if name in ("t_surge", "flow_ratio", "t_empty"):
+                findings.append(f"A new fill's packing fraction widens the 95% interval of {name} of the calibrated "
+                                f"scenes {rows.widening.median():.1f}-fold (median; {rows.widening.min():.1f} to "
+                                f"{rows.widening.max():.1f}) over the fill's own (qoi_fills.csv)")
     images = (summary["images"][:2] + [img for img in sensitivity["images"] if "heatmap_mixture" in img[1]]
               + [img for img in calibration_images if "fit_mixture" in img[1] or "corner" in img[1]]
               + summary["images"][2:])
@@ -97,6 +104,8 @@ def _run_study(args) -> None:
                  ("Posterior t_surge [s] and flow_ratio across the scenes", headline),
                  ("Posterior-predictive coverage (share of data points inside each band), mean per kind",
                   mean_coverage.reset_index()),
+                 *([("QoIs of each calibrated fill: 95% interval at its own φ and at a new fill's", fills)]
+                   if not fills.empty else []),
                  ("Priors", _priors_table(study.priors)),
                  (SETUP_CAPTION, setup_table(summary["scenes"]))]))
     staging.publish()
@@ -107,8 +116,13 @@ def _run_study(args) -> None:
 def _priors_table(prior_set):
     import pandas as pd
 
-    rows = [{"parameter": n, "dist": p.dist, "arguments": ", ".join(f"{k}={v:g}" for k, v in p.args.items()),
-             "source": p.source} for n, p in prior_set.free.items()]
+    def arguments(p):
+        return ", ".join(f"{k}={v}" if isinstance(v, str) else f"{k}={v:g}" for k, v in p.args.items())
+
+    rows = [{"parameter": n, "dist": p.dist, "arguments": arguments(p), "source": p.source}
+            for n, p in prior_set.free.items()]
+    rows += [{"parameter": f"{n}[<each curve>]", "dist": p.dist, "arguments": arguments(p), "source": p.source}
+             for n, p in prior_set.per_curve.items()]
     rows += [{"parameter": n, "dist": "fixed", "arguments": f"value={v:g}", "source": prior_set.sources[n]}
              for n, v in prior_set.fixed.items()]
     return pd.DataFrame(rows)

@@ -1,0 +1,144 @@
+"""The full observation model on the lab-like curves (issue 11): how the
+sampler options compare, and what the calibration recovers.
+
+Data: ``data/lablike_paper.csv`` (SYNTHETIC, 35 curves made by a process that
+is not the model's observation process: flat start, tare, OU gauge noise on a
+5 Hz grid, rounding, subsampling; see data/make_lablike.py).  Priors:
+``priors/gauge.toml`` (OU noise, t0, tare and φ per fill: 79 coordinates).
+
+* ``blocks``: ``uq.calibration.calibrate`` with its defaults (the
+  Metropolis-within-Gibbs moves of uq.moves), 2 workers; time to convergence,
+  R-hat, ESS, and recovery: t0 mean absolute error, σ and tcorr against the
+  generator's 3 g and 2 s, and the share of the truths (physics, φ of every
+  fill, t0 of every curve) inside the 95% intervals.
+* ``stretch``: emcee's default stretch move on the same posterior (2·79
+  walkers from the same MAP ball), run for the wall time the blocks sampler
+  took; ESS/s from its second half.
+* ``iid``: the same priors with independent noise (what the OU model
+  replaces), blocks sampler; ESS/s and recovery.
+
+ESS/s = the smallest bulk ESS over all coordinates divided by the wall time:
+of the whole calibration for ``blocks`` and ``iid`` (MAP search included), of
+the sampling alone for ``stretch`` (its MAP search not counted, to its
+advantage).
+
+    python -m benchmarks.lablike_sampler [--out benchmarks/results] [--max-steps 3000]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import emcee
+import numpy as np
+
+import priors as bundled_priors
+from data import make_lablike
+from uq.calibration import Posterior, _diagnostics, calibrate, initial_walkers
+from uq.curves import load_curves
+from uq.laplace import map_and_laplace
+from uq.likelihood import Likelihood
+from uq.priors import load_priors, priors_from_tables
+
+DATA = Path(__file__).resolve().parents[1] / "data" / "lablike_paper.csv"
+
+
+def _truths():
+    per_curve = make_lablike.truths(DATA.read_text())
+    shared = dict(make_lablike.TRUTH) | {"phi_mu": make_lablike.PHI["mean"]}
+    return shared, per_curve
+
+
+def _recovery(names, samples):
+    """t0 MAE [s], σ and tcorr posterior medians, and 95% coverage of the truths."""
+    shared, per_curve = _truths()
+    flat = samples.reshape(-1, samples.shape[-1])
+    out, inside, t0_error = {}, [], []
+    for j, name in enumerate(names):
+        lo, mid, hi = np.quantile(flat[:, j], [0.025, 0.5, 0.975])
+        base, _, rest = name.partition("[")
+        truth = per_curve[rest[:-1]].get(base) if rest else shared.get(name)
+        if base.startswith(("sigma_", "tcorr_")):
+            out[name] = float(mid)
+        if truth is None:
+            continue
+        inside.append(lo <= truth <= hi)
+        if base == "t0":
+            t0_error.append(abs(mid - truth))
+    out |= {"t0_mae_s": float(np.mean(t0_error)) if t0_error else None, "truths_checked": len(inside),
+            "coverage_95": float(np.mean(inside))}
+    return out
+
+
+def _run_blocks(posterior, max_steps):
+    started = time.perf_counter()
+    result = calibrate(posterior, seed=1, max_steps=max_steps, min_ess=400, workers=2)
+    seconds = time.perf_counter() - started
+    rhat, ess = _diagnostics(result.samples)
+    return result, {"seconds": seconds, "steps": result.steps, "converged": result.converged, "max_rhat": rhat,
+                    "min_ess_bulk": ess, "max_tau_steps": float(np.max(result.tau)),
+                    "walkers": result.samples.shape[1]}
+
+
+def _run_stretch(posterior, seconds, seed=1):
+    z_map, cov = map_and_laplace(posterior)
+    k = z_map.size
+    rng = np.random.default_rng(seed)
+    walkers = 2 * k
+    start = initial_walkers(posterior, walkers, rng, "map", z_map, cov)
+    with posterior.parallel(2):
+        sampler = emcee.EnsembleSampler(walkers, k, posterior, vectorize=True)
+        began, state = time.perf_counter(), start
+        while time.perf_counter() - began < seconds:
+            state = sampler.run_mcmc(state, 50, progress=False)
+        spent = time.perf_counter() - began
+    chain = sampler.get_chain()
+    half = chain[chain.shape[0] // 2:]
+    rhat, ess = _diagnostics(half)
+    return {"seconds": spent, "steps": sampler.iteration, "walkers": walkers, "max_rhat": rhat,
+            "min_ess_bulk_second_half": ess, "ess_per_s": ess / spent,
+            "acceptance": float(np.mean(sampler.acceptance_fraction))}
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", type=Path, default=Path("benchmarks/results"))
+    parser.add_argument("--max-steps", type=int, default=3000)
+    args = parser.parse_args(argv)
+    curves = list(load_curves(DATA))
+    gauge = load_priors(bundled_priors.path("gauge.toml"))
+    report = {"data": str(DATA.name), "curves": len(curves), "points": int(sum(len(c) for c in curves))}
+
+    posterior = Posterior(Likelihood(curves, gauge), gauge)
+    report["coordinates"] = len(posterior.names)
+    map_started = time.perf_counter()
+    map_and_laplace(posterior)
+    report["map_and_laplace_seconds_serial"] = time.perf_counter() - map_started
+    result, blocks = _run_blocks(posterior, args.max_steps)
+    blocks["ess_per_s"] = blocks["min_ess_bulk"] / blocks["seconds"]
+    report["blocks"] = blocks | _recovery(result.names, result.samples)
+    print("blocks:", json.dumps(report["blocks"]), flush=True)
+
+    report["stretch"] = _run_stretch(posterior, blocks["seconds"])
+    print("stretch:", json.dumps(report["stretch"]), flush=True)
+
+    tables = gauge.to_tables()
+    tables["noise"] = {"model": "iid"}
+    for kind in ("dry", "water", "mixture"):
+        tables.pop(f"tcorr_{kind}")
+    iid = priors_from_tables(tables, "gauge.toml with iid noise")
+    iid_posterior = Posterior(Likelihood(curves, iid), iid)
+    result, iid_run = _run_blocks(iid_posterior, args.max_steps)
+    iid_run["ess_per_s"] = iid_run["min_ess_bulk"] / iid_run["seconds"]
+    report["iid"] = iid_run | _recovery(result.names, result.samples)
+    print("iid:", json.dumps(report["iid"]), flush=True)
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "lablike_sampler.json").write_text(json.dumps(report, indent=1) + "\n")
+    print(f"wrote {args.out / 'lablike_sampler.json'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,302 @@
+"""Per-curve parameters (SPEC §8.2): each curve's opening time t0 and a
+packing fraction per fill around (phi_mu, phi_sd), their priors, their
+likelihood against independent references, the block-structured Laplace
+approximation against the dense one, and their names in posterior.nc."""
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+import model
+import priors
+from data import make_lablike
+from uq.calibration import Posterior
+from uq.curves import Curve, parse_curves
+from uq.laplace import laplace_covariance
+from uq.likelihood import Likelihood, simulate_curves
+from uq.priors import PriorsError, load_priors, parse_priors, priors_from_tables
+
+TRUTH = {"phi": 0.62, "Cd": 0.86, "C": 0.60, "k": 1.9, "kozeny": 205.0, "beta": 6.05}
+PAPER = Path(str(priors.path())).read_text()
+T0 = '''
+[t0]
+per = "curve"
+dist = "uniform"
+lower = -2.0
+upper = 10.0
+source = "SPEC 8.2"
+'''
+PHI_PER_FILL = '''
+[phi_mu]
+dist = "truncnorm"
+mean = 0.635
+sd = 0.018
+lower = 0.55
+upper = 0.70
+source = "paper Fig. 6"
+[phi_sd]
+dist = "halfnormal"
+scale = 0.03
+source = "weakly informative"
+'''
+PHI_TABLE = '''
+[phi]
+per = "curve"
+dist = "truncnorm"
+mean = "phi_mu"
+sd = "phi_sd"
+lower = 0.55
+upper = 0.70
+source = "paper Fig. 6"
+'''
+
+
+def gauge_priors():
+    return load_priors(priors.path("gauge.toml"))
+
+
+def three_curves(rng, t0=(1.5, 3.0, 0.5), phi=(0.61, 0.64, 0.0)):
+    """A dry, a mixture and a water curve that open at t0 (data time), the
+    grains of each fill at its own φ, by the model at other parameters."""
+    scenes = [model.Scene("dry", 5.4e-3, 250e-6), model.Scene("mixture", 5.4e-3, 480e-6), model.Scene("water", 5.4e-3)]
+    curves = []
+    for i, (scene, opening, fill) in enumerate(zip(scenes, t0, phi)):
+        p = TRUTH | ({"phi": fill} if fill else {})
+        t_end = model.qoi(scene, p)["t_empty"][0]
+        t = np.sort(rng.uniform(0, opening + 0.9 * t_end, 40))
+        mass = model.simulate(scene, p, t - opening).mass[0] + rng.normal(0, 3e-3, t.size)
+        curves.append(Curve(id=f"{scene.kind}{i}", scene=scene, time=t, mass=mass))
+    return curves
+
+
+def test_priors_t0_and_phi_per_fill_parse_and_refuse_clearly():
+    p = gauge_priors()
+    assert set(p.per_curve) == {"t0", "tare", "phi"} and p.per_curve["phi"].hyper == {"mean": "phi_mu", "sd": "phi_sd"}
+    assert "phi" not in p.free and {"phi_mu", "phi_sd"} <= set(p.free)
+    tables = p.to_tables()
+    assert tables["phi"]["mean"] == "phi_mu" and tables["t0"]["per"] == "curve"
+    base = "[Cd]" + PAPER.split("[Cd]", 1)[1]
+    with pytest.raises(PriorsError, match=r"\[t0\] per: t0 has one value per curve"):
+        parse_priors(base + T0.replace('per = "curve"\n', ""))
+    with pytest.raises(PriorsError, match=r"\[phi\] mean: names 'phi_mu', which has no table \[phi_mu\]"):
+        parse_priors(base + PHI_TABLE)
+    with pytest.raises(PriorsError, match=r"\[phi\] sd: 'phi_spread' is not a hyperparameter"):
+        parse_priors(base + PHI_PER_FILL + PHI_TABLE.replace('"phi_sd"', '"phi_spread"'))
+    with pytest.raises(PriorsError, match=r"\[phi\] per: must be \"curve\""):
+        parse_priors(base + PHI_PER_FILL + PHI_TABLE.replace('per = "curve"', 'per = "fill"'))
+    with pytest.raises(PriorsError, match=r"\[t0\] dist: t0 takes dist = 'uniform' or 'normal' or 'truncnorm'"):
+        parse_priors(base + T0.replace('"uniform"', '"lognormal"'))
+    fixed = parse_priors(base + PHI_TABLE + '[phi_mu]\ndist = "fixed"\nvalue = 0.63\nsource = "x"\n'
+                         '[phi_sd]\ndist = "fixed"\nvalue = 0.02\nsource = "x"\n')
+    assert fixed.per_curve["phi"].hyper == {} and fixed.per_curve["phi"].args["mean"] == 0.63
+
+
+def test_hierarchical_density_and_draws_match_scipy_row_by_row():
+    p = gauge_priors().sampled_per_curve(["a", "b"]).subset(["phi_mu", "phi_sd", "phi[a]", "phi[b]"])
+    X = p.sample(np.random.default_rng(4), 3000)
+    j = {n: i for i, n in enumerate(p.names)}
+    for row in X[:20]:
+        a, b = (0.55 - row[j["phi_mu"]]) / row[j["phi_sd"]], (0.70 - row[j["phi_mu"]]) / row[j["phi_sd"]]
+        dist = stats.truncnorm(a, b, loc=row[j["phi_mu"]], scale=row[j["phi_sd"]])
+        expected = (stats.truncnorm(*(np.array([0.55, 0.70]) - 0.635) / 0.018, loc=0.635, scale=0.018)
+                    .logpdf(row[j["phi_mu"]]) + stats.halfnorm(scale=0.03).logpdf(row[j["phi_sd"]])
+                    + dist.logpdf(row[j["phi[a]"]]) + dist.logpdf(row[j["phi[b]"]]))
+        assert p.logpdf(row[None])[0] == pytest.approx(expected, rel=1e-10)
+    # draws of phi[a] given the hyperparameters are the truncated normal: PIT uniform
+    u = [stats.truncnorm((0.55 - m) / s, (0.70 - m) / s, loc=m, scale=s).cdf(x)
+         for m, s, x in X[:, [j["phi_mu"], j["phi_sd"], j["phi[a]"]]]]
+    assert stats.kstest(u, "uniform").pvalue > 1e-3
+
+
+def test_model_runs_at_one_time_row_per_parameter_set():
+    scene = model.Scene("mixture", 4.3e-3, 250e-6)
+    p = {k: np.array([v, 1.02 * v]) for k, v in TRUTH.items()}
+    t = np.array([[-1.0, 0.0, 3.0, 9.0], [0.5, 2.0, 4.0, 30.0]])
+    both = model.simulate(scene, p, t)
+    for i in range(2):
+        one = model.simulate(scene, {k: v[i] for k, v in p.items()}, t[i])
+        np.testing.assert_array_equal(both.mass[i], one.mass[0])
+    assert both.flow_rate[0, 0] == 0.0 and both.mass[0, 0] == model.initial_mass(scene, TRUTH)[0]
+    with pytest.raises(ValueError, match=r"one row per parameter set \(2, m\)"):
+        model.simulate(scene, p, np.zeros((3, 4)))
+
+
+def test_t0_and_phi_per_curve_equal_the_shifted_curves_without_them():
+    """The likelihood with t0[c] and phi[c] is the likelihood, without them,
+    of each curve shifted by its t0 at its own φ (each curve alone)."""
+    rng = np.random.default_rng(7)
+    curves = three_curves(rng)
+    pri = gauge_priors()
+    like = Likelihood(curves, pri)
+    assert like.parameters[-5:] == ("t0[dry0]", "t0[mixture1]", "t0[water2]", "phi[dry0]", "phi[mixture1]")
+    assert "phi" not in like.parameters
+    n = 3
+    base = {k: np.full(n, v) for k, v in TRUTH.items() if k != "phi"}
+    base |= {f"sigma_{k}": np.array([2.0, 3.0, 4.0]) for k in model.KINDS}
+    base |= {f"tcorr_{k}": np.array([0.5, 1.0, 3.0]) for k in model.KINDS}
+    t0 = {c.id: rng.uniform(0, 3, n) for c in curves}
+    phi = {"dry0": rng.uniform(0.6, 0.65, n), "mixture1": rng.uniform(0.6, 0.65, n)}
+    params = base | {f"t0[{k}]": v for k, v in t0.items()} | {f"phi[{k}]": v for k, v in phi.items()}
+    per_curve = like.per_curve(params)
+    np.testing.assert_allclose(per_curve.sum(axis=1), like(params), rtol=1e-12)
+    tables = pri.to_tables()
+    for name in ("t0", "phi_mu", "phi_sd"):
+        del tables[name]
+    tables["phi"] = load_priors().to_tables()["phi"]
+    plain = priors_from_tables(tables, "gauge without t0, one phi")
+    assert "t0" not in plain.per_curve and "phi" in plain.free
+    for j, c in enumerate(curves):
+        for i in range(n):
+            shifted = dataclasses.replace(c, time=c.time - t0[c.id][i])
+            one = {k: v[i:i + 1] for k, v in base.items()} | {"phi": phi.get(c.id, np.array([0.63]))[i:i + 1]}
+            assert Likelihood([shifted], plain)(one)[0] == pytest.approx(per_curve[i, j], rel=1e-11)
+    # the same shift and φ reach the propagation's simulation of each curve
+    sims = simulate_curves(curves, params)
+    direct = model.simulate(curves[0].scene, {**base, "phi": phi["dry0"]}, curves[0].time - t0["dry0"][:, None])
+    np.testing.assert_array_equal(sims[0].mass, direct.mass)
+
+
+def test_block_laplace_equals_the_dense_hessian():
+    """The Hessian from steps along whole families (all t0 at once) equals
+    the one from a step per coordinate pair, on a posterior with t0 and φ
+    per curve (the cross-curve entries are exactly zero)."""
+    rng = np.random.default_rng(3)
+    curves = three_curves(rng)
+    post = Posterior(Likelihood(curves, gauge_priors()), gauge_priors())
+    k = len(post.names)
+    z = post.priors.to_unconstrained(post.priors.ppf(np.full((1, k), 0.5)))[0]
+    from uq.laplace import find_map
+
+    z = find_map(post, z, maxiter=300)
+    h = np.full(k, 1e-3)
+    block = laplace_covariance(post, z, h)
+    E = np.eye(k) * h
+    rows = [z + E[i] * a + E[j] * b for i in range(k) for j in range(k) for a, b in ((1, 1), (1, -1), (-1, 1), (-1, -1))]
+    f = post(np.array(rows)).reshape(k, k, 4)
+    H = (f[..., 0] - f[..., 1] - f[..., 2] + f[..., 3]) / (4 * h[:, None] * h[None, :])
+    dense = np.linalg.inv(-H)
+    np.testing.assert_allclose(np.linalg.inv(block), np.linalg.inv(dense), rtol=2e-3, atol=1e-2 * np.abs(H).max())
+
+
+def test_lablike_fills_spread_phi_as_the_paper_reports():
+    from importlib.resources import files
+
+    text = (files("data") / "lablike_paper.csv").read_text()
+    truths = make_lablike.truths(text)
+    curves = parse_curves(text, "lablike")
+    phis = [truths[c.id]["phi"] for c in curves if c.scene.kind != "water"]
+    assert 0.01 < np.std(phis) < 0.03  # the fill-to-fill spread the hierarchical prior is for
+
+
+def test_calibration_recovers_t0_phi_and_noise_of_lablike_curves():
+    """Three lab-like curves (flat start, tare, OU gauge noise on a 5 Hz grid,
+    rounding, subsampling: not the model's observation process), calibrated
+    with the full observation model: every curve's t0 and φ and the physics
+    they inform lie in their 95% intervals, the chain converges, and the
+    summary and posterior.nc name the per-curve rows t0[<curve id>]."""
+    from importlib.resources import files
+
+    from uq import posterior as post_io
+    from uq.calibration import calibrate
+
+    text = (files("data") / "lablike_paper.csv").read_text()
+    truths = make_lablike.truths(text)
+    chosen = ("water-D6.3", "dry-D6.3-d250", "mixture-D5.4-d690")
+    curves = [c for c in parse_curves(text, "lablike") if c.id in chosen]
+    pri = gauge_priors()
+    post = Posterior(Likelihood(curves, pri), pri)
+    assert len(post.names) == 13 + 3 + 2  # shared (3 kinds: physics, σ, tcorr, phi_mu, phi_sd), t0 ×3, φ ×2
+    result = calibrate(post, seed=3, max_steps=4000, min_ess=400)
+    assert result.converged, result.notes
+    flat = result.samples.reshape(-1, len(result.names))
+    for j, name in enumerate(result.names):
+        base, _, rest = name.partition("[")
+        truth = truths[rest[:-1]].get(base) if rest else make_lablike.TRUTH.get(name)
+        if truth is not None and base != "tare":
+            lo, hi = np.quantile(flat[:, j], [0.025, 0.975])
+            assert lo <= truth <= hi, (name, truth, lo, hi)
+    sigma = {n: np.median(flat[:, j]) for j, n in enumerate(result.names) if n.startswith("sigma_")}
+    assert all(0.7 <= s / make_lablike.OU_SIGMA_G <= 1.3 for s in sigma.values()), sigma
+    idata = post_io.inference_data(result, post)
+    rows = set(post_io.summary(idata).parameter)
+    assert {f"t0[{c}]" for c in chosen} <= rows and {f"tare[{c}]" for c in chosen} <= rows
+    assert {"phi[dry-D6.3-d250]", "phi[mixture-D5.4-d690]"} <= rows and "phi[water-D6.3]" not in rows
+
+
+def test_moves_are_exact_on_a_gaussian_target():
+    """On a Gaussian target the block independence proposal (conditional on
+    the held shared coordinates, dragging the per-curve ones along their
+    regression) is the target's own conditional in (s, o − B·s): with no
+    inflation and (nearly) Gaussian tails every proposal is accepted; and a
+    Gibbs sweep returns log-probabilities equal to the posterior's."""
+    import emcee
+
+    from uq.moves import Drag, IndependenceMove
+
+    rng = np.random.default_rng(0)
+    A = rng.standard_normal((5, 5))
+    cov, mean = A @ A.T + 0.5 * np.eye(5), rng.standard_normal(5)
+    inv = np.linalg.inv(cov)
+
+    def log_prob(X):
+        d = X - mean
+        return -0.5 * np.einsum("ij,jk,ik->i", d, inv, d)
+
+    shared, own = np.array([0, 1, 2]), np.array([3, 4])
+    block = np.array([0, 1])
+    move = IndependenceMove(mean, cov, df=1e8, block=block, given=[2],
+                            drag=Drag(shared, own, cov).restricted(block))
+    sampler = emcee.EnsembleSampler(20, 5, log_prob, vectorize=True, moves=[move])
+    sampler.run_mcmc(rng.multivariate_normal(mean, cov, 20), 50, progress=False)
+    assert sampler.acceptance_fraction.mean() > 0.999
+    # without the drag the same proposal is no longer the conditional: rejections
+    plain = IndependenceMove(mean, cov, df=1e8, block=block, given=[2])
+    sampler = emcee.EnsembleSampler(20, 5, log_prob, vectorize=True, moves=[plain])
+    sampler.run_mcmc(rng.multivariate_normal(mean, cov, 20), 50, progress=False)
+    assert sampler.acceptance_fraction.mean() < 0.9
+
+
+def test_a_gibbs_sweep_keeps_each_walkers_log_probability_exact():
+    from uq.calibration import _moves, initial_walkers
+    from uq.laplace import map_and_laplace
+    from uq.moves import GibbsSweep
+
+    rng = np.random.default_rng(5)
+    curves = three_curves(rng)
+    post = Posterior(Likelihood(curves, gauge_priors()), gauge_priors())
+    z, cov = map_and_laplace(post)
+    sweep = next(m for m, _ in _moves({"laplace_mean": z, "laplace_cov": cov}, post) if isinstance(m, GibbsSweep))
+    from emcee.state import State
+
+    coords = initial_walkers(post, 12, rng, "map", z, cov)
+    state = State(coords, log_prob=post(coords))
+    model_stub = type("Model", (), {"random": np.random.RandomState(0)})
+    for _ in range(3):
+        state, moved = sweep.propose(model_stub, state)
+        np.testing.assert_allclose(state.log_prob, post(state.coords), rtol=1e-12, atol=1e-8)
+    assert moved.any()
+
+
+def test_a_new_fill_draws_phi_from_the_population_and_widens_the_qoi():
+    """Propagation to a new fill: φ ~ truncnorm(phi_mu, phi_sd) per draw, so
+    the QoI intervals of a scene include the fill-to-fill spread; the fill's
+    own φ gives the narrower per-curve interval (qoi_fills.csv)."""
+    from uq.propagation import fill_table, with_new_fill
+
+    rng = np.random.default_rng(2)
+    n = 4000
+    draws = {k: np.full(n, v) for k, v in TRUTH.items() if k != "phi"}
+    draws |= {"phi_mu": np.full(n, 0.63), "phi_sd": np.full(n, 0.02), "phi[m]": rng.normal(0.62, 0.001, n)}
+    new = with_new_fill(draws, gauge_priors(), seed=1)
+    a, b = (0.55 - 0.63) / 0.02, (0.70 - 0.63) / 0.02
+    assert stats.kstest(new["phi"], stats.truncnorm(a, b, loc=0.63, scale=0.02).cdf).pvalue > 1e-3
+    assert with_new_fill(draws, load_priors(), seed=1) is draws  # one φ for all curves: nothing to add
+    curve = Curve(id="m", scene=model.Scene("mixture", 5.4e-3, 250e-6), time=np.array([0.0, 1.0]),
+                  mass=np.array([1.0, 0.9]))
+    table = fill_table([curve], new)
+    surge = table[table.qoi == "t_surge"].iloc[0]
+    assert surge["own_q2.5"] < surge["own_q97.5"]
+    assert surge.widening > 5  # a 0.02 population spread against a 0.001 per-fill one
+    assert surge["new_q2.5"] < surge["own_q2.5"] and surge["new_q97.5"] > surge["own_q97.5"]

@@ -1,0 +1,137 @@
+"""The maximum a posteriori point and the Laplace approximation there, by
+central differences in vectorized batches.
+
+The curves are independent given the shared parameters, so the log-posterior
+is ``shared(z) + Σ_c T_c(z)`` where curve c's term depends on the shared
+coordinates and its own only (:meth:`uq.calibration.Posterior.terms`).  A
+step along *all* curves' t0 at once therefore gives every curve's derivative
+in t0 from its own term: the gradient costs 2·(shared + families) + 1
+evaluations instead of 2·k + 1, and the Hessian (block-arrow: no coupling
+between two curves' own coordinates) 4 per pair of directions instead of 4
+per pair of coordinates: ~500 evaluations instead of ~13,000 for 35 curves
+with t0 and φ each.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy import optimize
+
+
+def directions(posterior) -> list[np.ndarray]:
+    """The coordinates stepped together: each shared one alone, then each
+    family of per-curve ones (all t0, all φ), which touch disjoint curves."""
+    family = {}
+    for column in posterior.curve_columns:
+        family.setdefault(posterior.names[column].partition("[")[0], []).append(column)
+    return [np.array([j]) for j in posterior.shared_columns] + [np.array(c) for c in family.values()]
+
+
+def _evaluate(posterior, rows):
+    """(total (n,), per-curve terms (n, curves)) of rows of coordinates."""
+    shared, per_curve = posterior.terms(np.asarray(rows))
+    return shared + per_curve.sum(axis=1), per_curve
+
+
+def _difference(posterior, values, columns_a, columns_b):
+    """The entries (a, b) a stencil over directions A and B determines, and
+    their stencil sums: from the total where both are shared, else from the
+    terms of the curve the per-curve column belongs to (a and b of one curve)."""
+    total, per_curve = values
+    shared = set(posterior.shared_columns.tolist())
+    owner = dict(zip(posterior.curve_columns.tolist(), posterior.column_curve.tolist()))
+    pairs, sums = [], []
+    for a in columns_a:
+        for b in columns_b:
+            if a in shared and b in shared:
+                pairs.append((a, b)), sums.append(total)
+            elif a in shared or b in shared or owner[a] == owner[b]:
+                pairs.append((a, b)), sums.append(per_curve[:, owner[b] if b in owner else owner[a]])
+    return pairs, sums
+
+
+def gradient(posterior, z, step):
+    """(log-posterior at z, its gradient) by central differences, steps
+    ``step`` (k,), or (−inf, None) where a stencil point is outside."""
+    dirs = directions(posterior)
+    rows = [z]
+    for d in dirs:
+        for sign in (1, -1):
+            row = z.copy()
+            row[d] += sign * step[d]
+            rows.append(row)
+    total, per_curve = _evaluate(posterior, rows)
+    if not np.all(np.isfinite(total)):
+        return -np.inf, None
+    grad = np.empty(z.size)
+    for n, d in enumerate(dirs):
+        up, down = 1 + 2 * n, 2 + 2 * n
+        for column in d:
+            pairs, sums = _difference(posterior, (total, per_curve), [column], [column])
+            grad[column] = (sums[0][up] - sums[0][down]) / (2 * step[column])
+    return total[0], grad
+
+
+def find_map(posterior, z0, *, metric=None, step: float = 1e-5, maxiter: int = 1000):
+    """Maximum a posteriori point in unconstrained coordinates (L-BFGS-B),
+    searched in the coordinates u of z = z0 + metric·u: with the Cholesky
+    factor of a covariance as ``metric`` the problem is well-conditioned."""
+    steps = np.full(z0.size, step)
+    metric = np.eye(z0.size) if metric is None else metric
+
+    def objective(u):
+        value, grad = gradient(posterior, z0 + metric @ u, steps)
+        return (np.inf, np.zeros(u.size)) if grad is None else (-value, -(metric.T @ grad))
+
+    best = optimize.minimize(objective, np.zeros(z0.size), jac=True, method="L-BFGS-B", options={"maxiter": maxiter})
+    return z0 + metric @ best.x
+
+
+def laplace_covariance(posterior, z, scale):
+    """Inverse of the negative Hessian of the log-posterior at ``z``, by
+    central differences with steps ``scale`` (one vectorized batch); None
+    where it is not positive definite or a stencil point is outside."""
+    k = z.size
+    h = np.asarray(scale, dtype=float) * np.ones(k)
+    dirs = directions(posterior)
+    pairs = [(i, j) for i in range(len(dirs)) for j in range(i, len(dirs))]
+    rows = []
+    for i, j in pairs:
+        for si, sj in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
+            row = z.copy()
+            row[dirs[i]] += si * h[dirs[i]]
+            row[dirs[j]] += sj * h[dirs[j]]
+            rows.append(row)
+    total, per_curve = _evaluate(posterior, rows)
+    if not np.all(np.isfinite(total)):
+        return None
+    H = np.zeros((k, k))
+    for n, (i, j) in enumerate(pairs):
+        stencil = slice(4 * n, 4 * n + 4)
+        entries, sums = _difference(posterior, (total[stencil], per_curve[stencil]), dirs[i], dirs[j])
+        for (a, b), f in zip(entries, sums):
+            H[a, b] = H[b, a] = (f[0] - f[1] - f[2] + f[3]) / (4 * h[a] * h[b])
+    values, vectors = np.linalg.eigh(-H)
+    if not np.all(values > 0):
+        return None
+    return (vectors / values) @ vectors.T
+
+
+def map_and_laplace(posterior, *, rough_iterations: int = 100):
+    """(MAP in unconstrained coordinates, Laplace covariance or None), from
+    the prior medians: a rough search, then (where the Hessian there is
+    negative definite) a search whitened by its Laplace covariance, which
+    the per-curve coordinates' disparate scales make hundreds of iterations
+    shorter."""
+    k = len(posterior.names)
+    medians = posterior.priors.ppf(np.full((1, k), 0.5))
+    z_map = find_map(posterior, posterior.priors.to_unconstrained(medians)[0], maxiter=rough_iterations)
+    cov = laplace_covariance(posterior, z_map, 1e-4)
+    if cov is not None:
+        z_map = find_map(posterior, z_map, metric=np.linalg.cholesky(cov))
+    else:
+        z_map = find_map(posterior, z_map)
+    cov = laplace_covariance(posterior, z_map, 1e-4)
+    if cov is not None:  # refine the steps to a fifth of the standard deviations
+        refined = laplace_covariance(posterior, z_map, 0.2 * np.sqrt(np.diag(cov)))
+        cov = cov if refined is None else refined
+    return z_map, cov

@@ -1,0 +1,217 @@
+"""The emcee moves of the calibration (see :mod:`uq.calibration`).
+
+With per-curve parameters (each curve's opening time ``t0[<curve id>]``) the
+posterior has tens of dimensions, where an ensemble move alone mixes slowly
+(its efficiency falls with the dimension).  The curves are independent given
+the shared parameters, so the sampler is a Metropolis-within-Gibbs scheme:
+
+* :class:`IndependenceMove` and :class:`BlockDEMove` move the shared
+  parameters (physics and noise), carrying the per-curve ones along their
+  regression on them (:class:`Drag`);
+* :class:`PerCurveMove` moves every curve's own parameters at once, each
+  curve accepted or rejected on its own likelihood, so one evaluation of all
+  curves updates all of them.
+
+Each move leaves the walker's joint posterior invariant whatever the held
+coordinates are, so their mixture does too.
+"""
+from __future__ import annotations
+
+import emcee
+import numpy as np
+from emcee.state import State
+
+
+class Drag:
+    """Moves of the shared coordinates that carry each curve's own ones
+    along their regression on the shared: o → o + B·Δs, B = Σ_os Σ_ss⁻¹ of
+    a Gaussian approximation.  This is sampling in the coordinates
+    (s, r = o − B·s), where r is uncorrelated with s (a linear change of
+    unit Jacobian, so the Metropolis ratios are unchanged): without it a
+    shared move must keep every φ[c] fixed, which the physics ties to C, C_d,
+    β, and the chain crawls."""
+
+    def __init__(self, shared, own, cov):
+        self.shared, self.own = np.asarray(shared), np.asarray(own)
+        cov = np.asarray(cov, dtype=float)
+        self.gain = np.linalg.solve(cov[np.ix_(self.shared, self.shared)], cov[np.ix_(self.shared, self.own)]).T
+
+    def restricted(self, block, own=None) -> Drag:
+        """The drag of a move of the shared coordinates ``block`` only (the
+        own ones move by the block's columns of B), carrying only the own
+        coordinates ``own`` (all by default): any gain gives a valid move,
+        and the curves left alone need not be evaluated again."""
+        drag = object.__new__(Drag)
+        keep = np.isin(self.shared, block)
+        rows = np.ones(self.own.size, dtype=bool) if own is None else np.isin(self.own, own)
+        drag.shared, drag.own, drag.gain = self.shared[keep], self.own[rows], self.gain[np.ix_(rows, keep)]
+        return drag
+
+    def __call__(self, coords, proposal):
+        """``proposal`` (shared coordinates moved) with the own ones dragged."""
+        proposal[:, self.own] += (proposal[:, self.shared] - coords[:, self.shared]) @ self.gain.T
+        return proposal
+
+
+class IndependenceMove(emcee.moves.MHMove):
+    """Independence Metropolis on the coordinates ``block`` (all by default):
+    proposals from a multivariate Student-t (``df`` degrees of freedom) with
+    the location and scale of N(``mean``, ``cov``) conditioned on the
+    coordinates ``given`` (held), the others held or moved by ``drag`` (a
+    :class:`Drag`); independent of the block's current value."""
+
+    def __init__(self, mean, cov, df: float = 5.0, block=None, given=(), drag: Drag | None = None):
+        self.mean, self.df = np.asarray(mean, dtype=float), float(df)
+        cov = np.asarray(cov, dtype=float)
+        k = self.mean.size
+        self.block = np.arange(k) if block is None else np.asarray(block)
+        self.given = np.asarray(given, dtype=int)
+        self.drag = drag
+        inner = cov[np.ix_(self.block, self.block)]
+        self.gain = None
+        if self.given.size:  # the Gaussian conditional: the location shifts by A·(x_given − μ_given)
+            cross = cov[np.ix_(self.given, self.block)]
+            self.gain = np.linalg.solve(cov[np.ix_(self.given, self.given)], cross).T
+            inner = inner - self.gain @ cross
+        self.chol = np.linalg.cholesky(inner)
+        self.inv_chol = np.linalg.inv(self.chol)
+        super().__init__(self._propose, ndim=k)
+
+    def _center(self, coords):
+        center = np.broadcast_to(self.mean[self.block], (coords.shape[0], self.block.size))
+        if self.gain is not None:
+            center = center + (coords[:, self.given] - self.mean[self.given]) @ self.gain.T
+        return center
+
+    def _log_density(self, x, center):  # up to a constant, which cancels
+        d = (x - center) @ self.inv_chol.T
+        return -0.5 * (self.df + self.block.size) * np.log1p(np.sum(d * d, axis=1) / self.df)
+
+    def _propose(self, coords, random):
+        n, m = coords.shape[0], self.block.size
+        center = self._center(coords)
+        chi2 = random.chisquare(self.df, size=n)
+        draw = center + (random.standard_normal((n, m)) @ self.chol.T) * np.sqrt(self.df / chi2)[:, None]
+        proposal = coords.copy()
+        proposal[:, self.block] = draw
+        if self.drag is not None:
+            proposal = self.drag(coords, proposal)
+        return proposal, self._log_density(coords[:, self.block], center) - self._log_density(draw, center)
+
+
+class BlockDEMove(emcee.moves.DEMove):
+    """Differential evolution on the coordinates ``block`` only, with the
+    stretch factor 2.38/√(2·len(block)) of its dimension; the others held or
+    moved by ``drag``."""
+
+    def __init__(self, block, drag: Drag | None = None, **kwargs):
+        self.block, self.drag = np.asarray(block), drag
+        super().__init__(gamma0=2.38 / np.sqrt(2 * self.block.size), live_dangerously=True, **kwargs)
+
+    def get_proposal(self, s, c, random):
+        q, factors = super().get_proposal(s, c, random)
+        held = np.setdiff1d(np.arange(s.shape[1]), self.block)
+        q[:, held] = s[:, held]
+        return (q if self.drag is None else self.drag(s, q)), factors
+
+
+class PerCurveMove(emcee.moves.Move):
+    """Metropolis on every curve's own coordinates at once.
+
+    ``columns`` are the coordinates that belong to a curve, ``curve`` the
+    index of the curve of each; ``posterior.terms(Z)`` gives the shared
+    log-density and one term per curve (its likelihood, its own coordinates'
+    priors).  Each of ``sweeps`` sweeps costs one vectorized evaluation (plus
+    one for the start) and accepts each curve's proposal on its own term
+    alone, which is exact: the held coordinates fix the others.
+
+    The proposal is a Gaussian random walk with factor ``step`` (square,
+    block-diagonal by curve), or, with ``center`` (a function of the
+    coordinates giving each curve's location given the shared ones), an
+    independence Student-t (``df``) around it with scale factor ``step``.
+    """
+
+    def __init__(self, posterior, columns, curve, step, sweeps: int = 1, center=None, df: float = 5.0):
+        self.posterior = posterior
+        self.columns = np.asarray(columns)
+        self.curve = np.asarray(curve)
+        self.step = np.asarray(step, dtype=float)
+        self.sweeps = int(sweeps)
+        self.center, self.df = center, float(df)
+        self.curves = len(posterior.likelihood.curves)
+        if center is not None:
+            self.inv_step = np.linalg.inv(self.step)
+
+    def _log_density(self, x, center):
+        """Per curve, the log of the independence proposal's density (up to a constant)."""
+        d = (x - center) @ self.inv_step.T
+        per_curve = np.zeros((self.curves, x.shape[0]))
+        np.add.at(per_curve, self.curve, (d * d).T)
+        q = np.bincount(self.curve, minlength=self.curves)
+        return -0.5 * (self.df + q) * np.log1p(per_curve.T / self.df)
+
+    def propose(self, model, state):
+        Z = state.coords.copy()
+        shared, current = self.posterior.terms(Z)
+        Z, current, moved = self.sweep(Z, current, model.random)
+        return State(Z, log_prob=shared + current.sum(axis=1), blobs=state.blobs, random_state=state.random_state), moved
+
+    def sweep(self, Z, current, random):
+        """``sweeps`` sweeps from coordinates Z with per-curve terms
+        ``current``: the new (Z, current) and which walkers moved."""
+        walkers = Z.shape[0]
+        moved = np.zeros(walkers, dtype=bool)
+        for _ in range(self.sweeps):
+            trial = Z.copy()
+            noise = random.standard_normal((walkers, self.columns.size)) @ self.step.T
+            log_ratio = 0.0
+            if self.center is None:
+                trial[:, self.columns] += noise
+            else:  # Student-t: one chi-square per curve
+                center = self.center(Z)
+                chi2 = random.chisquare(self.df, size=(walkers, self.curves))
+                trial[:, self.columns] = center + noise * np.sqrt(self.df / chi2)[:, self.curve]
+                log_ratio = self._log_density(Z[:, self.columns], center) - self._log_density(trial[:, self.columns],
+                                                                                              center)
+            _, proposed = self.posterior.terms(trial)
+            accept = np.log(random.rand(*current.shape)) < proposed - current + log_ratio
+            Z[:, self.columns] = np.where(accept[:, self.curve], trial[:, self.columns], Z[:, self.columns])
+            current = np.where(accept, proposed, current)
+            moved |= accept.any(axis=1)
+        return Z, current, moved
+
+
+class GibbsSweep(emcee.moves.Move):
+    """One Metropolis-within-Gibbs sweep per step: each block of shared
+    coordinates in turn (an :class:`IndependenceMove` whose drag carries
+    only the curves the block touches), accepted per walker on the terms of
+    those curves alone (``posterior.terms(Z, curves)``; the others are
+    unchanged, so they are not evaluated again), then each
+    :class:`PerCurveMove` sweep.  ``blocks``: [(move, curve indices)]."""
+
+    def __init__(self, posterior, blocks, curve_moves):
+        self.posterior, self.blocks, self.curve_moves = posterior, blocks, curve_moves
+        self._last = None  # (coordinates, shared, per-curve terms) where the last sweep ended
+
+    def propose(self, model, state):
+        Z = state.coords.copy()
+        walkers = Z.shape[0]
+        if self._last is not None and np.array_equal(self._last[0], Z):  # no other move since: reuse its terms
+            shared, per_curve = self._last[1].copy(), self._last[2].copy()
+        else:
+            shared, per_curve = self.posterior.terms(Z)
+        moved = np.zeros(walkers, dtype=bool)
+        for move, curves in self.blocks:
+            trial, factor = move.get_proposal(Z, model.random)
+            shared_trial, touched = self.posterior.terms(trial, curves)
+            change = shared_trial - shared + touched.sum(axis=1) - per_curve[:, curves].sum(axis=1)
+            accept = np.log(model.random.rand(walkers)) < change + factor
+            Z[accept], shared[accept] = trial[accept], shared_trial[accept]
+            per_curve[np.ix_(accept, curves)] = touched[accept]
+            moved |= accept
+        for move in self.curve_moves:
+            Z, per_curve, curve_moved = move.sweep(Z, per_curve, model.random)
+            moved |= curve_moved
+        self._last = (Z.copy(), shared.copy(), per_curve.copy())
+        return State(Z, log_prob=shared + per_curve.sum(axis=1), blobs=state.blobs,
+                     random_state=state.random_state), moved
