@@ -145,7 +145,7 @@ def test_shapes_and_levels(mixture_scene):
     assert np.all(np.diff(res.mass[0]) <= 0)
 
 
-@pytest.mark.parametrize("t", [[np.nan], [np.inf, 1.0], [[1.0, 2.0]]])
+@pytest.mark.parametrize("t", [[np.nan], [np.inf, 1.0], [[1.0, 2.0], [3.0, 4.0]], [[[1.0]]]])
 def test_bad_times_raise(mixture_scene, t):
     with pytest.raises(ValueError, match="t must"):
         model.simulate(mixture_scene, NOMINAL, t)

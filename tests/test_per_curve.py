@@ -190,6 +190,7 @@ def test_lablike_fills_spread_phi_as_the_paper_reports():
     assert 0.01 < np.std(phis) < 0.03  # the fill-to-fill spread the hierarchical prior is for
 
 
+@pytest.mark.slow  # one curve per kind leaves the OU σ-tcorr ridge of each: τ ~ 55 steps, minutes to converge
 def test_calibration_recovers_t0_phi_and_noise_of_lablike_curves():
     """Three lab-like curves (flat start, tare, OU gauge noise on a 5 Hz grid,
     rounding, subsampling: not the model's observation process), calibrated
@@ -205,10 +206,13 @@ def test_calibration_recovers_t0_phi_and_noise_of_lablike_curves():
     truths = make_lablike.truths(text)
     chosen = ("water-D6.3", "dry-D6.3-d250", "mixture-D5.4-d690")
     curves = [c for c in parse_curves(text, "lablike") if c.id in chosen]
-    pri = gauge_priors()
+    tables = gauge_priors().to_tables()  # two fills cannot inform a population spread: the paper's, fixed
+    tables |= {name: {"dist": "fixed", "value": value, "source": "paper Fig. 6"}
+               for name, value in (("phi_mu", 0.635), ("phi_sd", 0.018))}
+    pri = priors_from_tables(tables, "gauge.toml, population of fills fixed")
     post = Posterior(Likelihood(curves, pri), pri)
-    assert len(post.names) == 13 + 3 + 2  # shared (3 kinds: physics, σ, tcorr, phi_mu, phi_sd), t0 ×3, φ ×2
-    result = calibrate(post, seed=3, max_steps=4000, min_ess=400)
+    assert len(post.names) == 11 + 3 + 2  # shared (3 kinds: physics, σ, tcorr), t0 ×3, φ ×2
+    result = calibrate(post, seed=3, max_steps=8000, min_ess=400, workers=2)
     assert result.converged, result.notes
     flat = result.samples.reshape(-1, len(result.names))
     for j, name in enumerate(result.names):

@@ -39,14 +39,14 @@ def _difference(posterior, values, columns_a, columns_b):
     total, per_curve = values
     shared = set(posterior.shared_columns.tolist())
     owner = dict(zip(posterior.curve_columns.tolist(), posterior.column_curve.tolist()))
-    pairs, sums = [], []
+    entries = []
     for a in columns_a:
         for b in columns_b:
             if a in shared and b in shared:
-                pairs.append((a, b)), sums.append(total)
+                entries.append(((a, b), total))
             elif a in shared or b in shared or owner[a] == owner[b]:
-                pairs.append((a, b)), sums.append(per_curve[:, owner[b] if b in owner else owner[a]])
-    return pairs, sums
+                entries.append(((a, b), per_curve[:, owner[b] if b in owner else owner[a]]))
+    return [pair for pair, _ in entries], [values for _, values in entries]
 
 
 def gradient(posterior, z, step):
@@ -66,7 +66,7 @@ def gradient(posterior, z, step):
     for n, d in enumerate(dirs):
         up, down = 1 + 2 * n, 2 + 2 * n
         for column in d:
-            pairs, sums = _difference(posterior, (total, per_curve), [column], [column])
+            _, sums = _difference(posterior, (total, per_curve), [column], [column])
             grad[column] = (sums[0][up] - sums[0][down]) / (2 * step[column])
     return total[0], grad
 
