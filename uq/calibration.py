@@ -55,7 +55,7 @@ class Posterior:
     indexes the former.
     """
 
-    def __init__(self, likelihood: Likelihood, priors: PriorSet, *, blocks: bool = True):
+    def __init__(self, likelihood: Likelihood, priors: PriorSet):
         self.likelihood = likelihood
         self._pool = None
         ids = [c.id for c in likelihood.curves]
@@ -73,7 +73,7 @@ class Posterior:
         self.block_curves = [self._touched(block) for block in self.shared_blocks]
         # The likelihood of each such set of curves alone, made now so that forked workers hold them.
         self._partial = {tuple(c): Likelihood([likelihood.curves[i] for i in c], priors)
-                         for c in self.block_curves if blocks and self.curve_columns.size and 0 < len(c) < len(ids)}
+                         for c in self.block_curves if self.curve_columns.size and 0 < len(c) < len(ids)}
 
     def _touched(self, block):
         names = {self.names[j] for j in block}
