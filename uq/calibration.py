@@ -6,7 +6,7 @@ The sampler works in the unconstrained coordinates of the priors' bijections
 (split over processes with ``workers``).  With per-curve parameters (t0 and
 φ of each curve, tens of coordinates) it is a Metropolis-within-Gibbs scheme
 of emcee moves (:mod:`uq.moves`): the shared parameters in blocks (each
-kind's physics, its noise, the hyperparameters; all of them at once), from
+kind's physics, its noise, the hyperparameters), from
 the Gaussian approximation's conditional and carrying the per-curve ones
 along their regression on them, and every curve's own coordinates at once,
 each curve accepted on its own likelihood.
@@ -66,8 +66,8 @@ class Posterior:
         self.curve_columns = np.flatnonzero(np.array(owner) >= 0)
         self.column_curve = np.array(owner, dtype=int)[self.curve_columns]
         self.shared_columns = np.flatnonzero(np.array(owner) < 0)
-        #: Groups of shared coordinates moved together besides all at once: the
-        #: physics of each scene kind, its noise, and the hyperparameters.
+        #: Groups of shared coordinates moved together: the physics of each
+        #: scene kind, its noise, and the hyperparameters.
         self.shared_blocks = _shared_blocks(self.names, self.shared_columns, likelihood.curves, hyper)
         #: Per block, the curves whose terms it changes (their physics, noise or own priors use it).
         self.block_curves = [self._touched(block) for block in self.shared_blocks]
@@ -296,6 +296,8 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
         return emcee.EnsembleSampler(walkers, k, posterior, vectorize=True, moves=_moves(backend.extras, posterior),
                                      backend=backend)
 
+    if posterior.curve_columns.size and "laplace_cov" in backend.extras and "adapted_at" not in backend.extras:
+        adapt_at = ()  # in tens of dimensions the Laplace approximation beats a short chain's covariance
     sampler = make_sampler()
     if resumed == 0:
         sampler.random_state = np.random.RandomState(seed).get_state()
@@ -328,9 +330,7 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
         chunk = min(check_every - sampler.iteration % check_every, max_steps - sampler.iteration)
         state = sampler.run_mcmc(state, chunk, progress=False,  # fewer walkers than coordinates is
                                  skip_initial_state_check=posterior.curve_columns.size > 0)  # fine in blocks
-        if sampler.iteration in adapt_at and start_of_segment() < sampler.iteration and not (
-                posterior.curve_columns.size and "laplace_cov" in backend.extras and "adapted_at" not in backend.extras
-                and start == "map"):
+        if sampler.iteration in adapt_at and start_of_segment() < sampler.iteration:
             # Refit the independence proposal to the second half of the chain so far;
             # everything before this point is burn-in.
             recent = sampler.get_chain()[sampler.iteration // 2:].reshape(-1, k)
@@ -380,11 +380,11 @@ def _curve_scales(posterior: Posterior, cov, walk: bool):
 
 def _moves(extras, posterior: Posterior):
     """The move mixture: independence proposals (when a proposal is known)
-    and differential evolution; with per-curve coordinates, independence
-    proposals of each block of shared coordinates (a block's share of the
-    steps grows with its size; benchmarks/lablike_sampler.py measured the
-    options), differential evolution of all of them, all dragging the
-    per-curve coordinates along, and :class:`~uq.moves.PerCurveMove`."""
+    and differential evolution; with per-curve coordinates, a
+    :class:`~uq.moves.GibbsSweep` (every block of shared coordinates, then
+    every curve's own, by independence proposals and a random walk; 90% of
+    the steps) and differential evolution of the shared coordinates dragging
+    the curves' along (10%); benchmarks/lablike_sampler.py measured the options."""
     if posterior.curve_columns.size == 0:
         if "laplace_cov" not in extras:
             return [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
@@ -397,11 +397,8 @@ def _moves(extras, posterior: Posterior):
     drag = Drag(shared, own, cov)
     mean, scaled = extras["laplace_mean"], 1.2**2 * cov
 
-    def center(Z):  # each curve's coordinates given the shared, by the Gaussian approximation
-        return mean[own] + (Z[:, shared] - mean[shared]) @ drag.gain.T
-
     independent = PerCurveMove(posterior, own, posterior.column_curve, _curve_scales(posterior, cov, walk=False),
-                               center=center)
+                               center=lambda Z: drag.location(mean, Z))
     blocks = []
     for block, curves in zip(posterior.shared_blocks, posterior.block_curves):
         carried = own[np.isin(posterior.column_curve, curves)]

@@ -32,13 +32,12 @@ def _evaluate(posterior, rows):
     return shared + per_curve.sum(axis=1), per_curve
 
 
-def _difference(posterior, values, columns_a, columns_b):
+def _difference(ownership, values, columns_a, columns_b):
     """The entries (a, b) a stencil over directions A and B determines, and
     their stencil sums: from the total where both are shared, else from the
     terms of the curve the per-curve column belongs to (a and b of one curve)."""
     total, per_curve = values
-    shared = set(posterior.shared_columns.tolist())
-    owner = dict(zip(posterior.curve_columns.tolist(), posterior.column_curve.tolist()))
+    shared, owner = ownership
     entries = []
     for a in columns_a:
         for b in columns_b:
@@ -47,6 +46,12 @@ def _difference(posterior, values, columns_a, columns_b):
             elif a in shared or b in shared or owner[a] == owner[b]:
                 entries.append(((a, b), per_curve[:, owner[b] if b in owner else owner[a]]))
     return [pair for pair, _ in entries], [values for _, values in entries]
+
+
+def _ownership(posterior):
+    """(the shared columns, per-curve column → its curve), as Python containers."""
+    return (set(posterior.shared_columns.tolist()),
+            dict(zip(posterior.curve_columns.tolist(), posterior.column_curve.tolist())))
 
 
 def gradient(posterior, z, step):
@@ -63,10 +68,11 @@ def gradient(posterior, z, step):
     if not np.all(np.isfinite(total)):
         return -np.inf, None
     grad = np.empty(z.size)
+    ownership = _ownership(posterior)
     for n, d in enumerate(dirs):
         up, down = 1 + 2 * n, 2 + 2 * n
         for column in d:
-            _, sums = _difference(posterior, (total, per_curve), [column], [column])
+            _, sums = _difference(ownership, (total, per_curve), [column], [column])
             grad[column] = (sums[0][up] - sums[0][down]) / (2 * step[column])
     return total[0], grad
 
@@ -105,9 +111,10 @@ def laplace_covariance(posterior, z, scale):
     if not np.all(np.isfinite(total)):
         return None
     H = np.zeros((k, k))
+    ownership = _ownership(posterior)
     for n, (i, j) in enumerate(pairs):
         stencil = slice(4 * n, 4 * n + 4)
-        entries, sums = _difference(posterior, (total[stencil], per_curve[stencil]), dirs[i], dirs[j])
+        entries, sums = _difference(ownership, (total[stencil], per_curve[stencil]), dirs[i], dirs[j])
         for (a, b), f in zip(entries, sums):
             H[a, b] = H[b, a] = (f[0] - f[1] - f[2] + f[3]) / (4 * h[a] * h[b])
     values, vectors = np.linalg.eigh(-H)

@@ -47,6 +47,11 @@ class Drag:
         drag.shared, drag.own, drag.gain = self.shared[keep], self.own[rows], self.gain[np.ix_(rows, keep)]
         return drag
 
+    def location(self, mean, coords):
+        """The own coordinates the Gaussian N(mean, ·) expects given the
+        shared ones of ``coords``: mean_o + B·(s − mean_s)."""
+        return mean[self.own] + (coords[:, self.shared] - mean[self.shared]) @ self.gain.T
+
     def __call__(self, coords, proposal):
         """``proposal`` (shared coordinates moved) with the own ones dragged."""
         proposal[:, self.own] += (proposal[:, self.shared] - coords[:, self.shared]) @ self.gain.T
