@@ -263,6 +263,9 @@ def test_moves_are_exact_on_a_gaussian_target():
 
 
 def test_a_gibbs_sweep_keeps_each_walkers_log_probability_exact():
+    """Each walker's log-probability after a sweep equals the posterior's,
+    also through the hyperparameter block, whose moves evaluate the priors
+    only (the likelihood terms carried over)."""
     from uq.calibration import _moves, initial_walkers
     from uq.laplace import map_and_laplace
     from uq.moves import GibbsSweep
@@ -274,6 +277,8 @@ def test_a_gibbs_sweep_keeps_each_walkers_log_probability_exact():
     sweep = next(m for m, _ in _moves({"laplace_mean": z, "laplace_cov": cov}, post) if isinstance(m, GibbsSweep))
     from emcee.state import State
 
+    hyper = [(move, curves) for move, curves, prior_only in sweep.blocks if prior_only]
+    assert [[post.names[j] for j in move.block] for move, _ in hyper] == [["phi_mu", "phi_sd"]]
     coords = initial_walkers(post, 12, rng, "map", z, cov)
     state = State(coords, log_prob=post(coords))
     model_stub = type("Model", (), {"random": np.random.RandomState(0)})

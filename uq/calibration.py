@@ -6,16 +6,17 @@ The sampler works in the unconstrained coordinates of the priors' bijections
 (split over processes with ``workers``).  With per-curve parameters (t0 and
 φ of each curve, tens of coordinates) it is a Metropolis-within-Gibbs scheme
 of emcee moves (:mod:`uq.moves`): the shared parameters in blocks (each
-kind's physics, its noise, the hyperparameters), from
-the Gaussian approximation's conditional and carrying the per-curve ones
-along their regression on them, and every curve's own coordinates at once,
-each curve accepted on its own likelihood.
+kind's physics, its noise, the hyperparameters), from the Gaussian
+approximation's conditional and carrying the per-curve ones along their
+regression on them (the hyperparameters alone, which changes priors only),
+and every curve's own coordinates at once, each curve accepted on its own
+likelihood.
 
 From the maximum a posteriori point (L-BFGS-B on the unconstrained
 log-posterior, gradients by central differences in one batch; see
 :mod:`uq.laplace`) it builds the Laplace approximation (Hessian by central
-differences, one batch).  Without per-curve parameters it mixes three moves: an independence Metropolis proposal from a Student-t around it
-(50%; near-Gaussian posteriors mix in a few steps), and differential evolution
+differences, one batch).  Without per-curve parameters it mixes three
+moves: an independence Metropolis proposal from a Student-t around it (50%; near-Gaussian posteriors mix in a few steps), and differential evolution
 (DE 40%, DE-snooker 10%), which keeps the chain honest where the posterior
 is not Gaussian and handles the model's linear trade-offs (C·φ, Kozeny
 constant vs d²).  Walkers start in a small ball (a tenth of the Laplace
@@ -71,6 +72,8 @@ class Posterior:
         self.shared_blocks = _shared_blocks(self.names, self.shared_columns, likelihood.curves, hyper)
         #: Per block, the curves whose terms it changes (their physics, noise or own priors use it).
         self.block_curves = [self._touched(block) for block in self.shared_blocks]
+        #: Per block, whether it holds hyperparameters only: moved alone, it changes prior terms only.
+        self.hyper_only = [all(self.names[j] in hyper for j in block) for block in self.shared_blocks]
         # The likelihood of each such set of curves alone, made now so that forked workers hold them.
         self._partial = {tuple(c): Likelihood([likelihood.curves[i] for i in c], priors)
                          for c in self.block_curves if self.curve_columns.size and 0 < len(c) < len(ids)}
@@ -123,14 +126,25 @@ class Posterior:
             return np.concatenate([d[0] for d in done]), np.concatenate([d[1] for d in done])
         return self._local_terms(Z, key)
 
-    def _local_terms(self, Z, key=None):
+    def prior_terms(self, Z, curves=None):
+        """The priors' part of :meth:`terms` (no likelihood): the shared
+        coordinates' log prior and log-Jacobian (n,), and each curve's own
+        coordinates' (n, curves), of the curves ``curves`` (all by default)."""
+        X, shared, per_curve = self._prior_terms(np.atleast_2d(Z))
+        return shared, (per_curve if curves is None else per_curve[:, curves])
+
+    def _prior_terms(self, Z):
         X, log_jacobian = self.priors.from_unconstrained_columns(Z)
         with np.errstate(invalid="ignore"):
             own = self.priors.logpdf_columns(X) + log_jacobian
         shared = own[:, self.shared_columns].sum(axis=1)
         per_curve = np.zeros((len(self.likelihood.curves), Z.shape[0]))
         np.add.at(per_curve, self.column_curve, np.nan_to_num(own[:, self.curve_columns], nan=-np.inf).T)
-        per_curve = per_curve.T  # summed in a fixed order: the same numbers whatever the batch
+        # summed in a fixed order: the same numbers whatever the batch
+        return X, np.where(np.isfinite(shared), shared, -np.inf), per_curve.T
+
+    def _local_terms(self, Z, key=None):
+        X, shared, per_curve = self._prior_terms(Z)
         likelihood = self.likelihood
         if key is not None:
             per_curve, likelihood = per_curve[:, list(key)], self._partial[key]
@@ -138,7 +152,7 @@ class Posterior:
         out = np.full(per_curve.shape, -np.inf)
         if ok.any():
             out[ok] = per_curve[ok] + likelihood.per_curve(self.priors.as_params(X[ok]))
-        return np.where(np.isfinite(shared), shared, -np.inf), np.where(np.isfinite(out), out, -np.inf)
+        return shared, np.where(np.isfinite(out), out, -np.inf)
 
     def __call__(self, Z):
         shared, per_curve = self.terms(Z)
@@ -382,17 +396,20 @@ def _moves(extras, posterior: Posterior):
     """The move mixture: independence proposals (when a proposal is known)
     and differential evolution; with per-curve coordinates, a
     :class:`~uq.moves.GibbsSweep` (every block of shared coordinates, then
-    every curve's own, by independence proposals and a random walk; 90% of
-    the steps) and differential evolution of the shared coordinates dragging
-    the curves' along (10%); benchmarks/lablike_sampler.py measured the options."""
+    every curve's own, by independence proposals; 90% of the steps) and
+    differential evolution of the shared coordinates dragging the curves'
+    along (10%); without a Gaussian approximation, that and a random walk of
+    every curve's own.  benchmarks/lablike_sampler.py measured the options (a
+    random-walk sweep of the curves' coordinates after the independence one
+    cost more time than it saved steps)."""
     if posterior.curve_columns.size == 0:
         if "laplace_cov" not in extras:
             return [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
         independence = IndependenceMove(extras["laplace_mean"], 1.2**2 * extras["laplace_cov"])
         return [(independence, 0.5), (emcee.moves.DEMove(), 0.4), (emcee.moves.DESnookerMove(), 0.1)]
     shared, own, cov = posterior.shared_columns, posterior.curve_columns, extras.get("laplace_cov")
-    walk = PerCurveMove(posterior, own, posterior.column_curve, _curve_scales(posterior, cov, walk=True))
     if cov is None:
+        walk = PerCurveMove(posterior, own, posterior.column_curve, _curve_scales(posterior, cov, walk=True))
         return [(BlockDEMove(shared), 0.5), (walk, 0.5)]
     drag = Drag(shared, own, cov)
     mean, scaled = extras["laplace_mean"], 1.2**2 * cov
@@ -400,8 +417,10 @@ def _moves(extras, posterior: Posterior):
     independent = PerCurveMove(posterior, own, posterior.column_curve, _curve_scales(posterior, cov, walk=False),
                                center=lambda Z: drag.location(mean, Z))
     blocks = []
-    for block, curves in zip(posterior.shared_blocks, posterior.block_curves):
+    for block, curves, hyper in zip(posterior.shared_blocks, posterior.block_curves, posterior.hyper_only):
         carried = own[np.isin(posterior.column_curve, curves)]
+        # The hyperparameters move alone: φ of each fill is pinned by its curve's initial mass, so their
+        # regression on the hyperparameters gains little and a move then costs no simulation.
         blocks.append((IndependenceMove(mean, scaled, block=block, given=np.setdiff1d(shared, block),
-                                        drag=drag.restricted(block, carried)), curves))
-    return [(GibbsSweep(posterior, blocks, [independent, walk]), 0.9), (BlockDEMove(shared, drag), 0.1)]
+                                        drag=None if hyper else drag.restricted(block, carried)), curves, hyper))
+    return [(GibbsSweep(posterior, blocks, [independent]), 0.9), (BlockDEMove(shared, drag), 0.1)]

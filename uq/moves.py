@@ -192,7 +192,10 @@ class GibbsSweep(emcee.moves.Move):
     only the curves the block touches), accepted per walker on the terms of
     those curves alone (``posterior.terms(Z, curves)``; the others are
     unchanged, so they are not evaluated again), then each
-    :class:`PerCurveMove` sweep.  ``blocks``: [(move, curve indices)]."""
+    :class:`PerCurveMove` sweep.  ``blocks``: [(move, curve indices,
+    prior_only)]; a ``prior_only`` move changes the priors' terms only (the
+    hyperparameters of the curves' priors, no drag), which
+    ``posterior.prior_terms`` gives without the likelihood."""
 
     def __init__(self, posterior, blocks, curve_moves):
         self.posterior, self.blocks, self.curve_moves = posterior, blocks, curve_moves
@@ -206,9 +209,13 @@ class GibbsSweep(emcee.moves.Move):
         else:
             shared, per_curve = self.posterior.terms(Z)
         moved = np.zeros(walkers, dtype=bool)
-        for move, curves in self.blocks:
+        for move, curves, prior_only in self.blocks:
             trial, factor = move.get_proposal(Z, model.random)
-            shared_trial, touched = self.posterior.terms(trial, curves)
+            if prior_only:  # the likelihood is unchanged: only the prior terms move
+                shared_trial, own_trial = self.posterior.prior_terms(trial, curves)
+                touched = per_curve[:, curves] + own_trial - self.posterior.prior_terms(Z, curves)[1]
+            else:
+                shared_trial, touched = self.posterior.terms(trial, curves)
             change = shared_trial - shared + touched.sum(axis=1) - per_curve[:, curves].sum(axis=1)
             accept = np.log(model.random.rand(walkers)) < change + factor
             Z[accept], shared[accept] = trial[accept], shared_trial[accept]
