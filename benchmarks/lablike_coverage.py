@@ -8,10 +8,11 @@ not the likelihood's process), calibrates it with ``priors/gauge.toml`` (OU
 noise, t0, tare and φ per fill) and the default sampler on 2 workers, and
 checks the central 95% posterior interval of every quantity whose truth the
 generator knows, grouped in families: the physics (C_d, C, k, K, β), the
-noise (σ and tcorr of each kind), φ's population mean (the generator's
+noise (σ and tcorr of each kind), φ's population (the generator's
 truncated normal has location 0.635 and scale 0.018: ``phi_mu``,
-``phi_sd``), and per curve φ, t0 and the tare (its draws from the exact
-conditional).
+``phi_sd``; it truncates at 0.59-0.68, the priors at 0.55-0.70, so the
+scale's truth is approximate), and per curve φ, t0 and the tare (its draws
+from the exact conditional).
 
     python -m benchmarks.lablike_coverage [--seeds 5] [--out benchmarks/results]
 """
@@ -33,6 +34,9 @@ from uq.likelihood import Likelihood
 from uq.posterior import pointwise_log_likelihood
 from uq.priors import load_priors, split_per_curve
 
+#: Curves whose t0 posterior sd is below this [s] count as pinned by their data (the slow dry curves are not: their
+#: opening hides in the correlated noise, and t0 trades off against the tare along their linear discharge).
+PINNED_T0_SD = 0.5
 FAMILIES = {"physics": ("Cd", "C", "k", "kozeny", "beta"), "noise": ("sigma", "tcorr"),
             "phi population": ("phi_mu", "phi_sd"), "phi per fill": ("phi",), "t0": ("t0",), "tare": ("tare",)}
 SHARED_TRUTH = (dict(make_lablike.TRUTH) | {"phi_mu": make_lablike.PHI["mean"], "phi_sd": make_lablike.PHI["sd"]}
@@ -56,7 +60,10 @@ def truth(name: str, per_curve: dict):
 def checks(names, draws, per_curve) -> list[dict]:
     """One row per quantity with a truth: its family, whether the central 95%
     interval of ``draws`` (samples, quantities) holds it, the interval's
-    width and the absolute error of the median."""
+    width, the absolute error of the median, the posterior sd, and the
+    error the posterior expects of its median, E|x − median| (the least
+    expected absolute error of any estimate: the median minimizes it), to
+    tell a target below what the data allow from a poor fit."""
     rows = []
     for j, name in enumerate(names):
         value = truth(name, per_curve)
@@ -64,7 +71,8 @@ def checks(names, draws, per_curve) -> list[dict]:
             continue
         lo, mid, hi = np.quantile(draws[:, j], [0.025, 0.5, 0.975])
         rows.append({"quantity": name, "family": family(name), "truth": value, "inside": bool(lo <= value <= hi),
-                     "width": float(hi - lo), "abs_error": float(abs(mid - value))})
+                     "width": float(hi - lo), "abs_error": float(abs(mid - value)), "sd": float(np.std(draws[:, j])),
+                     "expected_abs_error": float(np.mean(np.abs(draws[:, j] - mid)))})
     return rows
 
 
@@ -98,7 +106,14 @@ def table(replications) -> list[dict]:
         part = rows[rows.family == name]
         out.append({"family": name, "checked": int(len(part)), "coverage_95": float(part.inside.mean()),
                     "median_width": float(part.width.median()), "median_abs_error": float(part.abs_error.median()),
-                    "mean_abs_error": float(part.abs_error.mean())})
+                    "mean_abs_error": float(part.abs_error.mean()),
+                    "mean_expected_abs_error": float(part.expected_abs_error.mean())})
+    t0 = rows[rows.family == "t0"]
+    pinned = t0[t0.sd < PINNED_T0_SD]
+    out.append({"family": f"t0, posterior sd < {PINNED_T0_SD:g} s", "checked": int(len(pinned)),
+                "coverage_95": float(pinned.inside.mean()), "median_width": float(pinned.width.median()),
+                "median_abs_error": float(pinned.abs_error.median()), "mean_abs_error": float(pinned.abs_error.mean()),
+                "mean_expected_abs_error": float(pinned.expected_abs_error.mean())})
     return out
 
 
@@ -117,7 +132,8 @@ def main(argv=None):
     families = table(done)
     for row in families:
         print(f"{row['family']:>15}: {row['checked']:4d} checked, {100 * row['coverage_95']:5.1f}% inside, "
-              f"median width {row['median_width']:.4g}, median |error| {row['median_abs_error']:.3g}")
+              f"median width {row['median_width']:.4g}, mean |error| {row['mean_abs_error']:.3g} "
+              f"(the posterior expects {row['mean_expected_abs_error']:.3g})")
     args.out.mkdir(parents=True, exist_ok=True)
     report = {"seeds": args.seeds, "families": families,
               "runs": [{k: v for k, v in r.items() if k != "checks"} for r in done]}

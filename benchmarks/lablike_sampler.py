@@ -8,9 +8,9 @@ is not the model's observation process: flat start, tare, OU gauge noise on a
 
 * ``blocks``: ``uq.calibration.calibrate`` with its defaults (the
   Metropolis-within-Gibbs moves of uq.moves), 2 workers; time to convergence,
-  R-hat, ESS, and recovery: t0 mean absolute error, σ and tcorr against the
-  generator's 3 g and 2 s, and the share of the truths (physics, φ of every
-  fill, t0 of every curve) inside the 95% intervals.
+  R-hat, ESS, and recovery: t0 errors, σ and tcorr against the generator's
+  3 g and 2 s, and the share of the truths (physics, noise, φ's population
+  and every fill's φ, every curve's t0) inside the 95% intervals.
 * ``stretch``: emcee's default stretch move on the same posterior (2·79
   walkers from the same MAP ball), run for the wall time the blocks sampler
   took; ESS/s from its second half.
@@ -33,8 +33,10 @@ from pathlib import Path
 
 import emcee
 import numpy as np
+import pandas as pd
 
 import priors as bundled_priors
+from benchmarks.lablike_coverage import PINNED_T0_SD, checks
 from data import make_lablike
 from uq.calibration import Posterior, _diagnostics, calibrate, initial_walkers
 from uq.curves import load_curves
@@ -45,31 +47,21 @@ from uq.priors import load_priors, priors_from_tables
 DATA = Path(__file__).resolve().parents[1] / "data" / "lablike_paper.csv"
 
 
-def _truths():
-    per_curve = make_lablike.truths(DATA.read_text())
-    shared = dict(make_lablike.TRUTH) | {"phi_mu": make_lablike.PHI["mean"]}
-    return shared, per_curve
-
-
 def _recovery(names, samples):
-    """t0 MAE [s], σ and tcorr posterior medians, and 95% coverage of the truths."""
-    shared, per_curve = _truths()
+    """σ and tcorr posterior medians, the t0 errors [s] of the posterior
+    medians (all curves, and those whose t0 the data pin), and the share of
+    the truths inside the 95% intervals (benchmarks/lablike_coverage.py)."""
     flat = samples.reshape(-1, samples.shape[-1])
-    out, inside, t0_error = {}, [], []
-    for j, name in enumerate(names):
-        lo, mid, hi = np.quantile(flat[:, j], [0.025, 0.5, 0.975])
-        base, _, rest = name.partition("[")
-        truth = per_curve[rest[:-1]].get(base) if rest else shared.get(name)
-        if base.startswith(("sigma_", "tcorr_")):
-            out[name] = float(mid)
-        if truth is None:
-            continue
-        inside.append(lo <= truth <= hi)
-        if base == "t0":
-            t0_error.append(abs(mid - truth))
-    out |= {"t0_mae_s": float(np.mean(t0_error)) if t0_error else None, "truths_checked": len(inside),
-            "coverage_95": float(np.mean(inside))}
-    return out
+    rows = pd.DataFrame(checks(names, flat, make_lablike.truths(DATA.read_text())))
+    t0 = rows[rows.family == "t0"]
+    pinned = t0[t0.sd < PINNED_T0_SD]
+    medians = {name: float(np.median(flat[:, j])) for j, name in enumerate(names)
+               if name.startswith(("sigma_", "tcorr_"))}
+    return medians | {"t0_mae_s": float(t0.abs_error.mean()), "t0_median_abs_error_s": float(t0.abs_error.median()),
+                      "t0_mae_expected_s": float(t0.expected_abs_error.mean()),
+                      "t0_pinned_curves": len(pinned), "t0_mae_pinned_s": float(pinned.abs_error.mean()),
+                      "t0_within_2sd": int((t0.abs_error <= 2 * t0.sd).sum()), "truths_checked": len(rows),
+                      "coverage_95": float(rows.inside.mean())}
 
 
 def _run_blocks(posterior, max_steps):

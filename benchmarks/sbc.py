@@ -11,9 +11,11 @@ histograms against the 99% band of a uniform histogram, the table the
 chi-square uniformity p-values.
 
 ``--model full`` checks the full observation model instead (priors
-``priors/gauge.toml``): each curve opens at its own t0 (a flat start before),
-sits on its own tare, holds grains at its own φ drawn around (phi_mu,
-phi_sd), and carries Ornstein–Uhlenbeck noise (σ, tcorr of its kind)
+``priors/gauge.toml`` with a correlation-time prior of lognormal(1 s, 0.5),
+see FULL_TCORR): six curves of 80 points (three dry scenes of different D/d,
+water, two mixtures), each opening at its own t0 (a flat start before),
+sitting on its own tare, holding grains at its own φ drawn around (phi_mu,
+phi_sd), and carrying Ornstein–Uhlenbeck noise (σ, tcorr of its kind)
 generated exactly on its irregular times; the ranks of t0, φ and tare are
 pooled over the curves (one family each), the tare's posterior draws coming
 from its exact conditional.
@@ -34,12 +36,20 @@ from uq.calibration import Posterior, calibrate
 from uq.curves import Curve
 from uq.executor import run_tasks
 from uq.likelihood import Likelihood
-from uq.priors import correlation_name, load_priors, noise_name, split_per_curve
+from uq.priors import correlation_name, load_priors, noise_name, priors_from_tables, split_per_curve
 
 SCENES = [model.Scene("dry", 3.1e-3, 250e-6), model.Scene("dry", 6.3e-3, 690e-6), model.Scene("water", 4.3e-3),
           model.Scene("mixture", 4.3e-3, 250e-6), model.Scene("mixture", 6.3e-3, 100e-6)]
 POINTS = 15
-FULL_POINTS = 30
+#: The full model's scenes: three dry ones whose D/d differ (k is known through the ratio of their flow rates,
+#: which each fill's own φ also shifts), water, and two mixtures.
+FULL_SCENES = [model.Scene("dry", 6.3e-3, 250e-6), model.Scene("dry", 4.3e-3, 690e-6),
+               model.Scene("dry", 6.3e-3, 690e-6), model.Scene("water", 4.3e-3),
+               model.Scene("mixture", 4.3e-3, 250e-6), model.Scene("mixture", 6.3e-3, 100e-6)]
+FULL_POINTS = 80
+#: The SBC's correlation-time prior (gauge.toml's is lognormal(1 s, 1.5), which puts a third of the draws beyond
+#: 4 s, where 80 points of one curve barely inform it): a gauge whose correlation time is known within a factor 3.
+FULL_TCORR = {"dist": "lognormal", "median": 1.0, "sigma": 0.5, "unit": "s"}
 RANK_DRAWS = 99
 BINS = 10
 
@@ -67,39 +77,46 @@ def _ou_noise(rng, t, sigma, tcorr):
     return e
 
 
-def full_replication(r: int):
-    """As :func:`replication`, with the full observation model (see the module docstring)."""
+def full_priors():
+    """priors/gauge.toml with the SBC's correlation-time prior (FULL_TCORR)."""
     import priors as bundled
 
-    from uq.curves import Curve as DataCurve
+    tables = load_priors(bundled.path("gauge.toml")).to_tables()
+    tables |= {f"tcorr_{kind}": FULL_TCORR | {"source": "SBC design (benchmarks/sbc.py)"}
+               for kind in ("dry", "water", "mixture")}
+    return priors_from_tables(tables, "gauge.toml, SBC correlation-time prior")
 
-    priors = load_priors(bundled.path("gauge.toml"))
+
+def full_replication(r: int):
+    """As :func:`replication`, with the full observation model (see the module docstring)."""
+    priors = full_priors()
     rng = np.random.default_rng(5000 + r)
-    ids = [f"c{i}" for i in range(len(SCENES))]
+    ids = [f"c{i}" for i in range(len(FULL_SCENES))]
     expanded = priors.sampled_per_curve(ids)
     def needed(name):  # the water curve has no φ
         split = split_per_curve(name)
-        return split is None or split[0] != "phi" or "phi" in SCENES[ids.index(split[1])].parameters
+        return split is None or split[0] != "phi" or "phi" in FULL_SCENES[ids.index(split[1])].parameters
 
     prior = expanded.subset([n for n in expanded.names if needed(n)])
     while True:
         draw = dict(zip(prior.names, prior.sample(rng, 1)[0]))
         own = [{"phi": draw[f"phi[{cid}]"]} if f"phi[{cid}]" in draw else {} for cid in ids]
-        if all(model.qoi(s, draw | o).valid[0] for s, o in zip(SCENES, own)):
+        if all(model.qoi(s, draw | o).valid[0] for s, o in zip(FULL_SCENES, own)):
             break
     curves, tares = [], []
-    for cid, scene, o in zip(ids, SCENES, own):
+    for cid, scene, o in zip(ids, FULL_SCENES, own):
         p = draw | o
         t0 = draw[f"t0[{cid}]"]
         t = np.sort(rng.uniform(0, max(t0, 0) + 0.9 * model.qoi(scene, p)["t_empty"][0], FULL_POINTS))
         tare = rng.normal(priors.per_curve["tare"].args["mean"], priors.per_curve["tare"].args["sd"])
         noise = _ou_noise(rng, t, draw[noise_name(scene.kind)], draw[correlation_name(scene.kind)])
         mass = model.simulate(scene, p, t - t0).mass[0] + 1e-3 * (tare + noise)
-        curves.append(DataCurve(id=cid, scene=scene, time=t, mass=mass))
+        curves.append(Curve(id=cid, scene=scene, time=t, mass=mass))
         tares.append(tare)
     posterior = Posterior(Likelihood(curves, priors), priors)
     start = time.perf_counter()
-    result = calibrate(posterior, seed=r, max_steps=4000, min_ess=150, rhat_max=1.05)
+    # 99 nearly independent draws are needed: 20 τ of chain (not 50), R-hat ≤ 1.05, ESS ≥ 150
+    result = calibrate(posterior, seed=r, max_steps=4000, min_ess=150, rhat_max=1.05, tau_multiple=20)
     flat = result.samples.reshape(-1, result.samples.shape[-1])
     pick = np.linspace(0, flat.shape[0] - 1, RANK_DRAWS).round().astype(int)
     chosen = flat[np.random.default_rng(r).permutation(flat.shape[0])][pick]

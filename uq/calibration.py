@@ -16,7 +16,8 @@ From the maximum a posteriori point (L-BFGS-B on the unconstrained
 log-posterior, gradients by central differences in one batch; see
 :mod:`uq.laplace`) it builds the Laplace approximation (Hessian by central
 differences, one batch).  Without per-curve parameters it mixes three
-moves: an independence Metropolis proposal from a Student-t around it (50%; near-Gaussian posteriors mix in a few steps), and differential evolution
+moves: an independence Metropolis proposal from a Student-t around it (50%;
+near-Gaussian posteriors mix in a few steps), and differential evolution
 (DE 40%, DE-snooker 10%), which keeps the chain honest where the posterior
 is not Gaussian and handles the model's linear trade-offs (C·φ, Kozeny
 constant vs d²).  Walkers start in a small ball (a tenth of the Laplace
@@ -260,9 +261,10 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
 
     At the steps in ``adapt_at`` (if not yet converged; never with per-curve
     coordinates and a Laplace approximation, which in tens of dimensions
-    beats a covariance from a short chain) the independence proposal is refitted to the second half of the chain so far (mean and
-    covariance, which captures skewed posteriors near a prior bound far better
-    than the Laplace approximation); the chain before the last refit is
+    beats a covariance from a short chain) the independence proposal is
+    refitted to the second half of the chain so far (mean and covariance,
+    which captures skewed posteriors near a prior bound far better than the
+    Laplace approximation); the chain before the last refit is
     burn-in, so the kept chain has one fixed kernel.
 
     Parameters

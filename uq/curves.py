@@ -354,11 +354,21 @@ def noise_width(mass, mass_sd=None) -> float:
     return float(np.median(np.abs(np.diff(mass, 2))) / (0.6745 * np.sqrt(6.0)))
 
 
+def _empty_reading_width(mass) -> float:
+    """How far below zero the readings of an emptied silo may go [kg]: the
+    offset of the lowest tenth of the readings (a tare) plus five times
+    their robust spread (correlated gauge noise, which the point-to-point
+    differences of :func:`noise_width` underestimate)."""
+    low = np.sort(mass)[:max(5, mass.size // 10)]
+    centre = np.median(low)
+    return float(abs(centre) + _NEGATIVE_NOISE_WIDTHS * 1.4826 * np.median(np.abs(low - centre)))
+
+
 def _check_signs(path, curve_id, rows, time, mass, mass_sd, full):
     """Noise is data: masses a few noise widths below zero and times a little
     below zero are accepted; a clearly negative curve is refused with a hint."""
-    floor = float(np.clip(_NEGATIVE_NOISE_WIDTHS * noise_width(mass, mass_sd), _NEGATIVE_SHARE * full,
-                          10 * _NEGATIVE_SHARE * full))
+    floor = float(np.clip(max(_NEGATIVE_NOISE_WIDTHS * noise_width(mass, mass_sd), _empty_reading_width(mass)),
+                          _NEGATIVE_SHARE * full, 10 * _NEGATIVE_SHARE * full))
     if mass.min() < -floor:
         lineno = next(n for n, r in rows if r["mass_g"] * 1e-3 == mass.min())
         hint = ("is the sign convention inverted (mass read as negative)?" if np.median(mass) < 0 else

@@ -52,6 +52,26 @@ def simulate_curves(curves, params, times=None):
     return model.simulate_many([c.scene for c in curves], params, times, own=own)
 
 
+def ou_whitened(residual, scale, ratio):
+    """Residuals ``residual`` of sd ``scale`` along curves, whitened as an
+    Ornstein–Uhlenbeck process: with ``ratio`` = Δt/tcorr from each point's
+    predecessor (inf at a curve's first point), z = r/σ is a unit OU process
+    and e_i = (z_i − ρ_i z_{i−1})/√(1 − ρ_i²), ρ_i = exp(−ratio_i): the AR(1)
+    recursion, O(n), never a dense covariance.  Returns e (i.i.d. N(0, 1)),
+    how a constant offset of unit size enters e, and log|de/dr|; arrays
+    broadcast, points on the last axis."""
+    z = residual / scale
+    rho = np.exp(-ratio)
+    root = np.sqrt(-np.expm1(-2 * ratio))  # √(1 − ρ²), accurate when Δt ≪ tcorr
+    shape = np.broadcast_shapes(z.shape, np.shape(rho))
+    z, scale = np.broadcast_to(z, shape), np.broadcast_to(scale, shape)
+    z_prev, scale_prev = np.zeros(shape), scale.copy()
+    z_prev[..., 1:], scale_prev[..., 1:] = z[..., :-1], scale[..., :-1]  # ρ = 0 cuts the link between curves
+    e = (z - rho * z_prev) / root
+    offset = (1.0 / scale - rho / scale_prev) / root
+    return e, offset, -np.log(scale) - np.log(root)
+
+
 class Likelihood:
     """Log-likelihood of ``curves`` as a function of a batch of parameter sets.
 
@@ -173,26 +193,15 @@ class Likelihood:
     def _whitened(self, residual, variance, params):
         """The residuals whitened along each curve: ``e`` (n, N), i.i.d.
         N(0, 1) given the tare; ``a``, how a unit tare enters ``e``; and
-        log|de/dr| per point.  iid noise: e = r/σ.  OU noise: z = r/σ is a
-        unit OU process, and e_i = (z_i − ρ_i z_{i−1})/√(1 − ρ_i²) with
-        ρ_i = exp(−Δt_i/tcorr) (0 at a curve's first point): the AR(1)
-        recursion, O(n), never a dense covariance."""
+        log|de/dr| per point.  iid noise: e = r/σ; OU noise: :func:`ou_whitened`."""
         scale = np.sqrt(variance)
-        z = residual / scale
         if self.noise != "ou":
-            return z, 1.0 / scale, -np.log(scale)
+            return residual / scale, 1.0 / scale, -np.log(scale)
         n = residual.shape[0]
         tcorr = np.empty_like(residual)
         for name, points in self._correlation_of_point.items():
             tcorr[:, points] = np.broadcast_to(np.asarray(params[name], dtype=float), (n,))[:, None]
-        ratio = self._gap / tcorr
-        rho = np.exp(-ratio)
-        root = np.sqrt(-np.expm1(-2 * ratio))  # √(1 − ρ²), accurate when Δt ≪ tcorr
-        z_prev, scale_prev = np.zeros_like(z), scale.copy()
-        z_prev[:, 1:], scale_prev[:, 1:] = z[:, :-1], scale[:, :-1]  # ρ = 0 cuts the link between curves
-        e = (z - rho * z_prev) / root
-        a = (1.0 / scale - rho / scale_prev) / root
-        return e, a, -np.log(scale) - np.log(root)
+        return ou_whitened(residual, scale, self._gap / tcorr)
 
     def _sequential(self, e, a, log_jacobian):
         """log p(r_i | r_1..r_{i−1}) of each point along its curve (SPEC §8.3).
