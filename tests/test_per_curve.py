@@ -309,3 +309,32 @@ def test_a_new_fill_draws_phi_from_the_population_and_widens_the_qoi():
     assert surge["own_q2.5"] < surge["own_q97.5"]
     assert surge.widening > 5  # a 0.02 population spread against a 0.001 per-fill one
     assert surge["new_q2.5"] < surge["own_q2.5"] and surge["new_q97.5"] > surge["own_q97.5"]
+
+
+def test_per_curve_mixture_of_walk_and_independence_keeps_the_target():
+    """Each curve's coordinates move by the independence proposal or, at
+    random, by a random walk: on independent Gaussian curves (the proposal's
+    centre deliberately off by half an sd) the draws keep every curve's mean
+    and variance."""
+    from types import SimpleNamespace
+
+    from uq.moves import PerCurveMove
+
+    mu, sd = np.array([1.0, -2.0, 0.5]), np.array([0.5, 2.0, 0.1])
+
+    def terms(Z):
+        return np.zeros(Z.shape[0]), -0.5 * ((Z - mu) / sd) ** 2
+
+    posterior = SimpleNamespace(terms=terms, likelihood=SimpleNamespace(curves=[0, 1, 2]))
+    move = PerCurveMove(posterior, [0, 1, 2], [0, 1, 2], np.diag(1.2 * sd), center=lambda Z: mu + 0.5 * sd,
+                        walk=np.diag(2.38 * sd), walk_share=0.5)
+    rng = np.random.RandomState(4)
+    Z = mu + sd * rng.standard_normal((40, 3))
+    current = terms(Z)[1]
+    draws = []
+    for _ in range(1500):
+        Z, current, _ = move.sweep(Z, current, rng)
+        draws.append(Z.copy())
+    draws = np.concatenate(draws[300:])
+    assert np.all(np.abs(draws.mean(axis=0) - mu) < 0.05 * sd), (draws.mean(axis=0) - mu) / sd
+    np.testing.assert_allclose(draws.std(axis=0) / sd, 1.0, atol=0.05)

@@ -193,6 +193,11 @@ def _shared_blocks(names, shared, curves, hyper):
             if not any(set(g) < set(h) or (set(g) == set(h) and k < i) for k, h in enumerate(groups) if k != i)]
 
 
+#: The share of the per-curve moves that are a random walk rather than the independence proposal: the walk
+#: finds its way where a curve's posterior is far from Gaussian (iid noise, a sharp opening), the independence
+#: proposal crosses a near-Gaussian one in a step (benchmarks/lablike_sampler.py).
+CURVE_WALK_SHARE = 0.5
+
 _IN_WORKERS: dict = {}  # posteriors being evaluated in forked processes (Posterior.parallel)
 
 
@@ -417,7 +422,8 @@ def _moves(extras, posterior: Posterior):
     mean, scaled = extras["laplace_mean"], 1.2**2 * cov
 
     independent = PerCurveMove(posterior, own, posterior.column_curve, _curve_scales(posterior, cov, walk=False),
-                               center=lambda Z: drag.location(mean, Z))
+                               center=lambda Z: drag.location(mean, Z),
+                               walk=_curve_scales(posterior, cov, walk=True), walk_share=CURVE_WALK_SHARE)
     blocks = []
     for block, curves, hyper in zip(posterior.shared_blocks, posterior.block_curves, posterior.hyper_only):
         carried = own[np.isin(posterior.column_curve, curves)]

@@ -133,16 +133,23 @@ class PerCurveMove(emcee.moves.Move):
     The proposal is a Gaussian random walk with factor ``step`` (square,
     block-diagonal by curve), or, with ``center`` (a function of the
     coordinates giving each curve's location given the shared ones), an
-    independence Student-t (``df``) around it with scale factor ``step``.
+    independence Student-t (``df``) around it with scale factor ``step``;
+    with ``center`` and ``walk`` (a random walk's factor), each curve takes
+    the random walk with probability ``walk_share`` and the independence
+    proposal otherwise (a mixture of two exact kernels, chosen at random
+    whatever the state: one evaluation for both).
     """
 
-    def __init__(self, posterior, columns, curve, step, sweeps: int = 1, center=None, df: float = 5.0):
+    def __init__(self, posterior, columns, curve, step, sweeps: int = 1, center=None, df: float = 5.0,
+                 walk=None, walk_share: float = 0.5):
         self.posterior = posterior
         self.columns = np.asarray(columns)
         self.curve = np.asarray(curve)
         self.step = np.asarray(step, dtype=float)
         self.sweeps = int(sweeps)
         self.center, self.df = center, float(df)
+        self.walk = None if walk is None else np.asarray(walk, dtype=float)
+        self.walk_share = float(walk_share) if walk is not None else 0.0
         self.curves = len(posterior.likelihood.curves)
         if center is not None:
             self.inv_step = np.linalg.inv(self.step)
@@ -178,6 +185,12 @@ class PerCurveMove(emcee.moves.Move):
                 trial[:, self.columns] = center + noise * np.sqrt(self.df / chi2)[:, self.curve]
                 log_ratio = self._log_density(Z[:, self.columns], center) - self._log_density(trial[:, self.columns],
                                                                                               center)
+                if self.walk is not None:  # these curves take the random walk instead (symmetric: no ratio)
+                    walking = random.rand(walkers, self.curves) < self.walk_share
+                    step = random.standard_normal((walkers, self.columns.size)) @ self.walk.T
+                    trial[:, self.columns] = np.where(walking[:, self.curve], Z[:, self.columns] + step,
+                                                      trial[:, self.columns])
+                    log_ratio = np.where(walking, 0.0, log_ratio)
             _, proposed = self.posterior.terms(trial)
             accept = np.log(random.rand(*current.shape)) < proposed - current + log_ratio
             Z[:, self.columns] = np.where(accept[:, self.curve], trial[:, self.columns], Z[:, self.columns])
