@@ -76,7 +76,7 @@ def checks(names, draws, per_curve) -> list[dict]:
     return rows
 
 
-def replication(seed: int, workers: int = 2) -> dict:
+def replication(seed: int, workers: int = 2, max_steps: int = 3000) -> dict:
     text = make_lablike.generate(seed)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / f"lablike_{seed}.csv"
@@ -85,7 +85,8 @@ def replication(seed: int, workers: int = 2) -> dict:
     gauge = load_priors(bundled_priors.path("gauge.toml"))
     posterior = Posterior(Likelihood(curves, gauge), gauge)
     started = time.perf_counter()
-    result = calibrate(posterior, seed=seed, min_ess=400, workers=workers)
+    result = calibrate(posterior, seed=seed, min_ess=400, workers=workers, max_steps=max_steps,
+                       progress=lambda step, _, tau: print(f"  seed {seed}: step {step}, tau {tau:.1f}", flush=True))
     seconds = time.perf_counter() - started
     flat = result.samples.reshape(-1, result.samples.shape[-1])
     _, tare = pointwise_log_likelihood(posterior, result.samples, seed=seed)
@@ -121,11 +122,12 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, default=5, help="lab-like datasets (seeds 1..N)")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--max-steps", type=int, default=3000)
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results"))
     args = parser.parse_args(argv)
     done = []
     for seed in range(1, args.seeds + 1):
-        done.append(replication(seed, args.workers))
+        done.append(replication(seed, args.workers, args.max_steps))
         r = done[-1]
         print(f"seed {seed}: {r['seconds']:.0f} s, {r['steps']} steps, converged {r['converged']}, "
               f"R-hat {r['max_rhat']:.4f}, coverage {np.mean([c['inside'] for c in r['checks']]):.2f}", flush=True)

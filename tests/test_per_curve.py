@@ -338,3 +338,20 @@ def test_per_curve_mixture_of_walk_and_independence_keeps_the_target():
     draws = np.concatenate(draws[300:])
     assert np.all(np.abs(draws.mean(axis=0) - mu) < 0.05 * sd), (draws.mean(axis=0) - mu) / sd
     np.testing.assert_allclose(draws.std(axis=0) / sd, 1.0, atol=0.05)
+
+
+def test_an_indefinite_hessian_gives_a_repaired_proposal_scale():
+    """At a kink the negative Hessian may have a negative eigenvalue: without
+    repair there is no Laplace approximation; with it, the inverse of the
+    curvature magnitudes, positive definite, equal to the plain inverse
+    where that exists."""
+    from uq.laplace import positive_inverse
+
+    rng = np.random.default_rng(3)
+    Q = np.linalg.qr(rng.standard_normal((4, 4)))[0]
+    A = (Q * np.array([-2.0, 1.0, 3.0, 5.0])) @ Q.T
+    assert positive_inverse(A) is None
+    repaired = positive_inverse(A, repair=True)
+    np.testing.assert_allclose(repaired, (Q / np.array([2.0, 1.0, 3.0, 5.0])) @ Q.T, atol=1e-12)
+    B = (Q * np.array([2.0, 1.0, 3.0, 5.0])) @ Q.T
+    np.testing.assert_allclose(positive_inverse(B), np.linalg.inv(B), atol=1e-12)

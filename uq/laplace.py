@@ -92,10 +92,12 @@ def find_map(posterior, z0, *, metric=None, step: float = 1e-5, maxiter: int = 1
     return z0 + metric @ best.x
 
 
-def laplace_covariance(posterior, z, scale):
+def laplace_covariance(posterior, z, scale, *, repair: bool = False):
     """Inverse of the negative Hessian of the log-posterior at ``z``, by
     central differences with steps ``scale`` (one vectorized batch); None
-    where it is not positive definite or a stencil point is outside."""
+    where a stencil point is outside, or where it is not positive definite
+    (with ``repair``: then the magnitudes of its curvatures, see
+    :func:`positive_inverse`)."""
     k = z.size
     h = np.asarray(scale, dtype=float) * np.ones(k)
     dirs = directions(posterior)
@@ -117,9 +119,23 @@ def laplace_covariance(posterior, z, scale):
         entries, sums = _difference(ownership, (total[stencil], per_curve[stencil]), dirs[i], dirs[j])
         for (a, b), f in zip(entries, sums):
             H[a, b] = H[b, a] = (f[0] - f[1] - f[2] + f[3]) / (4 * h[a] * h[b])
-    values, vectors = np.linalg.eigh(-H)
+    return positive_inverse(-H, repair=repair)
+
+
+def positive_inverse(A, *, repair: bool = False):
+    """A⁻¹ of a symmetric positive definite A; None if A is not, or with
+    ``repair`` the inverse with each eigenvalue λ replaced by |λ| (and
+    zeros by the smallest nonzero magnitude).  An optimizer can stop at a
+    kink of the log-posterior (a curve's opening time, where the model's
+    slope jumps), where the Hessian points the wrong way along the kink; as
+    a proposal's scale its magnitude is what matters, and the chain corrects
+    the rest."""
+    values, vectors = np.linalg.eigh(A)
     if not np.all(values > 0):
-        return None
+        if not repair:
+            return None
+        magnitude = np.abs(values)
+        values = np.where(magnitude > 0, magnitude, magnitude[magnitude > 0].min())
     return (vectors / values) @ vectors.T
 
 
@@ -137,8 +153,8 @@ def map_and_laplace(posterior, *, rough_iterations: int = 100):
         z_map = find_map(posterior, z_map, metric=np.linalg.cholesky(cov))
     else:
         z_map = find_map(posterior, z_map)
-    cov = laplace_covariance(posterior, z_map, 1e-4)
+    cov = laplace_covariance(posterior, z_map, 1e-4, repair=True)
     if cov is not None:  # refine the steps to a fifth of the standard deviations
-        refined = laplace_covariance(posterior, z_map, 0.2 * np.sqrt(np.diag(cov)))
+        refined = laplace_covariance(posterior, z_map, 0.2 * np.sqrt(np.diag(cov)), repair=True)
         cov = cov if refined is None else refined
     return z_map, cov
