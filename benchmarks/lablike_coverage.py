@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 import priors as bundled_priors
 from data import make_lablike
@@ -98,24 +99,23 @@ def replication(seed: int, workers: int = 2, max_steps: int = 3000) -> dict:
             "max_rhat": rhat, "min_ess_bulk": ess, "checks": checks(names, draws, make_lablike.truths(text))}
 
 
-def table(replications) -> list[dict]:
-    import pandas as pd
+def _rows(replications) -> pd.DataFrame:
+    return pd.DataFrame([c | {"seed": r["seed"]} for r in replications for c in r["checks"]])
 
-    rows = pd.DataFrame([c | {"seed": r["seed"]} for r in replications for c in r["checks"]])
-    out = []
-    for name in FAMILIES:
-        part = rows[rows.family == name]
-        out.append({"family": name, "checked": int(len(part)), "coverage_95": float(part.inside.mean()),
-                    "median_width": float(part.width.median()), "median_abs_error": float(part.abs_error.median()),
-                    "mean_abs_error": float(part.abs_error.mean()),
-                    "mean_expected_abs_error": float(part.expected_abs_error.mean())})
+
+def _summary(family: str, part: pd.DataFrame) -> dict:
+    return {"family": family, "checked": int(len(part)), "coverage_95": float(part.inside.mean()),
+            "median_width": float(part.width.median()), "median_abs_error": float(part.abs_error.median()),
+            "mean_abs_error": float(part.abs_error.mean()),
+            "mean_expected_abs_error": float(part.expected_abs_error.mean())}
+
+
+def table(replications) -> list[dict]:
+    """One row per family (and one for the t0 of the curves whose data pin it)."""
+    rows = _rows(replications)
     t0 = rows[rows.family == "t0"]
-    pinned = t0[t0.sd < PINNED_T0_SD]
-    out.append({"family": f"t0, posterior sd < {PINNED_T0_SD:g} s", "checked": int(len(pinned)),
-                "coverage_95": float(pinned.inside.mean()), "median_width": float(pinned.width.median()),
-                "median_abs_error": float(pinned.abs_error.median()), "mean_abs_error": float(pinned.abs_error.mean()),
-                "mean_expected_abs_error": float(pinned.expected_abs_error.mean())})
-    return out
+    return ([_summary(name, rows[rows.family == name]) for name in FAMILIES]
+            + [_summary(f"t0, posterior sd < {PINNED_T0_SD:g} s", t0[t0.sd < PINNED_T0_SD])])
 
 
 def main(argv=None):
@@ -140,10 +140,7 @@ def main(argv=None):
     report = {"seeds": args.seeds, "families": families,
               "runs": [{k: v for k, v in r.items() if k != "checks"} for r in done]}
     (args.out / "lablike_coverage.json").write_text(json.dumps(report, indent=1) + "\n")
-    import pandas as pd
-
-    pd.DataFrame([c | {"seed": r["seed"]} for r in done for c in r["checks"]]).to_csv(
-        args.out / "lablike_coverage_checks.csv", index=False, float_format="%.5g")
+    _rows(done).to_csv(args.out / "lablike_coverage_checks.csv", index=False, float_format="%.5g")
     print(f"wrote {args.out / 'lablike_coverage.json'}")
 
 
