@@ -75,9 +75,11 @@ class Posterior:
         self.block_curves = [self._touched(block) for block in self.shared_blocks]
         #: Per block, whether it holds hyperparameters only: moved alone, it changes prior terms only.
         self.hyper_only = [all(self.names[j] in hyper for j in block) for block in self.shared_blocks]
-        # The likelihood of each such set of curves alone, made now so that forked workers hold them.
+        # The likelihood of each block's set of curves alone (not for the hyperparameters' blocks, which evaluate
+        # priors only), made now so that forked workers hold them.
         self._partial = {tuple(c): Likelihood([likelihood.curves[i] for i in c], priors)
-                         for c in self.block_curves if self.curve_columns.size and 0 < len(c) < len(ids)}
+                         for c, prior_only in zip(self.block_curves, self.hyper_only)
+                         if self.curve_columns.size and 0 < len(c) < len(ids) and not prior_only}
 
     def _touched(self, block):
         names = {self.names[j] for j in block}
