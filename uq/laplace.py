@@ -16,13 +16,15 @@ from __future__ import annotations
 import numpy as np
 from scipy import optimize
 
+from .priors import split_per_curve
+
 
 def directions(posterior) -> list[np.ndarray]:
     """The coordinates stepped together: each shared one alone, then each
     family of per-curve ones (all t0, all φ), which touch disjoint curves."""
     family = {}
     for column in posterior.curve_columns:
-        family.setdefault(posterior.names[column].partition("[")[0], []).append(column)
+        family.setdefault(split_per_curve(posterior.names[column])[0], []).append(column)
     return [np.array([j]) for j in posterior.shared_columns] + [np.array(c) for c in family.values()]
 
 
