@@ -77,7 +77,9 @@ def checks(names, draws, per_curve) -> list[dict]:
     return rows
 
 
-def replication(seed: int, workers: int = 2, max_steps: int = 3000) -> dict:
+def replication(seed: int, workers: int = 2, max_steps: int = 3000, chains: Path | None = None) -> dict:
+    """Generate, calibrate and check lab-like dataset ``seed`` (its chain kept
+    in ``chains``/lablike_<seed>.h5 if given, for a closer look)."""
     text = make_lablike.generate(seed)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / f"lablike_{seed}.csv"
@@ -86,7 +88,10 @@ def replication(seed: int, workers: int = 2, max_steps: int = 3000) -> dict:
     gauge = load_priors(bundled_priors.path("gauge.toml"))
     posterior = Posterior(Likelihood(curves, gauge), gauge)
     started = time.perf_counter()
-    result = calibrate(posterior, seed=seed, min_ess=400, workers=workers, max_steps=max_steps,
+    store = None if chains is None else chains / f"lablike_{seed}.h5"
+    if store is not None:
+        store.unlink(missing_ok=True)
+    result = calibrate(posterior, seed=seed, min_ess=400, workers=workers, max_steps=max_steps, store=store,
                        progress=lambda step, _, tau: print(f"  seed {seed}: step {step}, tau {tau:.1f}", flush=True))
     seconds = time.perf_counter() - started
     flat = result.samples.reshape(-1, result.samples.shape[-1])
@@ -124,10 +129,11 @@ def main(argv=None):
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--max-steps", type=int, default=3000)
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results"))
+    parser.add_argument("--chains", type=Path, help="keep each calibration's chain (HDF5) in this folder")
     args = parser.parse_args(argv)
     done = []
     for seed in range(1, args.seeds + 1):
-        done.append(replication(seed, args.workers, args.max_steps))
+        done.append(replication(seed, args.workers, args.max_steps, args.chains))
         r = done[-1]
         print(f"seed {seed}: {r['seconds']:.0f} s, {r['steps']} steps, converged {r['converged']}, "
               f"R-hat {r['max_rhat']:.4f}, coverage {np.mean([c['inside'] for c in r['checks']]):.2f}", flush=True)

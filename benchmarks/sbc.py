@@ -21,6 +21,10 @@ pooled over the curves (one family each), the tare's posterior draws coming
 from its exact conditional.
 
     python -m benchmarks.sbc [--model paper|full] [--replications 100] [--workers 2] [--out benchmarks/results]
+
+Each replication's ranks are kept in ``<out>/sbc[_full]_replications/`` as it
+finishes, and a rerun takes them from there (remove the folder after a change
+of the code).
 """
 from __future__ import annotations
 
@@ -184,6 +188,29 @@ def plot(names, ranks, path, title="SBC rank histograms"):
     plt.close(fig)
 
 
+class _Saved:
+    """A replication that keeps its result in ``folder`` (one JSON file per
+    replication, written when it finishes) and returns the stored one when
+    it is there: a long SBC killed part-way resumes where it stopped.  The
+    replications are seeded by their index, so a stored result is the one a
+    new run would compute, as long as the code is the same (remove the
+    folder after changing it)."""
+
+    def __init__(self, fn, folder: Path):
+        self.fn, self.folder = fn, folder
+
+    def __call__(self, r: int):
+        from silo_uq.files import write_text
+
+        path = self.folder / f"replication_{r:04d}.json"
+        if path.is_file():
+            names, ranks, seconds, converged = json.loads(path.read_text())
+            return names, ranks, seconds, converged
+        names, ranks, seconds, converged = self.fn(r)
+        write_text(path, json.dumps([names, ranks, seconds, bool(converged)]) + "\n")
+        return names, ranks, seconds, converged
+
+
 def run(out: Path, replications: int = 100, workers: int = 2, progress=print, full: bool = False):
     import pandas as pd
 
@@ -198,14 +225,14 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print, fu
         if done % 10 == 0:
             progress(f"{done}/{replications} replications, {time.perf_counter() - started:.0f} s", flush=True)
 
-    results = run_tasks(full_replication if full else replication, range(replications), workers=workers,
-                        progress=tick)
+    suffix = "_full" if full else ""
+    saved = _Saved(full_replication if full else replication, out / f"sbc{suffix}_replications")
+    saved.folder.mkdir(parents=True, exist_ok=True)
+    results = run_tasks(saved, range(replications), workers=workers, progress=tick)
     names = results[0][0]
     ranks = {n: np.concatenate([r[1][n] for r in results]) for n in names}
     table = pd.DataFrame([{"parameter": n, "ranks": ranks[n].size, "chi2_p_value": uniformity(ranks[n])[0],
                            "mean_rank": ranks[n].mean(), "expected_mean_rank": RANK_DRAWS / 2} for n in names])
-    suffix = "_full" if full else ""
-    out.mkdir(parents=True, exist_ok=True)
     with atomic_path(out / f"sbc{suffix}_ranks.csv") as tmp:
         pd.DataFrame([{"replication": i, "parameter": n, "rank": rank} for i, r in enumerate(results)
                       for n in names for rank in r[1][n]]).to_csv(tmp, index=False)

@@ -178,3 +178,21 @@ def test_resuming_a_finished_run_adds_nothing(tmp_path):
     again = calibrate(posterior, **options)
     assert first.converged and again.converged and again.steps == first.steps == again.resumed_from
     np.testing.assert_array_equal(again.samples, first.samples)
+
+
+def test_sbc_keeps_each_replication_and_resumes_from_it(tmp_path):
+    """A long SBC saves each replication as it finishes; a rerun takes the
+    saved result instead of computing it again."""
+    from benchmarks.sbc import _Saved
+
+    calls = []
+
+    def replication(r):
+        calls.append(r)
+        return ["a"], {"a": [r, 2 * r]}, 1.5, True
+
+    saved = _Saved(replication, tmp_path)
+    first = saved(3)
+    assert (tmp_path / "replication_0003.json").is_file()
+    assert saved(3) == first == (["a"], {"a": [3, 6]}, 1.5, True)
+    assert calls == [3]

@@ -355,3 +355,27 @@ def test_an_indefinite_hessian_gives_a_repaired_proposal_scale():
     np.testing.assert_allclose(repaired, (Q / np.array([2.0, 1.0, 3.0, 5.0])) @ Q.T, atol=1e-12)
     B = (Q * np.array([2.0, 1.0, 3.0, 5.0])) @ Q.T
     np.testing.assert_allclose(positive_inverse(B), np.linalg.inv(B), atol=1e-12)
+
+
+def test_a_far_off_gaussian_approximation_is_refitted_from_the_chain(monkeypatch):
+    """Where the Laplace approximation is far off (an optimizer stopped at a
+    kink: lab-like seed 1), the refits at ADAPT_AT_PER_CURVE take the
+    proposals from the chain: started from an approximation shifted by 2 sd
+    and 4× too narrow, the kept chain begins after the last refit and its
+    posterior matches a run from the right approximation."""
+    import uq.calibration as calibration
+
+    curves = three_curves(np.random.default_rng(5))
+    post = Posterior(Likelihood(curves, gauge_priors()), gauge_priors())
+    right = calibration.calibrate(post, seed=1, max_steps=6000, min_ess=400)
+    z, cov = calibration.map_and_laplace(post)
+    sd = np.sqrt(np.diag(cov))
+    monkeypatch.setattr(calibration, "map_and_laplace", lambda p: (z + 2 * sd, cov / 16))
+    off = calibration.calibrate(post, seed=1, max_steps=6000, min_ess=400)
+    assert right.converged and off.converged, (right.notes, off.notes)
+    assert off.burn >= calibration.ADAPT_AT_PER_CURVE[-1]
+    a, b = (r.samples.reshape(-1, len(post.names)) for r in (right, off))
+    scale = a.std(axis=0)
+    shift = np.abs(np.median(a, axis=0) - np.median(b, axis=0)) / scale
+    assert np.all(shift < 0.35), dict(zip(post.names, shift.round(2)))
+    np.testing.assert_allclose(b.std(axis=0) / scale, 1.0, atol=0.25)

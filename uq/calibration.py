@@ -200,6 +200,13 @@ def _shared_blocks(names, shared, curves, hyper):
 #: proposal crosses a near-Gaussian one in a step (benchmarks/lablike_sampler.py).
 CURVE_WALK_SHARE = 0.5
 
+#: The steps at which the proposals are refitted to the chain (see :func:`calibrate`): once, early, with the
+#: few shared coordinates only; with per-curve ones twice, since the Laplace approximation can be far off where
+#: an optimizer stops at a kink (a slow curve's opening), and a short chain's covariance in tens of dimensions is
+#: itself rough: the second refit starts from a chain that already mixes (benchmarks/lablike_coverage.py).
+ADAPT_AT = (100,)
+ADAPT_AT_PER_CURVE = (150, 400)
+
 _IN_WORKERS: dict = {}  # posteriors being evaluated in forked processes (Posterior.parallel)
 
 
@@ -257,7 +264,7 @@ def _diagnostics(Z):
 
 def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, max_steps: int = 20000,
               start: str = "map", check_every: int = 50, tau_multiple: float = 50.0, tau_rtol: float = 0.05,
-              rhat_max: float = 1.01, min_ess: float = 1000.0, adapt_at=(100,), store=None,
+              rhat_max: float = 1.01, min_ess: float = 1000.0, adapt_at=None, store=None,
               identity: dict | None = None, progress=None, workers: int = 1) -> CalibrationResult:
     """Sample the posterior with emcee until converged (see the module docstring).
 
@@ -266,13 +273,14 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
     check, and after burn-in (5τ) and thinning (τ/2) every parameter has split
     R-hat ≤ ``rhat_max`` and bulk ESS ≥ ``min_ess`` (ArviZ, walkers as chains).
 
-    At the steps in ``adapt_at`` (if not yet converged; never with per-curve
-    coordinates and a Laplace approximation, which in tens of dimensions
-    beats a covariance from a short chain) the independence proposal is
-    refitted to the second half of the chain so far (mean and covariance,
-    which captures skewed posteriors near a prior bound far better than the
-    Laplace approximation); the chain before the last refit is
-    burn-in, so the kept chain has one fixed kernel.
+    At the steps in ``adapt_at`` (if not yet converged; by default
+    :data:`ADAPT_AT` or, with per-curve coordinates, :data:`ADAPT_AT_PER_CURVE`)
+    the Gaussian approximation behind the proposals is refitted to the
+    second half of the chain since the last refit (mean and covariance,
+    which captures skewed posteriors near a prior bound, and the posterior
+    around a kink of a curve's opening, far better than the Laplace
+    approximation); the chain before the last refit is burn-in, so the kept
+    chain has one fixed kernel.
 
     Parameters
     ----------
@@ -319,8 +327,8 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
         return emcee.EnsembleSampler(walkers, k, posterior, vectorize=True, moves=_moves(backend.extras, posterior),
                                      backend=backend)
 
-    if posterior.curve_columns.size and "laplace_cov" in backend.extras and "adapted_at" not in backend.extras:
-        adapt_at = ()  # in tens of dimensions the Laplace approximation beats a short chain's covariance
+    if adapt_at is None:
+        adapt_at = ADAPT_AT_PER_CURVE if posterior.curve_columns.size else ADAPT_AT
     sampler = make_sampler()
     if resumed == 0:
         sampler.random_state = np.random.RandomState(seed).get_state()
@@ -354,9 +362,9 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
         state = sampler.run_mcmc(state, chunk, progress=False,  # fewer walkers than coordinates is
                                  skip_initial_state_check=posterior.curve_columns.size > 0)  # fine in blocks
         if sampler.iteration in adapt_at and start_of_segment() < sampler.iteration:
-            # Refit the independence proposal to the second half of the chain so far;
+            # Refit the Gaussian approximation to the second half of the chain since the last refit;
             # everything before this point is burn-in.
-            recent = sampler.get_chain()[sampler.iteration // 2:].reshape(-1, k)
+            recent = sampler.get_chain()[(start_of_segment() + sampler.iteration) // 2:].reshape(-1, k)
             backend.extras.update(laplace_mean=recent.mean(axis=0), laplace_cov=np.cov(recent.T),
                                   adapted_at=sampler.iteration)
             state, sampler = None, make_sampler()

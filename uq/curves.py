@@ -19,7 +19,12 @@ import numpy as np
 
 import model
 
+#: The columns of SPEC §4 (``mass_g`` or another of MASS_COLUMNS).
 REQUIRED = ("curve", "scene", "aperture_mm", "grain_um", "time_s", "mass_g")
+#: A row gives its mass in exactly one of these (SPEC §8.1): the mass in the
+#: silo [g], M/M0 (normalized by the model's own M0), or the mass that has
+#: left the silo [g]; a file may mix them by curve.
+MASS_COLUMNS = ("mass_g", "mass_frac", "discharged_g")
 #: The set-up of each curve (SPEC §8.1): column → (Scene field, factor to SI,
 #: plausible range in the column's unit, what a value off by 10³ suggests).
 #: Empty cells take the paper's set-up; cells where the field does not apply
@@ -33,8 +38,10 @@ SETUP = {
     "viscosity_mpa_s": ("viscosity", 1e-3, (0.005, 1e7), ("Pa s", "uPa s")),
 }
 OPTIONAL = ("mass_sd_g", "time_sd_s", "level_liquid_cm", "level_grains_cm") + tuple(SETUP)
-COLUMNS = REQUIRED + OPTIONAL
-_NUMERIC = ("aperture_mm", "grain_um", "time_s", "mass_g") + OPTIONAL
+COLUMNS = REQUIRED + MASS_COLUMNS[1:] + OPTIONAL
+_NUMERIC = ("aperture_mm", "grain_um", "time_s") + MASS_COLUMNS + OPTIONAL
+#: Each mass column's factor to SI (kg, or M/M0 itself) and the unit its values are quoted in.
+_MASS_UNITS = {"mass_g": (1e-3, "g"), "mass_frac": (1.0, ""), "discharged_g": (1e-3, "g")}
 #: Noise is data: a curve may dip below zero mass by this many noise widths,
 #: but at least this share of a full silo and at most ten times it ...
 _NEGATIVE_NOISE_WIDTHS = 5.0
@@ -44,6 +51,10 @@ _EARLY_SHARE = 0.01
 #: Digitized curves, even raw 5 Hz records of every curve of a study, stay far
 #: below this; a larger file is almost surely the wrong one.
 MAX_BYTES = 20 * 2**20
+#: A recording may last this many times longer than the scene takes to empty
+#: at the paper's nominal parameters (a flat start, a long empty tail); one
+#: 10³ times too long is in ms.
+_TIME_SPAN_FACTOR = 30.0
 #: A curve's largest mass must lie within these factors of a full silo's
 #: nominal mass; outside, the mass column is almost surely in the wrong unit.
 _MASS_RANGE = (0.01, 3.0)
@@ -63,6 +74,13 @@ class Curve:
     [s] are per-point uncertainties or None; ``level_liquid`` and
     ``level_grains`` [m] are NaN where a point has no level reading, or None
     when the curve has none at all.
+
+    ``measured`` names the column the mass was read in (SPEC §8.1): for
+    ``mass_frac`` (M/M0) and ``discharged_g`` [kg in ``reading``] the
+    readings are in ``reading``, and ``mass`` holds them converted with the
+    full silo's mass at the paper's nominal parameters (for tables and
+    plots; the likelihood compares each parameter set's own M0 with what was
+    measured, see :func:`to_reading`).
     """
 
     id: str
@@ -74,6 +92,8 @@ class Curve:
     level_liquid: np.ndarray | None = None
     level_grains: np.ndarray | None = None
     lines: tuple[int, int] = (0, 0)
+    measured: str = "mass_g"
+    reading: np.ndarray | None = None
 
     def __len__(self):
         return self.time.size
@@ -170,7 +190,8 @@ def curves_digest(curves) -> str:
     digest = hashlib.sha256()
     for c in curves:
         digest.update(json.dumps([c.id, dataclasses.asdict(c.scene)], sort_keys=True).encode())
-        for array in (c.time, c.mass, c.mass_sd, c.time_sd, c.level_liquid, c.level_grains):
+        digest.update(c.measured.encode())
+        for array in (c.time, c.mass, c.reading, c.mass_sd, c.time_sd, c.level_liquid, c.level_grains):
             digest.update(b"-" if array is None else np.ascontiguousarray(array, dtype=float).tobytes())
     return digest.hexdigest()
 
@@ -213,8 +234,11 @@ def _check_header(path, lineno, names):
             hint = difflib.get_close_matches(name, COLUMNS, n=1, cutoff=0.5)
             advice = f" (did you mean {hint[0]!r}?)" if hint else ""
             raise DataError(f"{path}, line {lineno}, column {name!r}: unknown column{advice}; "
-                            f"expected {', '.join(REQUIRED)} [+ {', '.join(OPTIONAL)}]")
-    missing = [c for c in REQUIRED if c not in seen]
+                            f"expected {', '.join(REQUIRED)} (or {' or '.join(MASS_COLUMNS[1:])} for mass_g) "
+                            f"[+ {', '.join(OPTIONAL)}]")
+    missing = [c for c in REQUIRED if c not in seen and c != "mass_g"]
+    if not seen & set(MASS_COLUMNS):
+        missing.append("mass_g" if not missing else "mass_g (or mass_frac, discharged_g)")
     if missing:
         raise DataError(f"{path}, line {lineno}: missing column(s) {', '.join(missing)}")
 
@@ -268,9 +292,16 @@ def _check_row(path, lineno, row):
     if row["scene"] not in model.KINDS:
         raise DataError(f"{path}, line {lineno}, column scene: unknown scene {row['scene']!r}; "
                         f"expected one of {', '.join(model.KINDS)}")
-    for column in ("aperture_mm", "time_s", "mass_g"):
+    for column in ("aperture_mm", "time_s"):
         if row[column] is None:
             raise DataError(f"{path}, line {lineno}, column {column}: empty")
+    given = [column for column in MASS_COLUMNS if row.get(column) is not None]
+    present = [column for column in MASS_COLUMNS if column in row]
+    if not given:
+        raise DataError(f"{path}, line {lineno}, column {present[0] if len(present) == 1 else ' / '.join(present)}: "
+                        "empty" + ("" if len(present) == 1 else " (give the mass in one of them)"))
+    if len(given) > 1:
+        raise DataError(f"{path}, line {lineno}: gives the mass twice ({' and '.join(given)}); give it in one column")
     for column in SETUP:
         if row.get(column) is not None:
             _check_setup(path, lineno, row["scene"], column, row[column])
@@ -324,15 +355,17 @@ def _build_curve(path, curve_id, rows):
     time = np.array([r["time_s"] for _, r in rows])
     if np.all(time == time[0]):
         raise DataError(f"{where}: all {time.size} points have the same time {time[0]:g} s")
-    mass = np.array([r["mass_g"] for _, r in rows]) * 1e-3
+    measured = _mass_column(path, curve_id, rows)
     full = nominal_initial_mass(scene)
     order = np.argsort(time, kind="stable")
+    reading = (np.array([r[measured] for _, r in rows]) * _MASS_UNITS[measured][0])[order]
     mass_sd = _column(path, curve_id, rows, "mass_sd_g", 1e-3, True)
-    _check_signs(path, curve_id, rows, time[order], mass[order], None if mass_sd is None else mass_sd[order], full)
-    if not (_MASS_RANGE[0] * full <= mass.max() <= _MASS_RANGE[1] * full):
-        unit = "kg" if mass.max() < _MASS_RANGE[0] * full else "mg, or includes the container"
-        raise DataError(f"{where}, column mass_g: largest mass {mass.max() * 1e3:.4g} g, but a full silo holds "
-                        f"about {full * 1e3:.0f} g (set-up: {scene.setup_label()}): is the column in {unit}?")
+    line_of = np.array([n for n, _ in rows])[order]
+    _check_signs(path, curve_id, measured, line_of, time[order], reading, None if mass_sd is None else mass_sd[order],
+                 full)
+    _check_direction(where, measured, reading)
+    _check_time_unit(where, scene, time)
+    _check_size(where, measured, scene, reading, full)
     optional = {
         "mass_sd": mass_sd,
         "time_sd": _column(path, curve_id, rows, "time_sd_s", 1.0, True),
@@ -340,7 +373,92 @@ def _build_curve(path, curve_id, rows):
         "level_grains": _column(path, curve_id, rows, "level_grains_cm", 1e-2, False),
     }
     optional = {k: (None if v is None else v[order]) for k, v in optional.items()}
-    return Curve(id=curve_id, scene=scene, time=time[order], mass=mass[order], lines=lines, **optional)
+    return Curve(id=curve_id, scene=scene, time=time[order], mass=to_mass(measured, reading, full), lines=lines,
+                 measured=measured, reading=None if measured == "mass_g" else reading, **optional)
+
+
+def to_mass(measured: str, reading, initial_mass):
+    """The mass in the silo [kg] from readings of column ``measured`` (SI:
+    kg, or M/M0) given the full silo's mass ``initial_mass`` [kg]."""
+    if measured == "mass_frac":
+        return reading * initial_mass
+    if measured == "discharged_g":
+        return initial_mass - reading
+    return reading
+
+
+def to_reading(measured: str, mass, initial_mass):
+    """What column ``measured`` reads (SI) for the mass in the silo ``mass`` [kg]: the inverse of :func:`to_mass`."""
+    if measured == "mass_frac":
+        return mass / initial_mass
+    if measured == "discharged_g":
+        return initial_mass - mass
+    return mass
+
+
+def _mass_column(path, curve_id, rows) -> str:
+    """The one mass column every row of a curve uses."""
+    used = [next(c for c in MASS_COLUMNS if r.get(c) is not None) for _, r in rows]
+    for (lineno, _), column in zip(rows, used):
+        if column != used[0]:
+            raise DataError(f"{path}, line {lineno}, column {column}: curve {curve_id!r} gives its mass in {used[0]} "
+                            f"on line {rows[0][0]} and in {column} here; one curve, one mass column")
+    return used[0]
+
+
+def _quoted(measured, value) -> str:
+    """A reading (SI) in its column's unit, e.g. ``-300 g`` or ``1.2``."""
+    factor, unit = _MASS_UNITS[measured]
+    return f"{value / factor:.4g}" + (f" {unit}" if unit else "")
+
+
+def _check_size(where, measured, scene, reading, full):
+    """The largest reading against a full silo of the scene's set-up: a
+    column in the wrong unit (kg, mg, percent) is refused with a hint."""
+    largest = reading.max() * (full if measured == "mass_frac" else 1.0)
+    if _MASS_RANGE[0] * full <= largest <= _MASS_RANGE[1] * full:
+        return
+    if measured == "mass_frac":
+        hint = "is it in percent? (M/M0 is 1 for a full silo)" if 30 <= reading.max() <= 300 else "is it M/M0?"
+        raise DataError(f"{where}, column mass_frac: largest value {reading.max():.4g}; {hint}")
+    unit = "kg" if largest < _MASS_RANGE[0] * full else "mg, or includes the container"
+    raise DataError(f"{where}, column {measured}: largest {'mass' if measured == 'mass_g' else 'value'} "
+                    f"{_quoted(measured, reading.max())}, but a full silo holds about {full * 1e3:.0f} g "
+                    f"(set-up: {scene.setup_label()}): is the column in {unit}?")
+
+
+def _check_direction(where, measured, reading):
+    """The mass in a silo falls as it empties (the discharged mass rises): a
+    curve whose last tenth differs from its first the other way by over half
+    its range was given in the wrong column."""
+    tenth = max(1, reading.size // 10)
+    first, last = np.median(reading[:tenth]), np.median(reading[-tenth:])
+    rise = (last - first) * (-1 if measured == "discharged_g" else 1)
+    if rise <= 0.5 * (reading.max() - reading.min()):
+        return
+    if measured == "discharged_g":
+        what, hint = "falls", "is this the mass in the silo? give it as mass_g"
+    else:
+        what = "rises"
+        hint = ("is this the discharged mass (the mass that has left the silo)? give it as discharged_g"
+                if measured == "mass_g" else "is this the discharged share 1 - M/M0? give M/M0")
+    direction = "rises as the silo empties" if measured == "discharged_g" else "falls as the silo empties"
+    raise DataError(f"{where}, column {measured}: the curve {what} (about {_quoted(measured, first)} over its first "
+                    f"tenth, {_quoted(measured, last)} over its last), but {measured} {direction}: {hint}")
+
+
+def _check_time_unit(where, scene, time):
+    """A recording far longer than the scene takes to empty, which in s/10³
+    would be plausible, is in ms."""
+    nominal = model.qoi(scene, model.NOMINAL)
+    if not nominal.valid[0]:
+        return
+    emptying = float(nominal["t_empty"][0])
+    span = float(time.max() - max(time.min(), 0.0))
+    if span > _TIME_SPAN_FACTOR * emptying and span * 1e-3 < _TIME_SPAN_FACTOR * emptying:
+        raise DataError(f"{where}, column time_s: the curve spans {span:.6g} s, but this set-up "
+                        f"({scene.setup_label()}) empties in about {emptying:.3g} s at the paper's nominal parameters: "
+                        f"is the column in ms? ({span:.6g} ms = {span * 1e-3:.4g} s)")
 
 
 def noise_width(mass, mass_sd=None) -> float:
@@ -364,21 +482,26 @@ def _empty_reading_width(mass) -> float:
     return float(abs(centre) + _NEGATIVE_NOISE_WIDTHS * 1.4826 * np.median(np.abs(low - centre)))
 
 
-def _check_signs(path, curve_id, rows, time, mass, mass_sd, full):
-    """Noise is data: masses a few noise widths below zero and times a little
-    below zero are accepted; a clearly negative curve is refused with a hint."""
+def _check_signs(path, curve_id, measured, line_of, time, reading, mass_sd, full):
+    """Noise is data: readings a few noise widths below zero and times a
+    little below zero are accepted; a clearly negative curve is refused with
+    a hint.  ``line_of`` gives each point's line."""
+    mass = reading * (full if measured == "mass_frac" else 1.0)  # what must not go below zero, in kg
     floor = float(np.clip(max(_NEGATIVE_NOISE_WIDTHS * noise_width(mass, mass_sd), _empty_reading_width(mass)),
                           _NEGATIVE_SHARE * full, 10 * _NEGATIVE_SHARE * full))
     if mass.min() < -floor:
-        lineno = next(n for n, r in rows if r["mass_g"] * 1e-3 == mass.min())
-        hint = ("is the sign convention inverted (mass read as negative)?" if np.median(mass) < 0 else
-                "is the gauge tared at the full silo, or is this the mass that has left the silo?")
-        raise DataError(f"{path}, line {lineno}, column mass_g: curve {curve_id!r}: {mass.min() * 1e3:.4g} g is far below zero "
-                        f"(noise may reach about -{floor * 1e3:.2g} g); {hint}")
+        if measured == "discharged_g":
+            hint = "is the sign convention inverted, or the gauge tared at the empty silo?"
+        elif np.median(mass) < 0:
+            hint = "is the sign convention inverted (mass read as negative)?"
+        else:
+            hint = "is the gauge tared at the full silo, or is this the mass that has left the silo?"
+        noise = _quoted(measured, floor / (full if measured == "mass_frac" else 1.0))
+        raise DataError(f"{path}, line {line_of[np.argmin(mass)]}, column {measured}: curve {curve_id!r}: "
+                        f"{_quoted(measured, reading.min())} is far below zero (noise may reach about -{noise}); {hint}")
     span = time.max() - max(time.min(), 0.0)
     if time.min() < -_EARLY_SHARE * span:
-        lineno = next(n for n, r in rows if r["time_s"] == time.min())
-        raise DataError(f"{path}, line {lineno}, column time_s: {time.min():g} is negative (beyond a digitizing "
+        raise DataError(f"{path}, line {line_of[np.argmin(time)]}, column time_s: {time.min():g} is negative (beyond a digitizing "
                         f"jitter of {_EARLY_SHARE * span:.2g} s); times count from the start of the recording")
 
 

@@ -143,18 +143,17 @@ def positive_inverse(A, *, repair: bool = False):
 
 def map_and_laplace(posterior, *, rough_iterations: int = 100):
     """(MAP in unconstrained coordinates, Laplace covariance or None), from
-    the prior medians: a rough search, then (where the Hessian there is
-    negative definite) a search whitened by its Laplace covariance, which
+    the prior medians: a rough search, then a search whitened by the
+    Laplace covariance there (where a stencil point is not outside), which
     the per-curve coordinates' disparate scales make hundreds of iterations
-    shorter."""
+    shorter (also where the rough point sits at a kink: the repaired
+    curvatures still give the scales; an unwhitened search there took 100 s
+    instead of 15 on a lab-like set)."""
     k = len(posterior.names)
     medians = posterior.priors.ppf(np.full((1, k), 0.5))
     z_map = find_map(posterior, posterior.priors.to_unconstrained(medians)[0], maxiter=rough_iterations)
-    cov = laplace_covariance(posterior, z_map, 1e-4)
-    if cov is not None:
-        z_map = find_map(posterior, z_map, metric=np.linalg.cholesky(cov))
-    else:
-        z_map = find_map(posterior, z_map)
+    cov = laplace_covariance(posterior, z_map, 1e-4, repair=True)
+    z_map = find_map(posterior, z_map, metric=None if cov is None else np.linalg.cholesky(cov))
     cov = laplace_covariance(posterior, z_map, 1e-4, repair=True)
     if cov is not None:  # refine the steps to a fifth of the standard deviations
         refined = laplace_covariance(posterior, z_map, 0.2 * np.sqrt(np.diag(cov)), repair=True)

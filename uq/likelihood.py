@@ -13,6 +13,12 @@ The mass residuals are Gaussian, independent (the priors file's noise model
   σ² + (Q·σ_t)², Q the model's flow rate there (digitized points err in time
   as well as in mass).
 
+A curve read as M/M0 (``mass_frac``) or as the mass that has left the silo
+(``discharged_g``, SPEC §8.1) is compared with what was read: each parameter
+set's own full-silo mass M0 turns its readings y into the mass they mean
+(M0·y, M0 − y), so its residuals are in kg like the others', and the
+density of M/M0 readings carries the Jacobian log M0 per point.
+
 With a per-curve opening time (``t0`` in the priors, SPEC §8.2) the model is
 evaluated at each curve's data time minus its ``t0[<curve id>]``: before the
 opening the silo is full and still.  With a packing fraction per fill (a
@@ -30,6 +36,7 @@ import numpy as np
 
 import model
 
+from .curves import to_mass
 from .priors import PriorSet, correlation_name, noise_name, per_curve_name
 
 NOISE_UNIT_KG = 1e-3  # noise parameters are given in grams
@@ -50,6 +57,25 @@ def simulate_curves(curves, params, times=None):
         own.append({name: params[per_curve_name(name, c.id)] for name in c.scene.parameters
                     if per_curve_name(name, c.id) in params})
     return model.simulate_many([c.scene for c in curves], params, times, own=own)
+
+
+def curve_initial_mass(curve, params):
+    """M0 [kg] of a curve's full silo for a batch of parameter sets, (n,):
+    its fill at its own packing fraction ``phi[<curve id>]`` where ``params``
+    has one, else at the shared ``phi``."""
+    own = {name: params[per_curve_name(name, curve.id)] for name in curve.scene.parameters
+           if per_curve_name(name, curve.id) in params}
+    return model.initial_mass(curve.scene, params | own)
+
+
+def mass_as_read(curve, params):
+    """A curve's readings as the mass in the silo [kg] (its ``mass``), for
+    a curve read as M/M0 or as discharged mass converted with the median of
+    the draws' own M0 rather than the nominal one: the data to show against
+    the model's mass bands."""
+    if curve.reading is None:
+        return curve.mass
+    return to_mass(curve.measured, curve.reading, float(np.nanmedian(curve_initial_mass(curve, params))))
 
 
 def ou_whitened(residual, scale, ratio):
@@ -98,7 +124,8 @@ class Likelihood:
         missing = [name for name in needed if name not in priors]
         if missing:
             raise ValueError(f"the priors lack {', '.join(missing)}, which the curves' scenes need")
-        self.mass = np.concatenate([c.mass for c in kept])
+        #: What was measured at each point (SI: kg, or M/M0 for ``mass_frac``; SPEC §8.1).
+        self.mass = np.concatenate([c.mass if c.reading is None else c.reading for c in kept])
         known = np.concatenate([c.mass_sd if c.mass_sd is not None else np.full(len(c), np.nan) for c in kept])
         self.known_variance = known**2
         kinds = np.concatenate([[c.scene.kind] * len(c) for c in kept])
@@ -130,6 +157,13 @@ class Likelihood:
         self.n_points = self.mass.size
         #: For each data point, the id of its curve (the ``point`` axis of the pointwise log-likelihood).
         self.point_curve = np.concatenate([[c.id] * len(c) for c in kept])
+        #: The curves read as M/M0 or as discharged mass, with their points: compared through each
+        #: parameter set's own full-silo mass M0.
+        self._converted = [(i, slice(start, start + len(c))) for i, (c, start) in enumerate(zip(kept, self._starts))
+                           if c.measured != "mass_g"]
+        #: How a tare on the reading enters the mass residual: −1 where the discharged mass was read.
+        self._tare_sign = np.concatenate([np.full(len(c), -1.0 if c.measured == "discharged_g" else 1.0)
+                                          for c in kept])
 
     def _setup_ou(self, kept, kinds, priors):
         """Per point: the time since the previous point of its curve (inf for
@@ -162,11 +196,22 @@ class Likelihood:
 
     def _residuals(self, params):
         """Data minus model [kg] and each point's noise variance [kg²], both
-        (n, n_points), and which parameter sets are inside the domain."""
+        (n, n_points), which parameter sets are inside the domain, and the
+        log-Jacobian [per point] of the readings given as M/M0 (residuals of
+        readings y are M0·y − M, in kg; 0 for the others)."""
         results = self.simulate(params)
         mass = np.concatenate([r.mass for r in results], axis=1)
         valid = np.all([r.valid for r in results], axis=0)
         n = mass.shape[0]
+        data = np.broadcast_to(self.mass, mass.shape)
+        log_jacobian = 0.0
+        if self._converted:
+            data, log_jacobian = data.copy(), np.zeros(mass.shape)
+            for i, points in self._converted:
+                measured, m0 = self.curves[i].measured, curve_initial_mass(self.curves[i], params)
+                data[:, points] = to_mass(measured, self.mass[points], m0[:, None])
+                if measured == "mass_frac":
+                    log_jacobian[:, points] = np.log(m0)[:, None]
         variance = np.broadcast_to(self.known_variance, mass.shape).copy()
         for name, points in self._noise_of_point.items():
             sigma = np.broadcast_to(np.asarray(params[name], dtype=float), (n,)) * NOISE_UNIT_KG
@@ -174,7 +219,7 @@ class Likelihood:
         if self.time_variance is not None:
             flow = np.concatenate([r.flow_rate for r in results], axis=1)
             variance = variance + flow**2 * self.time_variance
-        return self.mass - mass, variance, valid
+        return data - mass, variance, valid, log_jacobian
 
     def pointwise(self, params, *, with_tare: bool = False):
         """Log-density of each data point given the earlier points of its
@@ -182,10 +227,11 @@ class Likelihood:
         array); −inf where a set is outside the domain of any curve.  With
         ``with_tare``, also the mean and sd [g] of each curve's tare given
         the parameters, (n, curves) each (see :meth:`tare_posterior`)."""
-        residual, variance, valid = self._residuals(params)
+        residual, variance, valid, reading_jacobian = self._residuals(params)
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             e, a, log_jacobian = self._whitened(residual, variance, params)
-            ll = self._sequential(e, a, log_jacobian)
+            a = a * self._tare_sign
+            ll = self._sequential(e, a, log_jacobian + reading_jacobian)
         ok = valid & np.all(np.isfinite(ll), axis=1)
         ll = np.where(ok[:, None], ll, -np.inf)
         return (ll, *self._tare_given(e, a)) if with_tare else ll

@@ -70,7 +70,7 @@ def inference_data(result, posterior, study=None, *, prior_draws: int = 2000, at
     draws = posterior.priors.sample(np.random.default_rng(study.seed), prior_draws)
     post, dims, coords = _variables(result.names, samples)
     prior = _variables(posterior.names, draws[None])[0]
-    observed = {f"mass_{c.id}": c.mass for c in curves}
+    observed = {f"mass_{c.id}": c.mass if c.reading is None else c.reading for c in curves}  # what was read
     constant = {f"time_{c.id}": c.time for c in curves}
     dims |= {f"mass_{c.id}": [_point_dim(c.id)] for c in curves} | {f"time_{c.id}": [_point_dim(c.id)] for c in curves}
     for c in curves:

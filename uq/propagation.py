@@ -11,8 +11,8 @@ import numpy as np
 import model
 from model.scene import APERTURES, GRAINS
 
-from .curves import SETUP, scene_columns, setup_columns
-from .likelihood import simulate_curves
+from .curves import SETUP, scene_columns, setup_columns, to_reading
+from .likelihood import curve_initial_mass, simulate_curves
 from .priors import noise_name
 
 BAND_LEVELS = (0.5, 0.9, 0.95)
@@ -172,7 +172,8 @@ def predictive_coverage(curves, params, noise, seed: int, levels=BAND_LEVELS):
     ``params`` may hold each curve's tare draws [g] (``tare[<curve id>]``),
     added to its model curve, its opening time and its packing fraction
     (``t0[<curve id>]``, ``phi[<curve id>]``, see :func:`~uq.likelihood.simulate_curves`).  The marginal of each point is the same under
-    iid and OU noise, so the bands are."""
+    iid and OU noise, so the bands are.  A curve read as M/M0 or as
+    discharged mass is checked in what was read, through each draw's M0."""
     import pandas as pd
 
     rng = np.random.default_rng(seed)
@@ -185,11 +186,17 @@ def predictive_coverage(curves, params, noise, seed: int, levels=BAND_LEVELS):
         else:
             sd = np.broadcast_to(noise[noise_name(c.scene.kind)][:, None] * 1e-3, r.mass.shape)
         tare = np.asarray(params.get(f"tare[{c.id}]", 0.0)) * 1e-3
-        predictive = (r.mass + np.reshape(tare, (-1, 1)) + rng.standard_normal(r.mass.shape) * sd)[keep]
+        offset = np.reshape(tare, (-1, 1)) + rng.standard_normal(r.mass.shape) * sd  # on the reading, in kg
+        full = curve_initial_mass(c, params)[:, None]
+        if c.measured == "mass_frac":  # the reading is (M + offset)/M0
+            predictive = (r.mass + offset) / full
+        else:
+            predictive = to_reading(c.measured, r.mass, full) + offset
+        data = c.mass if c.reading is None else c.reading
         row = {**scene_columns(c.scene), "curve": c.id, "points": len(c)}
         for level in levels:
-            lo, hi = np.quantile(predictive, [(1 - level) / 2, (1 + level) / 2], axis=0)
-            row[f"inside_{round(100 * level)}%"] = float(np.mean((c.mass >= lo) & (c.mass <= hi)))
+            lo, hi = np.quantile(predictive[keep], [(1 - level) / 2, (1 + level) / 2], axis=0)
+            row[f"inside_{round(100 * level)}%"] = float(np.mean((data >= lo) & (data <= hi)))
         rows.append(row | setup_columns(c.scene))
     return pd.DataFrame(rows)
 

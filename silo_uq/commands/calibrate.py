@@ -207,6 +207,7 @@ def calibration_figure_jobs(result, posterior, idata, draws: int = 200):
     parameters as intervals, and every curve against its band as the gauge
     reads it (its own t0, φ and tare included)."""
     from reports import calibration as report
+    from uq.likelihood import mass_as_read
     from uq.priors import noise_name, split_per_curve
     from uq.propagation import draws_from, mass_bands
 
@@ -228,9 +229,10 @@ def calibration_figure_jobs(result, posterior, idata, draws: int = 200):
         for c, grid, band, median in zip(curves, grids, bands, at_data):
             if c.scene.kind != kind:
                 continue
-            fits.append((c.id, c.time, c.mass, grid, band[1], band[0], band[2]))
+            shown = mass_as_read(c, params)
+            fits.append((c.id, c.time, shown, grid, band[1], band[0], band[2]))
             sigma = float(np.median(params[noise])) if noise in params else np.nan
-            residuals.append((c.id, c.time, 1e3 * (c.mass - median[0]), sigma))
+            residuals.append((c.id, c.time, 1e3 * (shown - median[0]), sigma))
         jobs.append((f"Posterior fits, {kind}", report.fit_plot, (kind, fits)))
         jobs.append((f"Residuals, {kind}", report.residual_plot, (kind, residuals)))
     return jobs

@@ -30,7 +30,7 @@ def _run_check_data(args) -> None:
         setup = setup_difference(c.scene.kind, setup_columns(c.scene)) or "the paper's"
         print(f"{c.id:<22} {c.scene.kind:<8} {c.scene.aperture * 1e3:>6g} {grain:>6} {len(c):>6} "
               f"{c.time.min():>7.1f} - {c.time.max():<7.1f} {1e3 * c.mass.min():>7.1f} - {1e3 * c.mass.max():<7.1f}"
-              f"  {setup}")
+              f"  {setup}" + ("" if c.reading is None else f"; read as {c.measured} (M at the nominal M0)"))
     note = " (SYNTHETIC data, says its header)" if curves.synthetic else ""
     print(f"{args.file}: {len(curves)} curves, {sum(len(c) for c in curves)} points, all valid{note}")
 

@@ -131,9 +131,13 @@ def _model_frame(curve, draws):
     """A curve's points in the model's frame, to show against the bands of
     its scene: time since the opening and mass without the tare, at the
     posterior medians of its own t0 and tare where it has them."""
+    from uq.likelihood import mass_as_read
+
     t0 = np.median(draws.get(f"t0[{curve.id}]", 0.0))
     tare = 1e-3 * np.median(draws.get(f"tare[{curve.id}]", 0.0))
-    return curve.time - t0, curve.mass - tare
+    if curve.measured == "discharged_g":  # a tare on the discharged reading lowers the mass it means
+        tare = -tare
+    return curve.time - t0, mass_as_read(curve, draws) - tare
 
 
 def write_propagation(staging, summary, workers, executor=None) -> None:
