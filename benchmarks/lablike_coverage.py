@@ -31,6 +31,7 @@ import priors as bundled_priors
 from data import make_lablike
 from uq.calibration import Posterior, _diagnostics, calibrate
 from uq.curves import load_curves
+from uq.executor import open_executor
 from uq.likelihood import Likelihood
 from uq.posterior import pointwise_log_likelihood
 from uq.priors import load_priors, split_per_curve
@@ -95,7 +96,8 @@ def replication(seed: int, workers: int = 2, max_steps: int = 3000, chains: Path
                        progress=lambda step, _, tau: print(f"  seed {seed}: step {step}, tau {tau:.1f}", flush=True))
     seconds = time.perf_counter() - started
     flat = result.samples.reshape(-1, result.samples.shape[-1])
-    _, tare = pointwise_log_likelihood(posterior, result.samples, seed=seed)
+    with open_executor(workers) as pool:
+        _, tare = pointwise_log_likelihood(posterior, result.samples, seed=seed, executor=pool)
     tare_names = [f"tare[{c.id}]" for c in posterior.likelihood.curves]
     names = list(result.names) + tare_names
     draws = np.hstack([flat, np.moveaxis(tare, 0, 1).reshape(-1, len(tare_names))])

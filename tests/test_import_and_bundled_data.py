@@ -70,7 +70,7 @@ def test_import_wpd_carries_the_setup_and_widens_an_older_file(tmp_path):
         ([], "has 2 datasets"),
         (["--dataset", "nope"], "no dataset 'nope'"),
         (["--dataset", "D=4.3 mm d=250 um", "--y-unit", "kg"], "is the column in mg"),
-        (["--dataset", "D=4.3 mm d=250 um", "--curve", "existing"], "curve 'existing' appears with two scenes"),
+        (["--dataset", "D=4.3 mm d=250 um", "--curve", "existing"], "already has a curve 'existing'"),
     ],
 )
 def test_import_wpd_bad_input_leaves_the_target_untouched(tmp_path, extra, words):
@@ -141,3 +141,41 @@ def test_wheel_ships_priors_and_data(tmp_path):
     names = zipfile.ZipFile(wheel).namelist()
     assert "priors/paper.toml" in names and "data/synthetic_paper.csv" in names
     assert load_priors().names
+
+
+def test_import_wpd_refuses_a_curve_the_file_has_unless_replace(tmp_path, capsys):
+    """The same --curve twice would append its points again: refused (exit
+    2, the file untouched); with --replace its old points (and import note)
+    give way to the new ones."""
+    target = tmp_path / "curves.csv"
+    args = ["import-wpd", str(FIXTURES / "wpd_project.json"), "--scene", "mixture", "--aperture-mm", "4.3",
+            "--grain-um", "250", "--curve", "fig7", "--y-unit", "kg", "--to", str(target)]
+    assert main(args) == 0
+    before = target.read_bytes()
+    assert main(args) == 2
+    assert "already has a curve 'fig7' (4 points" in capsys.readouterr().err and target.read_bytes() == before
+    assert main([*args[:-4], "--y-unit", "g", "--replace", "--to", str(target)]) == 2  # 1.2 g: not this silo
+    assert target.read_bytes() == before
+    single = tmp_path / "fig7_in_kg.csv"
+    single.write_text("0.0, 1.30\n10.0, 1.10\n20.0, 0.90\n30.0, 0.70\n40.0, 0.50\n")
+    assert main(["import-wpd", str(single), *args[2:-2], "--replace", "--to", str(target)]) == 0
+    (curve,) = load_curves(target)
+    np.testing.assert_allclose(curve.mass, [1.3, 1.1, 0.9, 0.7, 0.5])
+    assert target.read_text().count("# fig7: imported by silo-uq import-wpd") == 1
+
+
+def test_wpd_single_dataset_csv_and_a_normalized_curve(tmp_path):
+    """WebPlotDigitizer's "View Data → Download .CSV" (no header, x, y lines)
+    is one dataset named after the file; --y-unit frac keeps M/M0 as mass_frac."""
+    export = tmp_path / "fig2a.csv"
+    export.write_text("0, 1.0\n20, 0.85\n40, 0.69\n\n60, 0.52\n")
+    ((name, xs, ys),) = read_export(export)
+    assert name == "fig2a" and xs == [0, 20, 40, 60] and ys == [1.0, 0.85, 0.69, 0.52]
+    target = tmp_path / "curves.csv"
+    assert main(["import-wpd", str(export), "--scene", "dry", "--aperture-mm", "4.3", "--grain-um", "250",
+                 "--curve", "fig2a", "--y-unit", "frac", "--to", str(target)]) == 0
+    (curve,) = load_curves(target)
+    assert curve.measured == "mass_frac" and list(curve.reading) == [1.0, 0.85, 0.69, 0.52]
+    (tmp_path / "ragged.csv").write_text("0, 1.0\n20, 0.85, 3\n")
+    with pytest.raises(WPDError, match="ragged.csv, line 2: 3 fields"):
+        read_export(tmp_path / "ragged.csv")

@@ -57,6 +57,14 @@ def gauge_priors():
     return load_priors(priors.path("gauge.toml"))
 
 
+def fixed_population_priors():
+    """gauge.toml with the population of fills fixed at the paper's: two fills cannot inform its spread."""
+    tables = gauge_priors().to_tables()
+    tables |= {name: {"dist": "fixed", "value": value, "source": "paper Fig. 6"}
+               for name, value in (("phi_mu", 0.635), ("phi_sd", 0.018))}
+    return priors_from_tables(tables, "gauge.toml, population of fills fixed")
+
+
 def three_curves(rng, t0=(1.5, 3.0, 0.5), phi=(0.61, 0.64, 0.0)):
     """A dry, a mixture and a water curve that open at t0 (data time), the
     grains of each fill at its own φ, by the model at other parameters."""
@@ -206,10 +214,7 @@ def test_calibration_recovers_t0_phi_and_noise_of_lablike_curves():
     truths = make_lablike.truths(text)
     chosen = ("water-D6.3", "dry-D6.3-d250", "mixture-D5.4-d690")
     curves = [c for c in parse_curves(text, "lablike") if c.id in chosen]
-    tables = gauge_priors().to_tables()  # two fills cannot inform a population spread: the paper's, fixed
-    tables |= {name: {"dist": "fixed", "value": value, "source": "paper Fig. 6"}
-               for name, value in (("phi_mu", 0.635), ("phi_sd", 0.018))}
-    pri = priors_from_tables(tables, "gauge.toml, population of fills fixed")
+    pri = fixed_population_priors()
     post = Posterior(Likelihood(curves, pri), pri)
     assert len(post.names) == 11 + 3 + 2  # shared (3 kinds: physics, σ, tcorr), t0 ×3, φ ×2
     result = calibrate(post, seed=3, max_steps=8000, min_ess=400, workers=2)
@@ -362,20 +367,72 @@ def test_a_far_off_gaussian_approximation_is_refitted_from_the_chain(monkeypatch
     kink: lab-like seed 1), the refits at ADAPT_AT_PER_CURVE take the
     proposals from the chain: started from an approximation shifted by 2 sd
     and 4× too narrow, the kept chain begins after the last refit and its
-    posterior matches a run from the right approximation."""
+    posterior matches a run from the right approximation (two water curves
+    opening at their own t0: C_d, σ, tcorr and the t0s)."""
     import uq.calibration as calibration
 
-    curves = three_curves(np.random.default_rng(5))
+    rng = np.random.default_rng(5)
+    curves = []
+    for i, (aperture, opening) in enumerate(((5.4e-3, 1.5), (4.3e-3, 0.5))):
+        scene = model.Scene("water", aperture)
+        t = np.sort(rng.uniform(0, opening + 0.9 * model.qoi(scene, TRUTH)["t_empty"][0], 60))
+        mass = model.simulate(scene, TRUTH, t - opening).mass[0] + rng.normal(0, 3e-3, t.size)
+        curves.append(Curve(id=f"w{i}", scene=scene, time=t, mass=mass))
     post = Posterior(Likelihood(curves, gauge_priors()), gauge_priors())
-    right = calibration.calibrate(post, seed=1, max_steps=6000, min_ess=400)
+    right = calibration.calibrate(post, seed=1, max_steps=3000, min_ess=400)
     z, cov = calibration.map_and_laplace(post)
     sd = np.sqrt(np.diag(cov))
     monkeypatch.setattr(calibration, "map_and_laplace", lambda p: (z + 2 * sd, cov / 16))
-    off = calibration.calibrate(post, seed=1, max_steps=6000, min_ess=400)
+    off = calibration.calibrate(post, seed=1, max_steps=3000, min_ess=400)
     assert right.converged and off.converged, (right.notes, off.notes)
     assert off.burn >= calibration.ADAPT_AT_PER_CURVE[-1]
     a, b = (r.samples.reshape(-1, len(post.names)) for r in (right, off))
     scale = a.std(axis=0)
     shift = np.abs(np.median(a, axis=0) - np.median(b, axis=0)) / scale
-    assert np.all(shift < 0.35), dict(zip(post.names, shift.round(2)))
-    np.testing.assert_allclose(b.std(axis=0) / scale, 1.0, atol=0.25)
+    assert np.all(shift < 0.3), dict(zip(post.names, shift.round(2)))
+    np.testing.assert_allclose(b.std(axis=0) / scale, 1.0, atol=0.2)
+
+
+def test_the_timing_drag_is_reversible_with_its_jacobian():
+    """The drag of the opening times along the physics is a valid Metropolis
+    proposal: from θ to θ' and back returns every t0; the reverse factor is
+    minus the forward one; the factor is log|∂z'/∂z| of the unconstrained
+    t0 (central differences); and the curve's surge (or end) stays where it
+    was in data time."""
+    import model
+    from uq.likelihood import curve_params
+    from uq.moves import TimingDrag
+
+    rng = np.random.default_rng(8)
+    curves = three_curves(rng)
+    post = Posterior(Likelihood(curves, gauge_priors()), gauge_priors())
+    timing = TimingDrag(post, range(len(curves)))
+    assert len(timing.columns) == 3
+    Z = post.priors.to_unconstrained(post.priors.ppf(np.full((4, len(post.names)), 0.5)))
+    Z[:, timing.columns] += rng.normal(0, 0.3, (4, 3))
+    trial = Z.copy()
+    physics = [post.names.index(n) for n in ("C", "kozeny", "Cd")]
+    trial[:, physics] += rng.normal(0, 0.05, (4, 3))
+    forward, factor = timing(Z, trial)
+    returning = forward.copy()  # the reverse move: the physics back, the opening times as they are
+    returning[:, physics] = Z[:, physics]
+    back, reverse = timing(forward, returning)
+    np.testing.assert_allclose(back[:, timing.columns], Z[:, timing.columns], atol=1e-10)
+    np.testing.assert_allclose(reverse, -factor, atol=1e-10)
+    h = 1e-6
+    for k, column in enumerate(timing.columns):
+        up, down = Z.copy(), Z.copy()
+        up[:, column] += h
+        down[:, column] -= h
+        trial_up, trial_down = trial.copy(), trial.copy()
+        trial_up[:, column], trial_down[:, column] = up[:, column], down[:, column]
+        slope = (timing(up, trial_up)[0][:, column] - timing(down, trial_down)[0][:, column]) / (2 * h)
+        one = TimingDrag(post, [k])
+        np.testing.assert_allclose(one(Z, trial)[1], np.log(slope), atol=1e-6)
+
+    def pinned(Zs):  # each curve's surge (mixture) or end, in data time
+        params = post.priors.as_params(post.priors.from_unconstrained(Zs)[0])
+        return [params[f"t0[{c.id}]"] + model.qoi(c.scene, curve_params(c, params))[
+            "t_surge" if c.scene.kind == "mixture" else "t_empty"] for c in curves]
+
+    np.testing.assert_allclose(pinned(forward), pinned(Z), rtol=1e-12)

@@ -8,7 +8,8 @@ The sampler works in the unconstrained coordinates of the priors' bijections
 of emcee moves (:mod:`uq.moves`): the shared parameters in blocks (each
 kind's physics, its noise, the hyperparameters), from the Gaussian
 approximation's conditional and carrying the per-curve ones along their
-regression on them (the hyperparameters alone, which changes priors only),
+regression on them, each curve's opening time along the physics of its
+discharge (the hyperparameters alone, which changes priors only),
 and every curve's own coordinates at once, each curve accepted on its own
 likelihood.
 
@@ -43,7 +44,7 @@ from .curves import curves_digest
 from .executor import open_executor, run_tasks
 from .laplace import map_and_laplace
 from .likelihood import Likelihood
-from .moves import BlockDEMove, Drag, GibbsSweep, IndependenceMove, PerCurveMove
+from .moves import BlockDEMove, Drag, GibbsSweep, IndependenceMove, PerCurveMove, TimingDrag, timing_weights
 from .priors import PriorSet, correlation_name, noise_name, split_per_curve
 
 
@@ -434,11 +435,23 @@ def _moves(extras, posterior: Posterior):
     independent = PerCurveMove(posterior, own, posterior.column_curve, _curve_scales(posterior, cov, walk=False),
                                center=lambda Z: drag.location(mean, Z),
                                walk=_curve_scales(posterior, cov, walk=True), walk_share=CURVE_WALK_SHARE)
+    weights = timing_weights(posterior, mean, cov)
     blocks = []
     for block, curves, hyper in zip(posterior.shared_blocks, posterior.block_curves, posterior.hyper_only):
-        carried = own[np.isin(posterior.column_curve, curves)]
         # The hyperparameters move alone: φ of each fill is pinned by its curve's initial mass, so their
         # regression on the hyperparameters gains little and a move then costs no simulation.
+        if hyper:
+            blocks.append((IndependenceMove(mean, scaled, block=block, given=np.setdiff1d(shared, block)), curves,
+                           hyper))
+            continue
+        # The opening times of the curves whose physics the block moves follow the physics (TimingDrag); the
+        # other per-curve coordinates follow their linear regression.
+        names = {posterior.names[j] for j in block}
+        timing = TimingDrag(posterior, [i for i in curves
+                                        if names & set(posterior.likelihood.curves[i].scene.parameters)], weights)
+        carried = np.setdiff1d(own[np.isin(posterior.column_curve, curves)], timing.columns)
         blocks.append((IndependenceMove(mean, scaled, block=block, given=np.setdiff1d(shared, block),
-                                        drag=None if hyper else drag.restricted(block, carried)), curves, hyper))
-    return [(GibbsSweep(posterior, blocks, [independent]), 0.9), (BlockDEMove(shared, drag), 0.1)]
+                                        drag=drag.restricted(block, carried), timing=timing), curves, hyper))
+    timing = TimingDrag(posterior, range(len(posterior.likelihood.curves)), weights)
+    de = BlockDEMove(shared, drag.restricted(shared, np.setdiff1d(own, timing.columns)), timing=timing)
+    return [(GibbsSweep(posterior, blocks, [independent]), 0.9), (de, 0.1)]

@@ -59,13 +59,17 @@ def simulate_curves(curves, params, times=None):
     return model.simulate_many([c.scene for c in curves], params, times, own=own)
 
 
-def curve_initial_mass(curve, params):
-    """M0 [kg] of a curve's full silo for a batch of parameter sets, (n,):
-    its fill at its own packing fraction ``phi[<curve id>]`` where ``params``
-    has one, else at the shared ``phi``."""
+def curve_params(curve, params):
+    """``params`` with a curve's own physical parameters (``phi[<curve id>]``
+    where it has one) in place of the shared ones."""
     own = {name: params[per_curve_name(name, curve.id)] for name in curve.scene.parameters
            if per_curve_name(name, curve.id) in params}
-    return model.initial_mass(curve.scene, params | own)
+    return params | own if own else params
+
+
+def curve_initial_mass(curve, params):
+    """M0 [kg] of a curve's full silo for a batch of parameter sets, (n,)."""
+    return model.initial_mass(curve.scene, curve_params(curve, params))
 
 
 def mass_as_read(curve, params):

@@ -7,7 +7,8 @@ the shared parameters, so the sampler is a Metropolis-within-Gibbs scheme:
 
 * :class:`IndependenceMove` and :class:`BlockDEMove` move the shared
   parameters (physics and noise), carrying the per-curve ones along their
-  regression on them (:class:`Drag`);
+  regression on them (:class:`Drag`), and each curve's opening time along
+  the physics of its discharge (:class:`TimingDrag`);
 * :class:`PerCurveMove` moves every curve's own parameters at once, each
   curve accepted or rejected on its own likelihood, so one evaluation of all
   curves updates all of them.
@@ -58,15 +59,98 @@ class Drag:
         return proposal
 
 
+class TimingDrag:
+    """Moves of the physics that carry each curve's opening time along the
+    physics of its discharge: when a move changes θ to θ',
+    t0 → t0 − w·(f(θ') − f(θ)), f the model's time from the opening to the
+    surge (a mixture: the jump of the flow rate) or to the end of the
+    discharge (the others), and w the slope of t0 on f under the Gaussian
+    approximation (:func:`timing_weights`): 1 where the data pin the surge or
+    the end and hide the opening (a fine-grain mixture in correlated noise),
+    0 where they pin the opening.  A linear drag cannot follow f where it is
+    far from linear in θ (the fine-grain mixtures' t0 against the Kozeny
+    constant on lab-like data, where the chain crawled).
+
+    In physical t0 the shift has unit Jacobian; in the sampler's unconstrained
+    coordinates it has the ratio of the prior bijection's derivatives at the
+    two points, which :meth:`__call__` returns as the log proposal factor."""
+
+    def __init__(self, posterior, curves, weights=None):
+        from .priors import per_curve_name
+
+        names = list(posterior.names)
+        self.priors = posterior.priors
+        self.curves, self.columns = [], []
+        for i in curves:
+            c = posterior.likelihood.curves[i]
+            if per_curve_name("t0", c.id) in names:
+                self.curves.append(c)
+                self.columns.append(names.index(per_curve_name("t0", c.id)))
+        self.columns = np.array(self.columns, dtype=int)
+        self.weights = np.ones(self.columns.size) if weights is None else np.array([weights[j] for j in self.columns])
+
+    def __bool__(self):
+        return bool(self.curves)
+
+    def pinned_times(self, Z):
+        """f(θ) [s] of each curve for rows of unconstrained coordinates, (n, curves); NaN outside the domain."""
+        import model
+
+        from .likelihood import curve_params
+
+        params = self.priors.as_params(self.priors.from_unconstrained(Z)[0])
+        return np.stack([model.qoi(c.scene, curve_params(c, params))["t_surge" if c.scene.kind == "mixture"
+                                                                       else "t_empty"] for c in self.curves], axis=1)
+
+    def __call__(self, coords, proposal):
+        """(``proposal`` with the opening times shifted, log proposal factor (n,))."""
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            both = self.pinned_times(np.vstack([proposal, coords]))  # one model call per curve
+            shift = self.weights * (both[:coords.shape[0]] - both[coords.shape[0]:])
+            X, before = self.priors.from_unconstrained_columns(proposal)
+            X[:, self.columns] -= np.nan_to_num(shift)  # outside the domain θ' is refused anyway
+            moved = self.priors.to_unconstrained(X)
+            after = self.priors.from_unconstrained_columns(moved)[1]
+        proposal = proposal.copy()
+        proposal[:, self.columns] = moved[:, self.columns]
+        factor = np.sum(before[:, self.columns] - after[:, self.columns], axis=1)
+        # a t0 pushed out of its prior's support is refused (the row stays where it is, and finite)
+        out = ~np.all(np.isfinite(proposal[:, self.columns]), axis=1) | ~np.isfinite(factor)
+        proposal[out], factor[out] = coords[out], -np.inf
+        return proposal, factor
+
+
+def timing_weights(posterior, mean, cov, draws: int = 400) -> dict:
+    """Per opening-time column, the slope w of t0 on f (see
+    :class:`TimingDrag`) among ``draws`` draws of N(``mean``, ``cov``) (a
+    fixed seed: the same weights for the same approximation): −Cov(t0, f)/Var(f)."""
+    timing = TimingDrag(posterior, range(len(posterior.likelihood.curves)))
+    if not timing:
+        return {}
+    Z = np.random.default_rng(0).multivariate_normal(mean, cov, size=draws)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        f = timing.pinned_times(Z)
+        t0 = posterior.priors.from_unconstrained(Z)[0][:, timing.columns]
+    weights = {}
+    for k, column in enumerate(timing.columns):
+        ok = np.isfinite(f[:, k]) & np.isfinite(t0[:, k])
+        spread = np.var(f[ok, k])
+        weights[column] = float(-np.cov(t0[ok, k], f[ok, k])[0, 1] / spread) if ok.sum() > 10 and spread > 0 else 0.0
+    return weights
+
+
 class IndependenceMove(emcee.moves.MHMove):
     """Independence Metropolis on the coordinates ``block`` (all by default):
     proposals from a multivariate Student-t (``df`` degrees of freedom) with
     the location and scale of N(``mean``, ``cov``) conditioned on the
     coordinates ``given`` (held), the others held or moved by ``drag`` (a
-    :class:`Drag`); independent of the block's current value."""
+    :class:`Drag`) and ``timing`` (a :class:`TimingDrag`); independent of
+    the block's current value."""
 
-    def __init__(self, mean, cov, df: float = 5.0, block=None, given=(), drag: Drag | None = None):
+    def __init__(self, mean, cov, df: float = 5.0, block=None, given=(), drag: Drag | None = None,
+                 timing: TimingDrag | None = None):
         self.mean, self.df = np.asarray(mean, dtype=float), float(df)
+        self.timing = timing or None
         cov = np.asarray(cov, dtype=float)
         k = self.mean.size
         self.block = np.arange(k) if block is None else np.asarray(block)
@@ -101,23 +185,32 @@ class IndependenceMove(emcee.moves.MHMove):
         proposal[:, self.block] = draw
         if self.drag is not None:
             proposal = self.drag(coords, proposal)
-        return proposal, self._log_density(coords[:, self.block], center) - self._log_density(draw, center)
+        factor = self._log_density(coords[:, self.block], center) - self._log_density(draw, center)
+        if self.timing is not None:
+            proposal, jacobian = self.timing(coords, proposal)
+            factor = factor + jacobian
+        return proposal, factor
 
 
 class BlockDEMove(emcee.moves.DEMove):
     """Differential evolution on the coordinates ``block`` only, with the
     stretch factor 2.38/√(2·len(block)) of its dimension; the others held or
-    moved by ``drag``."""
+    moved by ``drag`` and ``timing``."""
 
-    def __init__(self, block, drag: Drag | None = None, **kwargs):
-        self.block, self.drag = np.asarray(block), drag
+    def __init__(self, block, drag: Drag | None = None, timing: TimingDrag | None = None, **kwargs):
+        self.block, self.drag, self.timing = np.asarray(block), drag, timing or None
         super().__init__(gamma0=2.38 / np.sqrt(2 * self.block.size), live_dangerously=True, **kwargs)
 
     def get_proposal(self, s, c, random):
         q, factors = super().get_proposal(s, c, random)
         held = np.setdiff1d(np.arange(s.shape[1]), self.block)
         q[:, held] = s[:, held]
-        return (q if self.drag is None else self.drag(s, q)), factors
+        if self.drag is not None:
+            q = self.drag(s, q)
+        if self.timing is not None:
+            q, jacobian = self.timing(s, q)
+            factors = factors + jacobian
+        return q, factors
 
 
 class PerCurveMove(emcee.moves.Move):

@@ -1,7 +1,9 @@
 """WebPlotDigitizer exports, read into (name, x, y) datasets.
 
-Two of WPD's formats are understood:
+Three of WPD's formats are understood:
 
+* a single dataset's CSV ("View Data → Download .CSV"): no header, one
+  ``x, y`` line per point (the dataset takes the file's name);
 * the "export all data" CSV: a first row of dataset names (each followed by
   an empty cell per extra axis), a second row of axis labels (``X,Y``), then
   one row per point with empty cells where a shorter dataset has ended;
@@ -31,8 +33,32 @@ def _float(where, text):
     return value
 
 
+def _single_dataset(path, rows):
+    """The "View Data → Download .CSV" export of one dataset: no header,
+    one ``x, y`` line per point (None if the first line is not two numbers)."""
+    first = next((row for row in rows if any(c.strip() for c in row)), [])
+    try:
+        [float(c) for c in first]
+    except ValueError:
+        return None
+    if len(first) != 2:
+        return None
+    xs, ys = [], []
+    for lineno, row in enumerate(rows, start=1):
+        if not any(c.strip() for c in row):
+            continue
+        if len(row) != 2:
+            raise WPDError(f"{path}, line {lineno}: {len(row)} fields; a single-dataset export has x, y on each line")
+        xs.append(_float(f"{path}, line {lineno}, x", row[0]))
+        ys.append(_float(f"{path}, line {lineno}, y", row[1]))
+    return [(Path(path).stem, xs, ys)]
+
+
 def _read_csv(path, text):
     rows = list(csv.reader(io.StringIO(text)))
+    single = _single_dataset(path, rows)
+    if single is not None:
+        return single
     if len(rows) < 3:
         raise WPDError(f"{path}: a WebPlotDigitizer CSV has a row of dataset names, a row of axis labels "
                        f"(X,Y) and data rows; found only {len(rows)} row(s)")

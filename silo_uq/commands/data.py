@@ -1,6 +1,8 @@
 """``silo-uq check-data`` and ``silo-uq import-wpd``: validating and importing digitized curves."""
 from __future__ import annotations
 
+import csv
+
 from pathlib import Path
 
 import model
@@ -38,7 +40,7 @@ def _run_check_data(args) -> None:
 _TIME_UNITS = {"s": 1.0, "min": 60.0, "ms": 1e-3}
 
 
-_MASS_UNITS = {"g": 1.0, "kg": 1e3, "mg": 1e-3}
+_MASS_UNITS = {"g": 1.0, "kg": 1e3, "mg": 1e-3, "frac": 1.0}  # frac: M/M0, written as mass_frac
 
 
 def _add_import_wpd(sub):
@@ -52,7 +54,9 @@ def _add_import_wpd(sub):
     p.add_argument("--curve", required=True, help="id of the new curve")
     p.add_argument("--dataset", help="which dataset of the export (required when it has several)")
     p.add_argument("--x-unit", choices=_TIME_UNITS, default="s", help="unit of the export's x axis (default s)")
-    p.add_argument("--y-unit", choices=_MASS_UNITS, default="g", help="unit of the export's y axis (default g)")
+    p.add_argument("--y-unit", choices=_MASS_UNITS, default="g",
+                   help="unit of the export's y axis (default g; frac: M/M0, a normalized curve, kept as mass_frac)")
+    p.add_argument("--replace", action="store_true", help="replace the points of a curve --to already has")
     add_setup_arguments(p)
     p.add_argument("--to", required=True, type=Path, help="tidy CSV to append to (created if missing)")
     p.add_argument("--seed", type=int, default=0, help="accepted for uniformity; nothing is random here")
@@ -75,12 +79,17 @@ def _run_import_wpd(args) -> None:
                              + ", ".join(repr(n) for n, _, _ in datasets))
         name, xs, ys = matches[0]
     setup = {col: f"{value:g}" for col, value in setup_from_args(args, args.scene).items()}
+    mass_column = "mass_frac" if args.y_unit == "frac" else "mass_g"
     existing = args.to.read_bytes().decode("utf-8-sig") if args.to.exists() else ""
     lines = existing.splitlines()
     at = next((i for i, ln in enumerate(lines) if ln.strip() and not ln.lstrip().startswith("#")), None)
     columns = [c.strip() for c in lines[at].split(",")] if at is not None else list(REQUIRED)
-    widened = columns + [col for col in SETUP if col in setup and col not in columns]
-    if at is not None and widened != columns:  # the file gains the set-up columns this curve needs
+    if at is not None:
+        lines = _without_curve(lines, at, columns, args)
+        existing = "\n".join(lines) + "\n"
+    widened = columns + [col for col in (mass_column, *SETUP) if (col in setup or col == mass_column)
+                         and col not in columns]
+    if at is not None and widened != columns:  # the file gains the columns this curve needs
         pad = "," * (len(widened) - len(columns))
         lines = [ln if i < at or not ln.strip() or ln.lstrip().startswith("#") else ln + pad
                  for i, ln in enumerate(lines)]
@@ -91,7 +100,7 @@ def _run_import_wpd(args) -> None:
     new_rows = []
     for x, y in zip(xs, ys):
         row = {"curve": args.curve, "scene": args.scene, "aperture_mm": f"{args.aperture_mm:g}", "grain_um": grain,
-               "time_s": f"{x * _TIME_UNITS[args.x_unit]:.12g}", "mass_g": f"{y * _MASS_UNITS[args.y_unit]:.12g}",
+               "time_s": f"{x * _TIME_UNITS[args.x_unit]:.12g}", mass_column: f"{y * _MASS_UNITS[args.y_unit]:.12g}",
                **setup}
         new_rows.append(",".join(row.get(c, "") for c in columns))
     provenance = f"# {args.curve}: imported by silo-uq import-wpd from {args.export.name}, dataset {name!r}"
@@ -105,6 +114,22 @@ def _run_import_wpd(args) -> None:
     parse_curves(text, args.to)
     write_text(args.to, text)
     print(f"appended {len(new_rows)} points of {args.export} (dataset {name!r}) as curve {args.curve!r} to {args.to}")
+
+
+def _without_curve(lines, at, columns, args):
+    """The file's lines without the rows (and the import note) of curve
+    ``args.curve`` when ``args.replace``; a curve the file has already is
+    refused otherwise (appending would add its points a second time)."""
+    where = columns.index("curve") if "curve" in columns else 0
+    rows = [i for i, ln in enumerate(lines) if i > at and ln.strip() and not ln.lstrip().startswith("#")
+            and next(csv.reader([ln]))[where].strip() == args.curve]
+    if not rows:
+        return lines
+    if not args.replace:
+        raise UsageError(f"{args.to} already has a curve {args.curve!r} ({len(rows)} points, line {rows[0] + 1}); "
+                         "choose another --curve, or give --replace to replace its points")
+    note = f"# {args.curve}: imported by silo-uq import-wpd"
+    return [ln for i, ln in enumerate(lines) if i not in set(rows) and not ln.startswith(note)]
 
 
 def add(sub):
