@@ -363,7 +363,7 @@ def _build_curve(path, curve_id, rows):
     line_of = np.array([n for n, _ in rows])[order]
     _check_signs(path, curve_id, measured, line_of, time[order], reading, None if mass_sd is None else mass_sd[order],
                  full)
-    _check_direction(where, measured, reading)
+    _check_direction(where, measured, reading, full)
     _check_time_unit(where, scene, time)
     _check_size(where, measured, scene, reading, full)
     optional = {
@@ -427,14 +427,15 @@ def _check_size(where, measured, scene, reading, full):
                     f"(set-up: {scene.setup_label()}): is the column in {unit}?")
 
 
-def _check_direction(where, measured, reading):
+def _check_direction(where, measured, reading, full):
     """The mass in a silo falls as it empties (the discharged mass rises): a
     curve whose last tenth differs from its first the other way by over half
-    its range was given in the wrong column."""
+    its range, and by over a tenth of a full silo (not noise), was given in
+    the wrong column."""
     tenth = max(1, reading.size // 10)
     first, last = np.median(reading[:tenth]), np.median(reading[-tenth:])
     rise = (last - first) * (-1 if measured == "discharged_g" else 1)
-    if rise <= 0.5 * (reading.max() - reading.min()):
+    if rise <= max(0.5 * (reading.max() - reading.min()), 0.1 * (1.0 if measured == "mass_frac" else full)):
         return
     if measured == "discharged_g":
         what, hint = "falls", "is this the mass in the silo? give it as mass_g"
