@@ -54,16 +54,20 @@ def simulate_curves(curves, params, times=None):
     for c, t in zip(curves, data_times):
         t0 = params.get(per_curve_name("t0", c.id))
         times.append(t if t0 is None else t - np.reshape(np.asarray(t0, dtype=float), (-1, 1)))
-        own.append({name: params[per_curve_name(name, c.id)] for name in c.scene.parameters
-                    if per_curve_name(name, c.id) in params})
+        own.append(own_params(c, params))
     return model.simulate_many([c.scene for c in curves], params, times, own=own)
 
 
+def own_params(curve, params) -> dict:
+    """A curve's own physical parameters in ``params`` under their model
+    names (``phi`` from ``phi[<curve id>]``, where it has one)."""
+    return {name: params[per_curve_name(name, curve.id)] for name in curve.scene.parameters
+            if per_curve_name(name, curve.id) in params}
+
+
 def curve_params(curve, params):
-    """``params`` with a curve's own physical parameters (``phi[<curve id>]``
-    where it has one) in place of the shared ones."""
-    own = {name: params[per_curve_name(name, curve.id)] for name in curve.scene.parameters
-           if per_curve_name(name, curve.id) in params}
+    """``params`` with a curve's own physical parameters in place of the shared ones."""
+    own = own_params(curve, params)
     return params | own if own else params
 
 
