@@ -3,6 +3,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -196,3 +197,35 @@ def test_sbc_keeps_each_replication_and_resumes_from_it(tmp_path):
     assert (tmp_path / "replication_0003.json").is_file()
     assert saved(3) == first == (["a"], {"a": [3, 6]}, 1.5, True)
     assert calls == [3]
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads process states from /proc (Linux)")
+def test_the_workers_of_a_killed_run_end_with_it(tmp_path):
+    """A run killed outright (SIGKILL, as a cluster's scheduler does) takes
+    its pool's workers with it: none is left running."""
+    import os
+
+    script = tmp_path / "run.py"
+    script.write_text("import os, time\nfrom uq.executor import open_executor\n"
+                      "def pid_after_a_nap():\n    time.sleep(0.3)\n    return os.getpid()\n"
+                      "with open_executor(2) as pool:\n"
+                      "    pids = sorted({f.result() for f in [pool.submit(pid_after_a_nap) for _ in range(4)]})\n"
+                      "    print(' '.join(map(str, pids)), flush=True)\n"
+                      "    time.sleep(60)\n")
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    workers = [int(pid) for pid in proc.stdout.readline().split()]
+    assert workers and proc.pid not in workers
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+
+    def running(pid):
+        try:
+            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except (FileNotFoundError, ProcessLookupError):
+            return False
+        return state not in ("Z", "X")  # a zombie has ended, it waits only to be reaped
+
+    deadline = time.time() + 10
+    while any(running(pid) for pid in workers) and time.time() < deadline:
+        time.sleep(0.1)
+    assert not any(running(pid) for pid in workers), workers

@@ -25,11 +25,23 @@ class SerialExecutor(cf.Executor):
         return future
 
 
-def _single_threaded_blas():
+def _worker_init():
+    """Each worker: BLAS pinned to one thread (the processes already fill the
+    cores), and on Linux a SIGTERM when the parent dies, so that a killed run
+    leaves no idle workers behind (a pool's workers otherwise outlive it).
+    The signal follows the thread that forked the worker: submit to a pool
+    from the thread that keeps it (as every caller here does)."""
     from threadpoolctl import threadpool_limits
 
     global _blas_limit
     _blas_limit = threadpool_limits(limits=1)
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux / glibc: the workers end when their queue breaks, if ever
+        pass
 
 
 def open_executor(workers: int = 1) -> cf.Executor:
@@ -39,7 +51,7 @@ def open_executor(workers: int = 1) -> cf.Executor:
     if workers == 1:
         return SerialExecutor()
     return cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"),
-                                  initializer=_single_threaded_blas)
+                                  initializer=_worker_init)
 
 
 def run_tasks(fn, tasks, *, workers: int = 1, executor: cf.Executor | None = None, progress=None) -> list:
