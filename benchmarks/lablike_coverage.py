@@ -93,7 +93,7 @@ def replication(seed: int, workers: int = 2, max_steps: int = 3000, chains: Path
     if store is not None:
         store.unlink(missing_ok=True)
     result = calibrate(posterior, seed=seed, min_ess=400, workers=workers, max_steps=max_steps, store=store,
-                       progress=lambda step, _, tau: print(f"  seed {seed}: step {step}, tau {tau:.1f}", flush=True))
+                       progress=lambda c: print(f"  seed {seed}: step {c.step}, tau {c.tau:.1f}", flush=True))
     seconds = time.perf_counter() - started
     flat = result.samples.reshape(-1, result.samples.shape[-1])
     with open_executor(workers) as pool:

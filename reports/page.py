@@ -51,5 +51,34 @@ def setup_table(scenes, *, listed: int = 8):
     return pd.DataFrame(rows)
 
 
+def priors_table(prior_set):
+    """One row per prior of ``prior_set`` (shared, per curve, fixed): its
+    distribution, arguments, source and the file it came from."""
+    import pandas as pd
+
+    def arguments(p):
+        return ", ".join(f"{k}={v}" if isinstance(v, str) else f"{k}={v:g}" for k, v in p.args.items())
+
+    rows = [{"parameter": n, "dist": p.dist, "arguments": arguments(p), "source": p.source, "from": prior_set.origin(n)}
+            for n, p in prior_set.free.items()]
+    rows += [{"parameter": f"{n}[<each curve>]", "dist": p.dist, "arguments": arguments(p), "source": p.source,
+              "from": prior_set.origin(n)} for n, p in prior_set.per_curve.items()]
+    rows += [{"parameter": n, "dist": "fixed", "arguments": f"value={v:g}", "source": prior_set.sources[n],
+              "from": prior_set.origin(n)} for n, v in prior_set.fixed.items()]
+    return pd.DataFrame(rows)
+
+
+def priors_fact(prior_set) -> str:
+    """The line of a page that says where its priors came from."""
+    names = [*prior_set.free, *prior_set.per_curve, *prior_set.fixed]
+    line = f"priors: {prior_set.path}"
+    for source in sorted({prior_set.origin(n) for n in names} - {prior_set.path}):
+        taken = [n for n in names if prior_set.origin(n) == source]
+        line += f"; {', '.join(taken)} not in it, taken from {source}"
+    if prior_set.fixed:
+        line += "; fixed: " + ", ".join(f"{n} = {v:g}" for n, v in prior_set.fixed.items())
+    return line
+
+
 SETUP_CAPTION = ("Set-up of the scenes (each kind reads only its own fields: a dry silo has no liquid, "
                  "a water silo no grains)")

@@ -125,10 +125,12 @@ def load_study(args, *, need_data: bool = True, sampler=None):
 
 
 def progress_bar(total, what):
-    from tqdm import tqdm
+    """(step, close) of a count of ``total`` runs on stderr (:class:`~silo_uq.progress.Progress`)."""
+    from .progress import Progress
 
-    bar = tqdm(total=total, desc=what, unit="run", disable=None, file=sys.stderr, leave=False)
-    return bar.update, bar.close
+    bar = Progress(what, total, "run")
+    count = iter(range(1, total + 1))
+    return lambda: bar.update(next(count)), bar.close
 
 
 def figure_saver(out):

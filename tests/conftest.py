@@ -54,3 +54,43 @@ def image_sources(html: str) -> list[str]:
     parser = _ImageSources()
     parser.feed(html)
     return parser.sources
+
+
+class _Tables(HTMLParser):
+    """Each <table> of a page as (caption: the heading before it, rows of cell texts)."""
+
+    def __init__(self):
+        super().__init__()
+        self.tables, self._heading, self._text, self._cell = [], "", None, None
+
+    def handle_starttag(self, tag, attrs):
+        if tag in ("h1", "h2", "h3"):
+            self._text = ""
+        elif tag == "table":
+            self.tables.append((self._heading, []))
+        elif tag == "tr":
+            self.tables[-1][1].append([])
+        elif tag in ("td", "th"):
+            self._cell = ""
+
+    def handle_endtag(self, tag):
+        if tag in ("h1", "h2", "h3"):
+            self._heading, self._text = self._text, None
+        elif tag in ("td", "th"):
+            self.tables[-1][1][-1].append(self._cell.strip())
+            self._cell = None
+
+    def handle_data(self, data):
+        if self._text is not None:
+            self._text += data
+        if self._cell is not None:
+            self._cell += data
+
+
+def html_tables(html: str) -> dict:
+    """caption → DataFrame (strings; the first row is the header) of every table of an HTML page."""
+    import pandas as pd
+
+    parser = _Tables()
+    parser.feed(html)
+    return {caption: pd.DataFrame(rows[1:], columns=rows[0]) for caption, rows in parser.tables}

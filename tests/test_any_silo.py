@@ -20,7 +20,7 @@ from uq.curves import load_curves, parse_curves
 from uq.likelihood import Likelihood
 from uq.priors import load_priors, parse_priors
 
-from conftest import image_sources
+from conftest import html_tables, image_sources
 
 #: A silo that is not the paper's: 50 mm inside, water to 40 cm, grains to 20
 #: cm, glass beads of 2500 kg/m³.
@@ -242,3 +242,23 @@ def test_a_study_that_stops_leaves_the_previous_one_whole(tmp_path):
     assert main(["study", "--data", str(data), "--priors", str(other), "--out", str(out), *STUDY]) == 0
     assert str(other) in (out / "index.html").read_text()
     assert not (out / ".staging-study").exists()
+
+
+def test_a_partial_priors_file_and_a_fixed_parameter_are_reported(tmp_path):
+    data = write_data(tmp_path / "d.csv", curve_rows(kinds=("mixture",), points=20))
+    priors = tmp_path / "mine.toml"
+    priors.write_text('[phi]\ndist = "uniform"\nlower = 0.58\nupper = 0.66\nsource = "my lab"\n'
+                      '[kozeny]\ndist = "fixed"\nvalue = 200.0\nsource = "Carman, rounded"\n')
+    out = tmp_path / "cal"
+    assert main(["calibrate", "--data", str(data), "--priors", str(priors), "--out", str(out), "--max-steps", "1500", "--min-ess", "150", "--workers", "2"]) == 0
+    summary = pd.read_csv(out / "summary.csv").set_index("parameter")
+    assert set(summary.index) == {"phi", "Cd", "beta", "sigma_mixture", "kozeny"}
+    fixed = summary.loc["kozeny"]
+    assert fixed["mean"] == fixed["hdi_3%"] == fixed["hdi_97%"] == 200.0 and fixed["sd"] == 0
+    assert np.isnan(fixed["r_hat"]) and summary.drop("kozeny").r_hat.notna().all()
+    html = (out / "calibration.html").read_text()
+    bundled = str(__import__("priors").path())
+    assert f"Cd, beta, sigma_mixture not in it, taken from {bundled}" in html and "fixed: kozeny = 200" in html
+    table = html_tables(html)["Priors"].set_index("parameter")
+    assert table.loc["phi", "from"] == str(priors) and table.loc["Cd", "from"] == bundled
+    assert table.loc["kozeny", "arguments"] == "value=200" and "C" not in table.index  # a dry parameter: unused

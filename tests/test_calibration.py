@@ -38,8 +38,22 @@ def synthetic_curves(truth, seed, points=25):
 def recovery():
     priors = load_priors()
     posterior = Posterior(Likelihood(synthetic_curves(TRUTH, seed=20181), priors), priors)
-    result = calibrate(posterior, seed=3, max_steps=4000, min_ess=400)
+    checks = []
+    result = calibrate(posterior, seed=3, max_steps=4000, min_ess=400, progress=checks.append)
+    result.checks = checks
     return posterior, result
+
+
+def test_the_progress_expects_the_step_of_convergence_not_the_budget(recovery):
+    _, result = recovery
+    checks = result.checks
+    assert [c.step for c in checks] == sorted({c.step for c in checks}) and checks[-1].step == result.steps
+    assert checks[-1].converged and checks[-1].expected_steps == result.steps < 4000 / 2
+    assert all(c.max_steps == 4000 and not c.converged for c in checks[:-1])
+    late = [c for c in checks if c.step >= result.steps / 3 and np.isfinite(c.tau)]
+    assert late and all(np.isfinite(c.rhat) and np.isfinite(c.ess) for c in late)
+    for c in late:  # from a third of the way on, the expected length is right within 2x (the budget: 4000)
+        assert result.steps / 2 <= c.expected_steps <= 2 * result.steps, c
 
 
 def test_parameters_are_recovered(recovery):
@@ -155,7 +169,7 @@ def _stored_fingerprint(path):
     ({"data.csv": "curve,scene,aperture_mm,grain_um,time_s,mass_g\nc,dry,4.3,250,0,nan\nc,dry,4.3,250,1,900\n"},
      "not a finite number"),
     ({"priors.toml": '[phi]\ndist = "uniform"\nlower = 0.7\nupper = 0.6\nsource = "x"\n'}, "lower: 0.7 is not below"),
-    ({"priors.toml": '[phi]\ndist = "uniform"\nlower = 0.5\nupper = 0.7\nsource = "x"\n'}, "the priors lack"),
+    ({"priors.toml": '[noise]\nmodel = "ou"\n'}, "the priors lack the correlation time(s) tcorr_dry"),
 ])
 def test_bad_data_and_priors_exit_2_and_write_nothing(tmp_path, files, words):
     args = []

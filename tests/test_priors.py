@@ -120,3 +120,27 @@ def test_bad_priors_are_refused_naming_table_and_field(text, words):
         parse_priors(text, "bad.toml")
     assert str(info.value).startswith("bad.toml")
     assert words in str(info.value)
+
+
+def test_a_partial_file_takes_what_it_leaves_out_from_paper_toml(tmp_path):
+    path = tmp_path / "mine.toml"
+    path.write_text('[phi]\ndist = "uniform"\nlower = 0.58\nupper = 0.66\nsource = "my lab"\n'
+                    '[kozeny]\ndist = "fixed"\nvalue = 200.0\nsource = "Carman, rounded"\n')
+    p, paper = load_priors(path), load_priors()
+    assert set(p.names) == set(paper.names) - {"kozeny"} and p.fixed == {"kozeny": 200.0}
+    assert p.free["phi"].dist == "uniform" and p.free["Cd"].args == paper.free["Cd"].args
+    assert p.origin("phi") == p.origin("kozeny") == str(path)
+    assert p.origin("Cd") == p.origin("sigma_water") == str(bundled.path()) and "phi" not in p.origins
+    assert p.subset(["Cd", "kozeny"]).origin("Cd") == str(bundled.path())
+
+
+def test_a_file_of_its_own_phi_per_curve_replaces_the_shared_one_whole(tmp_path):
+    path = tmp_path / "fills.toml"
+    path.write_text('[phi]\nper = "curve"\ndist = "truncnorm"\nmean = 0.63\nsd = 0.02\nlower = 0.55\nupper = 0.70\n'
+                    'source = "fills"\n')
+    p = load_priors(path)
+    assert "phi" not in p.free and p.per_curve["phi"].args["mean"] == 0.63 and "Cd" in p.free
+    hierarchical = tmp_path / "hier.toml"
+    hierarchical.write_text(path.read_text().replace("mean = 0.63", 'mean = "phi_mu"'))
+    with pytest.raises(PriorsError, match=r"\[phi\] mean: names 'phi_mu', which has no table"):
+        load_priors(hierarchical)  # paper.toml has no hyperparameters to fill in

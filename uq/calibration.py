@@ -164,6 +164,42 @@ class Posterior:
         return np.where(np.isfinite(out), out, -np.inf)
 
 
+@dataclass(frozen=True)
+class Check:
+    """What one convergence check saw (``calibrate``'s ``progress`` gets one
+    after each): the step, the largest τ [steps], the largest split R-hat
+    and the smallest bulk ESS of the chain kept so far (NaN before there is
+    one), and the step at which the chain is expected to converge, from how
+    τ and the ESS grow (a refit still to come restarts the kept chain)."""
+
+    step: int
+    max_steps: int
+    tau: float
+    rhat: float
+    ess: float
+    expected_steps: int
+    converged: bool
+
+
+def _expected_steps(step, segment_start, tau, rhat, ess, walkers, adapt_at, tau_multiple, rhat_max, min_ess,
+                    check_every):
+    """The step at which the chain should meet the criteria of
+    :func:`calibrate`, if τ and the ESS per step stay as they are and
+    R-hat − 1 falls as 1/(kept length)."""
+    length = step - segment_start
+    tau = float(np.max(tau))
+    if not np.isfinite(tau):
+        return step + 2 * check_every
+    burn = min(5 * tau, length / 2)
+    kept = max(length - burn, 1.0)
+    per_step = ess / kept if np.isfinite(ess) and ess > 0 else walkers / tau
+    after_burn = max(min_ess / per_step, kept * (rhat - 1) / (rhat_max - 1) if np.isfinite(rhat) else 0.0)
+    later = [a for a in adapt_at if a > step]
+    if later:  # the kept chain starts again at the last refit
+        return int(max(later) + max(tau_multiple * tau, 5 * tau + after_burn))
+    return int(segment_start + max(tau_multiple * tau, burn + after_burn, length + check_every))
+
+
 @dataclass
 class CalibrationResult:
     """Samples kept after burn-in and thinning, in physical units."""
@@ -293,7 +329,7 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
         More of what identifies the run (e.g. ``Study.fingerprint()``),
         added to :func:`fingerprint`.
     progress : callable, optional
-        ``progress(steps_done, max_steps, tau_max)`` after each check.
+        ``progress(check)`` after each convergence check, with a :class:`Check`.
     workers : int
         Processes that evaluate each batch of walkers (:meth:`Posterior.parallel`).
     """
@@ -340,14 +376,21 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
     def autocorr(steps):
         return emcee.autocorr.integrated_time(sampler.get_chain()[start_of_segment():steps], tol=0)
 
-    def is_converged(tau, previous):
+    def check(previous):
+        """The convergence check of the chain so far: (τ, converged)."""
+        tau = autocorr(sampler.iteration)
         length = sampler.iteration - start_of_segment()
-        settled = previous is not None and np.all(np.abs(previous - tau) <= tau_rtol * tau)
-        if not (np.all(np.isfinite(tau)) and np.all(tau_multiple * tau < length) and settled):
-            return False
         burn, thin = _burn_and_thin(tau, length)
         rhat, ess = _diagnostics(sampler.get_chain(discard=start_of_segment() + burn, thin=thin))
-        return rhat <= rhat_max and ess >= min_ess
+        settled = previous is not None and np.all(np.abs(previous - tau) <= tau_rtol * tau)
+        converged = bool(np.all(np.isfinite(tau)) and np.all(tau_multiple * tau < length) and settled
+                         and rhat <= rhat_max and ess >= min_ess)
+        if progress:
+            expected = sampler.iteration if converged else min(max_steps, _expected_steps(
+                sampler.iteration, start_of_segment(), tau, rhat, ess, walkers, adapt_at, tau_multiple, rhat_max,
+                min_ess, check_every))
+            progress(Check(sampler.iteration, max_steps, float(np.max(tau)), rhat, ess, expected, converged))
+        return tau, converged
 
     # Decisions are taken at multiples of check_every only, from the chain so far,
     # so that a resumed run stops exactly where an uninterrupted one does.
@@ -355,8 +398,7 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
     if sampler.iteration - start_of_segment() >= check_every:
         if sampler.iteration - start_of_segment() >= 2 * check_every:
             previous = autocorr(sampler.iteration - check_every)
-        tau = autocorr(sampler.iteration)
-        converged = is_converged(tau, previous)
+        tau, converged = check(previous)
         previous = tau
     while not converged and sampler.iteration < max_steps:
         chunk = min(check_every - sampler.iteration % check_every, max_steps - sampler.iteration)
@@ -373,12 +415,13 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
             sampler.backend.save(store, stamp)
         if sampler.iteration - start_of_segment() < check_every:
             previous = None
+            if progress:
+                progress(Check(sampler.iteration, max_steps, np.nan, np.nan, np.nan, min(max_steps, _expected_steps(
+                    sampler.iteration, start_of_segment(), np.inf, np.nan, np.nan, walkers, adapt_at, tau_multiple,
+                    rhat_max, min_ess, check_every)), False))
             continue
-        tau = autocorr(sampler.iteration)
-        converged = is_converged(tau, previous)
+        tau, converged = check(previous)
         previous = tau
-        if progress:
-            progress(sampler.iteration, max_steps, float(np.max(tau)))
     burn, thin = _burn_and_thin(tau, sampler.iteration - start_of_segment())
     burn += start_of_segment()
     Z = sampler.get_chain(discard=burn, thin=thin)

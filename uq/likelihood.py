@@ -185,7 +185,7 @@ class Likelihood:
         missing = [n for n in self.correlation_names if n not in priors]
         if missing:
             raise ValueError(f"the priors lack the correlation time(s) {', '.join(missing)} that the OU noise model "
-                             "needs (one per scene kind, in s)")
+                             "needs (one per scene kind, in s; priors/gauge.toml has them)")
         self._correlation_of_point = {correlation_name(k): kinds == k for k in model.KINDS
                                       if correlation_name(k) in self.correlation_names}
 

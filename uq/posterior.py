@@ -143,10 +143,17 @@ def study_of(idata):
 
 
 def summary(idata: az.InferenceData):
-    """The ArviZ summary with SPEC §5's columns (94% HDI)."""
+    """The ArviZ summary with SPEC §5's columns (94% HDI), then one row per
+    fixed parameter: its value as mean and both HDI bounds, sd 0, and no ESS
+    or R-hat (nothing was sampled)."""
+    import pandas as pd
+
     table = az.summary(idata, kind="all", hdi_prob=0.94, round_to="none")
-    table = table.rename_axis("parameter").reset_index()
-    return table[SUMMARY_COLUMNS]
+    table = table.rename_axis("parameter").reset_index()[SUMMARY_COLUMNS]
+    fixed = json.loads(idata.attrs.get("fixed_parameters", "{}"))
+    rows = [{"parameter": name, "mean": value, "sd": 0.0, "hdi_3%": value, "hdi_97%": value} for name, value in
+            fixed.items()]
+    return pd.concat([table, pd.DataFrame(rows, columns=SUMMARY_COLUMNS)], ignore_index=True) if rows else table
 
 
 def load(path) -> az.InferenceData:

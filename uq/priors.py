@@ -214,7 +214,8 @@ class PriorSet:
     of ``names``."""
 
     def __init__(self, free: dict[str, Prior], fixed: dict[str, float], sources: dict[str, str], path: str = "",
-                 noise_model: str = "iid", per_curve: dict[str, Prior] | None = None):
+                 noise_model: str = "iid", per_curve: dict[str, Prior] | None = None,
+                 origins: dict[str, str] | None = None):
         self.free = dict(free)
         #: Priors of the parameters with one value per curve (``PER_CURVE``): those
         #: integrated out (tare) and those sampled, until written out by :meth:`sampled_per_curve`.
@@ -224,6 +225,18 @@ class PriorSet:
         self.path = path
         #: The observation model of the likelihood (the file's [noise] table; SPEC §8.2).
         self.noise_model = noise_model
+        #: The file each table came from, where it is not ``path`` (a partial
+        #: file's defaults from ``priors/paper.toml``; SPEC §8.2).
+        self.origins = {k: v for k, v in (origins or {}).items() if v != path}
+
+    def origin(self, name: str) -> str:
+        """The file the prior of ``name`` (``t0[<curve>]`` included) came from."""
+        base = split_per_curve(name)
+        return self.origins.get(name if base is None else base[0], self.path)
+
+    def _like(self, free, fixed, per_curve) -> PriorSet:
+        """Priors of the same file(s) with other tables."""
+        return PriorSet(free, fixed, self.sources, self.path, self.noise_model, per_curve, self.origins)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -241,8 +254,7 @@ class PriorSet:
             if name not in INTEGRATED:
                 free |= {per_curve_name(name, cid): Prior(per_curve_name(name, cid), prior.dist, prior.args,
                                                           prior.source, prior.unit) for cid in curve_ids}
-        return PriorSet(free, self.fixed, self.sources, self.path, self.noise_model,
-                        {k: v for k, v in self.per_curve.items() if k in INTEGRATED})
+        return self._like(free, self.fixed, {k: v for k, v in self.per_curve.items() if k in INTEGRATED})
 
     def for_new_fill(self, draws: int = 20000, seed: int = 0) -> PriorSet:
         """The same priors with a per-curve φ replaced by one shared φ, the
@@ -263,16 +275,15 @@ class PriorSet:
                   f"a new fill: truncnorm matching the predictive of phi ~ truncnorm({prior.args['mean']}, "
                   f"{prior.args['sd']}) ({prior.source})")
         free = {"phi": Prior("phi", prior.dist, args, source, prior.unit)} | self.free
-        return PriorSet(free, self.fixed, self.sources | {"phi": source}, self.path, self.noise_model,
-                        {k: v for k, v in self.per_curve.items() if k != "phi"})
+        new = self._like(free, self.fixed, {k: v for k, v in self.per_curve.items() if k != "phi"})
+        new.sources["phi"] = source
+        return new
 
     def subset(self, names) -> PriorSet:
         """The same priors restricted to ``names`` (free or fixed)."""
         names = set(names)
-        return PriorSet({k: v for k, v in self.free.items() if k in names},
-                        {k: v for k, v in self.fixed.items() if k in names},
-                        {k: v for k, v in self.sources.items() if k in names}, self.path, self.noise_model,
-                        self.per_curve)
+        return self._like({k: v for k, v in self.free.items() if k in names},
+                          {k: v for k, v in self.fixed.items() if k in names}, self.per_curve)
 
     def scene_bounds(self, scene) -> dict[str, tuple[float, float, float]]:
         """name → (lo, hi, p) for each parameter whose scene-dependent limits
@@ -447,16 +458,21 @@ def _parse_table(where, name, table):
 
 
 def parse_priors(text: str, where: str = "<priors>") -> PriorSet:
-    """A :class:`PriorSet` from the text of a priors file."""
+    """A :class:`PriorSet` from the text of a priors file (complete: nothing
+    is filled in; see :func:`load_priors` for a partial file)."""
+    return priors_from_tables(_toml(text, where), where)
+
+
+def _toml(text: str, where: str) -> dict:
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise PriorsError(f"{where}: not valid TOML ({exc})") from None
-    return priors_from_tables(data, where)
 
 
-def priors_from_tables(data: dict, where: str = "<priors>") -> PriorSet:
-    """A :class:`PriorSet` from the tables of a priors file (parsed TOML)."""
+def priors_from_tables(data: dict, where: str = "<priors>", origins: dict[str, str] | None = None) -> PriorSet:
+    """A :class:`PriorSet` from the tables of a priors file (parsed TOML);
+    ``origins`` names the file of each table that did not come from ``where``."""
     if not data:
         raise PriorsError(f"{where}: no parameter tables")
     data = dict(data)
@@ -480,7 +496,7 @@ def priors_from_tables(data: dict, where: str = "<priors>") -> PriorSet:
         if prior.hyper:  # fixed hyperparameters are plain numbers
             args = prior.args | {key: fixed[h] for key, h in prior.hyper.items() if h in fixed}
             per_curve[name] = Prior(name, prior.dist, args, prior.source, prior.unit)
-    return PriorSet(free, fixed, sources, where, noise_model, per_curve)
+    return PriorSet(free, fixed, sources, where, noise_model, per_curve, origins)
 
 
 def _noise_model(where, table) -> str:
@@ -497,18 +513,29 @@ def _noise_model(where, table) -> str:
 
 
 def load_priors(path=None) -> PriorSet:
-    """Load a priors file; the bundled ``priors/paper.toml`` by default."""
-    if path is None:
-        import priors
+    """Load a priors file; the bundled ``priors/paper.toml`` by default.  A
+    partial file takes each table it leaves out from ``priors/paper.toml``
+    (SPEC §8.2), and :meth:`PriorSet.origin` says which file each came from;
+    a file's own table of a parameter (``[phi]`` per curve, say) replaces the
+    default's whole."""
+    import priors
 
-        path = priors.path()
-    path = Path(str(path))
+    default = Path(str(priors.path()))
+    path = default if path is None else Path(str(path))
+    data = _toml(_read(path), str(path))
+    if not data:
+        raise PriorsError(f"{path}: no parameter tables")
+    defaults = _toml(_read(default), str(default)) if path.resolve() != default.resolve() else {}
+    missing = {name: table for name, table in defaults.items() if name not in data and name != "noise"}
+    return priors_from_tables(data | missing, str(path), dict.fromkeys(missing, str(default)))
+
+
+def _read(path: Path) -> str:
     try:
         raw = path.read_bytes()
     except OSError as exc:
         raise PriorsError(f"{path}: cannot read ({exc.strerror})") from None
     try:
-        text = raw.decode("utf-8-sig")
+        return raw.decode("utf-8-sig")
     except UnicodeDecodeError:
         raise PriorsError(f"{path}: not UTF-8 text") from None
-    return parse_priors(text, str(path))

@@ -19,7 +19,7 @@ import model
 
 from .curves import Curve, CurveSet
 from .likelihood import Likelihood
-from .priors import PriorSet, priors_from_tables
+from .priors import PriorSet, correlation_name, noise_name, priors_from_tables
 
 class StudyError(ValueError):
     """A study that cannot be run as described, with why in one line."""
@@ -106,6 +106,19 @@ class Study:
             where = "; ".join(f"{name} (needed by {label})" for name, label in missing.items())
             raise StudyError(f"the priors lack {where}; add them to {self.priors.path}")
 
+    def priors_in_use(self) -> PriorSet:
+        """The priors of what the study uses: the physics of its curves and
+        reported scenes, and with curves their noise, own parameters and
+        hyperparameters (a partial priors file's defaults for other kinds
+        are left out)."""
+        names = {n for s in [c.scene for c in self.curves or ()] + list(self.report_scenes) for n in s.parameters}
+        if self.curves is not None:
+            kinds = {c.scene.kind for c in self.curves}
+            names |= {noise_name(k) for k in kinds} | set(self.priors.per_curve)
+            names |= {correlation_name(k) for k in kinds} if self.noise == "ou" else set()
+            names |= {h for prior in self.priors.per_curve.values() for h in prior.hyper.values()}
+        return self.priors.subset(names)
+
     @property
     def report_scenes(self) -> tuple:
         """The scenes to report: those asked for, else the data's own (in order)."""
@@ -137,7 +150,8 @@ class Study:
             "path": self.curves.path, "comments": list(self.curves.comments),
             "curves": [{"id": c.id, "scene": scene_to_dict(c.scene), "lines": list(c.lines)} for c in self.curves]}
         return json.dumps({
-            "curves": curves, "priors": {"path": self.priors.path, "tables": self.priors.to_tables()},
+            "curves": curves, "priors": {"path": self.priors.path, "tables": self.priors.to_tables(),
+                       "origins": self.priors.origins},
             "variant": self.variant, "noise": self.noise,
             "scenes": None if self.scenes is None else [scene_to_dict(s) for s in self.scenes],
             "seed": self.seed, "workers": self.workers, "sampler": self.sampler}, sort_keys=True)
@@ -147,7 +161,7 @@ class Study:
         """The study of :meth:`to_json`; ``arrays(curve_id)`` gives each curve's
         {time, mass, mass_sd, time_sd} (None: a study without curves)."""
         d = json.loads(text)
-        priors = priors_from_tables(d["priors"]["tables"], d["priors"]["path"])
+        priors = priors_from_tables(d["priors"]["tables"], d["priors"]["path"], d["priors"].get("origins"))
         curves = None
         if d["curves"] is not None:
             rebuilt = tuple(Curve(id=c["id"], scene=scene_from_dict(c["scene"]), lines=tuple(c["lines"]),

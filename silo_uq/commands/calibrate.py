@@ -108,13 +108,17 @@ def calibration_stage(study, options: SamplerOptions, staging, posterior=None, e
     published = staging.published("chain.h5")
     if not store.exists() and published.is_file():
         shutil.copyfile(published, store)
-    from tqdm import tqdm
+    from ..progress import Progress
 
-    bar = tqdm(total=options.max_steps, desc="MCMC", unit="step", disable=None, file=sys.stderr, leave=False)
+    bar = Progress("MCMC", options.max_steps, "step", start=f"at most {options.max_steps:,} steps, until R-hat <= 1.01 "
+                   f"and bulk ESS >= {options.min_ess:g} (a search of the posterior's mode first, if a new chain)")
 
-    def progress(done, total, tau):
-        bar.update(done - bar.n)
-        bar.set_postfix(tau=f"{tau:.1f}")
+    def progress(check):
+        def shown(value, form):
+            return None if not np.isfinite(value) else format(value, form)
+
+        bar.update(check.step, check.expected_steps, tau=shown(check.tau, ".1f"), **{"R-hat": shown(check.rhat, ".3f")},
+                   ESS=shown(check.ess, ".0f"))
 
     def run():
         return calibrate(posterior, seed=study.seed, walkers=study.sampler.get("walkers"),
@@ -162,7 +166,7 @@ def synthetic_banner(curves) -> list[str]:
 def write_calibration(study, staging, result, posterior, idata, seconds, executor=None) -> list:
     """posterior.nc, summary.csv, the figures and calibration.html, into the
     staging folder; the figures as [(caption, file name)]."""
-    from reports.page import SETUP_CAPTION, page, setup_table
+    from reports.page import SETUP_CAPTION, page, priors_fact, priors_table, setup_table
     from uq import posterior as post_io
 
     with atomic_path(staging.path("posterior.nc")) as tmp:
@@ -173,7 +177,8 @@ def write_calibration(study, staging, result, posterior, idata, seconds, executo
     likelihood = posterior.likelihood
     facts = synthetic_banner(study.curves) + [
         f"silo-uq {__version__} calibrate; data: {study.curves.path} ({len(likelihood.curves)} curves, "
-        f"{likelihood.n_points} points); priors: {study.priors.path}; variant {study.variant}; noise {study.noise}",
+        f"{likelihood.n_points} points); variant {study.variant}; noise {study.noise}",
+        priors_fact(study.priors_in_use()),
         f"emcee: {result.samples.shape[1]} walkers, {result.steps} steps (resumed from {result.resumed_from}), "
         f"burn-in {result.burn}, thin {result.thin}, acceptance {result.acceptance:.2f}, "
         f"max tau {np.max(result.tau):.1f} steps; {'converged' if result.converged else 'NOT converged'}; "
@@ -183,6 +188,7 @@ def write_calibration(study, staging, result, posterior, idata, seconds, executo
         "silo-uq posterior fit", facts, [], images,
         [("Posterior summary (94% HDI)", table),
          ("Posterior correlations (|r| > 0.5: what the data cannot tell apart)", _correlations(result)),
+         ("Priors", priors_table(study.priors_in_use())),
          (SETUP_CAPTION, setup_table([c.scene for c in likelihood.curves]))]))
     return images
 

@@ -116,7 +116,7 @@ def sobol_stage(study, options: SobolOptions, tasks, staging, executor=None) -> 
 
 def _write_sobol(study, options, tasks, staging, results, timed, timed_tasks, qoi_seconds, seconds, executor):
     from reports import sensitivity as report
-    from reports.page import SETUP_CAPTION, page, setup_table
+    from reports.page import SETUP_CAPTION, page, priors_fact, setup_table
     from uq import sensitivity
 
     indices, runs = sensitivity.indices_table(results), sensitivity.runs_table(results)
@@ -132,7 +132,8 @@ def _write_sobol(study, options, tasks, staging, results, timed, timed_tasks, qo
     done = runs[runs.evaluations > 0]
     n_range = f"{done.n_base.min()}-{done.n_base.max()}" if len(done) else "0 (no scene could be analysed)"
     facts = [
-        f"silo-uq {__version__} sobol; priors: {study.priors.path}; variant {study.variant}; seed {study.seed}",
+        f"silo-uq {__version__} sobol; variant {study.variant}; seed {study.seed}",
+        priors_fact(study.priors_in_use()),
         f"tolerance: widest 95% half-width of any total index <= {options.tol}; N from {options.n}, cap "
         f"{options.n_max}; N reached {n_range}; {int(runs.evaluations.sum()):,} model evaluations for the QoIs",
         f"time: {qoi_seconds:.1f} s for the QoIs, {seconds:.1f} s in all (before the report)",

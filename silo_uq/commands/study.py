@@ -32,7 +32,7 @@ def _run_study(args) -> None:
     import time
     from importlib.metadata import version
 
-    from reports.page import SETUP_CAPTION, page, setup_table
+    from reports.page import SETUP_CAPTION, page, priors_fact, priors_table, setup_table
     from uq import posterior as post_io
     from uq.executor import open_executor
 
@@ -71,7 +71,7 @@ def _run_study(args) -> None:
     which_scenes = "as asked" if study.scenes else "the data's own"
     facts += [f"data: {curves.path}: {len(curves)} curves, {sum(len(c) for c in curves)} points"]
     facts += [f"data header: {line.lstrip('# ')}" for line in curves.comments[:6]]
-    facts += [f"priors: {study.priors.path}; model variant: {study.variant}; noise model: {study.noise}",
+    facts += [f"{priors_fact(study.priors_in_use())}; model variant: {study.variant}; noise model: {study.noise}",
               f"scenes reported: {len(summary['scenes'])} ({which_scenes}); "
               "their set-up is in the table at the end",
               "versions: " + ", ".join(f"{name} {version(name)}" for name in
@@ -106,23 +106,8 @@ def _run_study(args) -> None:
                   mean_coverage.reset_index()),
                  *([("QoIs of each calibrated fill: 95% interval at its own φ and at a new fill's", fills)]
                    if not fills.empty else []),
-                 ("Priors", _priors_table(study.priors)),
+                 ("Priors", priors_table(study.priors_in_use())),
                  (SETUP_CAPTION, setup_table(summary["scenes"]))]))
     staging.publish()
     print(f"study: {times['total']:.1f} s ({', '.join(f'{k} {v:.1f} s' for k, v in times.items() if k != 'total')});"
           f" open {Path(args.out) / 'index.html'}")
-
-
-def _priors_table(prior_set):
-    import pandas as pd
-
-    def arguments(p):
-        return ", ".join(f"{k}={v}" if isinstance(v, str) else f"{k}={v:g}" for k, v in p.args.items())
-
-    rows = [{"parameter": n, "dist": p.dist, "arguments": arguments(p), "source": p.source}
-            for n, p in prior_set.free.items()]
-    rows += [{"parameter": f"{n}[<each curve>]", "dist": p.dist, "arguments": arguments(p), "source": p.source}
-             for n, p in prior_set.per_curve.items()]
-    rows += [{"parameter": n, "dist": "fixed", "arguments": f"value={v:g}", "source": prior_set.sources[n]}
-             for n, v in prior_set.fixed.items()]
-    return pd.DataFrame(rows)
