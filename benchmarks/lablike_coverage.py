@@ -27,14 +27,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-import priors as bundled_priors
-from data import make_lablike
-from uq.calibration import Posterior, _diagnostics, calibrate
-from uq.curves import load_curves
-from uq.executor import open_executor
-from uq.likelihood import Likelihood
-from uq.posterior import pointwise_log_likelihood
-from uq.priors import load_priors, split_per_curve
+from silo_uq import priors as bundled_priors
+from silo_uq.data import make_lablike
+from silo_uq.uq.calibration import Posterior, _diagnostics, calibrate
+from silo_uq.uq.curves import load_curves
+from silo_uq.uq.executor import open_executor
+from silo_uq.uq.likelihood import Likelihood
+from silo_uq.uq.posterior import pointwise_log_likelihood
+from silo_uq.uq.priors import load_priors, split_per_curve
 
 #: Curves whose t0 posterior sd is below this [s] count as pinned by their data (the slow dry curves are not: their
 #: opening hides in the correlated noise, and t0 trades off against the tare along their linear discharge).

@@ -35,14 +35,14 @@ import emcee
 import numpy as np
 import pandas as pd
 
-import priors as bundled_priors
-from benchmarks.lablike_coverage import PINNED_T0_SD, checks
-from data import make_lablike
-from uq.calibration import Posterior, _diagnostics, calibrate, initial_walkers
-from uq.curves import load_curves
-from uq.laplace import map_and_laplace
-from uq.likelihood import Likelihood
-from uq.priors import load_priors, priors_from_tables
+from silo_uq import priors as bundled_priors
+from silo_uq.benchmarks.lablike_coverage import PINNED_T0_SD, checks
+from silo_uq.data import make_lablike
+from silo_uq.uq.calibration import Posterior, _diagnostics, calibrate, initial_walkers
+from silo_uq.uq.curves import load_curves
+from silo_uq.uq.laplace import map_and_laplace
+from silo_uq.uq.likelihood import Likelihood
+from silo_uq.uq.priors import load_priors, priors_from_tables
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "lablike_paper.csv"
 

@@ -26,12 +26,12 @@ import emcee
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from model import reference
-from uq.calibration import Posterior, _diagnostics, calibrate, initial_walkers
-from uq.laplace import map_and_laplace
-from uq.curves import bundled_data_path, load_curves
-from uq.likelihood import NOISE_UNIT_KG, Likelihood
-from uq.priors import load_priors
+from silo_uq.model import reference
+from silo_uq.uq.calibration import Posterior, _diagnostics, calibrate, initial_walkers
+from silo_uq.uq.laplace import map_and_laplace
+from silo_uq.uq.curves import bundled_data_path, load_curves
+from silo_uq.uq.likelihood import NOISE_UNIT_KG, Likelihood
+from silo_uq.uq.priors import load_priors
 
 
 def baseline_log_prob(posterior: Posterior, rtol: float = 1e-6):

@@ -24,13 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
-from data import make_lablike
-from uq.calibration import Posterior, calibrate
-from uq.curves import Curve
-from uq.executor import run_tasks
-from uq.likelihood import Likelihood
-from uq.posterior import pointwise_log_likelihood
-from uq.priors import parse_priors
+from silo_uq.data import make_lablike
+from silo_uq.uq.calibration import Posterior, calibrate
+from silo_uq.uq.curves import Curve
+from silo_uq.uq.executor import run_tasks
+from silo_uq.uq.likelihood import Likelihood
+from silo_uq.uq.posterior import pointwise_log_likelihood
+from silo_uq.uq.priors import parse_priors
 
 OU_AND_TARE = '''
 [noise]
@@ -68,7 +68,7 @@ def lablike_water(seed):
 
 def replication(seed):
     """{model: {quantity: (lo, hi, truth)}} of one replication."""
-    import priors as bundled
+    from silo_uq import priors as bundled
 
     curves, tares = lablike_water(seed)
     base = Path(str(bundled.path())).read_text()

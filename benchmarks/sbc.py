@@ -35,12 +35,12 @@ from pathlib import Path
 
 import numpy as np
 
-import model
-from uq.calibration import Posterior, calibrate
-from uq.curves import Curve
-from uq.executor import run_tasks
-from uq.likelihood import Likelihood
-from uq.priors import correlation_name, load_priors, noise_name, priors_from_tables, split_per_curve
+from silo_uq import model
+from silo_uq.uq.calibration import Posterior, calibrate
+from silo_uq.uq.curves import Curve
+from silo_uq.uq.executor import run_tasks
+from silo_uq.uq.likelihood import Likelihood
+from silo_uq.uq.priors import correlation_name, load_priors, noise_name, priors_from_tables, split_per_curve
 
 SCENES = [model.Scene("dry", 3.1e-3, 250e-6), model.Scene("dry", 6.3e-3, 690e-6), model.Scene("water", 4.3e-3),
           model.Scene("mixture", 4.3e-3, 250e-6), model.Scene("mixture", 6.3e-3, 100e-6)]
@@ -83,7 +83,7 @@ def _ou_noise(rng, t, sigma, tcorr):
 
 def full_priors():
     """priors/gauge.toml with the SBC's correlation-time prior (FULL_TCORR)."""
-    import priors as bundled
+    from silo_uq import priors as bundled
 
     tables = load_priors(bundled.path("gauge.toml")).to_tables()
     tables |= {f"tcorr_{kind}": FULL_TCORR | {"source": "SBC design (benchmarks/sbc.py)"}
@@ -164,9 +164,6 @@ def uniformity(ranks):
 
 
 def plot(names, ranks, path, title="SBC rank histograms"):
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from scipy import stats
 

@@ -8,8 +8,12 @@ relative error against the mpmath reference and the time per parameter set of
   integrating dh_s/dt = −v_s(h_s) to the event h_s = 0, one set at a time;
 
 plus the error and time of ``model.simulate`` at 200 times per curve against
-``solve_ivp`` (DOP853, rtol 1e-12).  Writes ``work_precision.csv`` and a log–log
-work-precision figure ``work_precision.png``.
+``solve_ivp`` (DOP853, rtol 1e-12).  Times are the fastest of several repeats
+after a warm-up (7 for silo-uq, 3 for solve_ivp; ``benchmarks.timing``),
+with the median beside them.  Writes ``work_precision.csv``, a log–log
+work-precision figure ``work_precision.png`` and ``work_precision.txt``
+(the machine, its BLAS kernel, and per case the error and the throughput
+ratios from the fastest and from the median repeats).
 
     python -m benchmarks.work_precision [--out benchmarks/results] [--sets 10]
 """
@@ -21,8 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-import model
-from model.reference import mixture_curve_ivp, mixture_t_surge_ivp, qoi_mp
+from silo_uq import model
+from silo_uq.model.reference import mixture_curve_ivp, mixture_t_surge_ivp, qoi_mp
+
+from .timing import machine, machine_line, time_calls
 
 NODES = (2, 3, 4, 6, 8, 12, 16, 24, 32, 48)
 RTOLS = tuple(10.0 ** -k for k in range(3, 13))
@@ -50,21 +56,6 @@ def cases(rng, n_sets):
     ]
 
 
-def _per_set_seconds(fn, n_sets, min_seconds=0.2):
-    """Best-of-3 wall time of ``fn()`` divided by ``n_sets``."""
-    best = np.inf
-    for _ in range(3):
-        reps, start = 0, time.perf_counter()
-        while True:
-            fn()
-            reps += 1
-            elapsed = time.perf_counter() - start
-            if elapsed >= min_seconds / 3:
-                break
-        best = min(best, elapsed / reps)
-    return best / n_sets
-
-
 def measure(n_sets: int = 10, seed: int = 2018, batch: int = 20000, progress=print):
     """All rows of the work-precision table, as dicts."""
     rng = np.random.default_rng(seed)
@@ -76,28 +67,30 @@ def measure(n_sets: int = 10, seed: int = 2018, batch: int = 20000, progress=pri
         big = {k: np.resize(v, batch) for k, v in params.items()}
         for nodes in NODES:
             err = np.max(np.abs(model.qoi(scene, params, nodes=nodes)["t_surge"] / ref - 1))
-            sec = _per_set_seconds(lambda: model.qoi(scene, big, nodes=nodes), batch)
-            rows.append(dict(case=name, method="silo-uq qoi", setting=f"nodes={nodes}", resolution=nodes,
-                             max_rel_error=err, seconds_per_set=sec))
+            timing = time_calls(lambda: model.qoi(scene, big, nodes=nodes))
+            rows.append(_row(name, "silo-uq qoi", f"nodes={nodes}", nodes, err, timing, batch))
         progress(f"{name}: solve_ivp")
         for method in METHODS:
             for rtol in RTOLS:
-                start = time.perf_counter()
                 values = np.array([mixture_t_surge_ivp(scene, s, rtol=rtol, method=method) for s in sets])
-                sec = (time.perf_counter() - start) / n_sets
-                rows.append(dict(case=name, method=f"solve_ivp {method}", setting=f"rtol={rtol:.0e}",
-                                 resolution=rtol, max_rel_error=np.max(np.abs(values / ref - 1)),
-                                 seconds_per_set=sec))
+                timing = time_calls(lambda: [mixture_t_surge_ivp(scene, s, rtol=rtol, method=method) for s in sets],
+                                    repeats=3, min_seconds=0.0)
+                rows.append(_row(name, f"solve_ivp {method}", f"rtol={rtol:.0e}", rtol,
+                                 np.max(np.abs(values / ref - 1)), timing, n_sets))
         progress(f"{name}: simulate, 200 times per curve")
         t_empty = model.qoi(scene, params)["t_empty"]
         t = np.linspace(0.0, 1.05 * float(np.max(t_empty)), 200)
         res = model.simulate(scene, params, t)
         m0 = res.mass[:, 0]
         err = max(np.max(np.abs(res.mass[i] - mixture_curve_ivp(scene, s, t)[0])) / m0[i] for i, s in enumerate(sets))
-        sec = _per_set_seconds(lambda: model.simulate(scene, params, t), n_sets)
-        rows.append(dict(case=name, method="silo-uq simulate (200 times)", setting="default", resolution=np.nan,
-                         max_rel_error=err, seconds_per_set=sec))
+        rows.append(_row(name, "silo-uq simulate (200 times)", "default", np.nan, err,
+                         time_calls(lambda: model.simulate(scene, params, t)), n_sets))
     return rows
+
+
+def _row(case, method, setting, resolution, error, timing, sets):
+    return dict(case=case, method=method, setting=setting, resolution=resolution, max_rel_error=error,
+                seconds_per_set=timing.best / sets, median_seconds_per_set=timing.median / sets, repeats=timing.repeats)
 
 
 def summary(rows):
@@ -107,22 +100,21 @@ def summary(rows):
     default = f"nodes={model.mixture.QOI_NODES}"
     for case in dict.fromkeys(r["case"] for r in rows):
         ours = next(r for r in rows if r["case"] == case and r["setting"] == default)
-        ratios = {r["method"].split()[-1]: r["seconds_per_set"] / ours["seconds_per_set"]
-                  for r in rows if r["case"] == case and r["setting"] == "rtol=1e-06"}
+        theirs = {r["method"].split()[-1]: r for r in rows if r["case"] == case and r["setting"] == "rtol=1e-06"}
         sim = next(r for r in rows if r["case"] == case and r["method"].startswith("silo-uq simulate"))
         lines.append(
             f"{case}: qoi ({default}) max rel error {ours['max_rel_error']:.1e}, "
-            f"{ours['seconds_per_set'] * 1e6:.2f} us/set; throughput vs solve_ivp at rtol 1e-6: "
-            + ", ".join(f"{m} {x:,.0f}x" for m, x in ratios.items())
+            f"{ours['seconds_per_set'] * 1e6:.2f} us/set (median of repeats {ours['median_seconds_per_set'] * 1e6:.2f});"
+            " throughput vs solve_ivp at rtol 1e-6, fastest repeats (median repeats): "
+            + ", ".join(f"{m} {r['seconds_per_set'] / ours['seconds_per_set']:,.0f}x "
+                        f"({r['median_seconds_per_set'] / ours['median_seconds_per_set']:,.0f}x)"
+                        for m, r in theirs.items())
             + f"; simulate max |dM|/M0 {sim['max_rel_error']:.1e}"
         )
     return lines
 
 
 def plot(rows, path):
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     cases_ = list(dict.fromkeys(r["case"] for r in rows))
@@ -159,14 +151,19 @@ def run(out: Path, n_sets: int = 10, seed: int = 2018, progress=print):
 
     from silo_uq.files import atomic_path, write_text
 
+    import json
+
+    where = machine()
+    progress(machine_line(where))
     rows = measure(n_sets=n_sets, seed=seed, progress=progress)
     out.mkdir(parents=True, exist_ok=True)
     with atomic_path(out / "work_precision.csv") as tmp:
         pd.DataFrame(rows).to_csv(tmp, index=False, float_format="%.4g")
     with atomic_path(out / "work_precision.png") as tmp:
         plot(rows, tmp)
-    lines = summary(rows)
+    lines = [machine_line(where)] + summary(rows)
     write_text(out / "work_precision.txt", "\n".join(lines) + "\n")
+    write_text(out / "work_precision_machine.json", json.dumps(where, indent=1) + "\n")
     return lines
 
 

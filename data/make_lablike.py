@@ -31,8 +31,8 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-import model
-from model import reference
+from silo_uq import model
+from silo_uq.model import reference
 
 from .make_synthetic import scenes  # the same 35 curves: the paper's grid inside the domain
 

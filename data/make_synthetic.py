@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-import model
+from silo_uq import model
 
 SEED = 20180405
 MASS_NOISE_G = 3.0

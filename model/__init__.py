@@ -10,7 +10,7 @@ registry.register("dry", "paper", dry)
 registry.register("water", "paper", water)
 registry.register("mixture", "paper", mixture)
 
-from .discharge import QOI_NAMES, QoIResult, SimulationResult, flow_at_level, initial_mass, qoi, qoi_parameters, simulate, simulate_many  # noqa: E402
+from .discharge import QOI_NAMES, QOI_UNITS, QoIResult, SimulationResult, flow_at_level, initial_mass, qoi, qoi_parameters, simulate, simulate_many  # noqa: E402
 from .scene import APERTURES, GRAINS, Scene, paper_grid  # noqa: E402
 
 #: The scene kinds (SPEC §2).

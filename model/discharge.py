@@ -11,6 +11,8 @@ from .scene import Scene
 from .stack import SceneStack
 
 QOI_NAMES = ("t_surge", "flow_ratio", "t_empty", "q_initial")
+#: The unit of each QoI (SPEC §3; "" for the dimensionless ratio).
+QOI_UNITS = {"t_surge": "s", "flow_ratio": "", "t_empty": "s", "q_initial": "kg/s"}
 
 
 @dataclass(frozen=True)

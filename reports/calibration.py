@@ -2,13 +2,10 @@
 marginals, every curve with its posterior band, and residuals."""
 from __future__ import annotations
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from .sensitivity import PARAM_LABELS  # noqa: E402
+from .sensitivity import PARAM_LABELS
 
 LABELS = PARAM_LABELS | {f"sigma_{k}": f"σ {k} [g]" for k in ("dry", "water", "mixture")} | {
     f"tcorr_{k}": f"tcorr {k} [s]" for k in ("dry", "water", "mixture")} | {"phi_mu": "φ mean of fills",
@@ -125,22 +122,37 @@ def per_curve_plot(names, samples, save):
     return save(fig, "calibration_per_curve.png")
 
 
-def fit_plot(kind, panels, save):
-    """Data, posterior median and 95% band of what the gauge reads (M(t)
-    with the curve's own t0, φ and tare) for every curve of a kind.
+def fit_panels(curves, params, points: int = 120):
+    """(title, t, reading as mass [kg], t_grid, median, lo, hi) of each curve
+    as the gauge reads it (its own t0, φ and tare): the data, and the
+    posterior median and 95% band of the model on a grid over the data."""
+    from silo_uq.uq.likelihood import mass_as_read
+    from silo_uq.uq.propagation import mass_bands
 
-    ``panels``: list of (title, t_data, m_data, t_grid, median, lo, hi) in kg.
-    """
+    grids = [np.linspace(min(0.0, c.time.min()), 1.05 * c.time.max(), points) for c in curves]
+    bands = mass_bands(curves, params, grids)
+    return [(c.id, c.time, mass_as_read(c, params), grid, band[1], band[0], band[2])
+            for c, grid, band in zip(curves, grids, bands)]
+
+
+def draw_fit(ax, title, t, m, grid, med, lo, hi):
+    """One panel of :func:`fit_panels` on ``ax`` (masses in g); the axes."""
+    ax.fill_between(grid, 1e3 * lo, 1e3 * hi, color="C1", alpha=0.35, lw=0, label="95% band")
+    ax.plot(grid, 1e3 * med, color="C1", lw=1, label="posterior median")
+    ax.plot(t, 1e3 * m, ".", ms=3, color="k", label="data")
+    ax.set_title(title, fontsize=8)
+    ax.grid(alpha=0.3)
+    return ax
+
+
+def fit_plot(kind, panels, save):
+    """Data, posterior median and 95% band of what the gauge reads for
+    every curve of a kind (``panels``: :func:`fit_panels`)."""
     cols = 4
     rows = int(np.ceil(len(panels) / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(12, 2.3 * rows + 0.7), squeeze=False)
-    for ax, (title, t, m, grid, med, lo, hi) in zip(axes.flat, panels):
-        ax.fill_between(grid, 1e3 * lo, 1e3 * hi, color="C1", alpha=0.35, lw=0, label="95% band")
-        ax.plot(grid, 1e3 * med, color="C1", lw=1, label="posterior median")
-        ax.plot(t, 1e3 * m, ".", ms=3, color="k", label="data")
-        ax.set_title(title, fontsize=8)
-        ax.tick_params(labelsize=7)
-        ax.grid(alpha=0.3)
+    for ax, panel in zip(axes.flat, panels):
+        draw_fit(ax, *panel).tick_params(labelsize=7)
     for ax in axes.flat[len(panels):]:
         ax.set_visible(False)
     axes[0, 0].legend(fontsize=6)

@@ -1,33 +1,38 @@
-"""Figures of single discharge curves."""
+"""Figures of single discharge curves (the frames of :func:`silo_uq.api.simulate`)."""
 from __future__ import annotations
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+_LABELS = {"mass_g": "mass in silo M [g]", "flow_rate_g_s": "flow rate Q [g/s]",
+           "level_grains_cm": "grain level h_s [cm]", "level_liquid_cm": "liquid level h_l [cm]"}
 
 
-def plot_curve(result, path, title: str | None = None) -> None:
-    """M(t) and Q(t) of the first entry of a :class:`model.SimulationResult`,
-    with the surge marked, saved as a PNG at ``path``."""
-    t = result.t
-    order = np.argsort(t)
-    fig, (ax_m, ax_q) = plt.subplots(2, 1, sharex=True, figsize=(6.4, 6.0), layout="constrained")
-    ax_m.plot(t[order], 1e3 * result.mass[0, order], color="C0")
-    ax_q.plot(t[order], 1e3 * result.flow_rate[0, order], color="C1")
-    ax_m.set_ylabel("mass in silo M [g]")
-    ax_q.set_ylabel("flow rate Q [g/s]")
-    ax_q.set_xlabel("time t [s]")
-    t_surge = result.t_surge[0]
+def draw_curve(ax, frame, column: str = "mass_g"):
+    """``column`` of a simulated curve against t on ``ax``, the surge (the
+    frame's ``t_surge_s`` attribute) marked; the axes."""
+    if column not in _LABELS:
+        raise KeyError(f"no column {column!r} to plot; one of {', '.join(_LABELS)}")
+    order = np.argsort(frame["time_s"].to_numpy())
+    ax.plot(frame["time_s"].to_numpy()[order], frame[column].to_numpy()[order], color="C0" if column == "mass_g" else "C1")
+    ax.set_ylabel(_LABELS[column])
+    ax.set_xlabel("time t [s]")
+    t_surge = frame.attrs.get("t_surge_s", np.nan)
     if np.isfinite(t_surge):
-        for ax in (ax_m, ax_q):
-            ax.axvline(t_surge, color="0.4", ls="--", lw=1)
-        ax_q.annotate(f"surge, t = {t_surge:.1f} s", (t_surge, ax_q.get_ylim()[1]), xytext=(4, -14),
-                      textcoords="offset points", fontsize=9, color="0.3")
-    for ax in (ax_m, ax_q):
-        ax.grid(alpha=0.3)
-        ax.set_ylim(bottom=0)
-    ax_m.set_title(title or result.scene.label())
-    fig.savefig(path, dpi=120, format="png")
-    plt.close(fig)
+        ax.axvline(t_surge, color="0.4", ls="--", lw=1)
+        ax.annotate(f"surge, t = {t_surge:.1f} s", (t_surge, 1), xycoords=("data", "axes fraction"), xytext=(4, -14),
+                    textcoords="offset points", fontsize=9, color="0.3")
+    ax.grid(alpha=0.3)
+    ax.set_ylim(bottom=0)
+    return ax
+
+
+def curve_figure(frame, title: str):
+    """M(t) above Q(t) of a simulated curve: the Figure (``silo-uq simulate --plot``)."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.4, 6.0), layout="constrained")
+    ax_m, ax_q = fig.subplots(2, 1, sharex=True)
+    draw_curve(ax_m, frame, "mass_g").set_xlabel("")
+    draw_curve(ax_q, frame, "flow_rate_g_s")
+    ax_m.set_title(title)
+    return fig

@@ -36,7 +36,7 @@ def setup_table(scenes, *, listed: int = 8):
     that use it: what every page shows of the silo it models."""
     import pandas as pd
 
-    from uq.curves import setup_columns
+    from silo_uq.uq.curves import setup_columns
 
     groups: dict[tuple, list] = {}
     for scene in scenes:

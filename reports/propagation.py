@@ -2,15 +2,12 @@
 and credible bands of M(t), Q(t) and Q(h_s) with the data overlaid."""
 from __future__ import annotations
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from silo_uq.uq.curves import SETUP, setup_difference
 
-from uq.curves import SETUP, setup_difference  # noqa: E402
-
-from .sensitivity import QOI_LABELS  # noqa: E402
+from .sensitivity import QOI_LABELS
 
 BAND_ALPHAS = {0.95: 0.18, 0.9: 0.3, 0.5: 0.5}
 

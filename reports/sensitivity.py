@@ -4,13 +4,10 @@ from __future__ import annotations
 
 import hashlib
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from uq.curves import SETUP, setup_difference  # noqa: E402
+from silo_uq.uq.curves import SETUP, setup_difference
 
 PARAM_COLORS = {"phi": "C0", "Cd": "C1", "C": "C2", "k": "C3", "kozeny": "C4", "beta": "C5"}
 PARAM_LABELS = {"phi": "φ", "Cd": "C_d", "C": "C", "k": "k", "kozeny": "K", "beta": "β"}

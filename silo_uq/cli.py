@@ -8,10 +8,10 @@ from __future__ import annotations
 import argparse
 import sys
 
-from uq.curves import DataError
-from uq.priors import PriorsError
-from uq.study import StudyError
-from uq.wpd import WPDError
+from silo_uq.uq.curves import DataError
+from silo_uq.uq.priors import PriorsError
+from silo_uq.uq.study import StudyError
+from silo_uq.uq.wpd import WPDError
 
 from . import __version__
 from .commands import bench, calibrate, data, propagate, simulate, sobol, study
@@ -33,6 +33,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    import os
+
+    os.environ.setdefault("MPLBACKEND", "Agg")  # files only, here and in the workers (a library import sets none)
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-import model
-from uq.curves import bundled_data_path, load_curves
-from uq.priors import load_priors
+from silo_uq import model
+from silo_uq.uq.curves import bundled_data_path, load_curves
+from silo_uq.uq.priors import load_priors
 
 from .files import atomic_path
 
@@ -47,8 +47,8 @@ def parse_scenes(text: str, study=None) -> list:
     """Scenes from ``--scenes``: ``paper``, a kind, or ``kind:D_mm[:d_um]``,
     comma-separated.  With a ``study``, ``paper`` keeps the kinds its priors
     cover, and a named scene takes the set-up its kind's curves share."""
-    from uq.curves import scene_from_columns
-    from uq.study import paper_scenes
+    from silo_uq.uq.curves import scene_from_columns
+    from silo_uq.uq.study import paper_scenes
 
     scenes = []
     for item in filter(None, (s.strip() for s in text.split(","))):
@@ -80,7 +80,7 @@ def parse_scenes(text: str, study=None) -> list:
 
 def _shared_setup(study, kind) -> dict | None:
     """The set-up columns shared by every curve of ``kind`` in the study, if one."""
-    from uq.curves import setup_columns
+    from silo_uq.uq.curves import setup_columns
 
     if study is None or study.curves is None:
         return None
@@ -114,7 +114,7 @@ def positive_int(text: str) -> int:
 def load_study(args, *, need_data: bool = True, sampler=None):
     """The :class:`~uq.study.Study` the arguments describe, validated before
     anything is written (bad input raises and is reported with exit 2)."""
-    from uq.study import Study
+    from silo_uq.uq.study import Study
 
     curves = load_curves(args.data or bundled_data_path()) if need_data or getattr(args, "data", None) else None
     study = Study(curves, load_priors(args.priors), variant=args.variant, seed=args.seed, workers=args.workers,
@@ -154,7 +154,7 @@ def draw_figures(jobs, out, workers=1, executor=None):
     """Draw the report's figures (each job one figure) into the folder
     ``out``, on ``executor`` or ``workers`` processes; [(caption, file
     name)] in job order."""
-    from uq.executor import run_tasks
+    from silo_uq.uq.executor import run_tasks
 
     Path(out).mkdir(parents=True, exist_ok=True)
     return run_tasks(_draw_one, [(*job, out) for job in jobs], workers=workers, executor=executor)

@@ -81,3 +81,21 @@ class Progress:
             self.bar.close()
         elif not self.printed:
             self._line(time.perf_counter())
+
+
+def mcmc_progress(max_steps: int, min_ess: float, stream=None):
+    """(progress, close) of a calibration: ``progress`` takes each
+    :class:`~silo_uq.uq.calibration.Check`; the total shown is the step at
+    which the chain is expected to converge."""
+    bar = Progress("MCMC", max_steps, "step", stream=stream,
+                   start=f"at most {max_steps:,} steps, until R-hat <= 1.01 and bulk ESS >= {min_ess:g} (a search of "
+                         "the posterior's mode first, if a new chain)")
+
+    def shown(value, form):
+        return format(value, form) if math.isfinite(value) else None
+
+    def progress(check):
+        bar.update(check.step, check.expected_steps, tau=shown(check.tau, ".1f"),
+                   **{"R-hat": shown(check.rhat, ".3f")}, ESS=shown(check.ess, ".0f"))
+
+    return progress, bar.close

@@ -3,7 +3,7 @@ from html.parser import HTMLParser
 import numpy as np
 import pytest
 
-import model
+from silo_uq import model
 
 #: The prior box of issue 2 (φ, C_d, Kozeny constant, β).
 BOX = {"phi": (0.55, 0.70), "Cd": (0.6, 1.0), "kozeny": (120.0, 250.0), "beta": (5.3, 6.5)}

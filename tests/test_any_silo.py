@@ -10,15 +10,16 @@ import numpy as np
 import pandas as pd
 import pytest
 
-import model
-from data import make_lablike
-from model import reference
+from silo_uq import model
+from silo_uq import priors as bundled_priors
+from silo_uq.data import make_lablike
+from silo_uq.model import reference
 from silo_uq.cli import main
-from uq import posterior as post_io
-from uq.calibration import Posterior, fingerprint
-from uq.curves import load_curves, parse_curves
-from uq.likelihood import Likelihood
-from uq.priors import load_priors, parse_priors
+from silo_uq.uq import posterior as post_io
+from silo_uq.uq.calibration import Posterior, fingerprint
+from silo_uq.uq.curves import load_curves, parse_curves
+from silo_uq.uq.likelihood import Likelihood
+from silo_uq.uq.priors import load_priors, parse_priors
 
 from conftest import html_tables, image_sources
 
@@ -150,7 +151,7 @@ def test_a_changed_input_never_resumes_a_stale_chain(change):
     elif change == "setup":
         frame.loc[frame.scene == "water", "silo_diameter_mm"] = 51.0
     elif change == "priors":
-        text = Path(str(__import__("priors").path())).read_text().replace("median = 3.0", "median = 3.5", 1)
+        text = Path(str(bundled_priors.path())).read_text().replace("median = 3.0", "median = 3.5", 1)
         priors = parse_priors(text)
     other = parse_curves(write_text_of(frame), "a.csv").curves
     changed = fingerprint(Posterior(Likelihood(other, priors), priors), 32, 1, "map")
@@ -182,7 +183,7 @@ STUDY = ["--sobol-n-max", "256", "--max-steps", "1500", "--min-ess", "150", "--d
 
 def _partial_priors(path, kinds):
     """A priors file with only what ``kinds`` need (taken from paper.toml)."""
-    tables = tomllib.loads(Path(str(__import__("priors").path())).read_text())
+    tables = tomllib.loads(Path(str(bundled_priors.path())).read_text())
     names = {n for k in kinds for n in model.registry.physics(k).PARAMETERS} | {f"sigma_{k}" for k in kinds}
     lines = []
     for name in names:
@@ -225,7 +226,7 @@ def test_a_study_that_stops_leaves_the_previous_one_whole(tmp_path):
     assert main(["study", "--data", str(data), "--out", str(out), *STUDY]) == 0
     before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
     other = tmp_path / "other.toml"
-    other.write_text(Path(str(__import__("priors").path())).read_text().replace("median = 3.0", "median = 4.0", 1))
+    other.write_text(Path(str(bundled_priors.path())).read_text().replace("median = 3.0", "median = 4.0", 1))
     proc = subprocess.Popen([sys.executable, "-m", "silo_uq", "study", "--data", str(data), "--priors", str(other),
                              "--out", str(out), *STUDY[:-2], "--max-steps", "20000", "--min-ess", "1e9"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -257,7 +258,7 @@ def test_a_partial_priors_file_and_a_fixed_parameter_are_reported(tmp_path):
     assert fixed["mean"] == fixed["hdi_3%"] == fixed["hdi_97%"] == 200.0 and fixed["sd"] == 0
     assert np.isnan(fixed["r_hat"]) and summary.drop("kozeny").r_hat.notna().all()
     html = (out / "calibration.html").read_text()
-    bundled = str(__import__("priors").path())
+    bundled = str(bundled_priors.path())
     assert f"Cd, beta, sigma_mixture not in it, taken from {bundled}" in html and "fixed: kozeny = 200" in html
     table = html_tables(html)["Priors"].set_index("parameter")
     assert table.loc["phi", "from"] == str(priors) and table.loc["Cd", "from"] == bundled

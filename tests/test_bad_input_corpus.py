@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from silo_uq.cli import main
-from uq.curves import REQUIRED, DataError, parse_curves
+from silo_uq.uq.curves import REQUIRED, DataError, parse_curves
 
 CORPUS = Path(__file__).parent / "corpus"
 EXPECTED = json.loads((CORPUS / "expected.json").read_text(encoding="utf-8"))

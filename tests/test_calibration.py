@@ -8,13 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import model
-from uq.calibration import Posterior, calibrate
-from uq.chainstore import ChainMismatch, ResumableBackend
-from uq.curves import Curve
-from uq.likelihood import Likelihood
-from uq.priors import load_priors
-from uq import posterior as post_io
+from silo_uq import model
+from silo_uq.uq.calibration import Posterior, calibrate
+from silo_uq.uq.chainstore import ChainMismatch, ResumableBackend
+from silo_uq.uq.curves import Curve
+from silo_uq.uq.likelihood import Likelihood
+from silo_uq.uq.priors import load_priors
+from silo_uq.uq import posterior as post_io
 
 TRUTH = {"phi": 0.62, "Cd": 0.86, "C": 0.60, "k": 1.9, "kozeny": 205.0, "beta": 6.05}
 SIGMA_G = 3.0
@@ -198,7 +198,7 @@ def test_resuming_a_finished_run_adds_nothing(tmp_path):
 def test_sbc_keeps_each_replication_and_resumes_from_it(tmp_path):
     """A long SBC saves each replication as it finishes; a rerun takes the
     saved result instead of computing it again."""
-    from benchmarks.sbc import _Saved
+    from silo_uq.benchmarks.sbc import _Saved
 
     calls = []
 
@@ -220,7 +220,7 @@ def test_the_workers_of_a_killed_run_end_with_it(tmp_path):
     import os
 
     script = tmp_path / "run.py"
-    script.write_text("import os, time\nfrom uq.executor import open_executor\n"
+    script.write_text("import os, time\nfrom silo_uq.uq.executor import open_executor\n"
                       "def pid_after_a_nap():\n    time.sleep(0.3)\n    return os.getpid()\n"
                       "with open_executor(2) as pool:\n"
                       "    pids = sorted({f.result() for f in [pool.submit(pid_after_a_nap) for _ in range(4)]})\n"

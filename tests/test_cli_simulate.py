@@ -5,7 +5,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-import model
+from silo_uq import model
 from silo_uq.cli import main
 
 

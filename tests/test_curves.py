@@ -4,8 +4,8 @@ import sys
 import numpy as np
 import pytest
 
-import model
-from uq.curves import DataError, bundled_data_path, load_curves, parse_curves
+from silo_uq import model
+from silo_uq.uq.curves import DataError, bundled_data_path, load_curves, parse_curves
 
 HEADER = "curve,scene,aperture_mm,grain_um,time_s,mass_g"
 GOOD = [
@@ -133,8 +133,8 @@ def test_a_tared_gauge_with_correlated_noise_loads_on_every_seed():
     """Lab-like recordings (a tare of a few grams and 3 g of noise correlated
     over 2 s) read down to -15 g once empty: data, not a sign error, for
     every seed of the generator."""
-    from data import make_lablike
-    from uq.curves import parse_curves
+    from silo_uq.data import make_lablike
+    from silo_uq.uq.curves import parse_curves
 
     lowest = min(min(c.mass.min() for c in parse_curves(make_lablike.generate(seed), f"seed {seed}"))
                  for seed in range(1, 6))
@@ -144,7 +144,7 @@ def test_a_tared_gauge_with_correlated_noise_loads_on_every_seed():
 def test_noise_below_zero_and_digitizing_jitter_are_data(tmp_path):
     """A tared gauge reads a few grams below zero once the silo is empty, and a
     digitized first point may sit at t = -0.03 s: both are accepted as they are."""
-    import model
+    from silo_uq import model
 
     scene = model.Scene("water", 4.3e-3)
     rng = np.random.default_rng(2)

@@ -6,12 +6,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import model
-from data import make_synthetic
+from silo_uq import model
+from silo_uq.data import make_synthetic
 from silo_uq.cli import main
-from uq.curves import bundled_data_path, load_curves, parse_curves
-from uq.priors import load_priors
-from uq.wpd import WPDError, read_export
+from silo_uq.uq.curves import bundled_data_path, load_curves, parse_curves
+from silo_uq.uq.priors import load_priors
+from silo_uq.uq.wpd import WPDError, read_export
 
 FIXTURES = Path(__file__).parent / "fixtures"
 
@@ -127,7 +127,7 @@ def test_bundled_data_noise_is_what_the_header_says():
 
 
 def test_package_data_found_from_any_directory(tmp_path):
-    code = "from uq.curves import bundled_data_path; from uq.priors import load_priors; " \
+    code = "from silo_uq.uq.curves import bundled_data_path; from silo_uq.uq.priors import load_priors; " \
            "print(bundled_data_path().is_file(), len(load_priors().names))"
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path)
     assert proc.stdout.split() == ["True", "9"], proc.stderr
@@ -139,7 +139,10 @@ def test_wheel_ships_priors_and_data(tmp_path):
                     "-q", "-w", str(tmp_path)], check=True, capture_output=True)
     (wheel,) = tmp_path.glob("silo_uq-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
-    assert "priors/paper.toml" in names and "data/synthetic_paper.csv" in names
+    assert "silo_uq/priors/paper.toml" in names and "silo_uq/data/synthetic_paper.csv" in names
+    assert {"silo_uq/commands/calibrate.py", "silo_uq/model/mixture.py", "silo_uq/uq/likelihood.py",
+            "silo_uq/reports/page.py", "silo_uq/api.py"} <= set(names)
+    assert not [n for n in names if n.split("/")[0] in ("model", "uq", "priors", "reports", "data", "benchmarks")]
     assert load_priors().names
 
 

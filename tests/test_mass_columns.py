@@ -6,10 +6,10 @@ parameter set's own full-silo mass M0; and the unit trips a new user makes
 import numpy as np
 import pytest
 
-import model
-from uq.curves import DataError, nominal_initial_mass, parse_curves, to_mass, to_reading
-from uq.likelihood import Likelihood
-from uq.priors import load_priors, priors_from_tables
+from silo_uq import model
+from silo_uq.uq.curves import DataError, nominal_initial_mass, parse_curves, to_mass, to_reading
+from silo_uq.uq.likelihood import Likelihood
+from silo_uq.uq.priors import load_priors, priors_from_tables
 
 SCENE = model.Scene("dry", 4.3e-3, 250e-6)
 TRUTH = dict(model.NOMINAL) | {"phi": 0.60}  # a fill looser than the paper's nominal 0.635
@@ -127,7 +127,7 @@ def test_predictive_coverage_checks_what_was_read(column):
     """At the true parameters, the posterior-predictive bands of the readings
     (through each draw's M0; for M/M0 the noise divided by it) hold about
     95% of them."""
-    from uq.propagation import predictive_coverage
+    from silo_uq.uq.propagation import predictive_coverage
 
     t, y = readings(column, np.random.default_rng(7), t=np.linspace(0.0, 200.0, 200))
     (curve,) = parse_curves(csv_text(column, t, y))

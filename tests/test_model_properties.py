@@ -4,7 +4,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import model
+from silo_uq import model
 
 from conftest import full_silo_mass
 

@@ -5,8 +5,8 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-import model
-from model.reference import qoi_mp
+from silo_uq import model
+from silo_uq.model.reference import qoi_mp
 
 from conftest import NOMINAL, beta_for_a, draw_box
 

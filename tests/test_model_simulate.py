@@ -4,8 +4,8 @@ import warnings
 import numpy as np
 import pytest
 
-import model
-from model.reference import mixture_curve_ivp
+from silo_uq import model
+from silo_uq.model.reference import mixture_curve_ivp
 
 from conftest import NOMINAL, beta_for_a, draw_box, full_silo_mass
 
@@ -175,7 +175,7 @@ def test_inverted_levels_against_mpmath(label, scene, params):
     """t(h_s(t)) = t: the inverted grain level, integrated back by mpmath."""
     import mpmath as mp
 
-    from model.reference import mp_mixture
+    from silo_uq.model.reference import mp_mixture
 
     t_surge = model.qoi(scene, params)["t_surge"][0]
     t = np.linspace(0, t_surge, 7)[1:-1]

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from scipy import stats
 
-import model
-from data import make_lablike
-from uq.curves import Curve, parse_curves
-from uq.likelihood import Likelihood
-from uq.priors import PriorsError, load_priors, parse_priors
+from silo_uq import model
+from silo_uq.data import make_lablike
+from silo_uq.uq.curves import Curve, parse_curves
+from silo_uq.uq.likelihood import Likelihood
+from silo_uq.uq.priors import PriorsError, load_priors, parse_priors
 
 TRUTH = {"phi": 0.62, "Cd": 0.86, "C": 0.60, "k": 1.9, "kozeny": 205.0, "beta": 6.05}
 OU_TABLES = '''
@@ -38,7 +38,7 @@ source = "SPEC 8.2"
 def ou_priors():
     from pathlib import Path
 
-    import priors
+    from silo_uq import priors
 
     return parse_priors(Path(str(priors.path())).read_text() + OU_TABLES, "ou.toml")
 
@@ -104,7 +104,7 @@ def test_noise_tables_and_their_errors():
     curves = two_curves(np.random.default_rng(6))
     from pathlib import Path
 
-    import priors
+    from silo_uq import priors
 
     lacking = parse_priors(Path(str(priors.path())).read_text() + '[noise]\nmodel = "ou"\n')
     with pytest.raises(ValueError, match="lack the correlation time"):
@@ -119,7 +119,7 @@ def test_the_lablike_dataset_is_labelled_reproducible_and_loads():
     assert text == make_lablike.generate() and text.startswith("# SYNTHETIC DATA (lab-like)")
     from importlib.resources import files
 
-    assert (files("data") / "lablike_paper.csv").read_text() == text
+    assert (files("silo_uq.data") / "lablike_paper.csv").read_text() == text
     curves = parse_curves(text, "lablike")
     truths = make_lablike.truths(text)
     assert len(curves) == 35 and set(truths) == {c.id for c in curves}
@@ -140,7 +140,7 @@ def test_ou_recovers_the_lablike_gauge_noise():
     the iid model's σ is what the issue saw go wrong."""
     from importlib.resources import files
 
-    text = (files("data") / "lablike_paper.csv").read_text()
+    text = (files("silo_uq.data") / "lablike_paper.csv").read_text()
     truths = make_lablike.truths(text)
     water = []
     for c in parse_curves(text, "lablike"):
@@ -170,7 +170,7 @@ def test_the_tare_is_integrated_out_exactly(noise):
     conditional posterior is the dense one."""
     from pathlib import Path
 
-    import priors
+    from silo_uq import priors
 
     text = Path(str(priors.path())).read_text() + (OU_TABLES if noise == "ou" else "") + TARE
     rng = np.random.default_rng(8)
@@ -220,9 +220,9 @@ def test_the_tare_of_the_lablike_curves_is_recovered():
     from importlib.resources import files
     from pathlib import Path
 
-    import priors
+    from silo_uq import priors
 
-    text = (files("data") / "lablike_paper.csv").read_text()
+    text = (files("silo_uq.data") / "lablike_paper.csv").read_text()
     truths = make_lablike.truths(text)
     chosen = [c for c in parse_curves(text, "lablike") if c.scene.kind == "water"]
     curves = [dataclasses.replace(c, time=c.time - truths[c.id]["t0"]) for c in chosen]
@@ -242,9 +242,9 @@ def test_calibrate_reports_the_tare_of_each_curve(tmp_path):
     import pandas as pd
     from pathlib import Path
 
-    import priors
+    from silo_uq import priors
     from silo_uq.cli import main
-    from uq import posterior as post_io
+    from silo_uq.uq import posterior as post_io
 
     rng = np.random.default_rng(12)
     scene = model.Scene("water", 4.3e-3)

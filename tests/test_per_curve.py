@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 from scipy import stats
 
-import model
-import priors
-from data import make_lablike
-from uq.calibration import Posterior
-from uq.curves import Curve, parse_curves
-from uq.laplace import laplace_covariance
-from uq.likelihood import Likelihood, simulate_curves
-from uq.priors import PriorsError, load_priors, parse_priors, priors_from_tables
+from silo_uq import model
+from silo_uq import priors
+from silo_uq.data import make_lablike
+from silo_uq.uq.calibration import Posterior
+from silo_uq.uq.curves import Curve, parse_curves
+from silo_uq.uq.laplace import laplace_covariance
+from silo_uq.uq.likelihood import Likelihood, simulate_curves
+from silo_uq.uq.priors import PriorsError, load_priors, parse_priors, priors_from_tables
 
 TRUTH = {"phi": 0.62, "Cd": 0.86, "C": 0.60, "k": 1.9, "kozeny": 205.0, "beta": 6.05}
 PAPER = Path(str(priors.path())).read_text()
@@ -175,7 +175,7 @@ def test_block_laplace_equals_the_dense_hessian():
     post = Posterior(Likelihood(curves, gauge_priors()), gauge_priors())
     k = len(post.names)
     z = post.priors.to_unconstrained(post.priors.ppf(np.full((1, k), 0.5)))[0]
-    from uq.laplace import find_map
+    from silo_uq.uq.laplace import find_map
 
     z = find_map(post, z, maxiter=300)
     h = np.full(k, 1e-3)
@@ -191,7 +191,7 @@ def test_block_laplace_equals_the_dense_hessian():
 def test_lablike_fills_spread_phi_as_the_paper_reports():
     from importlib.resources import files
 
-    text = (files("data") / "lablike_paper.csv").read_text()
+    text = (files("silo_uq.data") / "lablike_paper.csv").read_text()
     truths = make_lablike.truths(text)
     curves = parse_curves(text, "lablike")
     phis = [truths[c.id]["phi"] for c in curves if c.scene.kind != "water"]
@@ -207,10 +207,10 @@ def test_calibration_recovers_t0_phi_and_noise_of_lablike_curves():
     summary and posterior.nc name the per-curve rows t0[<curve id>]."""
     from importlib.resources import files
 
-    from uq import posterior as post_io
-    from uq.calibration import calibrate
+    from silo_uq.uq import posterior as post_io
+    from silo_uq.uq.calibration import calibrate
 
-    text = (files("data") / "lablike_paper.csv").read_text()
+    text = (files("silo_uq.data") / "lablike_paper.csv").read_text()
     truths = make_lablike.truths(text)
     chosen = ("water-D6.3", "dry-D6.3-d250", "mixture-D5.4-d690")
     curves = [c for c in parse_curves(text, "lablike") if c.id in chosen]
@@ -242,7 +242,7 @@ def test_moves_are_exact_on_a_gaussian_target():
     Gibbs sweep returns log-probabilities equal to the posterior's."""
     import emcee
 
-    from uq.moves import Drag, IndependenceMove
+    from silo_uq.uq.moves import Drag, IndependenceMove
 
     rng = np.random.default_rng(0)
     A = rng.standard_normal((5, 5))
@@ -271,9 +271,9 @@ def test_a_gibbs_sweep_keeps_each_walkers_log_probability_exact():
     """Each walker's log-probability after a sweep equals the posterior's,
     also through the hyperparameter block, whose moves evaluate the priors
     only (the likelihood terms carried over)."""
-    from uq.calibration import _moves, initial_walkers
-    from uq.laplace import map_and_laplace
-    from uq.moves import GibbsSweep
+    from silo_uq.uq.calibration import _moves, initial_walkers
+    from silo_uq.uq.laplace import map_and_laplace
+    from silo_uq.uq.moves import GibbsSweep
 
     rng = np.random.default_rng(5)
     curves = three_curves(rng)
@@ -297,7 +297,7 @@ def test_a_new_fill_draws_phi_from_the_population_and_widens_the_qoi():
     """Propagation to a new fill: φ ~ truncnorm(phi_mu, phi_sd) per draw, so
     the QoI intervals of a scene include the fill-to-fill spread; the fill's
     own φ gives the narrower per-curve interval (qoi_fills.csv)."""
-    from uq.propagation import fill_table, with_new_fill
+    from silo_uq.uq.propagation import fill_table, with_new_fill
 
     rng = np.random.default_rng(2)
     n = 4000
@@ -323,7 +323,7 @@ def test_per_curve_mixture_of_walk_and_independence_keeps_the_target():
     and variance."""
     from types import SimpleNamespace
 
-    from uq.moves import PerCurveMove
+    from silo_uq.uq.moves import PerCurveMove
 
     mu, sd = np.array([1.0, -2.0, 0.5]), np.array([0.5, 2.0, 0.1])
 
@@ -350,7 +350,7 @@ def test_an_indefinite_hessian_gives_a_repaired_proposal_scale():
     repair there is no Laplace approximation; with it, the inverse of the
     curvature magnitudes, positive definite, equal to the plain inverse
     where that exists."""
-    from uq.laplace import positive_inverse
+    from silo_uq.uq.laplace import positive_inverse
 
     rng = np.random.default_rng(3)
     Q = np.linalg.qr(rng.standard_normal((4, 4)))[0]
@@ -369,7 +369,7 @@ def test_a_far_off_gaussian_approximation_is_refitted_from_the_chain(monkeypatch
     and 4× too narrow, the kept chain begins after the last refit and its
     posterior matches a run from the right approximation (two water curves
     opening at their own t0: C_d, σ, tcorr and the t0s)."""
-    import uq.calibration as calibration
+    from silo_uq.uq import calibration
 
     rng = np.random.default_rng(5)
     curves = []
@@ -399,9 +399,9 @@ def test_the_timing_drag_is_reversible_with_its_jacobian():
     minus the forward one; the factor is log|∂z'/∂z| of the unconstrained
     t0 (central differences); and the curve's surge (or end) stays where it
     was in data time."""
-    import model
-    from uq.likelihood import curve_params
-    from uq.moves import TimingDrag
+    from silo_uq import model
+    from silo_uq.uq.likelihood import curve_params
+    from silo_uq.uq.moves import TimingDrag
 
     rng = np.random.default_rng(8)
     curves = three_curves(rng)

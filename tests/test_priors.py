@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
-import priors as bundled
-import model
-from uq.priors import PriorsError, load_priors, parse_priors
+from silo_uq import priors as bundled
+from silo_uq import model
+from silo_uq.uq.priors import PriorsError, load_priors, parse_priors
 
 BASE = """
 [phi]

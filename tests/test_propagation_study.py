@@ -6,13 +6,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-import model
+from silo_uq import model
 from silo_uq.cli import main
 
 from conftest import image_sources
-from uq import propagation
-from uq.curves import Curve
-from uq.study import paper_scenes
+from silo_uq.uq import propagation
+from silo_uq.uq.curves import Curve
+from silo_uq.uq.study import paper_scenes
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_calibration import SCENES, TRUTH, synthetic_curves  # noqa: E402

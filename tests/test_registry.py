@@ -5,10 +5,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-import model
+from silo_uq import model
+from silo_uq import priors as bundled_priors
 import toy_variant
 from silo_uq.cli import main
-from uq.priors import known_parameters, load_priors, parse_priors
+from silo_uq.uq.priors import known_parameters, load_priors, parse_priors
 
 
 @pytest.fixture
@@ -44,7 +45,7 @@ def test_a_toy_variant_is_one_module_and_one_line(toy, tmp_path):
     assert list(bad.valid) == [True, False, False] and "toy_loss" in bad.reason[2]
     assert "toy_loss" in known_parameters()
     # Through the command line: a priors file may name its parameter, calibrate fits it.
-    text = open(str(__import__("priors").path())).read()
+    text = open(str(bundled_priors.path())).read()
     text += '\n[toy_loss]\ndist = "uniform"\nlower = 0.3\nupper = 1.0\nsource = "toy"\n'
     (tmp_path / "p.toml").write_text(text)
     rng = np.random.default_rng(3)
@@ -58,7 +59,7 @@ def test_a_toy_variant_is_one_module_and_one_line(toy, tmp_path):
     summary = pd.read_csv(out / "summary.csv").set_index("parameter")
     assert set(summary.index) == {"Cd", "toy_loss", "sigma_water"}
     # Only the product is identified: it is recovered.
-    from uq import posterior as post_io
+    from silo_uq.uq import posterior as post_io
 
     idata = post_io.load(out / "posterior.nc")
     product = (idata.posterior["Cd"] * idata.posterior["toy_loss"]).values.ravel()

@@ -1,6 +1,6 @@
 import pytest
 
-import model
+from silo_uq import model
 
 
 def test_parameters_are_only_what_each_kind_needs():

@@ -6,9 +6,9 @@ from SALib.analyze import sobol as salib_analyze
 from SALib.sample import sobol as salib_sample
 from SALib.test_functions import Ishigami
 
-import model
-from uq import sensitivity as S
-from uq.priors import Prior, PriorSet, load_priors, parse_priors
+from silo_uq import model
+from silo_uq.uq import sensitivity as S
+from silo_uq.uq.priors import Prior, PriorSet, load_priors, parse_priors
 
 
 def ishigami_priors():

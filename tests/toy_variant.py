@@ -7,7 +7,7 @@ else is the paper's water physics, reused.
 """
 import numpy as np
 
-from model import water
+from silo_uq.model import water
 
 PARAMETERS = ("Cd", "toy_loss")
 LIMITS = {"Cd": water.LIMITS["Cd"], "toy_loss": (0.0, 1.0)}

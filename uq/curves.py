@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-import model
+from silo_uq import model
 
 #: The columns of SPEC §4 (``mass_g`` or another of MASS_COLUMNS).
 REQUIRED = ("curve", "scene", "aperture_mm", "grain_um", "time_s", "mass_g")
@@ -537,8 +537,30 @@ def load_curves(path) -> CurveSet:
     return parse_curves(_decode(path), path)
 
 
+def curves_frame(curves) -> "pd.DataFrame":
+    """The tidy table of ``curves`` (a :class:`CurveSet` or Curves) in the
+    file's columns and units (SPEC §4 and §8.1): each curve's mass in the
+    column it was measured in, its set-up, and mass_sd_g / time_sd_s where
+    given; :func:`silo_uq.api.read_curves` reads it back."""
+    import pandas as pd
+
+    frames = []
+    for c in curves:
+        factor = _MASS_UNITS[c.measured][0]
+        columns = {"curve": c.id, "scene": c.scene.kind, "aperture_mm": scene_columns(c.scene)["aperture_mm"],
+                   "grain_um": scene_columns(c.scene)["grain_um"], "time_s": c.time,
+                   c.measured: (c.mass if c.reading is None else c.reading) / factor}
+        if c.mass_sd is not None:
+            columns["mass_sd_g"] = 1e3 * c.mass_sd
+        if c.time_sd is not None:
+            columns["time_sd_s"] = c.time_sd
+        frames.append(pd.DataFrame(columns | setup_columns(c.scene)))
+    frame = pd.concat(frames, ignore_index=True)
+    return frame[[name for name in COLUMNS if name in frame and frame[name].notna().any()]]
+
+
 def bundled_data_path():
     """Path of the bundled (synthetic) dataset."""
     from importlib.resources import files
 
-    return files("data") / "synthetic_paper.csv"
+    return files("silo_uq.data") / "synthetic_paper.csv"

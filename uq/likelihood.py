@@ -34,7 +34,7 @@ import warnings
 
 import numpy as np
 
-import model
+from silo_uq import model
 
 from .curves import to_mass
 from .priors import PriorSet, correlation_name, noise_name, per_curve_name

@@ -94,7 +94,7 @@ class TimingDrag:
 
     def pinned_times(self, Z):
         """f(θ) [s] of each curve for rows of unconstrained coordinates, (n, curves); NaN outside the domain."""
-        import model
+        from silo_uq import model
 
         from .likelihood import curve_params
 

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from scipy import special, stats
 
-import model
+from silo_uq import model
 
 #: Observation models of the likelihood (SPEC §8.2): independent Gaussian
 #: residuals, or an Ornstein–Uhlenbeck process along each curve.
@@ -518,7 +518,7 @@ def load_priors(path=None) -> PriorSet:
     (SPEC §8.2), and :meth:`PriorSet.origin` says which file each came from;
     a file's own table of a parameter (``[phi]`` per curve, say) replaces the
     default's whole."""
-    import priors
+    from silo_uq import priors
 
     default = Path(str(priors.path()))
     path = default if path is None else Path(str(path))

@@ -8,8 +8,8 @@ import json
 
 import numpy as np
 
-import model
-from model.scene import APERTURES, GRAINS
+from silo_uq import model
+from silo_uq.model.scene import APERTURES, GRAINS
 
 from .curves import SETUP, scene_columns, setup_columns, to_reading
 from .likelihood import curve_initial_mass, simulate_curves

@@ -22,7 +22,7 @@ from SALib.analyze import sobol as sobol_analyze
 from scipy import stats
 from scipy.stats import qmc
 
-import model
+from silo_uq import model
 
 from .curves import SETUP, scene_columns, setup_columns
 from .executor import run_tasks

@@ -15,7 +15,7 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 
-import model
+from silo_uq import model
 
 from .curves import Curve, CurveSet
 from .likelihood import Likelihood

@@ -56,7 +56,7 @@ def _run_calibrate(args) -> None:
     sampler = {"walkers": args.walkers, "start": args.start, "errors_in_variables": args.errors_in_variables}
     study = load_study(args, sampler={k: v for k, v in sampler.items() if v})
     staging = Staging(args.out, "calibrate")
-    from uq.executor import open_executor
+    from silo_uq.uq.executor import open_executor
 
     with open_executor(study.workers) as executor:
         result, posterior, idata, seconds = calibration_stage(study, options, staging, executor=executor)
@@ -83,7 +83,7 @@ def _likelihood(study):
 
 def prepare_posterior(study):
     """The posterior of the study (bad input raises before anything is written)."""
-    from uq.calibration import Posterior
+    from silo_uq.uq.calibration import Posterior
 
     posterior = Posterior(_likelihood(study), study.priors)
     walkers = study.sampler.get("walkers")
@@ -99,26 +99,18 @@ def calibration_stage(study, options: SamplerOptions, staging, posterior=None, e
     study is set aside (the published results stay until this run publishes)."""
     import time
 
-    from uq import posterior as post_io
-    from uq.calibration import calibrate
-    from uq.chainstore import ChainMismatch
+    from silo_uq.uq import posterior as post_io
+    from silo_uq.uq.calibration import calibrate
+    from silo_uq.uq.chainstore import ChainMismatch
 
     posterior = posterior or prepare_posterior(study)
     store = staging.path("chain.h5")
     published = staging.published("chain.h5")
     if not store.exists() and published.is_file():
         shutil.copyfile(published, store)
-    from ..progress import Progress
+    from ..progress import mcmc_progress
 
-    bar = Progress("MCMC", options.max_steps, "step", start=f"at most {options.max_steps:,} steps, until R-hat <= 1.01 "
-                   f"and bulk ESS >= {options.min_ess:g} (a search of the posterior's mode first, if a new chain)")
-
-    def progress(check):
-        def shown(value, form):
-            return None if not np.isfinite(value) else format(value, form)
-
-        bar.update(check.step, check.expected_steps, tau=shown(check.tau, ".1f"), **{"R-hat": shown(check.rhat, ".3f")},
-                   ESS=shown(check.ess, ".0f"))
+    progress, close_progress = mcmc_progress(options.max_steps, options.min_ess)
 
     def run():
         return calibrate(posterior, seed=study.seed, walkers=study.sampler.get("walkers"),
@@ -138,7 +130,7 @@ def calibration_stage(study, options: SamplerOptions, staging, posterior=None, e
     except ValueError as exc:  # a store that is not a chain, or no finite start
         raise UsageError(str(exc)) from None
     finally:
-        bar.close()
+        close_progress()
     seconds = time.perf_counter() - started
     attrs = {"data": str(study.curves.path), "synthetic": int(study.curves.synthetic), "priors": str(study.priors.path),
              "seed": study.seed, "silo_uq_version": __version__, "seconds": seconds}
@@ -166,8 +158,8 @@ def synthetic_banner(curves) -> list[str]:
 def write_calibration(study, staging, result, posterior, idata, seconds, executor=None) -> list:
     """posterior.nc, summary.csv, the figures and calibration.html, into the
     staging folder; the figures as [(caption, file name)]."""
-    from reports.page import SETUP_CAPTION, page, priors_fact, priors_table, setup_table
-    from uq import posterior as post_io
+    from silo_uq.reports.page import SETUP_CAPTION, page, priors_fact, priors_table, setup_table
+    from silo_uq.uq import posterior as post_io
 
     with atomic_path(staging.path("posterior.nc")) as tmp:
         idata.to_netcdf(str(tmp))
@@ -197,7 +189,7 @@ def _correlations(result):
     """Posterior correlations of the shared parameters (each curve's own are in the per-curve figure)."""
     import pandas as pd
 
-    from uq.priors import split_per_curve
+    from silo_uq.uq.priors import split_per_curve
 
     shared = [j for j, n in enumerate(result.names) if split_per_curve(n) is None]
     names = [result.names[j] for j in shared]
@@ -212,10 +204,9 @@ def calibration_figure_jobs(result, posterior, idata, draws: int = 200):
     shared parameters' traces, pairs and priors, each curve's own
     parameters as intervals, and every curve against its band as the gauge
     reads it (its own t0, φ and tare included)."""
-    from reports import calibration as report
-    from uq.likelihood import mass_as_read
-    from uq.priors import noise_name, split_per_curve
-    from uq.propagation import draws_from, mass_bands
+    from silo_uq.reports import calibration as report
+    from silo_uq.uq.priors import noise_name, split_per_curve
+    from silo_uq.uq.propagation import draws_from, mass_bands
 
     shared = [j for j, n in enumerate(result.names) if split_per_curve(n) is None]
     names, samples = tuple(result.names[j] for j in shared), result.samples[:, :, shared]
@@ -226,19 +217,17 @@ def calibration_figure_jobs(result, posterior, idata, draws: int = 200):
         jobs.append(("Each curve's own parameters", report.per_curve_plot, (result.names, result.samples)))
     curves = posterior.likelihood.curves
     params = draws_from(idata, "posterior", draws, seed=0)
-    grids = [np.linspace(min(0.0, c.time.min()), 1.05 * c.time.max(), 120) for c in curves]
-    bands = mass_bands(curves, params, grids)
+    panels = report.fit_panels(curves, params)
     at_data = mass_bands(curves, params, [c.time for c in curves], (0.5,))
     for kind in dict.fromkeys(c.scene.kind for c in curves):
         fits, residuals = [], []
         noise = noise_name(kind)
-        for c, grid, band, median in zip(curves, grids, bands, at_data):
+        for c, panel, median in zip(curves, panels, at_data):
             if c.scene.kind != kind:
                 continue
-            shown = mass_as_read(c, params)
-            fits.append((c.id, c.time, shown, grid, band[1], band[0], band[2]))
+            fits.append(panel)
             sigma = float(np.median(params[noise])) if noise in params else np.nan
-            residuals.append((c.id, c.time, 1e3 * (shown - median[0]), sigma))
+            residuals.append((c.id, c.time, 1e3 * (panel[2] - median[0]), sigma))
         jobs.append((f"Posterior fits, {kind}", report.fit_plot, (kind, fits)))
         jobs.append((f"Residuals, {kind}", report.residual_plot, (kind, residuals)))
     return jobs

@@ -5,9 +5,9 @@ import csv
 
 from pathlib import Path
 
-import model
-from uq.curves import REQUIRED, SETUP, load_curves, parse_curves, setup_columns, setup_difference
-from uq.wpd import read_export
+from silo_uq import model
+from silo_uq.uq.curves import REQUIRED, SETUP, load_curves, parse_curves, setup_columns, setup_difference
+from silo_uq.uq.wpd import read_export
 
 from ..common import UsageError, positive_number
 from ..files import write_text

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-import model
+from silo_uq import model
 
 from ..common import SCENES_HELP, UsageError, draw_figures, parse_scenes, positive_int, write_csv
 from ..files import Staging
@@ -40,7 +40,7 @@ def add(sub):
 
 
 def _run_propagate(args) -> None:
-    from uq import posterior as post_io
+    from silo_uq.uq import posterior as post_io
 
     options = PropagationOptions(draws=args.draws, band_draws=args.band_draws)
     try:
@@ -82,9 +82,9 @@ def propagation_stage(study, idata, options: PropagationOptions):
 
     import pandas as pd
 
-    from reports import propagation as report
-    from uq import propagation
-    from uq.curves import setup_difference
+    from silo_uq.reports import propagation as report
+    from silo_uq.uq import propagation
+    from silo_uq.uq.curves import setup_difference
 
     started = time.perf_counter()
     per_curve = propagation.draws_from(idata, "posterior", options.draws, study.seed)
@@ -131,7 +131,7 @@ def _model_frame(curve, draws):
     """A curve's points in the model's frame, to show against the bands of
     its scene: time since the opening and mass without the tare, at the
     posterior medians of its own t0 and tare where it has them."""
-    from uq.likelihood import mass_as_read
+    from silo_uq.uq.likelihood import mass_as_read
 
     t0 = np.median(draws.get(f"t0[{curve.id}]", 0.0))
     tare = 1e-3 * np.median(draws.get(f"tare[{curve.id}]", 0.0))

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-import model
+from silo_uq import model
 
 from .. import __version__
 from ..common import UsageError, positive_number
@@ -34,7 +34,7 @@ def add(sub):
 def add_setup_arguments(p) -> None:
     """One option per set-up column of the curve file (SPEC §8.1), same names
     and units; unset = the paper's set-up."""
-    from uq.curves import SETUP, SETUP_WORDS
+    from silo_uq.uq.curves import SETUP, SETUP_WORDS
 
     for column, (field, factor, _, _) in SETUP.items():
         default = getattr(model.Scene("mixture", 1e-3, 1e-4), field) / factor
@@ -45,7 +45,7 @@ def add_setup_arguments(p) -> None:
 def setup_from_args(args, kind) -> dict:
     """The set-up columns given on the command line for a scene of ``kind``
     (refusing those that do not apply to it)."""
-    from uq.curves import SETUP
+    from silo_uq.uq.curves import SETUP
 
     given = {col: getattr(args, col) for col in SETUP if getattr(args, col, None) is not None}
     for col in given:
@@ -55,7 +55,7 @@ def setup_from_args(args, kind) -> dict:
 
 
 def _scene_from_args(args) -> model.Scene:
-    from uq.curves import scene_from_columns
+    from silo_uq.uq.curves import scene_from_columns
 
     if args.scene != "water" and args.grain_um is None:
         raise UsageError(f"--grain-um is required for a {args.scene} scene")
@@ -80,29 +80,27 @@ def _run_simulate(args) -> None:
     t = np.linspace(0.0, t_max, args.points)
     if np.isfinite(q["t_surge"][0]) and q["t_surge"][0] < t_max:
         t = np.unique(np.append(t, q["t_surge"][0]))  # the break itself is on the curve
-    res = model.simulate(scene, params, t)
+    from silo_uq.api import simulate
+
+    frame = simulate(scene, params, t)
     header = [
         "# silo-uq simulate: MODEL OUTPUT (computed, not measured)",
         f"# silo-uq {__version__}; scene: {scene.label()}",
         f"# set-up: {scene.setup_label()}",
         "# parameters: " + ", ".join(f"{k}={v:g}" for k, v in params.items()),
-        f"# t_surge_s={res.t_surge[0]:.10g}, t_empty_s={res.t_empty[0]:.10g}",
+        f"# t_surge_s={frame.attrs['t_surge_s']:.10g}, t_empty_s={frame.attrs['t_empty_s']:.10g}",
     ]
-    columns = np.column_stack([
-        t, 1e3 * res.mass[0], 1e3 * res.flow_rate[0], 1e2 * res.level_grains[0], 1e2 * res.level_liquid[0]
-    ])
     args.out.mkdir(parents=True, exist_ok=True)
     with atomic_path(args.out / "curve.csv") as tmp:
         with open(tmp, "w", encoding="utf-8") as fh:
             fh.write("\n".join(header) + "\n")
-            fh.write("time_s,mass_g,flow_rate_g_s,level_grains_cm,level_liquid_cm\n")
-            np.savetxt(fh, columns, delimiter=",", fmt="%.12g")
+            frame.to_csv(fh, index=False, float_format="%.12g", lineterminator="\n")
     written = [args.out / "curve.csv"]
     if args.plot:
-        from reports.curves import plot_curve
+        from silo_uq.reports.curves import curve_figure
 
         with atomic_path(args.out / "curve.png") as tmp:
-            plot_curve(res, tmp)
+            curve_figure(frame, scene.label()).savefig(tmp, dpi=120, format="png")
         written.append(args.out / "curve.png")
-    print(f"{scene.label()}: t_surge = {res.t_surge[0]:.4g} s, t_empty = {res.t_empty[0]:.4g} s; wrote "
+    print(f"{scene.label()}: t_surge = {frame.attrs['t_surge_s']:.4g} s, t_empty = {frame.attrs['t_empty_s']:.4g} s; wrote "
           + ", ".join(str(w) for w in written))

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import model
+from silo_uq import model
 
 from .. import __version__
 from ..common import UsageError, add_study_arguments, draw_figures, load_study, power_of_two, progress_bar, write_csv
@@ -69,7 +69,7 @@ def tasks_of(study, options: SobolOptions, every_qoi: bool = False):
     """(scene, QoI) tasks on the study's scenes (those it names, else its
     data's, else the paper's grid): every QoI when ``every_qoi``, else each
     kind's default QoIs (``uq.sensitivity.default_tasks``)."""
-    from uq import sensitivity
+    from silo_uq.uq import sensitivity
 
     tasks = sensitivity.default_tasks(options.qois, study.report_scenes, every_qoi=every_qoi)
     if not tasks:
@@ -92,7 +92,7 @@ def sobol_stage(study, options: SobolOptions, tasks, staging, executor=None) -> 
     staging folder; the page's sentences, images and facts."""
     import time
 
-    from uq import sensitivity
+    from silo_uq.uq import sensitivity
 
     started = time.perf_counter()
     priors = study.priors.for_new_fill()  # a packing fraction per fill: Sobol sees a new fill's
@@ -115,9 +115,9 @@ def sobol_stage(study, options: SobolOptions, tasks, staging, executor=None) -> 
 
 
 def _write_sobol(study, options, tasks, staging, results, timed, timed_tasks, qoi_seconds, seconds, executor):
-    from reports import sensitivity as report
-    from reports.page import SETUP_CAPTION, page, priors_fact, setup_table
-    from uq import sensitivity
+    from silo_uq.reports import sensitivity as report
+    from silo_uq.reports.page import SETUP_CAPTION, page, priors_fact, setup_table
+    from silo_uq.uq import sensitivity
 
     indices, runs = sensitivity.indices_table(results), sensitivity.runs_table(results)
     write_csv(staging.path("sobol.csv"), indices)

@@ -32,9 +32,9 @@ def _run_study(args) -> None:
     import time
     from importlib.metadata import version
 
-    from reports.page import SETUP_CAPTION, page, priors_fact, priors_table, setup_table
-    from uq import posterior as post_io
-    from uq.executor import open_executor
+    from silo_uq.reports.page import SETUP_CAPTION, page, priors_fact, priors_table, setup_table
+    from silo_uq.uq import posterior as post_io
+    from silo_uq.uq.executor import open_executor
 
     # Every input is validated before the first write.
     study = load_study(args)
