@@ -35,8 +35,9 @@ import emcee
 import numpy as np
 import pandas as pd
 
+from .timing import machine, machine_line
 from silo_uq import priors as bundled_priors
-from silo_uq.benchmarks.lablike_coverage import PINNED_T0_SD, checks
+from .lablike_coverage import PINNED_T0_SD, checks
 from silo_uq.data import make_lablike
 from silo_uq.uq.calibration import Posterior, _diagnostics, calibrate, initial_walkers
 from silo_uq.uq.curves import load_curves
@@ -101,7 +102,9 @@ def main(argv=None):
     args = parser.parse_args(argv)
     curves = list(load_curves(DATA))
     gauge = load_priors(bundled_priors.path("gauge.toml"))
-    report = {"data": str(DATA.name), "curves": len(curves), "points": int(sum(len(c) for c in curves))}
+    report = {"data": str(DATA.name), "curves": len(curves), "points": int(sum(len(c) for c in curves)),
+              "machine": machine()}
+    print(machine_line(report["machine"]), flush=True)
 
     posterior = Posterior(Likelihood(curves, gauge), gauge)
     report["coordinates"] = len(posterior.names)

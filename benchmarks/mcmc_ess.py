@@ -26,6 +26,7 @@ import emcee
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from .timing import machine, time_calls
 from silo_uq.model import reference
 from silo_uq.uq.calibration import Posterior, _diagnostics, calibrate, initial_walkers
 from silo_uq.uq.laplace import map_and_laplace
@@ -98,9 +99,8 @@ def run(out: Path, tau_steps: int = 4000, seed: int = 2018, progress=print):
     start_z = initial_walkers(posterior, walkers, rng, "map", z_map, cov)
     slow = baseline_log_prob(posterior)
     fast = posterior(start_z[:8])
-    begin = time.perf_counter()
     slow_values = np.array([slow(z) for z in start_z[:8]])
-    t_eval = (time.perf_counter() - begin) / 8
+    t_eval = time_calls(lambda: [slow(z) for z in start_z[:8]], repeats=3, min_seconds=0.0).best / 8  # fastest of 3
     agreement = float(np.max(np.abs(slow_values - fast)))
 
     progress(f"baseline: stretch-move autocorrelation time over {tau_steps} steps (fast likelihood) ...")
@@ -112,7 +112,8 @@ def run(out: Path, tau_steps: int = 4000, seed: int = 2018, progress=print):
                 "ess_per_second": 1.0 / (float(np.max(tau)) * t_eval),
                 "max_abs_log_prob_difference_vs_silo_uq": agreement,
                 "tau_reliable": bool(tau_steps > 50 * np.max(tau))}
-    report = {"silo_uq": ours, "baseline": baseline, "ratio": ours["ess_per_second"] / baseline["ess_per_second"]}
+    report = {"silo_uq": ours, "baseline": baseline, "ratio": ours["ess_per_second"] / baseline["ess_per_second"],
+              "machine": machine()}
     out.mkdir(parents=True, exist_ok=True)
     write_text(out / "mcmc_ess.json", json.dumps(report, indent=2) + "\n")
     return report

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .timing import machine
 from silo_uq import model
 from silo_uq.uq.calibration import Posterior, calibrate
 from silo_uq.uq.curves import Curve
@@ -242,7 +243,7 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print, fu
                "converged": int(sum(r[3] for r in results)),
                "mean_seconds_per_calibration": float(np.mean([r[2] for r in results])),
                "wall_seconds": time.perf_counter() - started,
-               "p_values": dict(zip(table.parameter, table.chi2_p_value.round(4)))}
+               "p_values": dict(zip(table.parameter, table.chi2_p_value.round(4))), "machine": machine()}
     write_text(out / f"sbc{suffix}.json", json.dumps(summary, indent=2) + "\n")
     return summary
 

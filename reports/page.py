@@ -4,28 +4,55 @@ from __future__ import annotations
 import html
 
 
-def page(title, facts, sentences, images, tables=()):
+def number(x) -> str:
+    """A number as every page writes it, in text and tables alike: 3
+    significant digits, whole numbers from 1,000 on (4,031, not 4.03e+03)."""
+    return f"{x:,.0f}" if abs(x) >= 1000 else f"{x:.3g}"
+
+
+#: What a page writes in a cell that has no value (and says why beside the table).
+MISSING = "—"
+
+
+def page(title, facts, sentences, images, tables=(), *, verdict=(), links=()):
     """One self-contained report page (HTML; images beside it).
 
-    ``facts``: lines of what was run (a line starting "SYNTHETIC" is shown as
-    a warning box); ``sentences``: the findings in words; ``images``:
-    (caption, file name); ``tables``: (caption, DataFrame)."""
+    ``verdict``: (ok, text) lines the page opens with (ok False: a warning a
+    reader must see); ``links``: (label, file name or None, note): the other
+    pages and the tables (None: not written, the note says why); ``facts``:
+    lines of what was run (a line starting "SYNTHETIC" is shown as a warning
+    box); ``sentences``: the findings in words; ``images``: (caption, file
+    name); ``tables``: (caption, DataFrame) or (caption, DataFrame, why a
+    cell shows "—").  Numbers are written with :func:`number`."""
     esc = html.escape
-    parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>{esc(title)}</title>",
+    parts = [f"<!doctype html><html lang='en'><head><meta charset='utf-8'><title>{esc(title)}</title>",
              "<style>body{font-family:sans-serif;max-width:1100px;margin:2em auto;line-height:1.45}"
              "img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}"
              "table{border-collapse:collapse;font-size:0.85em}td,th{border:1px solid #ccc;padding:2px 6px}"
-             ".warn{background:#fff3cd;padding:0.5em;border:1px solid #e0c36a}</style></head><body>",
+             ".warn{background:#fff3cd;padding:0.5em;border:1px solid #e0c36a}"
+             ".verdict{border:2px solid #888;padding:0.3em 1em;margin:1em 0}.verdict li.bad{color:#8a1c00;"
+             "font-weight:bold}.verdict li.bad::marker{content:'⚠ '}.verdict li.good::marker{content:'✓ '}"
+             ".note{font-size:0.85em;color:#444}</style></head><body>",
              f"<h1>{esc(title)}</h1>"]
     for warn in [f for f in facts if f.startswith("SYNTHETIC")]:
         parts.append(f"<p class='warn'>{esc(warn)}</p>")
-    parts.append("<ul>" + "".join(f"<li>{esc(f)}</li>" for f in facts if not f.startswith("SYNTHETIC")) + "</ul>")
+    if verdict:
+        parts.append("<div class='verdict'><h2>Verdict</h2><ul>" + "".join(
+            f"<li class='{'good' if ok else 'bad'}'>{esc(text)}</li>" for ok, text in verdict) + "</ul></div>")
+    if links:
+        parts.append("<p>" + " · ".join(
+            f"<a href='{esc(name)}'>{esc(label)}</a>" + (f" ({esc(note)})" if note else "") if name
+            else f"{esc(label)}: {MISSING} ({esc(note)})" for label, name, note in links) + "</p>")
+    parts.append("<h2>What was run</h2><ul>" + "".join(f"<li>{esc(f)}</li>" for f in facts
+                                                       if not f.startswith("SYNTHETIC")) + "</ul>")
     if sentences:
         parts.append("<h2>Findings</h2><ul>" + "".join(f"<li>{esc(s)}</li>" for s in sentences) + "</ul>")
     for caption, name in images:
         parts.append(f"<h3>{esc(caption)}</h3><img src='{esc(name)}' alt='{esc(caption)}'>")
-    for caption, frame in tables:
-        parts.append(f"<h3>{esc(caption)}</h3>" + frame.to_html(index=False, float_format=lambda x: f"{x:.3g}"))
+    for caption, frame, *why in tables:
+        parts.append(f"<h3>{esc(caption)}</h3>" + frame.to_html(index=False, na_rep=MISSING, float_format=number))
+        if why and frame.isna().any().any():
+            parts.append(f"<p class='note'>{MISSING}: {esc(why[0])}</p>")
     parts.append("</body></html>")
     return "\n".join(parts)
 

@@ -47,21 +47,42 @@ def _bands(ax, x, quantiles, probabilities, color):
     ax.plot(x, quantiles[probs.index(0.5)], color=color, lw=1, label="median")
 
 
+def _deviation_panel(ax, x, bands, probs, data):
+    """The M(t) bands as their difference from the posterior median [g],
+    the 95% band of a new reading (model and gauge noise) and the data."""
+    median = bands["mass"][probs.index(0.5)]
+    if "mass_predictive" in bands:
+        lo, hi = probs.index(0.025), probs.index(0.975)
+        ax.fill_between(x, 1e3 * (bands["mass_predictive"][lo] - median), 1e3 * (bands["mass_predictive"][hi] - median),
+                        color="C1", alpha=0.25, lw=0, label="95% new reading")
+    _bands(ax, x, 1e3 * (bands["mass"] - median), probs, "C0")
+    if data is not None:
+        ax.plot(data[0], 1e3 * (data[1] - np.interp(data[0], x, median)), ".", ms=2.5, color="k", label="data")
+    ax.tick_params(labelsize=7)
+    ax.grid(alpha=0.3)
+
+
 def band_plot(kind, what, panels, save):
     """Credible bands of one quantity for every scene of a kind.
 
     ``what``: "mass" (M(t)), "flow_rate" (Q(t)) or "flow_at_level" (Q(h_s));
-    ``panels``: list of (title, bands dict, data (t, m) or None)."""
+    ``panels``: list of (title, bands dict, data (t, m) or None).  A band of
+    a few grams is invisible on a 1 kg curve, so each M(t) panel has a
+    second one below it: the bands, the 95% band of a new reading and the
+    data as their difference from the posterior median [g]."""
     cols = 4
     rows = int(np.ceil(len(panels) / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(12, 2.4 * rows + 0.8), squeeze=False)
-    for ax, (title, bands, data) in zip(axes.flat, panels):
+    deviations = what == "mass"
+    height = (3.4 if deviations else 2.4) * rows + 0.8
+    fig = plt.figure(figsize=(12, height))
+    grid = fig.add_gridspec(rows * (2 if deviations else 1), cols,
+                            height_ratios=[1.6, 1.0] * rows if deviations else None)
+    label = {"mass": ("t [s]", "M [g]"), "flow_rate": ("t [s]", "Q [g/s]"), "flow_at_level": ("h_s [cm]", "Q [g/s]")}
+    for i, (title, bands, data) in enumerate(panels):
+        row, col = divmod(i, cols)
+        ax = fig.add_subplot(grid[2 * row if deviations else row, col])
         probs = [round(p, 10) for p in bands["probabilities"]]
         x = bands["level"] * 100 if what == "flow_at_level" else bands["t"]
-        if what == "mass" and "mass_predictive" in bands:  # a new reading: the model and the gauge noise
-            lo, hi = probs.index(0.025), probs.index(0.975)
-            ax.fill_between(x, 1e3 * bands["mass_predictive"][lo], 1e3 * bands["mass_predictive"][hi], color="C1",
-                            alpha=0.25, lw=0, label="95% predictive")
         _bands(ax, x, 1e3 * bands[what], probs, "C0")
         if what == "mass" and data is not None:
             ax.plot(data[0], 1e3 * data[1], ".", ms=2.5, color="k", label="data")
@@ -72,16 +93,24 @@ def band_plot(kind, what, panels, save):
         ax.set_title(title, fontsize=8)
         ax.tick_params(labelsize=7)
         ax.grid(alpha=0.3)
-    for ax in axes.flat[len(panels):]:
-        ax.set_visible(False)
-    axes[0, 0].legend(fontsize=6, ncol=2)
-    label = {"mass": ("t [s]", "M [g]"), "flow_rate": ("t [s]", "Q [g/s]"), "flow_at_level": ("h_s [cm]", "Q [g/s]")}
-    axes[0, 0].set_ylabel(label[what][1])
-    for ax in axes[-1]:
-        ax.set_xlabel(label[what][0], fontsize=8)
+        if col == 0:
+            ax.set_ylabel(label[what][1], fontsize=8)
+        if i == 0:
+            ax.legend(fontsize=6, ncol=2)
+        if deviations:
+            ax.tick_params(labelbottom=False)
+            ax = fig.add_subplot(grid[2 * row + 1, col], sharex=ax)
+            _deviation_panel(ax, x, bands, probs, data)
+            if col == 0:
+                ax.set_ylabel("M − median [g]", fontsize=8)
+            if i == 0:
+                ax.legend(fontsize=6, ncol=2, loc="lower left")
+        if row == rows - 1 or i + cols >= len(panels):
+            ax.set_xlabel(label[what][0], fontsize=8)
     name = {"mass": "M(t)", "flow_rate": "Q(t)", "flow_at_level": "Q(h_s)"}[what]
-    extra = "; orange: 95% of a new reading, with the gauge noise" if what == "mass" else ""
-    fig.suptitle(f"Posterior bands of {name} (50/90/95%){extra}, {kind} scenes")
-    fig.subplots_adjust(left=0.06, right=0.99, top=1 - 0.75 / fig.get_figheight(), bottom=0.5 / fig.get_figheight(),
-                        hspace=0.55, wspace=0.22)
+    extra = ("\nbelow each: the bands and the data minus the posterior median [g]; orange: 95% of a new reading "
+             "(model and gauge noise)" if deviations else "")
+    fig.suptitle(f"Posterior bands of {name} (50/90/95%), {kind} scenes{extra}", fontsize=11)
+    fig.subplots_adjust(left=0.06, right=0.99, top=1 - (1.0 if deviations else 0.75) / height, bottom=0.5 / height,
+                        hspace=0.35 if deviations else 0.55, wspace=0.25)
     return save(fig, f"bands_{what}_{kind}.png")

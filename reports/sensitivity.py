@@ -9,6 +9,8 @@ import numpy as np
 
 from silo_uq.uq.curves import SETUP, setup_difference
 
+from .page import number
+
 PARAM_COLORS = {"phi": "C0", "Cd": "C1", "C": "C2", "k": "C3", "kozeny": "C4", "beta": "C5"}
 PARAM_LABELS = {"phi": "φ", "Cd": "C_d", "C": "C", "k": "k", "kozeny": "K", "beta": "β"}
 QOI_LABELS = {"t_surge": "surge time t_surge", "flow_ratio": "flow-rate ratio Q_l/Q_m at the surge",
@@ -156,6 +158,11 @@ def _scene_list(rows):
     return "; ".join(_scene_name(r) for r in rows.itertuples())
 
 
+def _range(values) -> str:
+    low, high = number(values.min()), number(values.max())
+    return low if low == high else f"{low}-{high}"
+
+
 def summary_sentences(indices, runs):
     """What dominates each QoI, and where in the grid that changes, in words."""
     sentences = []
@@ -165,7 +172,7 @@ def summary_sentences(indices, runs):
         leader = counts.index[0]
         lead_rows = top[top.parameter == leader]
         text = (f"{QOI_LABELS.get(qoi, qoi)} ({kind}): {PARAM_LABELS.get(leader, leader)} dominates in "
-                f"{len(lead_rows)} of {len(top)} scenes (ST {lead_rows.ST.min():.2f}-{lead_rows.ST.max():.2f})")
+                f"{len(lead_rows)} of {len(top)} scenes (ST {_range(lead_rows.ST)})")
         others = top[top.parameter != leader]
         if len(others):
             text += "; elsewhere " + "; ".join(
@@ -174,8 +181,8 @@ def summary_sentences(indices, runs):
         for p, rows in part[part.parameter != leader].groupby("parameter", sort=False):
             if rows.ST.max() >= 0.1:
                 lo, hi = rows.loc[rows.ST.idxmin()], rows.loc[rows.ST.idxmax()]
-                also.append((hi.ST, f"{PARAM_LABELS.get(p, p)} (ST from {lo.ST:.2f} at {_scene_name(lo)} "
-                                    f"to {hi.ST:.2f} at {_scene_name(hi)})"))
+                also.append((hi.ST, f"{PARAM_LABELS.get(p, p)} (ST from {number(lo.ST)} at {_scene_name(lo)} "
+                                    f"to {number(hi.ST)} at {_scene_name(hi)})"))
         if also:
             text += ". Also important: " + ", ".join(t for _, t in sorted(also, reverse=True))
         interactions = part[(part.ST - part.S1) > 0.05]

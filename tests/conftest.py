@@ -94,3 +94,44 @@ def html_tables(html: str) -> dict:
     parser = _Tables()
     parser.feed(html)
     return {caption: pd.DataFrame(rows[1:], columns=rows[0]) for caption, rows in parser.tables}
+
+
+_CHECK_PAGE = """<!doctype html><html><body><pre id="result">pending</pre>
+<iframe id="page" src="{page}" width="1200" height="900"></iframe>
+<script>
+const frame = document.getElementById("page");
+frame.onload = () => {{
+  const images = [...frame.contentDocument.images];
+  Promise.all(images.map(i => i.complete ? null : new Promise(r => {{ i.onload = i.onerror = r; }}))).then(() => {{
+    const broken = images.filter(i => !(i.naturalWidth > 0)).map(i => i.getAttribute("src"));
+    document.getElementById("result").textContent = JSON.stringify(
+      {{title: frame.contentDocument.title, images: images.length, broken: broken}});
+  }});
+}};
+</script></body></html>"""
+
+
+def chromium_render(folder, page, screenshot):
+    """Render ``folder/page`` in headless Chromium: {title, images, broken
+    (the src of every image that did not load), console (the page's console
+    messages)}, and a screenshot of the page at ``screenshot``."""
+    import json
+    import re
+    import shutil
+    import subprocess
+
+    browser = shutil.which("chromium") or shutil.which("chromium-browser")
+    base = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars", "--allow-file-access-from-files"]
+    check = folder / f".check-{page}"
+    check.write_text(_CHECK_PAGE.format(page=page))
+    try:
+        proc = subprocess.run(base + ["--enable-logging=stderr", "--v=0", "--virtual-time-budget=10000", "--dump-dom",
+                                      check.as_uri()], capture_output=True, text=True, timeout=120)
+    finally:
+        check.unlink()
+    found = re.search(r'<pre id="result">(.*?)</pre>', proc.stdout, re.S)
+    result = json.loads(found.group(1)) if found and found.group(1) != "pending" else {"title": None, "broken": None}
+    result["console"] = [line for line in proc.stderr.splitlines() if ":CONSOLE" in line]
+    subprocess.run(base + ["--window-size=1200,2400", f"--screenshot={screenshot}", (folder / page).as_uri()],
+                   capture_output=True, timeout=120)
+    return result

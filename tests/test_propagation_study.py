@@ -1,4 +1,5 @@
 """Propagation of draws into QoIs and bands, and the one-command study."""
+import re
 import sys
 from pathlib import Path
 
@@ -10,6 +11,7 @@ from silo_uq import model
 from silo_uq.cli import main
 
 from conftest import image_sources
+from silo_uq.uq import posterior as post_io
 from silo_uq.uq import propagation
 from silo_uq.uq.curves import Curve
 from silo_uq.uq.study import paper_scenes
@@ -214,3 +216,72 @@ def test_predictive_coverage_adds_each_curves_tare():
     with_tare = propagation.predictive_coverage(curves, {**params, **{f"tare[{c}]": np.full(n, v) for c, v in
                                                                      tares.items()}}, noise, seed=1)
     assert (with_tare["inside_95%"] > 0.9).all() and (without["inside_95%"] < 0.5).all()
+
+
+def _page_text(html):
+    import html as html_module
+    import re
+
+    return html_module.unescape(re.sub(r"<[^>]+>", " ", html))
+
+
+def test_the_study_page_opens_with_its_verdict_and_links_every_page_and_table(small_study):
+    from conftest import html_tables
+
+    html = (small_study / "index.html").read_text()
+    verdict, what_was_run, findings = (html.index(h) for h in ("<h2>Verdict</h2>", "<h2>What was run</h2>",
+                                                             "<h2>Findings</h2>"))
+    assert verdict < what_was_run < findings
+    box = _page_text(html[verdict:what_was_run])
+    converged = bool(post_io.load(small_study / "posterior.nc").attrs["converged"])
+    assert ("The MCMC converged in" in box) == converged and ("did NOT converge" in box) == (not converged)
+    assert "The model fits the data" in box
+    assert "The model cannot reproduce the paper's claim (iii-b)" in box  # the ratio of almost 4: read first
+    links = set(re.findall(r"<a href='([^']+)'>", html))
+    assert {"sensitivity.html", "calibration.html", "posterior.nc"} <= links
+    assert {p.name for p in small_study.glob("*.csv")} <= links
+    assert "compare.html: — (not written" in _page_text(html)
+    for name in ("index.html", "calibration.html", "sensitivity.html"):  # no NaN anywhere a person reads
+        text = _page_text((small_study / name).read_text())
+        assert not re.search(r"\bnan\b", text, re.I), name
+    claims = html_tables(html)["The paper's claims: probability under prior and posterior"]
+    for row in claims.itertuples():  # the text rounds as the table does
+        assert f"{row.claim}: probability {row.prior_probability} under the prior, " \
+               f"{row.posterior_probability} under the posterior" in _page_text(html)
+
+
+def test_a_users_synthetic_file_is_quoted_not_described(small_study):
+    html = (small_study / "index.html").read_text()
+    assert "says of itself &quot;SYNTHETIC: test curves&quot;" in html
+    assert "make_synthetic" not in html and "own model" not in html
+
+
+def test_the_verdict_warns_where_the_model_does_not_fit():
+    from silo_uq.reports import verdict
+
+    coverage = pd.DataFrame({"kind": ["water", "water", "mixture"], "curve": ["w1", "w2", "m1"],
+                             "points": [40, 60, 50], "inside_95%": [0.95, 0.5, 0.96]})
+    lines = verdict.fit(coverage)
+    assert lines[0] == (True, "The model fits the data: the 95% posterior-predictive band holds mixture 96% of the "
+                              "points.")
+    ok, text = lines[1]
+    assert not ok and text.startswith("The model does not fit the water curves: only 68% of their 100 points")
+    assert "worst: w2, 50%" in text
+
+
+@pytest.mark.skipif(not __import__("shutil").which("chromium"), reason="headless Chromium (Debian's chromium) absent")
+def test_the_pages_render_in_a_browser_with_every_image(small_study, tmp_path):
+    from conftest import chromium_render
+
+    for name in ("index.html", "calibration.html", "sensitivity.html"):
+        shot = tmp_path / f"{name}.png"
+        result = chromium_render(small_study, name, shot)
+        assert result["title"] and result["title"].startswith("silo-uq"), (name, result)
+        assert result["images"] >= 3 and result["broken"] == [], (name, result)
+        assert result["console"] == [], (name, result["console"])
+        assert shot.is_file() and shot.stat().st_size > 20_000, name
+    bare = tmp_path / "bare"  # the same page without its figures: the check sees every one missing
+    bare.mkdir()
+    (bare / "index.html").write_bytes((small_study / "index.html").read_bytes())
+    missing = chromium_render(bare, "index.html", tmp_path / "bare.png")
+    assert missing["broken"] and len(missing["broken"]) == missing["images"]

@@ -158,6 +158,7 @@ def synthetic_banner(curves) -> list[str]:
 def write_calibration(study, staging, result, posterior, idata, seconds, executor=None) -> list:
     """posterior.nc, summary.csv, the figures and calibration.html, into the
     staging folder; the figures as [(caption, file name)]."""
+    from silo_uq.reports import verdict
     from silo_uq.reports.page import SETUP_CAPTION, page, priors_fact, priors_table, setup_table
     from silo_uq.uq import posterior as post_io
 
@@ -178,10 +179,12 @@ def write_calibration(study, staging, result, posterior, idata, seconds, executo
     ] + [f"left out: {cid}: {why}" for cid, why in likelihood.excluded]
     write_text(staging.path("calibration.html"), page(
         "silo-uq posterior fit", facts, [], images,
-        [("Posterior summary (94% HDI)", table),
+        [("Posterior summary (94% HDI)", table, "a fixed parameter: not sampled, so no ESS or R-hat"),
          ("Posterior correlations (|r| > 0.5: what the data cannot tell apart)", _correlations(result)),
          ("Priors", priors_table(study.priors_in_use())),
-         (SETUP_CAPTION, setup_table([c.scene for c in likelihood.curves]))]))
+         (SETUP_CAPTION, setup_table([c.scene for c in likelihood.curves]))],
+        verdict=[verdict.convergence(table, result.converged, result.steps)]
+        + [(False, f"Left out of the fit: {cid}: {why}") for cid, why in likelihood.excluded]))
     return images
 
 

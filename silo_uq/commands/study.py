@@ -32,7 +32,8 @@ def _run_study(args) -> None:
     import time
     from importlib.metadata import version
 
-    from silo_uq.reports.page import SETUP_CAPTION, page, priors_fact, priors_table, setup_table
+    from silo_uq.reports import verdict as verdict_lines
+    from silo_uq.reports.page import SETUP_CAPTION, number, page, priors_fact, priors_table, setup_table
     from silo_uq.uq import posterior as post_io
     from silo_uq.uq.executor import open_executor
 
@@ -78,36 +79,50 @@ def _run_study(args) -> None:
                                        ("silo-uq", "numpy", "scipy", "SALib", "emcee", "arviz", "pandas")),
               f"seed {study.seed} for every stage; MCMC {result.steps} steps x {result.samples.shape[1]} walkers "
               f"(resumed from step {result.resumed_from}), {'converged' if result.converged else 'NOT converged'}",
-              "stage times: " + ", ".join(f"{k} {v:.1f} s" for k, v in times.items()),
-              "details: sensitivity.html (Sobol), calibration.html (posterior fit); tables: sobol.csv, summary.csv, "
-              "qoi.csv, claims.csv, coverage.csv"]
+              "stage times: " + ", ".join(f"{k} {v:.1f} s" for k, v in times.items())]
     claims = summary["claims"]
+    verdict = ([verdict_lines.convergence(table, result.converged, result.steps)] + verdict_lines.fit(coverage)
+               + verdict_lines.claims(claims))
     findings = sensitivity["sentences"] + [
-        f"{row.claim}: probability {row.prior_probability:.2f} under the prior, {row.posterior_probability:.2f} "
-        f"under the posterior" + (" - the model cannot reproduce this claim" if row.posterior_probability < 0.05
-                                   else "") for row in claims.itertuples() if row.posterior_probability is not None
-        and row.posterior_probability == row.posterior_probability]
+        f"{row.claim}: probability {number(row.prior_probability)} under the prior, "
+        f"{number(row.posterior_probability)} under the posterior" for row in claims.itertuples()
+        if row.posterior_probability is not None and row.posterior_probability == row.posterior_probability]
     fills = summary["fills"]
     if not fills.empty:
         for name, rows in fills.groupby("qoi", sort=False):
             if name in ("t_surge", "flow_ratio", "t_empty"):
                 findings.append(f"A new fill's packing fraction widens the 95% interval of {name} of the calibrated "
-                                f"scenes {rows.widening.median():.1f}-fold (median; {rows.widening.min():.1f} to "
-                                f"{rows.widening.max():.1f}) over the fill's own (qoi_fills.csv)")
+                                f"scenes {number(rows.widening.median())}-fold (median; {number(rows.widening.min())} "
+                                f"to {number(rows.widening.max())}) over the fill's own (qoi_fills.csv)")
     images = (summary["images"][:2] + [img for img in sensitivity["images"] if "heatmap_mixture" in img[1]]
               + [img for img in calibration_images if "fit_mixture" in img[1] or "corner" in img[1]]
               + summary["images"][2:])
     write_text(staging.path("index.html"), page(
         "silo-uq study: surge timing and flow-rate ratio of a silo discharging grains and water", facts, findings,
-        images, [("The paper's claims: probability under prior and posterior", claims),
-                 ("Posterior summary (94% HDI)", table),
-                 ("Posterior t_surge [s] and flow_ratio across the scenes", headline),
+        images, [("The paper's claims: probability under prior and posterior", claims,
+                  "not evaluated (the row says why)"),
+                 ("Posterior summary (94% HDI)", table, "a fixed parameter: not sampled, so no ESS or R-hat"),
+                 ("Posterior t_surge [s] and flow_ratio across the scenes", headline,
+                  "no posterior draw lies inside the model's domain for this scene (e.g. the liquid reaches the "
+                  "grain bed before the grains run out)"),
                  ("Posterior-predictive coverage (share of data points inside each band), mean per kind",
                   mean_coverage.reset_index()),
                  *([("QoIs of each calibrated fill: 95% interval at its own φ and at a new fill's", fills)]
                    if not fills.empty else []),
                  ("Priors", priors_table(study.priors_in_use())),
-                 (SETUP_CAPTION, setup_table(summary["scenes"]))]))
+                 (SETUP_CAPTION, setup_table(summary["scenes"]))],
+        verdict=verdict, links=study_links(staging.dir)))
     staging.publish()
     print(f"study: {times['total']:.1f} s ({', '.join(f'{k} {v:.1f} s' for k, v in times.items() if k != 'total')});"
           f" open {Path(args.out) / 'index.html'}")
+
+
+def study_links(folder: Path) -> list:
+    """(label, file, note) of the pages and every table of a study's folder, for the top of index.html."""
+    pages = [("sensitivity.html", "Sobol indices"), ("calibration.html", "posterior fit"),
+             ("compare.html", "model variants compared")]
+    links = [(name, name, what) if (folder / name).is_file() else
+             (name, None, "not written: this version of silo-uq has no model comparison (SPEC §8.5)")
+             for name, what in pages]
+    return links + [(path.name, path.name, "") for path in sorted(folder.glob("*.csv"))] + [
+        ("posterior.nc", "posterior.nc", "ArviZ")]

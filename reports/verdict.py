@@ -1,0 +1,64 @@
+"""The verdict a study page opens with: a few lines a reader can act on.
+
+Each line is (ok, text); ok False is a warning the page shows in bold.
+Whether the chain converged, whether the model fits the data (the share of
+data points inside their 95% posterior-predictive band, per kind), and which
+of the paper's claims the model cannot reproduce come first, because a
+precise answer of a model that does not fit is the worst output a study can
+give.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .page import number
+
+#: Below this share of data points inside their 95% posterior-predictive
+#: band, a kind's curves are reported as not fitted: with 95% bands and
+#: tens of points per curve, noise alone rarely takes the share this low.
+MISFIT_COVERAGE = 0.85
+
+
+def convergence(summary, converged: bool, steps: int) -> tuple[bool, str]:
+    """The chain's line: converged or not, with the worst R-hat and ESS of
+    the sampled parameters (``summary``: summary.csv)."""
+    sampled = summary[summary.r_hat.notna()]
+    worst = (f"largest R-hat {number(sampled.r_hat.max())}, smallest bulk ESS {number(sampled.ess_bulk.min())} "
+             f"over {len(sampled)} parameters")
+    if converged:
+        return True, f"The MCMC converged in {steps:,} steps ({worst})."
+    return False, (f"The MCMC did NOT converge within {steps:,} steps ({worst}): every interval on this page is "
+                   "unreliable; rerun with a larger --max-steps.")
+
+
+def fit(coverage) -> list[tuple[bool, str]]:
+    """One line per kind: the share of its data points inside their 95%
+    posterior-predictive band (``coverage``: coverage.csv), a warning below
+    :data:`MISFIT_COVERAGE`."""
+    lines, good = [], []
+    for kind, rows in coverage.groupby("kind", sort=False):
+        share = float(np.average(rows["inside_95%"], weights=rows.points))
+        worst = rows.loc[rows["inside_95%"].idxmin()]
+        if share < MISFIT_COVERAGE:
+            lines.append((False, f"The model does not fit the {kind} curves: only {share:.0%} of their "
+                                 f"{int(rows.points.sum())} points lie inside the 95% posterior-predictive band "
+                                 f"(worst: {worst.curve}, {worst['inside_95%']:.0%}). Its intervals for {kind} "
+                                 "scenes are too narrow to trust; see the residuals in calibration.html."))
+        else:
+            good.append(f"{kind} {share:.0%}")
+    if good:
+        lines.insert(0, (True, "The model fits the data: the 95% posterior-predictive band holds "
+                               + ", ".join(good) + " of the points."))
+    return lines
+
+
+def claims(table) -> list[tuple[bool, str]]:
+    """The paper's claims the posterior rules out (probability < 0.05), each a warning, and those it supports."""
+    rows = table[table.posterior_probability.notna()]
+    lines = [(False, f"The model cannot reproduce the paper's claim {row.claim} (posterior probability "
+                     f"{number(row.posterior_probability)}).") for row in rows.itertuples()
+             if row.posterior_probability < 0.05]
+    held = [row.claim.split(" ", 1)[0] for row in rows.itertuples() if row.posterior_probability > 0.95]
+    if held:
+        lines.append((True, f"The posterior supports the paper's claims {', '.join(held)} (probability > 0.95)."))
+    return lines
