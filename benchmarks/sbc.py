@@ -186,33 +186,45 @@ def plot(names, ranks, path, title="SBC rank histograms"):
     plt.close(fig)
 
 
-class _Saved:
-    """A replication that keeps its result in ``folder`` (one JSON file per
-    replication, written when it finishes) and returns the stored one when
-    it is there: a long SBC killed part-way resumes where it stopped.  The
-    replications are seeded by their index, so a stored result is the one a
-    new run would compute, as long as the code is the same (remove the
-    folder after changing it)."""
+class ReplicationStore:
+    """Each finished replication as one JSON file in ``folder``, written by
+    the caller as its result arrives (wherever it ran): a long SBC killed
+    part-way resumes where it stopped.  The replications are seeded by their
+    index, so a stored result is the one a new run would compute, as long as
+    the code is the same (remove the folder after changing it)."""
 
-    def __init__(self, fn, folder: Path):
-        self.fn, self.folder = fn, folder
+    def __init__(self, folder: Path):
+        self.folder = folder
 
-    def __call__(self, r: int):
-        from silo_uq.files import write_text
+    def _path(self, r: int) -> Path:
+        return self.folder / f"replication_{r:04d}.json"
 
-        path = self.folder / f"replication_{r:04d}.json"
-        if path.is_file():
-            names, ranks, seconds, converged = json.loads(path.read_text())
-            return names, ranks, seconds, converged
-        names, ranks, seconds, converged = self.fn(r)
-        write_text(path, json.dumps([names, ranks, seconds, bool(converged)]) + "\n")
+    def load(self, r: int):
+        """The stored result of replication ``r``, or None."""
+        path = self._path(r)
+        if not path.is_file():
+            return None
+        names, ranks, seconds, converged = json.loads(path.read_text())
         return names, ranks, seconds, converged
 
+    def save(self, r: int, result) -> None:
+        from silo_uq.files import write_text
 
-def run(out: Path, replications: int = 100, workers: int = 2, progress=print, full: bool = False):
+        names, ranks, seconds, converged = result
+        self.folder.mkdir(parents=True, exist_ok=True)
+        write_text(self._path(r), json.dumps([names, {n: list(map(int, v)) for n, v in ranks.items()}, seconds,
+                                             bool(converged)]) + "\n")
+
+
+def run(out: Path, replications: int = 100, workers: int = 2, progress=print, full: bool = False,
+        scheduler: str = "processes"):
+    """The SBC: ``replications`` seeded calibrations as tasks on the executor
+    of ``workers`` and ``scheduler`` (``uq.executor``), each saved as it
+    arrives; the rank tables, histograms and uniformity p-values."""
     import pandas as pd
 
     from silo_uq.files import atomic_path, write_text
+    from silo_uq.uq.executor import open_executor
 
     started = time.perf_counter()
     done = 0
@@ -224,9 +236,16 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print, fu
             progress(f"{done}/{replications} replications, {time.perf_counter() - started:.0f} s", flush=True)
 
     suffix = "_full" if full else ""
-    saved = _Saved(full_replication if full else replication, out / f"sbc{suffix}_replications")
-    saved.folder.mkdir(parents=True, exist_ok=True)
-    results = run_tasks(saved, range(replications), workers=workers, progress=tick)
+    store = ReplicationStore(out / f"sbc{suffix}_replications")
+    results = [store.load(r) for r in range(replications)]
+    todo = [r for r, result in enumerate(results) if result is None]
+    for _ in range(replications - len(todo)):
+        tick()
+    with open_executor(workers if len(todo) > 1 else 1, scheduler) as executor:
+        computed = run_tasks(full_replication if full else replication, todo, executor=executor, progress=tick,
+                             done=lambda i, result: store.save(todo[i], result))
+    for r, result in zip(todo, computed):
+        results[r] = result
     names = results[0][0]
     ranks = {n: np.concatenate([r[1][n] for r in results]) for n in names}
     table = pd.DataFrame([{"parameter": n, "ranks": ranks[n].size, "chi2_p_value": uniformity(ranks[n])[0],
@@ -243,7 +262,8 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print, fu
                "converged": int(sum(r[3] for r in results)),
                "mean_seconds_per_calibration": float(np.mean([r[2] for r in results])),
                "wall_seconds": time.perf_counter() - started,
-               "p_values": dict(zip(table.parameter, table.chi2_p_value.round(4))), "machine": machine()}
+               "p_values": dict(zip(table.parameter, table.chi2_p_value.round(4))), "scheduler": scheduler,
+               "machine": machine()}
     write_text(out / f"sbc{suffix}.json", json.dumps(summary, indent=2) + "\n")
     return summary
 
@@ -254,6 +274,8 @@ if __name__ == "__main__":
                         help="the paper's iid model, or the full observation model (OU, t0, tare, phi per fill)")
     parser.add_argument("--replications", type=int, default=100)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--scheduler", default="processes", help="processes | dask-local:N | tcp://host:port")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results")
     args = parser.parse_args()
-    print(json.dumps(run(args.out, args.replications, args.workers, full=args.model == "full"), indent=2))
+    print(json.dumps(run(args.out, args.replications, args.workers, full=args.model == "full",
+                         scheduler=args.scheduler), indent=2))

@@ -98,7 +98,37 @@ def add_study_arguments(p, *, data: bool = True, scenes: bool = True) -> None:
         p.add_argument("--scenes", help=SCENES_HELP)
     p.add_argument("--seed", type=int, default=2018, help="seed of every random step (default 2018)")
     p.add_argument("--workers", type=positive_int, default=2, help="processes (default 2)")
+    add_scheduler_argument(p)
     p.add_argument("--out", required=True, type=Path, help="output directory")
+
+
+def add_scheduler_argument(p) -> None:
+    """``--scheduler`` (SPEC §8.6): where the tasks of a stage run."""
+    from silo_uq.uq.executor import SCHEDULERS
+
+    p.add_argument("--scheduler", type=scheduler_name, default="processes",
+                   help=f"where the tasks run: {SCHEDULERS}; the MCMC itself runs on --workers processes of this "
+                        "machine (results are identical whichever is used)")
+
+
+def scheduler_name(text: str) -> str:
+    from silo_uq.uq.executor import check_scheduler
+
+    try:
+        return check_scheduler(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix(f"--scheduler {text!r}: ")) from None
+
+
+def opened_executor(args):
+    """The executor of ``--workers`` and ``--scheduler``, opened (a scheduler
+    that does not answer is a usage error, before anything is written)."""
+    from silo_uq.uq.executor import open_executor
+
+    try:
+        return open_executor(args.workers, args.scheduler)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def positive_int(text: str) -> int:

@@ -196,9 +196,9 @@ def test_resuming_a_finished_run_adds_nothing(tmp_path):
 
 
 def test_sbc_keeps_each_replication_and_resumes_from_it(tmp_path):
-    """A long SBC saves each replication as it finishes; a rerun takes the
-    saved result instead of computing it again."""
-    from silo_uq.benchmarks.sbc import _Saved
+    """A long SBC saves each replication as its result arrives; a rerun takes
+    the saved results and computes only the others."""
+    from benchmarks import sbc
 
     calls = []
 
@@ -206,14 +206,12 @@ def test_sbc_keeps_each_replication_and_resumes_from_it(tmp_path):
         calls.append(r)
         return ["a"], {"a": [r, 2 * r]}, 1.5, True
 
-    saved = _Saved(replication, tmp_path)
-    first = saved(3)
-    assert (tmp_path / "replication_0003.json").is_file()
-    assert saved(3) == first == (["a"], {"a": [3, 6]}, 1.5, True)
-    assert calls == [3]
+    store = sbc.ReplicationStore(tmp_path / "reps")
+    assert store.load(3) is None
+    store.save(3, replication(3))
+    assert store.load(3) == (["a"], {"a": [3, 6]}, 1.5, True) and calls == [3]
+    assert sorted(p.name for p in store.folder.iterdir()) == ["replication_0003.json"]
 
-
-@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads process states from /proc (Linux)")
 def test_the_workers_of_a_killed_run_end_with_it(tmp_path):
     """A run killed outright (SIGKILL, as a cluster's scheduler does) takes
     its pool's workers with it: none is left running."""
@@ -243,3 +241,20 @@ def test_the_workers_of_a_killed_run_end_with_it(tmp_path):
     while any(running(pid) for pid in workers) and time.time() < deadline:
         time.sleep(0.1)
     assert not any(running(pid) for pid in workers), workers
+
+
+def test_an_sbc_run_computes_only_the_replications_it_has_not_stored(tmp_path, monkeypatch):
+    from benchmarks import sbc
+
+    calls = []
+
+    def fake(r):
+        calls.append(r)
+        return ["a"], {"a": [int(r * 37 % sbc.RANK_DRAWS)]}, 0.1, True
+
+    monkeypatch.setattr(sbc, "replication", fake)
+    sbc.ReplicationStore(tmp_path / "sbc_replications").save(2, fake(2))
+    calls.clear()
+    summary = sbc.run(tmp_path, replications=5, workers=1, progress=lambda *a, **k: None)
+    assert calls == [0, 1, 3, 4] and summary["replications"] == 5 and summary["converged"] == 5
+    assert len(list((tmp_path / "sbc_replications").glob("*.json"))) == 5

@@ -1,11 +1,20 @@
 """Where the work runs: one ``concurrent.futures.Executor`` for every stage.
 
-``open_executor(workers)`` gives a serial executor for one worker (tasks run
-in the caller, at ``submit``) or a pool of ``workers`` forked processes, each
-with its BLAS pinned to one thread (the processes already fill the cores).
-Callers submit whole tasks (a scene's Sobol run, a figure, an SBC
-replication), never single samples, and collect the results in task order,
-so the result does not depend on where a task ran.
+``open_executor(workers, scheduler)`` gives, for ``scheduler`` (SPEC §8.6):
+
+* ``processes`` (the default): a serial executor for one worker (tasks run
+  in the caller, at ``submit``) or a pool of ``workers`` forked processes;
+* ``dask-local:N``: a ``dask.distributed.LocalCluster`` of N single-threaded
+  worker processes;
+* ``tcp://host:port``: the workers of an existing dask scheduler.
+
+Every worker has its BLAS pinned to one thread (the workers already fill the
+cores).  Callers submit whole tasks (a scene's Sobol run, a figure, a block
+of the pointwise log-likelihood, an SBC replication), never single samples;
+what every task of a stage shares (the posterior, say) goes to each worker
+once (:meth:`share`); every task carries its own seed, and the results are
+collected in task order, so the result does not depend on where a task ran,
+nor on a dask worker that died and whose tasks ran again elsewhere.
 """
 from __future__ import annotations
 
@@ -13,8 +22,16 @@ import concurrent.futures as cf
 import multiprocessing
 
 
+#: The values of ``--scheduler`` (SPEC §8.6), for help texts.
+SCHEDULERS = "processes (this machine; default), dask-local:N (a dask LocalCluster of N workers), tcp://host:port"
+
+
 class SerialExecutor(cf.Executor):
     """Runs each task at ``submit``, in the caller's process."""
+
+    def share(self, value):
+        """``value`` as tasks receive it (here: itself)."""
+        return value
 
     def submit(self, fn, /, *args, **kwargs):
         future = cf.Future()
@@ -44,28 +61,102 @@ def _worker_init():
         pass
 
 
-def open_executor(workers: int = 1) -> cf.Executor:
-    """A context-managed executor of ``workers`` processes (serial for 1)."""
+class ProcessExecutor(cf.ProcessPoolExecutor):
+    """A pool of forked processes, each through :func:`_worker_init`."""
+
+    def __init__(self, workers: int):
+        super().__init__(max_workers=workers, mp_context=multiprocessing.get_context("fork"), initializer=_worker_init)
+
+    def share(self, value):
+        """``value`` as tasks receive it (pickled with each task: a pool on one machine is cheap to feed)."""
+        return value
+
+
+class DaskExecutor(cf.Executor):
+    """Tasks on dask.distributed workers: a ``LocalCluster`` of ``n_workers``
+    single-threaded processes, or the cluster of the scheduler at ``address``.
+    A task whose worker dies is run again on another (dask's own retry)."""
+
+    def __init__(self, *, n_workers: int | None = None, address: str | None = None):
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise ValueError("--scheduler dask-...: dask.distributed is not installed "
+                             "(pip install 'silo-uq[dask]')") from None
+        import logging
+
+        self.cluster = None
+        if address is None:
+            self.cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                                        dashboard_address=None, silence_logs=logging.ERROR)
+            address = self.cluster
+        try:
+            self.client = Client(address, timeout="10s")
+        except OSError as exc:
+            raise ValueError(f"--scheduler {address}: no dask scheduler answers there ({exc})") from None
+        from .dask_worker import PinBLAS
+
+        self.client.register_plugin(PinBLAS(), name=PinBLAS.name)
+
+    def submit(self, fn, /, *args, **kwargs):
+        return self.client.submit(fn, *args, pure=False, **kwargs)
+
+    def share(self, value):
+        """``value`` sent once to every worker; tasks given the handle receive the value."""
+        return self.client.scatter(value, broadcast=True, hash=False)
+
+    def shutdown(self, wait=True, *, cancel_futures=False):
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+
+def check_scheduler(text: str) -> str:
+    """``text`` if it is a ``--scheduler`` value (else ``ValueError`` saying what is)."""
+    if text == "processes" or text.startswith("tcp://") and ":" in text[6:]:
+        return text
+    kind, _, count = text.partition(":")
+    if kind == "dask-local" and count.isdigit() and int(count) >= 1:
+        return text
+    raise ValueError(f"--scheduler {text!r}: expected {SCHEDULERS}")
+
+
+def open_executor(workers: int = 1, scheduler: str = "processes") -> cf.Executor:
+    """A context-managed executor: of ``workers`` processes (serial for 1),
+    or of the dask cluster ``scheduler`` names (see the module docstring)."""
     if workers < 1:
         raise ValueError(f"workers must be at least 1, got {workers}")
+    check_scheduler(scheduler)
+    if scheduler.startswith("dask-local:"):
+        return DaskExecutor(n_workers=int(scheduler.partition(":")[2]))
+    if scheduler.startswith("tcp://"):
+        return DaskExecutor(address=scheduler)
     if workers == 1:
         return SerialExecutor()
-    return cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"),
-                                  initializer=_worker_init)
+    return ProcessExecutor(workers)
 
 
-def run_tasks(fn, tasks, *, workers: int = 1, executor: cf.Executor | None = None, progress=None) -> list:
-    """``[fn(task) for task in tasks]`` on an executor (``executor``, or one
-    opened for ``workers`` and closed after), in task order; ``progress()``
-    is called once per task done, in order."""
+def run_tasks(fn, tasks, *, workers: int = 1, executor: cf.Executor | None = None, progress=None,
+              shared=None, done=None) -> list:
+    """``[fn(task) for task in tasks]`` (``fn(shared, task)`` with
+    ``shared``, sent to each worker once) on an executor (``executor``, or
+    one opened for ``workers`` and closed after), in task order;
+    ``progress()`` and ``done(i, result)`` are called once per task done, in
+    order, in the caller's process."""
     tasks = list(tasks)
     if executor is None:
         with open_executor(workers if len(tasks) > 1 else 1) as own:
-            return run_tasks(fn, tasks, executor=own, progress=progress)
-    futures = [executor.submit(fn, task) for task in tasks]
+            return run_tasks(fn, tasks, executor=own, progress=progress, shared=shared, done=done)
+    if shared is None:
+        futures = [executor.submit(fn, task) for task in tasks]
+    else:
+        handle = executor.share(shared)
+        futures = [executor.submit(fn, handle, task) for task in tasks]
     results = []
-    for future in futures:
+    for i, future in enumerate(futures):
         results.append(future.result())
+        if done:
+            done(i, results[-1])
         if progress:
             progress()
     return results

@@ -23,8 +23,7 @@ def _point_dim(curve_id):
     return f"point_{curve_id}"
 
 
-def _pointwise_block(task):
-    posterior, block = task
+def _pointwise_block(posterior, block):
     like = posterior.likelihood
     out = like.pointwise(posterior.priors.as_params(block), with_tare=like.tare is not None)
     return (out[0].astype(np.float32), *out[1:]) if like.tare is not None else (out.astype(np.float32),)
@@ -40,8 +39,8 @@ def pointwise_log_likelihood(posterior, samples, *, executor=None, blocks: int =
     draws, walkers, k = samples.shape
     flat = np.moveaxis(samples, 1, 0).reshape(-1, k)
     edges = np.linspace(0, flat.shape[0], blocks + 1).astype(int)
-    parts = run_tasks(_pointwise_block, [(posterior, flat[a:b]) for a, b in zip(edges[:-1], edges[1:]) if b > a],
-                      executor=executor or SerialExecutor())
+    parts = run_tasks(_pointwise_block, [flat[a:b] for a, b in zip(edges[:-1], edges[1:]) if b > a],
+                      executor=executor or SerialExecutor(), shared=posterior)
     n = posterior.likelihood.n_points
     ll = np.concatenate([p[0] for p in parts]) if parts else np.empty((0, n), dtype=np.float32)
     ll = ll.reshape(walkers, draws, n)

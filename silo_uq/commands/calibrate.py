@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import __version__
-from ..common import UsageError, add_study_arguments, draw_figures, load_study, write_csv
+from ..common import UsageError, add_study_arguments, draw_figures, load_study, opened_executor, write_csv
 from ..files import Staging, atomic_path, write_text
 
 
@@ -55,10 +55,8 @@ def _run_calibrate(args) -> None:
     options = sampler_options(args)
     sampler = {"walkers": args.walkers, "start": args.start, "errors_in_variables": args.errors_in_variables}
     study = load_study(args, sampler={k: v for k, v in sampler.items() if v})
-    staging = Staging(args.out, "calibrate")
-    from silo_uq.uq.executor import open_executor
-
-    with open_executor(study.workers) as executor:
+    with opened_executor(args) as executor:
+        staging = Staging(args.out, "calibrate")
         result, posterior, idata, seconds = calibration_stage(study, options, staging, executor=executor)
         write_calibration(study, staging, result, posterior, idata, seconds, executor)
     staging.publish()

@@ -8,7 +8,8 @@ import numpy as np
 
 from silo_uq import model
 
-from ..common import SCENES_HELP, UsageError, draw_figures, parse_scenes, positive_int, write_csv
+from ..common import (SCENES_HELP, UsageError, add_scheduler_argument, draw_figures, opened_executor, parse_scenes,
+                      positive_int, write_csv)
 from ..files import Staging
 
 
@@ -35,6 +36,7 @@ def add(sub):
     p.add_argument("--scenes", help=SCENES_HELP.replace("the data's own scenes", "the calibration's scenes"))
     p.add_argument("--seed", type=int, help="seed of the draws (default: the calibration's)")
     p.add_argument("--workers", type=positive_int, default=2, help="processes for the figures (default 2)")
+    add_scheduler_argument(p)
     p.add_argument("--out", required=True, type=Path, help="output directory")
     p.set_defaults(run=_run_propagate)
 
@@ -55,9 +57,10 @@ def _run_propagate(args) -> None:
         changes["scenes"] = tuple(parse_scenes(args.scenes, study))
     study = study.replace(**changes)
     check_evaluable(study, idata)
-    staging = Staging(args.out, "propagate")
-    summary = propagation_stage(study, idata, options)
-    write_propagation(staging, summary, study.workers)
+    with opened_executor(args) as executor:
+        staging = Staging(args.out, "propagate")
+        summary = propagation_stage(study, idata, options)
+        write_propagation(staging, summary, study.workers, executor)
     staging.publish()
     print(f"propagate: wrote {args.out / 'qoi.csv'}, {args.out / 'claims.csv'}, {args.out / 'coverage.csv'} and "
           f"{len(summary['images'])} figures")

@@ -6,7 +6,8 @@ from dataclasses import dataclass
 from silo_uq import model
 
 from .. import __version__
-from ..common import UsageError, add_study_arguments, draw_figures, load_study, power_of_two, progress_bar, write_csv
+from ..common import (UsageError, add_study_arguments, draw_figures, load_study, opened_executor, power_of_two,
+                      progress_bar, write_csv)
 from ..files import Staging, write_text
 
 
@@ -81,8 +82,9 @@ def _run_sobol(args) -> None:
     options = options_from(args)
     study = load_study(args, need_data=False)
     tasks = tasks_of(study, options, every_qoi=bool(args.scenes) or args.qoi != QOI_DEFAULT)
-    staging = Staging(args.out, "sobol")
-    report = sobol_stage(study, options, tasks, staging)
+    with opened_executor(args) as executor:
+        staging = Staging(args.out, "sobol")
+        report = sobol_stage(study, options, tasks, staging, executor)
     staging.publish()
     print(report["summary"].replace(str(staging.dir), str(args.out)))
 

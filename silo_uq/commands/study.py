@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..common import add_study_arguments, load_study, power_of_two
+from ..common import add_study_arguments, load_study, opened_executor, power_of_two
 from ..files import Staging, write_text
 from .calibrate import (add_sampler_arguments, calibration_stage, prepare_posterior, sampler_options,
                         synthetic_banner, write_calibration)
@@ -35,7 +35,6 @@ def _run_study(args) -> None:
     from silo_uq.reports import verdict as verdict_lines
     from silo_uq.reports.page import SETUP_CAPTION, number, page, priors_fact, priors_table, setup_table
     from silo_uq.uq import posterior as post_io
-    from silo_uq.uq.executor import open_executor
 
     # Every input is validated before the first write.
     study = load_study(args)
@@ -45,10 +44,10 @@ def _run_study(args) -> None:
     posterior = prepare_posterior(study)
     propagation = PropagationOptions(draws=args.draws)
 
-    staging = Staging(args.out, "study", replaces=_REPLACES)
     times = {}
     started = time.perf_counter()
-    with open_executor(study.workers) as executor:
+    with opened_executor(args) as executor:
+        staging = Staging(args.out, "study", replaces=_REPLACES)
         sensitivity = sobol_stage(study, sobol_options, tasks, staging, executor)
         times["sensitivity (sobol)"] = time.perf_counter() - started
         mark = time.perf_counter()
