@@ -91,7 +91,7 @@ class DaskExecutor(cf.Executor):
                                         dashboard_address=None, silence_logs=logging.ERROR)
             address = self.cluster
         try:
-            self.client = Client(address, timeout="10s")
+            self.client = Client(address, timeout="5s")
         except OSError as exc:
             raise ValueError(f"--scheduler {address}: no dask scheduler answers there ({exc})") from None
         from .dask_worker import PinBLAS
