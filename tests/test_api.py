@@ -75,3 +75,21 @@ def test_simulate_gives_grams_and_centimetres_and_the_plots_draw_on_the_ax_given
     plt.close(fig)
     with pytest.raises(ValueError, match="outside the model's domain"):
         su.simulate(scene, params | {"beta": 50.0}, t)
+
+
+def test_sobol_of_the_api_is_the_table_of_the_command(tmp_path):
+    scene = su.Scene("water", 5e-3)
+    table = su.sobol([scene], qoi="t_empty", n=256, n_max=256)
+    assert list(table.parameter) == ["Cd"] and table.ST.iloc[0] == pytest.approx(1.0)
+    command = main_sobol(tmp_path, ["--scenes", "water:5", "--qoi", "t_empty", "--n", "256", "--n-max", "256",
+                                    "--no-time-resolved"])
+    assert list(command.parameter) == list(table.parameter)
+    np.testing.assert_allclose(command[["S1", "S1_conf", "ST", "ST_conf"]], table[["S1", "S1_conf", "ST", "ST_conf"]],
+                               rtol=1e-6)
+
+
+def main_sobol(tmp_path, args):
+    from silo_uq.cli import main
+
+    assert main(["sobol", *args, "--workers", "1", "--out", str(tmp_path / "s")]) == 0
+    return pd.read_csv(tmp_path / "s" / "sobol.csv")

@@ -72,6 +72,14 @@ class ProcessExecutor(cf.ProcessPoolExecutor):
         return value
 
 
+#: The dask setting that leaves out of each LocalCluster worker's environment
+#: dask's MALLOC_TRIM_THRESHOLD_=65536, which returns every freed block to
+#: the system at once and made silo-uq's array-heavy Sobol tasks 40% slower
+#: (glibc's adaptive threshold stays on; dask's BLAS settings stay).  For
+#: workers started by hand: DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON__MALLOC_TRIM_THRESHOLD_=None.
+KEEP_MALLOC_ADAPTIVE = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+
+
 class DaskExecutor(cf.Executor):
     """Tasks on dask.distributed workers: a ``LocalCluster`` of ``n_workers``
     single-threaded processes, or the cluster of the scheduler at ``address``.
@@ -87,16 +95,19 @@ class DaskExecutor(cf.Executor):
 
         self.cluster = None
         if address is None:
-            self.cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                                        dashboard_address=None, silence_logs=logging.ERROR)
+            import dask
+
+            with dask.config.set(KEEP_MALLOC_ADAPTIVE):
+                self.cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                                            dashboard_address=None, silence_logs=logging.ERROR)
             address = self.cluster
         try:
             self.client = Client(address, timeout="5s")
         except OSError as exc:
             raise ValueError(f"--scheduler {address}: no dask scheduler answers there ({exc})") from None
-        from .dask_worker import PinBLAS
+        from .dask_worker import WorkerSetup
 
-        self.client.register_plugin(PinBLAS(), name=PinBLAS.name)
+        self.client.register_plugin(WorkerSetup(), name=WorkerSetup.name)
 
     def submit(self, fn, /, *args, **kwargs):
         return self.client.submit(fn, *args, pure=False, **kwargs)
