@@ -144,3 +144,14 @@ def test_a_file_of_its_own_phi_per_curve_replaces_the_shared_one_whole(tmp_path)
     hierarchical.write_text(path.read_text().replace("mean = 0.63", 'mean = "phi_mu"'))
     with pytest.raises(PriorsError, match=r"\[phi\] mean: names 'phi_mu', which has no table"):
         load_priors(hierarchical)  # paper.toml has no hyperparameters to fill in
+
+
+@pytest.mark.parametrize("dist, args", [("uniform", {"lower": -2.0, "upper": 10.0}), ("normal", {"mean": 1.0, "sd": 5.0}),
+                                        ("truncnorm", {"mean": 0.6, "sd": 0.05, "lower": 0.55, "upper": 0.7}),
+                                        ("lognormal", {"median": 1.0, "sigma": 1.5}), ("halfnormal", {"scale": 0.03})])
+def test_closed_form_log_densities_equal_scipys(dist, args):
+    from silo_uq.uq.priors import Prior
+
+    prior = Prior("x", dist, args, "test")
+    x = np.array([-3.0, -1e-9, 0.0, 1e-6, 0.02, 0.56, 0.63, 1.0, 5.0, 9.99, 12.0, 1e3])
+    np.testing.assert_allclose(prior.logpdf(x), prior.frozen.logpdf(x), rtol=1e-12, atol=1e-12)

@@ -146,15 +146,10 @@ def _small_data(path):
 STUDY_OPTIONS = ["--sobol-n-max", "512", "--max-steps", "1500", "--min-ess", "200", "--draws", "300", "--workers", "2"]
 
 
-def test_same_seed_gives_bit_identical_tables(small_study, tmp_path):
-    again = tmp_path / "again"
-    data = _small_data(tmp_path / "data.csv")
-    assert main(["study", "--data", str(data), "--out", str(again), *STUDY_OPTIONS]) == 0
-    for name in ("sobol.csv", "summary.csv", "qoi.csv"):
-        assert (again / name).read_bytes() == (small_study / name).read_bytes(), name
-
-
-def test_a_killed_study_leaves_complete_files_and_resumes(tmp_path):
+def test_a_killed_study_leaves_complete_files_and_resumes_to_the_same_numbers(small_study, tmp_path):
+    """Killed twice and run again, the study finishes with the tables of an
+    uninterrupted run of the same seed, byte for byte (so this is also the
+    test that the same seed gives the same numbers)."""
     import signal
     import subprocess
     import time
@@ -186,6 +181,8 @@ def test_a_killed_study_leaves_complete_files_and_resumes(tmp_path):
     proc = subprocess.run(args, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert f"resumed from step {resumed_from}" in (out / "index.html").read_text()
+    for name in ("sobol.csv", "summary.csv", "qoi.csv"):
+        assert (out / name).read_bytes() == (small_study / name).read_bytes(), name
 
 
 def test_the_mass_bands_show_a_new_reading_with_its_noise():

@@ -148,7 +148,24 @@ class Prior:
         return _truncnorm_ppf(np.asarray(q, dtype=float), **(self.args | hyper))
 
     def logpdf(self, x):
-        return self.frozen.logpdf(x)
+        """Log-density at ``x`` (−inf outside the support), in closed form:
+        scipy's generic ``logpdf`` costs ~0.2 ms a call in the hot path."""
+        a = self.args
+        x = np.asarray(x, dtype=float)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            if self.dist == "uniform":
+                inside = (x >= a["lower"]) & (x <= a["upper"])
+                return np.where(inside, -math.log(a["upper"] - a["lower"]), -np.inf)
+            if self.dist == "normal":
+                z = (x - a["mean"]) / a["sd"]
+                return -0.5 * z * z - math.log(a["sd"] * math.sqrt(2 * math.pi))
+            if self.dist == "truncnorm":
+                return _truncnorm_logpdf(x, **a)
+            if self.dist == "lognormal":
+                z = (np.log(x) - math.log(a["median"])) / a["sigma"]
+                return np.where(x > 0, -0.5 * z * z - np.log(x * a["sigma"] * math.sqrt(2 * math.pi)), -np.inf)
+            z = x / a["scale"]  # halfnormal
+            return np.where(x >= 0, -0.5 * z * z + math.log(math.sqrt(2 / math.pi) / a["scale"]), -np.inf)
 
     def ppf(self, q):
         """Inverse CDF: maps uniform [0, 1] draws onto this prior."""

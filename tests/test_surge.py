@@ -1,0 +1,145 @@
+"""Model-free surge measurements (uq/surge.py, ``silo-uq surge``; SPEC §8.4)."""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from silo_uq import model
+from silo_uq import priors as bundled_priors
+from silo_uq.cli import main
+from silo_uq.uq import surge
+from silo_uq.uq.curves import Curve
+from silo_uq.uq.priors import load_priors, parse_priors
+
+GAUGE = load_priors(bundled_priors.path("gauge.toml"))
+SCENE = model.Scene("mixture", 6.3e-3, 100e-6)
+
+
+def _two_regime(seed=0, sigma=1.0, tcorr=1.0, t_open=2.0, t_surge=60.0, q_before=12.0, ratio=3.0, points=90):
+    """A mixture-like curve [g]: flat, a constant flow rate, a jump up by ``ratio``, a linearly
+    falling flow rate until empty, flat; OU noise; irregular times.  Returns (curve, truth)."""
+    rng = np.random.default_rng(seed)
+    m0, q_after = 1000.0, ratio * q_before
+    m_surge = m0 - q_before * t_surge
+    tau = 2 * m_surge / q_after  # the flow falls linearly from q_after to 0 in tau
+    t_empty = t_surge + tau
+    t = np.sort(rng.uniform(0, t_open + t_empty + 8, points))
+    s = np.clip(t - t_open, 0, None)
+    late = np.clip(s - t_surge, 0, tau)
+    mass = np.where(s <= t_surge, m0 - q_before * s, m_surge - q_after * late + 0.5 * q_after * late**2 / tau)
+    e = np.empty(points)
+    e[0] = rng.normal(0, sigma)
+    for i in range(1, points):
+        rho = np.exp(-(t[i] - t[i - 1]) / tcorr)
+        e[i] = rho * e[i - 1] + sigma * np.sqrt(1 - rho**2) * rng.standard_normal()
+    window_after = min(surge.WINDOW, tau / 2)
+    late_w = window_after
+    drop_after = q_after * late_w - 0.5 * q_after * late_w**2 / tau
+    truth = {"t_open": t_open, "t_surge": t_surge, "q_before": q_before, "q_after": drop_after / window_after,
+             "flow_ratio": drop_after / window_after / q_before}
+    return Curve(id=f"two-regime-{seed}", scene=SCENE, time=t, mass=1e-3 * (mass + e + 2.0)), truth
+
+
+def test_the_marginal_likelihood_matches_a_dense_gls_reference():
+    """log p(θ | data) differences between changepoints equal those of a dense
+    computation: the OU covariance exp(−|Δt|/tcorr), generalized least squares,
+    −½ log det Σ − (n/2) log(rᵀΣ⁻¹r) (the g-prior limit)."""
+    curve, truth = _two_regime(seed=3)
+    target = surge.SegmentedCurve(curve, GAUGE)
+    assert target.names == ("t_open", "t_break", "t_end", "log_tcorr")
+    rows = np.array([[2.1, 62.0, 120.0, np.log(0.8)], [1.5, 58.0, 110.0, np.log(2.5)], [3.0, 70.0, 100.0, 0.0]])
+
+    def dense(row):
+        t_open, t_break, t_end, tcorr = row[0], row[1], row[2], np.exp(row[3])
+        X = target.design(np.array([t_open]), np.array([t_break]), np.array([t_end]))[0]
+        cov = np.exp(-np.abs(curve.time[:, None] - curve.time[None, :]) / tcorr)
+        y = 1e3 * curve.mass
+        beta = np.linalg.solve(X.T @ np.linalg.solve(cov, X), X.T @ np.linalg.solve(cov, y))
+        r = y - X @ beta
+        fit = -0.5 * np.linalg.slogdet(cov)[1] - 0.5 * y.size * np.log(r @ np.linalg.solve(cov, r))
+        prior = GAUGE.per_curve["t0"].logpdf(t_open) + GAUGE.free["tcorr_mixture"].logpdf(tcorr) + np.log(tcorr)
+        # the jump-up factor: P(jump < 0) under the coefficients' Student t
+        from scipy import stats
+
+        inverse = np.linalg.inv(X.T @ np.linalg.solve(cov, X))
+        s2 = (r @ np.linalg.solve(cov, r)) / y.size
+        w = target.jump(np.array([t_open]), np.array([t_break]), np.array([t_end]))[0]
+        jump = stats.t.logcdf(-(w @ beta) / np.sqrt(s2 * w @ inverse @ w), y.size)
+        return fit + prior + jump
+
+    got = target(rows)
+    want = np.array([dense(r) for r in rows])
+    assert np.all(np.isfinite(got))
+    np.testing.assert_allclose(got - got[0], want - want[0], atol=1e-7)
+
+
+def test_out_of_order_or_empty_pieces_have_zero_posterior():
+    curve, _ = _two_regime(seed=1)
+    target = surge.SegmentedCurve(curve, GAUGE)
+    rows = np.array([[5.0, 3.0, 100.0, 0.0],     # break before the opening
+                     [2.0, 60.0, 59.0, 0.0],     # end before the break
+                     [2.0, 2.5, 100.0, 0.0],     # no point between opening and break
+                     [2.0, 60.0, 100.0, 800.0]])  # tcorr overflows
+    assert np.all(target(rows) == -np.inf)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_curve_of_another_process_is_measured_within_its_intervals(seed):
+    """Recovery on a curve the measurement's model does not contain exactly
+    (a flow rate that falls linearly after the jump, OU noise, a tare)."""
+    curve, truth = _two_regime(seed=seed, ratio=2.5 + seed)
+    result = surge.measure(curve, GAUGE, seed=seed)
+    for name in surge.QOIS:
+        lo, hi = np.quantile(result.draws[name], [0.025, 0.975])
+        assert lo <= truth[name] <= hi, (name, lo, truth[name], hi)
+    lo, hi = np.quantile(result.draws["t_surge"], [0.025, 0.975])
+    assert hi - lo < 5.0
+    lo, hi = np.quantile(result.draws["flow_ratio"], [0.025, 0.975])
+    assert hi - lo < 1.0
+
+
+def test_without_a_t0_prior_the_opening_is_the_data_origin():
+    curve, _ = _two_regime(seed=2, t_open=0.0)
+    priors = load_priors(None)  # the paper's: iid noise, data time = time since the opening
+    target = surge.SegmentedCurve(curve, priors)
+    assert target.names == ("t_break", "t_end")
+    result = surge.measure(curve, priors, seed=0)
+    assert np.all(result.draws["t_open"] == 0.0)
+
+
+def _write(path, curves, header="# SYNTHETIC: test curves\n"):
+    rows = [{"curve": c.id, "scene": c.scene.kind, "aperture_mm": f"{c.scene.aperture * 1e3:g}",
+             "grain_um": "" if c.scene.grain is None else f"{c.scene.grain * 1e6:g}", "time_s": round(t, 3),
+             "mass_g": round(1e3 * m, 2)} for c in curves for t, m in zip(c.time, c.mass)]
+    path.write_text(header + pd.DataFrame(rows).to_csv(index=False))
+    return path
+
+
+def test_the_command_writes_measured_csv_and_marks_a_curve_it_cannot_measure(tmp_path):
+    good, _ = _two_regime(seed=0)
+    short = Curve(id="short", scene=SCENE, time=good.time[:5], mass=good.mass[:5])
+    data = _write(tmp_path / "data.csv", [good, short])
+    out = tmp_path / "out"
+    assert main(["surge", "--data", str(data), "--priors", str(bundled_priors.path("gauge.toml")), "--workers", "1",
+                 "--out", str(out)]) == 0
+    table = pd.read_csv(out / "measured.csv")
+    assert list(table.columns[:10]) == ["curve", "kind", "aperture_mm", "grain_um", "qoi", "mean", "sd", "q2.5",
+                                        "q50", "q97.5"]
+    assert set(table[table.curve == good.id].qoi) == set(surge.QOIS)
+    assert table[table.curve == good.id]["q50"].notna().all()
+    bad = table[table.curve == "short"]
+    assert bad["q50"].isna().all() and bad.note.str.contains("5 points").all()
+    assert (out / "surge.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_command_refuses_an_ou_model_without_a_correlation_time(tmp_path, capsys):
+    good, _ = _two_regime(seed=0)
+    data = _write(tmp_path / "data.csv", [good])
+    priors = tmp_path / "priors.toml"
+    priors.write_text('[noise]\nmodel = "ou"\n')
+    out = tmp_path / "out"
+    assert main(["surge", "--data", str(data), "--priors", str(priors), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "tcorr_mixture" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()

@@ -1,0 +1,363 @@
+"""Measured quantities of interest, from the data alone (SPEC §8.4).
+
+Each curve is read as a continuous function of time made of pieces that meet
+at changepoints, under the priors file's observation model (independent or
+Ornstein–Uhlenbeck noise, a tare), and never through the paper's equations:
+
+* before ``t_open`` the silo is full and still (a constant: the full mass
+  plus the tare);
+* then the discharge.  A dry or water curve: one quadratic in time.  A
+  mixture's breaks at the surge ``t_open + t_surge``, where the flow rate
+  jumps up: before it a quadratic plus two terms in a time stretched near
+  the break (the flow rate of a suspension may speed up steeply as its bed
+  runs out), after it a drain whose flow rate falls to zero as the silo
+  empties (a cubic with zero slope at ``t_end``).  The break is found from
+  the jump of the slope, not from the curvature of draining;
+* after ``t_end`` the silo is empty (a constant: the residue and the tare).
+
+With the changepoints θ = (t_open, t_break, t_end[, tcorr]) fixed the curve is
+linear in its coefficients β, so β and the noise σ are integrated out
+exactly: under Zellner's g-prior β | σ ~ N(0, g σ² (XᵀX)⁻¹) with g → ∞ and
+p(σ) ∝ 1/σ the marginal likelihood is |W| · RSS(θ)^(−n/2), W the AR(1)
+whitening of the noise (identity for iid) and RSS the whitened residual sum
+of squares of the least-squares fit (the (1 + g)^(−p/2) factor is the same
+for every θ and cancels).  That the flow rate jumps *up* multiplies it by
+P(jump < 0 | θ, data), a Student-t probability (the g-prior gives either sign
+probability ½ for every θ).  The posterior of θ is sampled with emcee
+(differential evolution and stretch moves, every walker in one vectorized
+evaluation) until converged (τ, R-hat, ESS); for each draw the coefficients
+are drawn from their exact conditional given a jump up (a multivariate t,
+by rejection), which gives q_before and q_after as the mean flow rates over
+``window`` seconds each side of the break, and their ratio.  Each piece
+needs three points.
+
+The opening time has the priors file's ``t0`` prior (fixed at 0 without one:
+the data time is then the time since the opening), the correlation time the
+``tcorr_<kind>`` prior; the surge and the end are uniform.  A curve read as
+M/M0 is measured in grams through the paper's nominal full mass.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import emcee
+import numpy as np
+from scipy import optimize, special
+
+from .curves import Curve
+from .priors import PriorSet, correlation_name
+
+#: The measured QoIs (SPEC §8.4) and their units; a curve without a surge (dry, water) has ``t_open`` only.
+QOIS = ("t_open", "t_surge", "q_before", "q_after", "flow_ratio")
+UNITS = {"t_open": "s", "t_surge": "s", "q_before": "g/s", "q_after": "g/s", "flow_ratio": "-"}
+#: Points each side of a changepoint needs inside the discharge.
+MIN_POINTS = 3
+#: Time scale [s] of the stretched time before the break (see :meth:`SegmentedCurve.design`).
+NEAR_BREAK_S = 2.5
+#: Width [s] of the windows over which q_before and q_after are the mean flow rates.
+WINDOW = 5.0
+#: Kept draws of every curve's QoIs.
+DRAWS = 4000
+
+
+@dataclass
+class SurgeResult:
+    """The measured QoIs of one curve: draws of each, and how the chain went."""
+
+    curve: Curve
+    draws: dict[str, np.ndarray]
+    converged: bool
+    steps: int
+    tau: float
+    rhat: float
+    #: The fitted curve at the posterior median of the changepoints: times [s] and mass [g] (for figures).
+    fit_time: np.ndarray | None = None
+    fit_mass: np.ndarray | None = None
+
+
+def _cholesky_or_nan(gram):
+    try:
+        return np.linalg.cholesky(gram)
+    except np.linalg.LinAlgError:
+        return np.full_like(gram, np.nan)
+
+
+def check_priors(priors: PriorSet, kinds) -> None:
+    """``ValueError`` if the OU noise model lacks the correlation time of one of ``kinds``."""
+    if priors.noise_model != "ou":
+        return
+    missing = [correlation_name(k) for k in sorted(kinds) if correlation_name(k) not in priors]
+    if missing:
+        raise ValueError(f"the OU noise model needs the correlation time(s) {', '.join(missing)} (in s; "
+                         "priors/gauge.toml has them)")
+
+
+class SegmentedCurve:
+    """log p(θ | one curve's data), vectorized over rows of θ.
+
+    The coordinates are ``names``: ``t_open`` [s] (if free), ``t_break`` [s]
+    (mixtures only: the data time of the surge), ``t_end`` [s] and
+    ``log_tcorr`` (ln of the correlation time in s; OU noise only)."""
+
+    def __init__(self, curve: Curve, priors: PriorSet):
+        self.curve = curve
+        self.t = curve.time
+        self.y = curve.mass * 1e3  # g
+        self.span = float(self.t[-1] - self.t[0])
+        self.breaks = curve.scene.kind == "mixture"
+        self.open_prior = priors.per_curve.get("t0")
+        tcorr = correlation_name(curve.scene.kind)
+        self.tcorr_prior = priors.free.get(tcorr) if priors.noise_model == "ou" else None
+        self.tcorr_fixed = priors.fixed.get(tcorr) if priors.noise_model == "ou" else None
+        check_priors(priors, {curve.scene.kind})
+        needed = MIN_POINTS * (2 if self.breaks else 1) + 1
+        if self.t.size < needed:
+            raise ValueError(f"curve {curve.id!r} has {self.t.size} points; a {curve.scene.kind} curve needs at "
+                             f"least {needed} to be measured")
+        if priors.noise_model == "ou" and np.any(np.diff(self.t) == 0):
+            raise ValueError(f"curve {curve.id!r} has two points at one time; the OU noise model cannot describe "
+                             "two readings at one time")
+        self.names = tuple(n for n, used in (("t_open", self.open_prior is not None), ("t_break", self.breaks),
+                                             ("t_end", True), ("log_tcorr", self.tcorr_prior is not None)) if used)
+        self.end_upper = float(self.t[-1] + self.span)
+
+    def _columns(self, theta):
+        theta = np.atleast_2d(theta)
+        get = {n: theta[:, i] for i, n in enumerate(self.names)}
+        t_open = get.get("t_open", np.zeros(theta.shape[0]))
+        t_end = get["t_end"]
+        t_break = get.get("t_break", t_end)
+        if "log_tcorr" in get:
+            with np.errstate(over="ignore"):
+                tcorr = np.exp(get["log_tcorr"])
+        else:
+            tcorr = np.full(theta.shape[0], np.inf if self.tcorr_fixed is None else self.tcorr_fixed)
+        return t_open, t_break, t_end, tcorr
+
+    def log_prior(self, theta):
+        """The prior of θ (with the log-Jacobian of ln tcorr), −inf where
+        the changepoints are out of order or have too few points between."""
+        t_open, t_break, t_end, tcorr = self._columns(theta)
+        out = np.zeros(t_open.size)
+        if self.open_prior is not None:
+            with np.errstate(divide="ignore"):
+                out += self.open_prior.logpdf(t_open)
+        if self.tcorr_prior is not None:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                out += self.tcorr_prior.logpdf(tcorr) + np.log(tcorr)
+        t = self.t
+        before = np.sum((t > t_open[:, None]) & (t <= t_break[:, None]), axis=1)
+        after = np.sum((t > t_break[:, None]) & (t <= t_end[:, None]), axis=1)
+        ok = (t_open < t_break) & (t_break <= t_end) & (t_end <= self.end_upper) & (before >= MIN_POINTS)
+        if self.breaks:
+            ok &= (after >= MIN_POINTS) & (t_break < t[-1])
+        return np.where(ok & np.isfinite(out), out, -np.inf)
+
+    def design(self, t_open, t_break, t_end, times=None):
+        """The basis (m, n, p) at the data's times (or ``times``), with s the
+        time since the opening clipped to the discharge, in units of the
+        data's span.  Without a break: 1, s, s².  With one, before it (held
+        at its value at the break after it): 1, s, s², x and x², where
+        x = ln(1 + (t_b − t)/NEAR_BREAK_S) stretches the last seconds before
+        the break (the flow rate may speed up or slow down steeply there, as
+        a suspension's does when its bed runs out); after it, L² − r² and
+        L³ − r³ with r the time left to t_end and L its value at the break
+        (a drain whose flow rate falls to zero as the silo empties, the flow
+        rate just after the break free)."""
+        u = np.clip(self.t if times is None else times, t_open[:, None], t_end[:, None])
+        if not self.breaks:
+            s = (u - t_open[:, None]) / self.span
+            return np.stack([np.ones_like(s), s, s**2], axis=-1)
+        before = np.minimum(u, t_break[:, None])
+        s = (before - t_open[:, None]) / self.span
+        x = np.log1p((t_break[:, None] - before) / NEAR_BREAK_S)
+        left = ((t_end - t_break) / self.span)[:, None]
+        r = (t_end[:, None] - np.maximum(u, t_break[:, None])) / self.span
+        return np.stack([np.ones_like(s), s, s**2, x, x**2, left**2 - r**2, left**3 - r**3], axis=-1)
+
+    def jump(self, t_open, t_break, t_end):
+        """(m, p): the weights of the coefficients in the jump of dM/dt [g/s]
+        at the break, after minus before."""
+        s_break = (t_break - t_open) / self.span
+        left = (t_end - t_break) / self.span
+        zero, one = np.zeros_like(s_break), np.ones_like(s_break)
+        before = [zero, one / self.span, 2 * s_break / self.span, -one / NEAR_BREAK_S, zero]
+        after = [2 * left / self.span, 3 * left**2 / self.span]
+        return np.column_stack([-b for b in before] + after)
+
+    def fit(self, theta):
+        """Generalized least squares at each row of θ: (β̂ (m, p), L (m, p, p)
+        the Cholesky factor of X̃ᵀX̃, RSS (m,), log|W| (m,)), by the Cholesky
+        factor of the whitened [X y]'s Gram matrix (whose last pivot² is the
+        RSS); RSS is NaN where the basis is degenerate on the data."""
+        t_open, t_break, t_end, tcorr = self._columns(theta)
+        X = self.design(t_open, t_break, t_end)
+        A = np.concatenate([X, np.broadcast_to(self.y, X.shape[:2])[..., None]], axis=-1)
+        log_w = np.zeros(A.shape[0])
+        if not np.all(np.isinf(tcorr)):  # the AR(1) whitening of a unit OU process on the curve's times
+            ratio = np.diff(self.t) / tcorr[:, None]
+            rho, root = np.exp(-ratio)[..., None], np.sqrt(-np.expm1(-2 * ratio))[..., None]
+            A = np.concatenate([A[:, :1], (A[:, 1:] - rho * A[:, :-1]) / root], axis=1)
+            log_w = -np.log(root[..., 0]).sum(axis=1)
+        gram = np.matmul(np.swapaxes(A, 1, 2), A)
+        p = X.shape[-1]
+        scale = np.sqrt(np.diagonal(gram, axis1=1, axis2=2))[:, :p]
+        degenerate = np.any(scale == 0, axis=1)
+        scale[degenerate] = 1.0
+        full = np.concatenate([scale, np.ones((scale.shape[0], 1))], axis=1)
+        gram = gram / full[:, :, None] / full[:, None, :]  # unit diagonal: well scaled
+        gram[degenerate] = np.eye(p + 1)
+        try:
+            factor = np.linalg.cholesky(gram)
+        except np.linalg.LinAlgError:  # one degenerate row: factor row by row
+            factor = np.array([_cholesky_or_nan(g) for g in gram])
+        rss = factor[:, p, p] ** 2
+        chol = factor[:, :p, :p] * scale[:, :, None]  # of X̃ᵀX̃
+        beta = np.linalg.solve(np.swapaxes(factor[:, :p, :p], 1, 2), factor[:, p, :p, None])[..., 0] / scale
+        bad = degenerate | ~np.isfinite(rss)
+        return beta, chol, np.where(bad, np.nan, rss), log_w
+
+    def __call__(self, theta):
+        theta = np.atleast_2d(theta)
+        out = self.log_prior(theta)
+        ok = np.isfinite(out)
+        if ok.any():
+            beta, chol, rss, log_w = self.fit(theta[ok])
+            out[ok] += log_w - 0.5 * self.t.size * np.log(rss)
+            if self.breaks:  # the flow rate jumps up: P(jump of dM/dt < 0 | θ, data), a Student t
+                weights = self.jump(*self._columns(theta[ok])[:3])
+                spread = np.linalg.solve(chol, weights[..., None])[..., 0]  # wᵀ(X̃ᵀX̃)⁻¹w = |L⁻¹w|²
+                scale = np.sqrt(rss / self.t.size * np.sum(spread**2, axis=1))
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    out[ok] += np.log(special.stdtr(self.t.size, -np.sum(weights * beta, axis=1) / scale))
+        return np.where(np.isfinite(out), out, -np.inf)
+
+    def quantities(self, theta, rng, window=None):
+        """The QoIs of each row of θ, with the coefficients drawn from their
+        conditional given a jump up: {name: (m,)} (``t_open`` only without a
+        break).  q_before and q_after are the mean flow rates over
+        ``window`` [s] (default :data:`WINDOW`) before and after the break,
+        or over the whole discharge before it and half the time after it
+        where those are shorter."""
+        window = WINDOW if window is None else window
+        t_open, t_break, t_end, _ = self._columns(theta)
+        out = {"t_open": t_open}
+        if not self.breaks:
+            return out
+        beta_hat, chol, rss, _ = self.fit(theta)
+        r_inv = np.linalg.inv(np.swapaxes(chol, 1, 2))  # β̂ + σ L⁻ᵀz has covariance σ²(X̃ᵀX̃)⁻¹
+        weights = self.jump(t_open, t_break, t_end)
+        beta, todo = np.empty_like(beta_hat), np.arange(rss.size)
+        for _ in range(100):  # rejection: the coefficients' conditional given a jump up
+            sigma = np.sqrt(rss[todo] / rng.chisquare(self.t.size, todo.size))  # p(σ) ∝ 1/σ, g → ∞
+            z = rng.standard_normal((todo.size, beta.shape[1]))
+            beta[todo] = beta_hat[todo] + sigma[:, None] * np.einsum("mij,mj->mi", r_inv[todo], z)
+            todo = todo[np.sum(weights[todo] * beta[todo], axis=1) >= 0]
+            if todo.size == 0:
+                break
+        before, after = np.minimum(window, t_break - t_open), np.minimum(window, (t_end - t_break) / 2)
+        times = np.column_stack([t_break - before, t_break, t_break + after])
+        mass = np.einsum("mkp,mp->mk", self.design(t_open, t_break, t_end, times), beta)
+        q_before, q_after = (mass[:, 0] - mass[:, 1]) / before, (mass[:, 1] - mass[:, 2]) / after
+        return out | {"t_surge": t_break - t_open, "q_before": q_before, "q_after": q_after,
+                      "flow_ratio": q_after / q_before}
+
+    def candidates(self, rng, size):
+        """``size`` rows of θ spread over the data (a start for the search)."""
+        t0, t1 = self.t[0], self.t[-1]
+        columns = {}
+        if self.open_prior is not None:
+            lo, hi = self.open_prior.support
+            columns["t_open"] = rng.uniform(max(lo, t0 - 0.1 * self.span), min(hi, t1), size)
+        start = columns.get("t_open", np.zeros(size))
+        columns["t_end"] = rng.uniform(start, self.end_upper)
+        if self.breaks:
+            columns["t_break"] = rng.uniform(start, columns["t_end"])
+        if self.tcorr_prior is not None:
+            columns["log_tcorr"] = np.log(self.tcorr_prior.sample(rng, size))
+        return np.column_stack([columns[n] for n in self.names])
+
+
+def _search(target: SegmentedCurve, rng, candidates=4096):
+    """A high-posterior θ: the best of ``candidates`` spread draws, refined by Nelder–Mead."""
+    theta = target.candidates(rng, candidates)
+    best = theta[int(np.argmax(target(theta)))]
+    found = optimize.minimize(lambda x: -target(x)[0], best, method="Nelder-Mead",
+                              options={"xatol": 1e-3, "fatol": 1e-3, "maxiter": 800})
+    return found.x if target(found.x)[0] >= target(best)[0] else best
+
+
+def measure(curve: Curve, priors: PriorSet, seed: int, *, window: float | None = None, walkers: int = 32,
+            max_steps: int = 20000, check_every: int = 250, tau_multiple: float = 50.0, rhat_max: float = 1.01,
+            min_ess: float = 1000.0) -> SurgeResult:
+    """The measured QoIs of ``curve`` (see the module docstring): the posterior
+    of its changepoints sampled until the chain is ``tau_multiple`` τ long,
+    τ has settled, and after burn-in (5τ) and thinning (τ/2) the split R-hat
+    is at most ``rhat_max`` and the bulk ESS at least ``min_ess`` for every
+    coordinate; or ``max_steps``."""
+    from .calibration import _burn_and_thin, _diagnostics
+
+    target = SegmentedCurve(curve, priors)
+    rng = np.random.default_rng(seed)
+    center = _search(target, rng)
+    k = len(target.names)
+    start = center + 1e-3 * target.span * rng.standard_normal((walkers, k))
+    for shrink in 0.1 ** np.arange(1, 8):  # distinct walkers, each with a finite posterior
+        bad = ~np.isfinite(target(start))
+        if not bad.any():
+            break
+        start[bad] = center + shrink * 1e-3 * target.span * rng.standard_normal((bad.sum(), k))
+    sampler = emcee.EnsembleSampler(walkers, k, target, vectorize=True,
+                                    moves=[(emcee.moves.DEMove(), 0.8), (emcee.moves.StretchMove(), 0.2)])
+    sampler.random_state = np.random.RandomState(seed).get_state()
+    state, previous, converged, tau, rhat = start, None, False, np.full(k, np.inf), np.inf
+    while sampler.iteration < max_steps and not converged:
+        state = sampler.run_mcmc(state, check_every, progress=False, skip_initial_state_check=True)
+        tau = emcee.autocorr.integrated_time(sampler.get_chain(), tol=0)
+        settled = previous is not None and np.all(np.abs(previous - tau) <= 0.05 * tau)
+        previous = tau
+        if np.all(np.isfinite(tau)) and np.all(tau_multiple * tau < sampler.iteration) and settled:
+            burn, thin = _burn_and_thin(tau, sampler.iteration)
+            rhat, ess = _diagnostics(sampler.get_chain(discard=burn, thin=thin))
+            converged = rhat <= rhat_max and ess >= min_ess
+    burn, thin = _burn_and_thin(tau, sampler.iteration)
+    chain = sampler.get_chain(discard=burn, thin=thin)
+    if not converged:
+        rhat, _ = _diagnostics(chain)
+    flat = chain.reshape(-1, k)
+    flat = flat[np.linspace(0, flat.shape[0] - 1, min(DRAWS, flat.shape[0])).round().astype(int)]
+    draws = target.quantities(flat, np.random.default_rng(seed + 1), window)
+    median = np.median(flat, axis=0)[None]
+    fit_time = np.linspace(curve.time[0], curve.time[-1], 400)
+    fit_mass = target.design(*target._columns(median)[:3], fit_time[None])[0] @ target.fit(median)[0][0]
+    return SurgeResult(curve, draws, converged, sampler.iteration, float(np.max(tau)), rhat,
+                       fit_time, fit_mass)
+
+
+def summary_rows(result: SurgeResult) -> list[dict]:
+    """The rows of measured.csv for one curve (SPEC §8.4's columns, then the
+    unit, whether the chain converged and a note where it did not)."""
+    from .curves import scene_columns
+
+    note = "" if result.converged else (f"not converged: R-hat {result.rhat:.3f}, tau {result.tau:.0f} steps in "
+                                        f"{result.steps}")
+    rows = []
+    for name in QOIS:
+        if name not in result.draws:
+            continue
+        x = result.draws[name]
+        q = np.quantile(x, [0.025, 0.5, 0.975])
+        rows.append({"curve": result.curve.id, **scene_columns(result.curve.scene), "qoi": name,
+                     "mean": float(np.mean(x)), "sd": float(np.std(x, ddof=1)), "q2.5": q[0], "q50": q[1],
+                     "q97.5": q[2], "unit": UNITS[name], "converged": result.converged, "note": note})
+    return rows
+
+
+def invalid_rows(curve: Curve, why: str) -> list[dict]:
+    """measured.csv rows of a curve that could not be measured: NaN, and why."""
+    from .curves import scene_columns
+
+    names = QOIS if curve.scene.kind == "mixture" else QOIS[:1]
+    return [{"curve": curve.id, **scene_columns(curve.scene), "qoi": name, "mean": np.nan, "sd": np.nan,
+             "q2.5": np.nan, "q50": np.nan, "q97.5": np.nan, "unit": UNITS[name], "converged": False, "note": why}
+            for name in names]
