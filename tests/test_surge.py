@@ -47,12 +47,14 @@ def test_the_marginal_likelihood_matches_a_dense_gls_reference():
     −½ log det Σ − (n/2) log(rᵀΣ⁻¹r) (the g-prior limit)."""
     curve, truth = _two_regime(seed=3)
     target = surge.SegmentedCurve(curve, GAUGE)
-    assert target.names == ("t_open", "t_break", "t_end", "log_tcorr")
-    rows = np.array([[2.1, 62.0, 120.0, np.log(0.8)], [1.5, 58.0, 110.0, np.log(2.5)], [3.0, 70.0, 100.0, 0.0]])
+    assert target.names == ("t_open", "t_break", "t_end", "drain_exponent", "log_tcorr")
+    rows = np.array([[2.1, 62.0, 78.0, 1.0, np.log(0.8)], [1.5, 58.0, 80.0, 0.6, np.log(2.5)],
+                     [3.0, 66.0, 76.0, 2.2, 0.0]])
 
     def dense(row):
-        t_open, t_break, t_end, tcorr = row[0], row[1], row[2], np.exp(row[3])
-        X = target.design(np.array([t_open]), np.array([t_break]), np.array([t_end]))[0]
+        cp = target.changepoints(row)
+        t_open, tcorr = row[0], np.exp(row[4])
+        X = target.design(cp)[0]
         cov = np.exp(-np.abs(curve.time[:, None] - curve.time[None, :]) / tcorr)
         y = 1e3 * curve.mass
         beta = np.linalg.solve(X.T @ np.linalg.solve(cov, X), X.T @ np.linalg.solve(cov, y))
@@ -64,7 +66,7 @@ def test_the_marginal_likelihood_matches_a_dense_gls_reference():
 
         inverse = np.linalg.inv(X.T @ np.linalg.solve(cov, X))
         s2 = (r @ np.linalg.solve(cov, r)) / y.size
-        w = target.jump(np.array([t_open]), np.array([t_break]), np.array([t_end]))[0]
+        w = target.jump(cp)[0]
         jump = stats.t.logcdf(-(w @ beta) / np.sqrt(s2 * w @ inverse @ w), y.size)
         return fit + prior + jump
 
@@ -77,10 +79,11 @@ def test_the_marginal_likelihood_matches_a_dense_gls_reference():
 def test_out_of_order_or_empty_pieces_have_zero_posterior():
     curve, _ = _two_regime(seed=1)
     target = surge.SegmentedCurve(curve, GAUGE)
-    rows = np.array([[5.0, 3.0, 100.0, 0.0],     # break before the opening
-                     [2.0, 60.0, 59.0, 0.0],     # end before the break
-                     [2.0, 2.5, 100.0, 0.0],     # no point between opening and break
-                     [2.0, 60.0, 100.0, 800.0]])  # tcorr overflows
+    rows = np.array([[5.0, 3.0, 100.0, 1.0, 0.0],     # break before the opening
+                     [2.0, 60.0, 59.0, 1.0, 0.0],     # end before the break
+                     [2.0, 2.5, 100.0, 1.0, 0.0],     # no point between opening and break
+                     [2.0, 60.0, 100.0, 5.0, 0.0],    # drain exponent outside its prior
+                     [2.0, 60.0, 100.0, 1.0, 800.0]])  # tcorr overflows
     assert np.all(target(rows) == -np.inf)
 
 
@@ -103,7 +106,7 @@ def test_without_a_t0_prior_the_opening_is_the_data_origin():
     curve, _ = _two_regime(seed=2, t_open=0.0)
     priors = load_priors(None)  # the paper's: iid noise, data time = time since the opening
     target = surge.SegmentedCurve(curve, priors)
-    assert target.names == ("t_break", "t_end")
+    assert target.names == ("t_break", "t_end", "drain_exponent")
     result = surge.measure(curve, priors, seed=0)
     assert np.all(result.draws["t_open"] == 0.0)
 

@@ -39,6 +39,7 @@ M/M0 is measured in grams through the paper's nominal full mass.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import emcee
 import numpy as np
@@ -56,6 +57,8 @@ MIN_POINTS = 3
 NEAR_BREAK_S = 2.5
 #: Width [s] of the windows over which q_before and q_after are the mean flow rates.
 WINDOW = 5.0
+#: Range of the drain exponent γ after the break (uniform prior): the flow rate falls as (time left)^γ.
+EXPONENTS = (0.25, 3.0)
 #: Kept draws of every curve's QoIs.
 DRAWS = 4000
 
@@ -92,6 +95,16 @@ def check_priors(priors: PriorSet, kinds) -> None:
                          "priors/gauge.toml has them)")
 
 
+class Changepoints(NamedTuple):
+    """The coordinates θ of a batch of rows, as physical arrays (m,)."""
+
+    t_open: np.ndarray          # data time of the opening [s]
+    t_break: np.ndarray         # data time of the surge [s] (t_end without a break)
+    t_end: np.ndarray           # data time at which the silo is empty [s]
+    exponent: np.ndarray        # drain exponent γ after the break
+    tcorr: np.ndarray           # correlation time of the noise [s] (inf: iid)
+
+
 class SegmentedCurve:
     """log p(θ | one curve's data), vectorized over rows of θ.
 
@@ -118,10 +131,11 @@ class SegmentedCurve:
             raise ValueError(f"curve {curve.id!r} has two points at one time; the OU noise model cannot describe "
                              "two readings at one time")
         self.names = tuple(n for n, used in (("t_open", self.open_prior is not None), ("t_break", self.breaks),
-                                             ("t_end", True), ("log_tcorr", self.tcorr_prior is not None)) if used)
-        self.end_upper = float(self.t[-1] + self.span)
+                                             ("t_end", True), ("drain_exponent", self.breaks),
+                                             ("log_tcorr", self.tcorr_prior is not None)) if used)
+        self.end_upper = float(self.t[-1] + 0.1 * self.span)  # a record may stop a little before the silo is empty
 
-    def _columns(self, theta):
+    def changepoints(self, theta) -> Changepoints:
         theta = np.atleast_2d(theta)
         get = {n: theta[:, i] for i, n in enumerate(self.names)}
         t_open = get.get("t_open", np.zeros(theta.shape[0]))
@@ -132,12 +146,12 @@ class SegmentedCurve:
                 tcorr = np.exp(get["log_tcorr"])
         else:
             tcorr = np.full(theta.shape[0], np.inf if self.tcorr_fixed is None else self.tcorr_fixed)
-        return t_open, t_break, t_end, tcorr
+        return Changepoints(t_open, t_break, t_end, get.get("drain_exponent", np.ones(theta.shape[0])), tcorr)
 
     def log_prior(self, theta):
         """The prior of θ (with the log-Jacobian of ln tcorr), −inf where
         the changepoints are out of order or have too few points between."""
-        t_open, t_break, t_end, tcorr = self._columns(theta)
+        t_open, t_break, t_end, exponent, tcorr = self.changepoints(theta)
         out = np.zeros(t_open.size)
         if self.open_prior is not None:
             with np.errstate(divide="ignore"):
@@ -150,20 +164,22 @@ class SegmentedCurve:
         after = np.sum((t > t_break[:, None]) & (t <= t_end[:, None]), axis=1)
         ok = (t_open < t_break) & (t_break <= t_end) & (t_end <= self.end_upper) & (before >= MIN_POINTS)
         if self.breaks:
-            ok &= (after >= MIN_POINTS) & (t_break < t[-1])
+            ok &= (after >= MIN_POINTS) & (t_break < t[-1]) & (exponent >= EXPONENTS[0]) & (exponent <= EXPONENTS[1])
         return np.where(ok & np.isfinite(out), out, -np.inf)
 
-    def design(self, t_open, t_break, t_end, times=None):
+    def design(self, cp: Changepoints, times=None):
         """The basis (m, n, p) at the data's times (or ``times``), with s the
         time since the opening clipped to the discharge, in units of the
         data's span.  Without a break: 1, s, s².  With one, before it (held
         at its value at the break after it): 1, s, s², x and x², where
         x = ln(1 + (t_b − t)/NEAR_BREAK_S) stretches the last seconds before
         the break (the flow rate may speed up or slow down steeply there, as
-        a suspension's does when its bed runs out); after it, L² − r² and
-        L³ − r³ with r the time left to t_end and L its value at the break
-        (a drain whose flow rate falls to zero as the silo empties, the flow
-        rate just after the break free)."""
+        a suspension's does when its bed runs out); after it,
+        L^(γ+1) − r^(γ+1) with r the time left to t_end, L its value at the
+        break and γ the drain exponent (a drain whose flow rate falls to zero
+        as a power of the time left, γ = 1 for Torricelli's cylinder; never a
+        hump)."""
+        t_open, t_break, t_end = cp.t_open, cp.t_break, cp.t_end
         u = np.clip(self.t if times is None else times, t_open[:, None], t_end[:, None])
         if not self.breaks:
             s = (u - t_open[:, None]) / self.span
@@ -173,25 +189,27 @@ class SegmentedCurve:
         x = np.log1p((t_break[:, None] - before) / NEAR_BREAK_S)
         left = ((t_end - t_break) / self.span)[:, None]
         r = (t_end[:, None] - np.maximum(u, t_break[:, None])) / self.span
-        return np.stack([np.ones_like(s), s, s**2, x, x**2, left**2 - r**2, left**3 - r**3], axis=-1)
+        power = (cp.exponent + 1)[:, None]
+        return np.stack([np.ones_like(s), s, s**2, x, x**2, left**power - r**power], axis=-1)
 
-    def jump(self, t_open, t_break, t_end):
+    def jump(self, cp: Changepoints):
         """(m, p): the weights of the coefficients in the jump of dM/dt [g/s]
         at the break, after minus before."""
-        s_break = (t_break - t_open) / self.span
-        left = (t_end - t_break) / self.span
+        s_break = (cp.t_break - cp.t_open) / self.span
+        left = (cp.t_end - cp.t_break) / self.span
         zero, one = np.zeros_like(s_break), np.ones_like(s_break)
         before = [zero, one / self.span, 2 * s_break / self.span, -one / NEAR_BREAK_S, zero]
-        after = [2 * left / self.span, 3 * left**2 / self.span]
-        return np.column_stack([-b for b in before] + after)
+        after = (cp.exponent + 1) * left**cp.exponent / self.span
+        return np.column_stack([-b for b in before] + [after])
 
     def fit(self, theta):
         """Generalized least squares at each row of θ: (β̂ (m, p), L (m, p, p)
         the Cholesky factor of X̃ᵀX̃, RSS (m,), log|W| (m,)), by the Cholesky
         factor of the whitened [X y]'s Gram matrix (whose last pivot² is the
         RSS); RSS is NaN where the basis is degenerate on the data."""
-        t_open, t_break, t_end, tcorr = self._columns(theta)
-        X = self.design(t_open, t_break, t_end)
+        cp = self.changepoints(theta)
+        tcorr = cp.tcorr
+        X = self.design(cp)
         A = np.concatenate([X, np.broadcast_to(self.y, X.shape[:2])[..., None]], axis=-1)
         log_w = np.zeros(A.shape[0])
         if not np.all(np.isinf(tcorr)):  # the AR(1) whitening of a unit OU process on the curve's times
@@ -225,7 +243,7 @@ class SegmentedCurve:
             beta, chol, rss, log_w = self.fit(theta[ok])
             out[ok] += log_w - 0.5 * self.t.size * np.log(rss)
             if self.breaks:  # the flow rate jumps up: P(jump of dM/dt < 0 | θ, data), a Student t
-                weights = self.jump(*self._columns(theta[ok])[:3])
+                weights = self.jump(self.changepoints(theta[ok]))
                 spread = np.linalg.solve(chol, weights[..., None])[..., 0]  # wᵀ(X̃ᵀX̃)⁻¹w = |L⁻¹w|²
                 scale = np.sqrt(rss / self.t.size * np.sum(spread**2, axis=1))
                 with np.errstate(divide="ignore", invalid="ignore"):
@@ -240,13 +258,14 @@ class SegmentedCurve:
         or over the whole discharge before it and half the time after it
         where those are shorter."""
         window = WINDOW if window is None else window
-        t_open, t_break, t_end, _ = self._columns(theta)
+        cp = self.changepoints(theta)
+        t_open, t_break, t_end = cp.t_open, cp.t_break, cp.t_end
         out = {"t_open": t_open}
         if not self.breaks:
             return out
         beta_hat, chol, rss, _ = self.fit(theta)
         r_inv = np.linalg.inv(np.swapaxes(chol, 1, 2))  # β̂ + σ L⁻ᵀz has covariance σ²(X̃ᵀX̃)⁻¹
-        weights = self.jump(t_open, t_break, t_end)
+        weights = self.jump(cp)
         beta, todo = np.empty_like(beta_hat), np.arange(rss.size)
         for _ in range(100):  # rejection: the coefficients' conditional given a jump up
             sigma = np.sqrt(rss[todo] / rng.chisquare(self.t.size, todo.size))  # p(σ) ∝ 1/σ, g → ∞
@@ -257,7 +276,7 @@ class SegmentedCurve:
                 break
         before, after = np.minimum(window, t_break - t_open), np.minimum(window, (t_end - t_break) / 2)
         times = np.column_stack([t_break - before, t_break, t_break + after])
-        mass = np.einsum("mkp,mp->mk", self.design(t_open, t_break, t_end, times), beta)
+        mass = np.einsum("mkp,mp->mk", self.design(cp, times), beta)
         q_before, q_after = (mass[:, 0] - mass[:, 1]) / before, (mass[:, 1] - mass[:, 2]) / after
         return out | {"t_surge": t_break - t_open, "q_before": q_before, "q_after": q_after,
                       "flow_ratio": q_after / q_before}
@@ -273,6 +292,7 @@ class SegmentedCurve:
         columns["t_end"] = rng.uniform(start, self.end_upper)
         if self.breaks:
             columns["t_break"] = rng.uniform(start, columns["t_end"])
+        columns["drain_exponent"] = rng.uniform(*EXPONENTS, size)
         if self.tcorr_prior is not None:
             columns["log_tcorr"] = np.log(self.tcorr_prior.sample(rng, size))
         return np.column_stack([columns[n] for n in self.names])
@@ -329,7 +349,7 @@ def measure(curve: Curve, priors: PriorSet, seed: int, *, window: float | None =
     draws = target.quantities(flat, np.random.default_rng(seed + 1), window)
     median = np.median(flat, axis=0)[None]
     fit_time = np.linspace(curve.time[0], curve.time[-1], 400)
-    fit_mass = target.design(*target._columns(median)[:3], fit_time[None])[0] @ target.fit(median)[0][0]
+    fit_mass = target.design(target.changepoints(median), fit_time[None])[0] @ target.fit(median)[0][0]
     return SurgeResult(curve, draws, converged, sampler.iteration, float(np.max(tau)), rhat,
                        fit_time, fit_mass)
 
