@@ -27,8 +27,8 @@ from silo_uq.model import Scene
 from silo_uq.uq.curves import CurveSet, bundled_data_path, curves_frame, load_curves, parse_curves
 from silo_uq.uq.priors import PriorSet, load_priors
 
-__all__ = ["Scene", "Fit", "bundled_data_path", "calibrate", "curves_frame", "load_priors", "plot_curve",
-           "plot_fit", "propagate", "read_curves", "simulate", "sobol"]
+__all__ = ["Scene", "Fit", "bundled_data_path", "calibrate", "curves_frame", "load_priors", "measure_surge",
+           "plot_curve", "plot_fit", "propagate", "read_curves", "simulate", "sobol"]
 
 
 def read_curves(source, name: str = "<DataFrame>") -> CurveSet:
@@ -102,6 +102,19 @@ def calibrate(curves: CurveSet, priors: PriorSet | str | None = None, *, variant
     finally:
         close()
     return Fit(study, result, posterior.inference_data(result, post, study))
+
+
+def measure_surge(curves: CurveSet, priors: PriorSet | str | None = None, *, seed: int = 2018,
+                  window: float | None = None, workers: int = 1) -> pd.DataFrame:
+    """measured.csv (as ``silo-uq surge``, without files): each curve's
+    t_open and, for mixtures, t_surge, q_before, q_after [g/s] (mean flow
+    rates over ``window`` s, default 5, each side of the break) and
+    flow_ratio, from the data alone, under the observation model of
+    ``priors`` (a :class:`PriorSet` or a priors file)."""
+    from silo_uq.uq import surge
+
+    priors = priors if isinstance(priors, PriorSet) else load_priors(priors)
+    return surge.measure_all(curves, priors, seed, window=window, workers=workers)[0]
 
 
 def propagate(fit: Fit, scenes=None, draws: int = 1000) -> pd.DataFrame:

@@ -381,3 +381,29 @@ def invalid_rows(curve: Curve, why: str) -> list[dict]:
     return [{"curve": curve.id, **scene_columns(curve.scene), "qoi": name, "mean": np.nan, "sd": np.nan,
              "q2.5": np.nan, "q50": np.nan, "q97.5": np.nan, "unit": UNITS[name], "converged": False, "note": why}
             for name in names]
+
+
+def _measure_task(task):
+    """measured.csv rows and the fitted curve of one curve (a task: it runs wherever the executor puts it)."""
+    curve, priors, seed, window = task
+    try:
+        result = measure(curve, priors, seed, window=window)
+    except ValueError as exc:  # this curve cannot be measured: its rows say why, the others go on
+        return invalid_rows(curve, str(exc)), None
+    return summary_rows(result), (result.fit_time, result.fit_mass)
+
+
+def measure_all(curves, priors: PriorSet, seed: int, *, window: float | None = None, workers: int = 1,
+                executor=None, progress=None):
+    """measured.csv of ``curves`` as a DataFrame, and each curve's fitted
+    curve (curve id → (times, mass [g]) or None), one task per curve on
+    ``executor`` (or ``workers`` processes), curve i seeded by ``seed + i``."""
+    import pandas as pd
+
+    from .executor import run_tasks
+
+    check_priors(priors, {c.scene.kind for c in curves})
+    tasks = [(c, priors, seed + i, window) for i, c in enumerate(curves)]
+    done = run_tasks(_measure_task, tasks, workers=workers, executor=executor, progress=progress)
+    rows = pd.DataFrame([row for part, _ in done for row in part])
+    return rows, {c.id: fit for c, (_, fit) in zip(curves, done)}

@@ -5,7 +5,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..common import UsageError, add_scheduler_argument, figure_saver, opened_executor, positive_int, write_csv
+from ..common import (UsageError, add_scheduler_argument, figure_saver, opened_executor, positive_int, positive_number,
+                      progress_bar, write_csv)
 from ..files import Staging
 
 
@@ -19,7 +20,7 @@ def add(sub):
     p.add_argument("--data", type=Path, help="tidy CSV of curves (default: the bundled SYNTHETIC dataset)")
     p.add_argument("--priors", type=Path, help="priors file for the observation model: noise model, t0 and "
                                                "tcorr_<kind> priors (default: the bundled priors/paper.toml)")
-    p.add_argument("--window", type=float, default=None,
+    p.add_argument("--window", type=positive_number, default=None,
                    help="window [s] of the mean flow rates before and after the surge (default 5)")
     p.add_argument("--seed", type=int, default=2018, help="seed of every random step (default 2018)")
     p.add_argument("--workers", type=positive_int, default=2, help="processes (default 2)")
@@ -28,47 +29,23 @@ def add(sub):
     p.set_defaults(run=_run_surge)
 
 
-def _measure(task):
-    """measured.csv rows and the fitted curve of one curve (a task: runs wherever the executor puts it)."""
-    from silo_uq.uq import surge
-
-    curve, priors, seed, window = task
-    try:
-        result = surge.measure(curve, priors, seed, window=window)
-    except ValueError as exc:  # this curve cannot be measured: its rows say why, the others go on
-        return surge.invalid_rows(curve, str(exc)), None
-    return surge.summary_rows(result), (result.fit_time, result.fit_mass)
-
-
 def _run_surge(args) -> None:
-    import pandas as pd
-
     from silo_uq.uq import surge
     from silo_uq.uq.curves import bundled_data_path, load_curves
     from silo_uq.uq.priors import load_priors
 
-    window = surge.WINDOW if args.window is None else args.window
-    if not (np.isfinite(window) and window > 0):
-        raise UsageError(f"--window must be a positive number of seconds, got {args.window}")
     curves = load_curves(args.data or bundled_data_path())
     priors = load_priors(args.priors)
     try:
         surge.check_priors(priors, {c.scene.kind for c in curves})
     except ValueError as exc:
         raise UsageError(f"{priors.path}: {exc}") from None
-    tasks = [(c, priors, args.seed + i, window) for i, c in enumerate(curves)]
-    from silo_uq.uq.executor import run_tasks
-
-    from ..common import progress_bar
-
-    step, close = progress_bar(len(tasks), "surge")
+    step, close = progress_bar(len(curves), "surge")
     with opened_executor(args) as executor:
         staging = Staging(args.out, "surge")
-        done = run_tasks(_measure, tasks, executor=executor, progress=step)
+        rows, fits = surge.measure_all(curves, priors, args.seed, window=args.window, executor=executor, progress=step)
     close()
-    rows = pd.DataFrame([row for part, _ in done for row in part])
     write_csv(staging.path("measured.csv"), rows)
-    fits = {c.id: fit for c, (_, fit) in zip(curves, done)}
     surge_figure(curves, rows, fits, figure_saver(staging.dir), synthetic=curves.synthetic)
     staging.publish()
     bad = sorted(set(rows.loc[rows.note.fillna("") != "", "curve"]))
