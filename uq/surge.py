@@ -109,7 +109,8 @@ class SegmentedCurve:
     """log p(θ | one curve's data), vectorized over rows of θ.
 
     The coordinates are ``names``: ``t_open`` [s] (if free), ``t_break`` [s]
-    (mixtures only: the data time of the surge), ``t_end`` [s] and
+    (mixtures only: the data time of the surge), ``t_end`` [s],
+    ``drain_exponent`` (mixtures only: γ, see :meth:`design`) and
     ``log_tcorr`` (ln of the correlation time in s; OU noise only)."""
 
     def __init__(self, curve: Curve, priors: PriorSet):
