@@ -154,11 +154,11 @@ def load_study(args, *, need_data: bool = True, sampler=None):
     return study
 
 
-def progress_bar(total, what):
-    """(step, close) of a count of ``total`` runs on stderr (:class:`~silo_uq.progress.Progress`)."""
+def progress_bar(total, what, unit="run"):
+    """(step, close) of a count of ``total`` ``unit``\s on stderr (:class:`~silo_uq.progress.Progress`)."""
     from .progress import Progress
 
-    bar = Progress(what, total, "run")
+    bar = Progress(what, total, unit)
     count = iter(range(1, total + 1))
     return lambda: bar.update(next(count)), bar.close
 

@@ -40,7 +40,7 @@ def _run_surge(args) -> None:
         surge.check_priors(priors, {c.scene.kind for c in curves})
     except ValueError as exc:
         raise UsageError(f"{priors.path}: {exc}") from None
-    step, close = progress_bar(len(curves), "surge")
+    step, close = progress_bar(len(curves), "surge", "curve")
     with opened_executor(args) as executor:
         staging = Staging(args.out, "surge")
         rows, fits = surge.measure_all(curves, priors, args.seed, window=args.window, executor=executor, progress=step)
