@@ -149,10 +149,10 @@ class SegmentedCurve:
             tcorr = np.full(theta.shape[0], np.inf if self.tcorr_fixed is None else self.tcorr_fixed)
         return Changepoints(t_open, t_break, t_end, get.get("drain_exponent", np.ones(theta.shape[0])), tcorr)
 
-    def log_prior(self, theta):
+    def log_prior(self, cp: Changepoints):
         """The prior of θ (with the log-Jacobian of ln tcorr), −inf where
         the changepoints are out of order or have too few points between."""
-        t_open, t_break, t_end, exponent, tcorr = self.changepoints(theta)
+        t_open, t_break, t_end, exponent, tcorr = cp
         out = np.zeros(t_open.size)
         if self.open_prior is not None:
             with np.errstate(divide="ignore"):
@@ -203,12 +203,11 @@ class SegmentedCurve:
         after = (cp.exponent + 1) * left**cp.exponent / self.span
         return np.column_stack([-b for b in before] + [after])
 
-    def fit(self, theta):
+    def fit(self, cp: Changepoints):
         """Generalized least squares at each row of θ: (β̂ (m, p), L (m, p, p)
         the Cholesky factor of X̃ᵀX̃, RSS (m,), log|W| (m,)), by the Cholesky
         factor of the whitened [X y]'s Gram matrix (whose last pivot² is the
         RSS); RSS is NaN where the basis is degenerate on the data."""
-        cp = self.changepoints(theta)
         tcorr = cp.tcorr
         X = self.design(cp)
         A = np.concatenate([X, np.broadcast_to(self.y, X.shape[:2])[..., None]], axis=-1)
@@ -238,13 +237,14 @@ class SegmentedCurve:
 
     def __call__(self, theta):
         theta = np.atleast_2d(theta)
-        out = self.log_prior(theta)
+        out = self.log_prior(self.changepoints(theta))
         ok = np.isfinite(out)
         if ok.any():
-            beta, chol, rss, log_w = self.fit(theta[ok])
+            cp = self.changepoints(theta[ok])
+            beta, chol, rss, log_w = self.fit(cp)
             out[ok] += log_w - 0.5 * self.t.size * np.log(rss)
             if self.breaks:  # the flow rate jumps up: P(jump of dM/dt < 0 | θ, data), a Student t
-                weights = self.jump(self.changepoints(theta[ok]))
+                weights = self.jump(cp)
                 spread = np.linalg.solve(chol, weights[..., None])[..., 0]  # wᵀ(X̃ᵀX̃)⁻¹w = |L⁻¹w|²
                 scale = np.sqrt(rss / self.t.size * np.sum(spread**2, axis=1))
                 with np.errstate(divide="ignore", invalid="ignore"):
@@ -264,7 +264,7 @@ class SegmentedCurve:
         out = {"t_open": t_open}
         if not self.breaks:
             return out
-        beta_hat, chol, rss, _ = self.fit(theta)
+        beta_hat, chol, rss, _ = self.fit(cp)
         r_inv = np.linalg.inv(np.swapaxes(chol, 1, 2))  # β̂ + σ L⁻ᵀz has covariance σ²(X̃ᵀX̃)⁻¹
         weights = self.jump(cp)
         beta, todo = np.empty_like(beta_hat), np.arange(rss.size)
@@ -293,7 +293,7 @@ class SegmentedCurve:
         columns["t_end"] = rng.uniform(start, self.end_upper)
         if self.breaks:
             columns["t_break"] = rng.uniform(start, columns["t_end"])
-        columns["drain_exponent"] = rng.uniform(*EXPONENTS, size)
+        columns["drain_exponent"] = rng.uniform(*EXPONENTS, size)  # drawn for every kind: one random stream
         if self.tcorr_prior is not None:
             columns["log_tcorr"] = np.log(self.tcorr_prior.sample(rng, size))
         return np.column_stack([columns[n] for n in self.names])
@@ -350,7 +350,8 @@ def measure(curve: Curve, priors: PriorSet, seed: int, *, window: float | None =
     draws = target.quantities(flat, np.random.default_rng(seed + 1), window)
     median = np.median(flat, axis=0)[None]
     fit_time = np.linspace(curve.time[0], curve.time[-1], 400)
-    fit_mass = target.design(target.changepoints(median), fit_time[None])[0] @ target.fit(median)[0][0]
+    at_median = target.changepoints(median)
+    fit_mass = target.design(at_median, fit_time[None])[0] @ target.fit(at_median)[0][0]
     return SurgeResult(curve, draws, converged, sampler.iteration, float(np.max(tau)), rhat,
                        fit_time, fit_mass)
 
