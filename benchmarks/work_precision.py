@@ -15,7 +15,11 @@ work-precision figure ``work_precision.png`` and ``work_precision.txt``
 (the machine, its BLAS kernel, and per case the error and the throughput
 ratios from the fastest and from the median repeats).
 
-    python -m benchmarks.work_precision [--out benchmarks/results] [--sets 10]
+    python -m benchmarks.work_precision [--out benchmarks/results] [--sets 10] [--variant NAME]
+
+With ``--variant`` the mixture cases use that variant of the physics (SPEC
+§8.5), its extra parameters drawn from their priors (``priors/paper.toml``),
+and the files are named ``work_precision_<variant>.*``.
 """
 from __future__ import annotations
 
@@ -27,6 +31,7 @@ import numpy as np
 
 from silo_uq import model
 from silo_uq.model.reference import mixture_curve_ivp, mixture_t_surge_ivp, qoi_mp
+from silo_uq.uq.priors import load_priors
 
 from .timing import machine, machine_line, time_calls
 
@@ -40,27 +45,31 @@ def _thin_column_beta(scene, a):
     return (scene.fill_liquid - scene.fill_grains - a) / scene.fill_grains * scene.aperture / scene.grain
 
 
-def cases(rng, n_sets):
+def cases(rng, n_sets, variant="paper"):
     """(name, scene, params) for the normal scene and each hard case."""
     box = {"phi": rng.uniform(0.55, 0.70, n_sets), "Cd": rng.uniform(0.6, 1.0, n_sets),
            "kozeny": rng.uniform(120, 250, n_sets), "beta": rng.uniform(5.3, 6.5, n_sets)}
-    thin = model.Scene("mixture", 3.1e-3, 480e-6)
-    wide = model.Scene("mixture", 43.9e-3, 250e-6)
+    extra = [name for name in model.registry.physics("mixture", variant).PARAMETERS if name not in box]
+    if extra:
+        priors = load_priors().subset(extra)
+        box |= priors.as_params(priors.sample(rng, n_sets))
+    thin = model.Scene("mixture", 3.1e-3, 480e-6, variant=variant)
+    wide = model.Scene("mixture", 43.9e-3, 250e-6, variant=variant)
     gap = np.logspace(-4, -10, n_sets)
     return [
-        ("normal: mixture D=4.3 mm d=250 um", model.Scene("mixture", 4.3e-3, 250e-6), box),
+        ("normal: mixture D=4.3 mm d=250 um", model.Scene("mixture", 4.3e-3, 250e-6, variant=variant), box),
         ("a -> 0+ (a = 1e-3 ... 1e-8 m)", thin,
          {**box, "beta": _thin_column_beta(thin, np.logspace(-3, -8, n_sets))}),
-        ("fine grains d = 1 um", model.Scene("mixture", 6.3e-3, 1e-6), box),
+        ("fine grains d = 1 um", model.Scene("mixture", 6.3e-3, 1e-6, variant=variant), box),
         ("S2 -> S1 (D = 43.9 mm)", wide, {**box, "Cd": (0.044 / 43.9e-3) ** 2 * (1 - gap)}),
     ]
 
 
-def measure(n_sets: int = 10, seed: int = 2018, batch: int = 20000, progress=print):
+def measure(n_sets: int = 10, seed: int = 2018, batch: int = 20000, progress=print, variant="paper"):
     """All rows of the work-precision table, as dicts."""
     rng = np.random.default_rng(seed)
     rows = []
-    for name, scene, params in cases(rng, n_sets):
+    for name, scene, params in cases(rng, n_sets, variant):
         progress(f"{name}: reference (mpmath)")
         sets = [{k: float(v[i]) for k, v in params.items()} for i in range(n_sets)]
         ref = np.array([qoi_mp(scene, s)["t_surge"] for s in sets])
@@ -114,7 +123,7 @@ def summary(rows):
     return lines
 
 
-def plot(rows, path):
+def plot(rows, path, variant="paper"):
     import matplotlib.pyplot as plt
 
     cases_ = list(dict.fromkeys(r["case"] for r in rows))
@@ -139,14 +148,16 @@ def plot(rows, path):
     for ax in axes[:, 0]:
         ax.set_ylabel("seconds per parameter set")
     axes.flat[0].legend(fontsize=8)
-    fig.suptitle("Work-precision: silo-uq quadrature (nodes 2-48) vs solve_ivp (rtol 1e-3 ... 1e-12)")
+    physics = "" if variant == "paper" else f", variant {variant}"
+    fig.suptitle(f"Work-precision{physics}: silo-uq quadrature (nodes 2-48) vs solve_ivp (rtol 1e-3 ... 1e-12)")
     fig.savefig(path, dpi=110, format="png")
     plt.close(fig)
 
 
-def run(out: Path, n_sets: int = 10, seed: int = 2018, progress=print):
+def run(out: Path, n_sets: int = 10, seed: int = 2018, progress=print, variant="paper"):
     """Measure, and write ``work_precision.csv``, ``work_precision.png`` and
-    ``work_precision.txt`` (the summary) under ``out``."""
+    ``work_precision.txt`` (the summary) under ``out`` (with a variant's
+    name after ``work_precision_``)."""
     import pandas as pd
 
     from silo_uq.files import atomic_path, write_text
@@ -155,15 +166,16 @@ def run(out: Path, n_sets: int = 10, seed: int = 2018, progress=print):
 
     where = machine()
     progress(machine_line(where))
-    rows = measure(n_sets=n_sets, seed=seed, progress=progress)
+    rows = measure(n_sets=n_sets, seed=seed, progress=progress, variant=variant)
     out.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out / "work_precision.csv") as tmp:
+    stem = "work_precision" if variant == "paper" else f"work_precision_{variant}"
+    with atomic_path(out / f"{stem}.csv") as tmp:
         pd.DataFrame(rows).to_csv(tmp, index=False, float_format="%.4g")
-    with atomic_path(out / "work_precision.png") as tmp:
-        plot(rows, tmp)
+    with atomic_path(out / f"{stem}.png") as tmp:
+        plot(rows, tmp, variant)
     lines = [machine_line(where)] + summary(rows)
-    write_text(out / "work_precision.txt", "\n".join(lines) + "\n")
-    write_text(out / "work_precision_machine.json", json.dumps(where, indent=1) + "\n")
+    write_text(out / f"{stem}.txt", "\n".join(lines) + "\n")
+    write_text(out / f"{stem}_machine.json", json.dumps(where, indent=1) + "\n")
     return lines
 
 
@@ -172,6 +184,7 @@ if __name__ == "__main__":
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results")
     parser.add_argument("--sets", type=int, default=10, help="parameter sets per case")
     parser.add_argument("--seed", type=int, default=2018)
+    parser.add_argument("--variant", default="paper", help="variant of the mixture physics (SPEC section 8.5)")
     args = parser.parse_args()
-    for line in run(args.out, args.sets, args.seed):
+    for line in run(args.out, args.sets, args.seed, variant=args.variant):
         print(line)

@@ -4,11 +4,13 @@ grains sedimented in water (Kozeny–Carman + Bernoulli), SPEC §2–3.
 numpy in, numpy out: no files, statistics or plots live here.  Each (kind,
 variant) is one entry of :mod:`model.registry`.
 """
-from . import dry, mixture, registry, water
+from . import dilated_bed, dry, mixture, registry, viscous_jet, water
 
 registry.register("dry", "paper", dry)
 registry.register("water", "paper", water)
 registry.register("mixture", "paper", mixture)
+registry.register("mixture", "viscous_jet", viscous_jet)
+registry.register("mixture", "dilated_bed", dilated_bed)
 
 from .discharge import QOI_NAMES, QOI_UNITS, QoIResult, SimulationResult, flow_at_level, initial_mass, qoi, qoi_parameters, simulate, simulate_many  # noqa: E402
 from .scene import APERTURES, GRAINS, Scene, paper_grid  # noqa: E402

@@ -16,9 +16,13 @@ near h = 0.  Two changes of variable remove both:
 
 * ``u = u0·e^τ`` sends the pole to τ = −∞ and the branch points to Im τ = ±π;
 * ``τ = c·(e^σ − 1)`` with ``c = τ*`` stretches the inertial layer to width
-  ~1 (its branch points go to σ = ln(1 ± i)), and is linear where c ≫ τ.
+  ~1 (its branch points go to σ = ln(1 ± i)), and is linear where c ≫ τ;
+  over a long τ range (a thin liquid column) c has a floor, so the growth
+  ∝ e^τ does not become a double exponential in σ (``Coefficients._stretch``).
 
 (``τ = c·sinh σ`` works as well but costs two more transcendentals per node.)
+A variant whose bed has layers, or an orifice resistance that does not grow
+with the bed, reuses all of this through :func:`qoi_of` and :func:`curve_of`.
 
 In σ the integrand is analytic in a wide strip, and Gauss–Legendre converges
 geometrically: 24 nodes reach ~1e-14 on the prior box and on every hard case
@@ -54,6 +58,9 @@ QOI_PARAMETERS = {
 }
 #: Gauss–Legendre nodes for t_surge (see the module docstring).
 QOI_NODES = 24
+#: The largest span of σ the stretching may leave (see Coefficients._stretch).
+SIGMA_SPAN = 4.5
+LONG_TAU = 2.0
 #: Panels and nodes per panel of the table the curve inversion brackets with.
 TABLE_PANELS = 16
 TABLE_NODES = 6
@@ -77,8 +84,9 @@ class Coefficients:
     stretching scale ``c`` and ``sigma_top`` (σ of h_s = h_s0).
     """
 
-    def __init__(self, scene, p):
+    def __init__(self, scene, p, *, bed_phi=None):
         phi, Cd, kozeny, beta = p["phi"], p["Cd"], p["kozeny"], p["beta"]
+        bed_phi = phi if bed_phi is None else bed_phi
         rho_l, g, s1 = scene.rho_liquid, scene.g, scene.silo_area
         eps = 1.0 - phi
         s2 = water.orifice_area(scene, Cd)
@@ -86,23 +94,51 @@ class Coefficients:
         self.a = (scene.fill_liquid - scene.fill_grains) - self.b * scene.fill_grains
         # A = ½ρ_l((S1/(εS2))² − 1), with S1 − εS2 = (S1 − S2) + φS2 free of cancellation.
         inertia = 0.5 * rho_l * (water.area_gap(scene, Cd) + phi * s2) * (s1 + eps * s2) / (eps * s2) ** 2
-        resistance = kozeny * scene.viscosity * phi**2 / (scene.grain**2 * eps**3)
+        resistance = kozeny * scene.viscosity * bed_phi**2 / (scene.grain**2 * (1.0 - bed_phi) ** 3)
         self.beta1 = resistance * self.b / (1 + self.b)
         self.kappa = 4 * inertia * rho_l * g * (1 + self.b)
         self.u0 = self.a / (1 + self.b)
-        self.bulk = (scene.rho_grain - rho_l) * phi + rho_l * (1 + self.b)
+        self.bulk = (scene.rho_grain - rho_l) * bed_phi + rho_l * (1 + self.b)
         self.omega = water.drain_rate(scene, Cd)
         self.rho_g2 = 2 * rho_l * g
         self.s1 = s1
         self.rho_l = rho_l
+        self.w0 = 0.0  # B's part that does not grow with the bed [Pa·s/m] (add_resistance)
+        self.mass_below = 0.0  # mass of the layers below this bed's bottom, less its own bulk there [kg]
+        with np.errstate(divide="ignore"):
+            self.log_top = np.log1p(scene.fill_grains / self.u0)
+        self._stretch()
+
+    def _stretch(self):
+        """The stretching scale c [–] in τ: the distance from h_s = 0 to the
+        integrand's nearest branch point, √(w0²/u0² + κ/u0)/β1 (the width of
+        the layer where B = β1·h + w0 and √(κu) trade places), but no less
+        than makes σ_top = ln(1 + (τ_top − LONG_TAU)/c) ≤ SIGMA_SPAN: over a
+        long τ range (a thin liquid column, τ_top = ln(1 + h_s0/u0) ≫ 1) a
+        smaller c turns the integrand's growth ∝ e^τ into a double
+        exponential in σ.  Capped where the map is the identity anyway."""
         with np.errstate(divide="ignore", invalid="ignore"):
-            log_top = np.log1p(scene.fill_grains / self.u0)
-            self.c = np.minimum(np.sqrt(self.kappa / self.u0) / self.beta1, 1e6 * log_top)
-            self.sigma_top = np.log1p(log_top / self.c)
+            layer = np.sqrt(np.maximum(self.w0, 0.0) ** 2 / self.u0**2 + self.kappa / self.u0) / self.beta1
+            layer = np.maximum(layer, np.maximum(self.log_top - LONG_TAU, 0.0) / np.expm1(SIGMA_SPAN))
+            self.c = np.minimum(layer, 1e6 * self.log_top)
+            self.sigma_top = np.log1p(self.log_top / self.c)
+
+    def add_resistance(self, w0):
+        """Add ``w0`` [Pa·s/m] to B, the linear term of the quadratic for v_l
+        (a resistance that does not grow with the bed); returns self."""
+        self.w0 = self.w0 + w0
+        self._stretch()
+        return self
+
+    def sigma_at(self, h):
+        """The stretched coordinate σ of grain level h [m] (inverse of :meth:`level`)."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.log1p(np.log1p(h / self.u0) / self.c)
 
     def seconds_per_log_level(self, h, u):
         """dt/dτ = u/v_s [s] at grain level h [m] (u = h + u0)."""
         w = self.beta1 * h
+        w += self.w0
         root = w * w
         root += self.kappa * u
         np.sqrt(root, out=root)
@@ -145,7 +181,7 @@ class Coefficients:
         """A view with ``fn`` applied to every array broadcast to the batch;
         scene constants (scalars for one scene, arrays for a stack) follow."""
         n = self.b.size
-        view = object.__new__(Coefficients)
+        view = object.__new__(type(self))
         view.__dict__ = {k: fn(np.broadcast_to(v, (n,))) for k, v in self.__dict__.items()}
         return view
 
@@ -159,7 +195,7 @@ class Coefficients:
 
     def mass(self, h):
         """Eq. 7: M = S1·h_s·bulk + ρ_l·S1·a [kg]."""
-        return self.s1 * (h * self.bulk + self.rho_l * self.a)
+        return self.s1 * (h * self.bulk + self.rho_l * self.a) + self.mass_below
 
 
 def beta_limit(scene) -> float:
@@ -193,38 +229,59 @@ def check(scene, p, domain):
     )
 
 
-def surge_time(coef, nodes=None):
-    """t_surge [s]: the whole quadrature from h_s0 to 0.  qoi and curve both
-    take it from here, so a curve evaluated at qoi's t_surge is exactly at
-    the surge."""
-    return coef.time_between(0.0, coef.sigma_top, nodes or QOI_NODES)
+def one_bed(coef):
+    """The layers of a uniform bed: [(coefficients, σ at its bottom, σ at its top)]."""
+    return [(coef, 0.0, coef.sigma_top)]
 
 
-def qoi(scene, p, nodes):
-    coef = Coefficients(scene, p)
-    t_surge = surge_time(coef, nodes)
-    q_mixture_end = coef.s1 * coef.bulk * coef.grain_speed(0.0)
-    _, q_liquid_start, _ = water.column(coef.s1 * coef.rho_l, coef.omega, coef.a, 0.0)
-    q_initial = coef.s1 * coef.bulk * coef.grain_speed(scene.fill_grains)
+def layer_times(layers, nodes=None):
+    """The time [s] the grain level takes to cross each layer (bottom first)."""
+    return [coef.time_between(lo, hi, nodes or QOI_NODES) for coef, lo, hi in layers]
+
+
+def qoi_of(scene, layers, nodes):
+    """The QoIs of a bed given as layers, bottom first (see :func:`one_bed`);
+    a variant with its own bed reuses it.  t_surge is the sum of the layer
+    times, and curve takes it from here too, so a curve evaluated at qoi's
+    t_surge is exactly at the surge."""
+    bottom, top = layers[0][0], layers[-1][0]
+    t_surge = sum(layer_times(layers, nodes))
+    q_mixture_end = bottom.s1 * bottom.bulk * bottom.grain_speed(0.0)
+    _, q_liquid_start, _ = water.column(bottom.s1 * bottom.rho_l, bottom.omega, bottom.a, 0.0)
     return {
         "t_surge": t_surge,
         "flow_ratio": q_liquid_start / q_mixture_end,
-        "t_empty": t_surge + water.drain_time(coef.omega, coef.a),
-        "q_initial": q_initial,
+        "t_empty": t_surge + water.drain_time(bottom.omega, bottom.a),
+        "q_initial": top.s1 * top.bulk * top.grain_speed(scene.fill_grains),
     }
+
+
+def qoi(scene, p, nodes):
+    return qoi_of(scene, one_bed(Coefficients(scene, p)), nodes)
+
+
+def flow_at_level_of(layers, heights, levels):
+    """Q(h_s) [kg/s] at grain levels ``levels`` [m] (n, L) of a layered bed
+    whose layers start at ``heights`` [m] (each (n,), bottom first)."""
+    q = None
+    for (coef, _, _), start in zip(layers, heights):
+        col = coef.reshaped((-1, 1))
+        here = col.s1 * col.bulk * col.grain_speed(levels)
+        q = here if q is None else np.where(levels >= np.reshape(start, (-1, 1)), here, q)
+    return q
 
 
 def flow_at_level(scene, p, levels):
     """Q(h_s) [kg/s] of the mixture at grain levels ``levels`` [m] (n, L),
     0 ≤ h_s ≤ h_s0: the paper's Fig. 7c, implicit in t."""
-    col = Coefficients(scene, p).reshaped((-1, 1))
-    return col.s1 * col.bulk * col.grain_speed(levels)
+    return flow_at_level_of(one_bed(Coefficients(scene, p)), [0.0], levels)
 
 
-def _time_table(coef, nodes):
-    """σ at the edges of TABLE_PANELS equal panels and the time [s] it takes
-    to fall from each edge to the surge (σ = 0), both (n, TABLE_PANELS + 1)."""
-    edges = coef.sigma_top[:, None] * np.linspace(0.0, 1.0, TABLE_PANELS + 1)
+def _time_table(coef, lo, hi, nodes):
+    """σ at the edges of TABLE_PANELS equal panels from σ = lo to hi (each
+    (n,)), and the time [s] it takes to fall from each edge to lo, both
+    (n, TABLE_PANELS + 1)."""
+    edges = lo[:, None] + (hi - lo)[:, None] * np.linspace(0.0, 1.0, TABLE_PANELS + 1)
     panel_time = coef.time_between(edges[:, :-1], edges[:, 1:], nodes)
     cumulative = np.concatenate([np.zeros_like(edges[:, :1]), np.cumsum(panel_time, axis=1)], axis=1)
     return edges, cumulative
@@ -278,24 +335,44 @@ def _invert(coef, edges, cumulative, remaining, nodes):
     return sigma.reshape(shape)
 
 
-def curve(scene, p, t, nodes):
+def curve_of(scene, layers, t, nodes):
+    """M(t), Q(t) and the levels of a bed given as layers, bottom first (see
+    :func:`qoi_of`); the column a left at the surge drains as water."""
     nodes = nodes or TABLE_NODES
-    coef = Coefficients(scene, p)
-    col = coef.reshaped((-1, 1))
-    edges, cumulative = _time_table(coef, nodes)
-    t_surge = surge_time(coef)
-    cumulative *= (t_surge / cumulative[:, -1])[:, None]  # the table ends exactly at the surge
+    bottom = layers[0][0]
+    col = bottom.reshaped((-1, 1))
+    spans = layer_times(layers)
+    t_surge = sum(spans)
+    remaining = np.maximum(t_surge[:, None] - t, 0.0)  # time left before the surge [s]
     before = t < t_surge[:, None]
-    sigma = _invert(coef, edges, cumulative, np.maximum(t_surge[:, None] - t, 0.0), nodes)
-    h_s = np.where(before, col.level(sigma), 0.0)
+    start = 0.0  # time from the bottom of the layer to the surge [s]
+    for k, ((coef, lo, hi), span) in enumerate(zip(layers, spans)):
+        edges, cumulative = _time_table(coef, np.broadcast_to(lo, span.shape), np.broadcast_to(hi, span.shape), nodes)
+        cumulative *= (span / cumulative[:, -1])[:, None]  # the table ends exactly at the layer's top
+        into = np.clip(remaining - np.reshape(start, (-1, 1)), 0.0, span[:, None])
+        layer = coef.reshaped((-1, 1))
+        h_here = layer.level(_invert(coef, edges, cumulative, into, nodes))
+        mass_here, flow_here = layer.mass(h_here), layer.s1 * layer.bulk * layer.grain_speed(h_here)
+        if k == 0:
+            h_s, mass, flow = h_here, mass_here, flow_here
+        else:
+            inside = remaining > np.reshape(start, (-1, 1))
+            h_s, mass, flow = (np.where(inside, new, old) for new, old in
+                               ((h_here, h_s), (mass_here, mass), (flow_here, flow)))
+        start = start + span
+    h_s = np.where(before, h_s, 0.0)
     m_liq, q_liq, h_liq = water.column(col.s1 * col.rho_l, col.omega, col.a, np.maximum(t - t_surge[:, None], 0.0))
-    t_empty = t_surge + water.drain_time(coef.omega, coef.a)
+    t_empty = t_surge + water.drain_time(bottom.omega, bottom.a)
     running = t < t_empty[:, None]
     return {
-        "mass": np.where(before, col.mass(h_s), m_liq),
-        "flow_rate": np.where(before, col.s1 * col.bulk * col.grain_speed(h_s), np.where(running, q_liq, 0.0)),
+        "mass": np.where(before, mass, m_liq),
+        "flow_rate": np.where(before, flow, np.where(running, q_liq, 0.0)),
         "level_grains": h_s,
         "level_liquid": np.where(before, col.a + (1 + col.b) * h_s, h_liq),
         "t_surge": t_surge,
         "t_empty": t_empty,
     }
+
+
+def curve(scene, p, t, nodes):
+    return curve_of(scene, one_bed(Coefficients(scene, p)), t, nodes)

@@ -27,22 +27,40 @@ def _mp_setup(scene, params, dps):
     return mp, s, p
 
 
+def _variant_terms(scene, p, S1, viscosity):
+    """The variants' changes to eq. 6, from their docstrings (SPEC §8.5):
+    φ at the orifice, φ of the bed above a height ℓ, ℓ, and the jet's extra
+    linear term [Pa·s/m] (Sampson's 3η_j·S1/(D/2)³, η_j of the jet)."""
+    phi, phi_top, ell, jet = p["phi"], p["phi"], 0 * p["phi"], 0 * p["phi"]
+    if scene.variant == "dilated_bed":
+        phi, ell = p["phi"] - p["dilation"], p["dilated_height"]
+    elif scene.variant == "viscous_jet":
+        share = 1 / (1 + (p["jet_grains"] * scene.grain / scene.aperture) ** 2)
+        eta_j = viscosity + (p["jet_viscosity"] - viscosity) * share
+        jet = 3 * eta_j * S1 / (scene.aperture / 2) ** 3
+    return phi, phi_top, ell, jet
+
+
 def mp_mixture(scene, params, dps):
-    """mpmath, the scene's constants ``s`` and parameters ``p`` as mpf, b, a
-    and v_l(h_s) [m/s] of one mixture parameter set, at ``dps`` digits."""
+    """mpmath, the scene's constants ``s`` and parameters ``p`` as mpf, b, a,
+    v_l(h_s) [m/s] and the bulk density at h_s [kg/m³] of one mixture
+    parameter set (the paper's or a variant's), at ``dps`` digits."""
     mp, s, p = _mp_setup(scene, params, dps)
-    eps = 1 - p["phi"]
+    phi_b, phi, ell, jet = _variant_terms(scene, p, s["S1"], s["viscosity"])
     b = p["beta"] * s["grain"] / s["aperture"]
     a = (s["fill_liquid"] - s["fill_grains"]) - b * s["fill_grains"]
-    A = s["rho_liquid"] / 2 * ((s["S1"] / (eps * s["S2"])) ** 2 - 1)
-    R = p["kozeny"] * s["viscosity"] * (1 - eps) ** 2 / (s["grain"] ** 2 * eps**3)
+    A = s["rho_liquid"] / 2 * ((s["S1"] / ((1 - phi_b) * s["S2"])) ** 2 - 1)
+    R = lambda f: p["kozeny"] * s["viscosity"] * f**2 / (s["grain"] ** 2 * (1 - f) ** 3)  # noqa: E731
 
     def v_liquid(h):  # positive root of A v² + B v − G = 0 (eq. 6 with continuity)
-        B = R * h * b / (1 + b)
+        B = (R(phi_b) * min(h, ell) + R(phi) * max(h - ell, 0)) * b / (1 + b) + jet
         G = s["rho_liquid"] * s["g"] * (a + (1 + b) * h)
         return (-B + mp.sqrt(B * B + 4 * A * G)) / (2 * A)
 
-    return mp, s, p, b, a, v_liquid
+    def bulk(h):
+        return (s["rho_grain"] - s["rho_liquid"]) * (phi_b if h < ell else phi) + s["rho_liquid"] * (1 + b)
+
+    return mp, s, p, b, a, v_liquid, bulk
 
 
 def _mp_omega(mp, s):
@@ -64,14 +82,16 @@ def qoi_mp(scene, params, dps: int = 30) -> dict[str, float]:
         h0 = s["fill_liquid"]
         return {"t_surge": nan, "flow_ratio": nan, "t_empty": float(2 * mp.sqrt(h0) / omega),
                 "q_initial": float(s["rho_liquid"] * s["S1"] * omega * mp.sqrt(h0))}
-    mp, s, p, b, a, v_liquid = mp_mixture(scene, params, dps)
+    mp, s, p, b, a, v_liquid, bulk = mp_mixture(scene, params, dps)
     hs0 = s["fill_grains"]
-    # Split where the integrand changes character (the end layer near h_s = 0).
+    # Split where the integrand changes character (the end layer near h_s = 0,
+    # and the kink at the top of a dilated layer).
     cuts = [mp.mpf(0)] + [hs0 * mp.mpf(10) ** -k for k in (9, 7, 5, 4, 3, 2, 1)] + [hs0]
+    if scene.variant == "dilated_bed":
+        cuts = sorted(cuts + [p["dilated_height"]])
     t_surge = mp.quad(lambda h: (1 + b) / v_liquid(h), cuts)
     omega = _mp_omega(mp, s)
-    bulk = (s["rho_grain"] - s["rho_liquid"]) * p["phi"] + s["rho_liquid"] * (1 + b)
-    q_mix = lambda h: s["S1"] * bulk * v_liquid(h) / (1 + b)  # noqa: E731  Q = −dM/dt from eq. 7
+    q_mix = lambda h: s["S1"] * bulk(h) * v_liquid(h) / (1 + b)  # noqa: E731  Q = −dM/dt from eq. 7
     q_liquid = s["rho_liquid"] * s["S1"] * omega * mp.sqrt(a)
     return {
         "t_surge": float(t_surge),
@@ -82,22 +102,28 @@ def qoi_mp(scene, params, dps: int = 30) -> dict[str, float]:
 
 
 def _mixture_ode(scene, params):
-    """Right-hand side dh_s/dt = −v_l/(1+b) from the raw eq. 6, plus b and a."""
+    """Right-hand side dh_s/dt = −v_l/(1+b) from the raw eq. 6, b, a, and the
+    mass M(h_s) [kg] of eq. 7 (of the paper or a variant)."""
     s1 = np.pi * scene.silo_diameter**2 / 4
     s2 = params["Cd"] * np.pi * scene.aperture**2 / 4
-    eps = 1 - params["phi"]
+    phi_b, phi, ell, jet = _variant_terms(scene, params, s1, scene.viscosity)
     b = params["beta"] * scene.grain / scene.aperture
     a = (scene.fill_liquid - scene.fill_grains) - b * scene.fill_grains
-    A = scene.rho_liquid / 2 * ((s1 / (eps * s2)) ** 2 - 1)
-    R = params["kozeny"] * scene.viscosity * (1 - eps) ** 2 / (scene.grain**2 * eps**3)
+    A = scene.rho_liquid / 2 * ((s1 / ((1 - phi_b) * s2)) ** 2 - 1)
+    R = lambda f: params["kozeny"] * scene.viscosity * f**2 / (scene.grain**2 * (1 - f) ** 3)  # noqa: E731
     rho_g = scene.rho_liquid * scene.g
+    bulk = lambda f: (scene.rho_grain - scene.rho_liquid) * f + scene.rho_liquid * (1 + b)  # noqa: E731
 
     def grains(_, y):
         h = max(y[0], 0.0)
-        B, G = R * h * b / (1 + b), rho_g * (a + (1 + b) * h)
+        B = (R(phi_b) * min(h, ell) + R(phi) * max(h - ell, 0.0)) * b / (1 + b) + jet
+        G = rho_g * (a + (1 + b) * h)
         return [-2 * G / (B + np.sqrt(B * B + 4 * A * G)) / (1 + b)]
 
-    return grains, b, a
+    def mass(h):
+        return s1 * (bulk(phi_b) * np.minimum(h, ell) + bulk(phi) * np.maximum(h - ell, 0.0) + scene.rho_liquid * a)
+
+    return grains, b, a, mass
 
 
 def _grains_gone(_, y):
@@ -112,7 +138,7 @@ def mixture_t_surge_ivp(scene, params, rtol: float = 1e-6, method: str = "RK45",
     at h_s = 0: the way such a model is usually integrated."""
     from scipy.integrate import solve_ivp
 
-    grains, _, _ = _mixture_ode(scene, params)
+    grains, _, _, _ = _mixture_ode(scene, params)
     atol = rtol * 1e-3 * scene.fill_grains if atol is None else atol
     sol = solve_ivp(grains, (0, 1e7), [scene.fill_grains], method=method, rtol=rtol, atol=atol, events=_grains_gone)
     return sol.t_events[0][0] if sol.t_events[0].size else float("nan")
@@ -123,7 +149,7 @@ def mixture_curve_ivp(scene, params, t, rtol: float = 1e-12, method: str = "DOP8
     until the grains run out, then dh_l/dt = −v_1 (Torricelli) for the column a."""
     from scipy.integrate import solve_ivp
 
-    grains, b, a = _mixture_ode(scene, params)
+    grains, b, a, mass_at = _mixture_ode(scene, params)
     s1 = np.pi * scene.silo_diameter**2 / 4
     s2 = params["Cd"] * np.pi * scene.aperture**2 / 4
     rho_l = scene.rho_liquid
@@ -131,10 +157,9 @@ def mixture_curve_ivp(scene, params, t, rtol: float = 1e-12, method: str = "DOP8
     first = solve_ivp(grains, (0, 1e7), [scene.fill_grains], method=method, rtol=rtol, atol=1e-14,
                       events=_grains_gone, dense_output=True)
     t_surge = first.t_events[0][0]
-    bulk = (scene.rho_grain - rho_l) * params["phi"] + rho_l * (1 + b)
     mass = np.empty_like(t)
     before = t < t_surge
-    mass[before] = s1 * (first.sol(t[before])[0] * bulk + rho_l * a)
+    mass[before] = mass_at(first.sol(t[before])[0])
     # The liquid column a drains by Torricelli: dh/dt = −S2·√(2gh/(S1² − S2²)).
     k = s2 * np.sqrt(2 * scene.g / (s1**2 - s2**2))
     after = ~before

@@ -155,7 +155,7 @@ def load_study(args, *, need_data: bool = True, sampler=None):
 
 
 def progress_bar(total, what, unit="run"):
-    """(step, close) of a count of ``total`` ``unit``\s on stderr (:class:`~silo_uq.progress.Progress`)."""
+    """(step, close) of a count of ``total`` ``unit`` items on stderr (:class:`~silo_uq.progress.Progress`)."""
     from .progress import Progress
 
     bar = Progress(what, total, unit)

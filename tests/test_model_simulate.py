@@ -180,7 +180,7 @@ def test_inverted_levels_against_mpmath(label, scene, params):
     t_surge = model.qoi(scene, params)["t_surge"][0]
     t = np.linspace(0, t_surge, 7)[1:-1]
     levels = model.simulate(scene, params, t).level_grains[0]
-    _, s, _, b, _, v_liquid = mp_mixture(scene, params, 30)
+    _, s, _, b, _, v_liquid, _ = mp_mixture(scene, params, 30)
     for ti, h in zip(t, levels):
         back = mp.quad(lambda x: (1 + b) / v_liquid(x), [mp.mpf(float(h)), s["fill_grains"]])
         assert abs(float(back) - ti) <= 1e-12 * t_surge

@@ -90,7 +90,7 @@ def test_set_level_vectors_and_jacobian():
     np.testing.assert_allclose(X2, X, rtol=1e-10)
     per_param = sum(prior.from_unconstrained(Z[:, j])[1] for j, prior in enumerate(p.free.values()))
     np.testing.assert_allclose(log_jac, per_param)
-    assert np.all(p.logpdf(np.where(np.arange(9) == 0, 1.5, X[:1])) == -np.inf)  # φ = 1.5 outside
+    assert np.all(p.logpdf(np.where(np.arange(X.shape[1]) == 0, 1.5, X[:1])) == -np.inf)  # φ = 1.5 outside
 
 
 @pytest.mark.parametrize(

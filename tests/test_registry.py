@@ -23,7 +23,11 @@ def test_the_paper_physics_is_registered_with_its_protocol():
     assert model.registry.kinds() == ("dry", "water", "mixture")
     assert model.registry.parameter_limits() == {"phi": (0.0, 1.0), "C": (0.0, np.inf), "k": (0.0, np.inf),
                                                  "Cd": (0.0, np.inf), "kozeny": (0.0, np.inf),
-                                                 "beta": (0.0, np.inf)}
+                                                 "beta": (0.0, np.inf), "jet_viscosity": (0.0, np.inf),
+                                                 "jet_grains": (0.0, np.inf), "dilation": (0.0, 1.0),
+                                                 "dilated_height": (0.0, np.inf)}
+    assert model.registry.variants("mixture") == ("paper", "viscous_jet", "dilated_bed")
+    assert model.registry.variants("water") == ("paper",)
     scene = model.Scene("mixture", 3.1e-3, 690e-6)
     lo, hi = scene.physics.scene_limits(scene)["beta"]
     assert hi == pytest.approx(model.mixture.beta_limit(scene)) and lo == 0
