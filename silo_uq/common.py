@@ -88,12 +88,14 @@ def _shared_setup(study, kind) -> dict | None:
     return dict(setups.pop()) if len(setups) == 1 else None
 
 
-def add_study_arguments(p, *, data: bool = True, scenes: bool = True) -> None:
+def add_study_arguments(p, *, data: bool = True, scenes: bool = True, variant: bool = True) -> None:
     """The arguments every stage shares: data, priors, variant, scenes, seed, workers, out."""
     if data:
         p.add_argument("--data", type=Path, help="tidy CSV of curves (default: the bundled SYNTHETIC dataset)")
     p.add_argument("--priors", type=Path, help="priors file (default: the bundled priors/paper.toml)")
-    p.add_argument("--variant", default="paper", help="model variant of the physics (default: paper, SPEC section 2)")
+    if variant:
+        p.add_argument("--variant", default="paper",
+                       help="model variant of the physics (default: paper, SPEC section 2; others: section 8.5)")
     if scenes:
         p.add_argument("--scenes", help=SCENES_HELP)
     p.add_argument("--seed", type=int, default=2018, help="seed of every random step (default 2018)")
@@ -147,7 +149,8 @@ def load_study(args, *, need_data: bool = True, sampler=None):
     from silo_uq.uq.study import Study
 
     curves = load_curves(args.data or bundled_data_path()) if need_data or getattr(args, "data", None) else None
-    study = Study(curves, load_priors(args.priors), variant=args.variant, seed=args.seed, workers=args.workers,
+    study = Study(curves, load_priors(args.priors), variant=getattr(args, "variant", "paper"), seed=args.seed,
+                  workers=args.workers,
                   sampler=sampler or {})
     if getattr(args, "scenes", None):
         study = study.replace(scenes=tuple(parse_scenes(args.scenes, study)))

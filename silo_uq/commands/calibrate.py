@@ -90,11 +90,12 @@ def prepare_posterior(study):
     return posterior
 
 
-def calibration_stage(study, options: SamplerOptions, staging, posterior=None, executor=None):
+def calibration_stage(study, options: SamplerOptions, staging, posterior=None, executor=None, chain="chain.h5"):
     """Run the calibration and build the InferenceData.  The chain is stored in
-    the staging folder; an interrupted run of the same study resumes it, as
-    does a rerun of a finished one (its published chain); a chain of another
-    study is set aside (the published results stay until this run publishes)."""
+    the staging folder (file ``chain``); an interrupted run of the same study
+    resumes it, as does a rerun of a finished one (its published chain); a
+    chain of another study is set aside (the published results stay until
+    this run publishes)."""
     import time
 
     from silo_uq.uq import posterior as post_io
@@ -102,8 +103,8 @@ def calibration_stage(study, options: SamplerOptions, staging, posterior=None, e
     from silo_uq.uq.chainstore import ChainMismatch
 
     posterior = posterior or prepare_posterior(study)
-    store = staging.path("chain.h5")
-    published = staging.published("chain.h5")
+    store = staging.path(chain)
+    published = staging.published(chain)
     if not store.exists() and published.is_file():
         shutil.copyfile(published, store)
     from ..progress import mcmc_progress

@@ -1,0 +1,124 @@
+"""silo-uq compare (SPEC §8.5): PSIS-LOO of the variants, and each curve's
+measured surge against each variant's prediction."""
+import warnings
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from silo_uq import model
+from silo_uq.cli import main
+from silo_uq.uq import compare
+from silo_uq.uq.curves import Curve
+
+from conftest import NOMINAL
+
+
+def test_the_windowed_ratio_tends_to_the_flow_ratio_qoi():
+    """Mean flows over a vanishing window either side of the break are the
+    instantaneous Q_l(t_surge+)/Q_m(t_surge-) of the flow_ratio QoI; over 5 s
+    the paper's fine-grain mixture (whose Q_m climbs in its last seconds)
+    gives a larger ratio."""
+    scene = model.Scene("mixture", 4.3e-3, 250e-6)
+    qoi = model.qoi(scene, NOMINAL)
+    narrow = compare.windowed_surge(scene, NOMINAL, window=1e-4)
+    assert narrow["t_surge"][0] == qoi["t_surge"][0]
+    assert narrow["flow_ratio"][0] == pytest.approx(qoi["flow_ratio"][0], rel=1e-3)
+    fine = model.Scene("mixture", 6.3e-3, 100e-6)
+    assert compare.windowed_surge(fine, NOMINAL)["flow_ratio"][0] > 1.2 * model.qoi(fine, NOMINAL)["flow_ratio"][0]
+    outside = compare.windowed_surge(model.Scene("mixture", 3.1e-3, 690e-6), NOMINAL)  # a <= 0
+    assert np.isnan(outside["t_surge"][0]) and np.isnan(outside["flow_ratio"][0])
+
+
+def _measured(curve, t_surge, ratio, rel=0.05):
+    return pd.DataFrame([{"curve": curve, "qoi": q, "q2.5": v * (1 - 2 * rel), "q50": v, "q97.5": v * (1 + 2 * rel)}
+                         for q, v in (("t_surge", t_surge), ("flow_ratio", ratio))])
+
+
+def test_adequacy_flags_a_curve_whose_surge_the_model_misses():
+    scene = model.Scene("mixture", 4.3e-3, 250e-6)
+    curve = Curve(id="m", scene=scene, time=np.linspace(0, 100, 5), mass=np.ones(5))
+    rng = np.random.default_rng(1)
+    params = {k: v * (1 + 0.003 * rng.standard_normal(300)) for k, v in NOMINAL.items()}
+    truth = compare.windowed_surge(scene, NOMINAL)
+    t, r = truth["t_surge"][0], truth["flow_ratio"][0]
+    good = pd.DataFrame([{"curve": "m", "inside_95%": 0.95}])
+    pk = {"m": 0.2}
+    for measured, coverage, verdict in [(_measured("m", t, r), good, "ok"),
+                                        (_measured("m", t, 3 * r), good, "misfit"),  # the paper's Q_l/Q_m ~ 4
+                                        (_measured("m", 1.5 * t, r), good, "misfit"),
+                                        (_measured("m", t, r), good.assign(**{"inside_95%": 0.5}), "misfit")]:
+        row = compare.adequacy("paper", [curve], measured, params, coverage, pk).iloc[0]
+        assert row.verdict == verdict, (measured, row)
+    row = compare.adequacy("paper", [curve], _measured("m", t, 3 * r), params, good, pk).iloc[0]
+    assert row.flow_ratio_z > compare.Z_MISFIT and abs(row.t_surge_z) < 1 and row.pareto_k_max == 0.2
+    assert list(row.index[:len(compare.ADEQUACY_COLUMNS)]) == compare.ADEQUACY_COLUMNS
+    assert row["flow_ratio_predicted_q2.5"] < row.flow_ratio_predicted < row["flow_ratio_predicted_q97.5"]
+
+
+def test_loo_ranks_the_variant_that_predicts_the_points_best():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        import arviz as az
+    rng = np.random.default_rng(2)
+    points = rng.normal(0, 1, 200)
+    sets = {}
+    for name, shift in (("near", 0.0), ("far", 0.8)):  # log N(y | mu, 1) with mu around the truth or off it
+        mu = shift + 0.05 * rng.standard_normal((4, 250, 1))
+        ll = -0.5 * (points - mu) ** 2 - 0.5 * np.log(2 * np.pi)
+        sets[name] = az.from_dict(posterior={"mu": mu[..., 0]}, log_likelihood={"mass": ll},
+                                  coords={"point": ["a"] * 100 + ["b"] * 100}, dims={"mass": ["point"]})
+    table = compare.loo_table(sets)
+    assert list(table.columns) == compare.COMPARE_COLUMNS
+    assert compare.preferred(table) == "near" and table.elpd_diff.iloc[1] > 4 * table.dse.iloc[1]
+    assert set(compare.pareto_k_by_curve(sets["near"])) == {"a", "b"}
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    """One mixture and one water curve of the bundled SYNTHETIC data, and a
+    measured.csv for them (as `silo-uq surge` writes it)."""
+    root = tmp_path_factory.mktemp("compare")
+    lines = open(str(__import__("silo_uq").bundled_data_path()), encoding="utf-8").read().splitlines()
+    keep = [x for x in lines if x.startswith(("#", "curve")) or x.startswith(("mixture-D4.3-d250,", "water-D4.3,"))]
+    (root / "d.csv").write_text("\n".join(keep) + "\n")
+    rows = _measured("mixture-D4.3-d250", 95.0, 1.6, rel=0.1).assign(kind="mixture")
+    rows.to_csv(root / "measured.csv", index=False)
+    return root
+
+
+def test_compare_writes_the_loo_table_the_adequacy_and_the_page(small):
+    out = small / "out"
+    assert main(["compare", "--data", str(small / "d.csv"), "--measured", str(small / "measured.csv"),
+                 "--variants", "paper,dilated_bed", "--max-steps", "600", "--min-ess", "50", "--workers", "1",
+                 "--out", str(out)]) == 0
+    table = pd.read_csv(out / "compare.csv")
+    assert list(table.columns) == compare.COMPARE_COLUMNS and set(table.variant) == {"paper", "dilated_bed"}
+    adequacy = pd.read_csv(out / "adequacy.csv")
+    assert list(adequacy.columns[:len(compare.ADEQUACY_COLUMNS)]) == compare.ADEQUACY_COLUMNS
+    assert len(adequacy) == 4 and set(adequacy.verdict) <= {"ok", "misfit"}
+    mixture = adequacy[adequacy.kind == "mixture"]
+    assert mixture.t_surge_predicted.notna().all() and mixture.flow_ratio_z.notna().all()
+    html = (out / "compare.html").read_text()
+    assert "Verdict" in html and "The data prefer" in html and "SYNTHETIC" in html and "compare.png" in html
+    for name in ("posterior_paper.nc", "posterior_dilated_bed.nc", "compare.png"):
+        assert (out / name).is_file(), name
+    from silo_uq.uq import posterior as post_io
+
+    assert post_io.study_of(post_io.load(out / "posterior_dilated_bed.nc")).variant == "dilated_bed"
+
+
+@pytest.mark.parametrize("extra, words", [
+    (["--variants", "paper"], "at least two variants"),
+    (["--variants", "paper,honey"], "unknown variant 'honey'"),
+    (["--variants", "all", "--measured", "MISSING_CURVE"], "no measurement of curve mixture-D4.3-d250"),
+])
+def test_bad_compare_input_exits_2_and_writes_nothing(small, tmp_path, capsys, extra, words):
+    if "MISSING_CURVE" in extra:
+        pd.DataFrame([{"curve": "other", "qoi": "t_surge", "q2.5": 1, "q50": 2, "q97.5": 3}]).to_csv(
+            tmp_path / "m.csv", index=False)
+        extra = [x.replace("MISSING_CURVE", str(tmp_path / "m.csv")) for x in extra]
+    out = tmp_path / "out"
+    assert main(["compare", "--data", str(small / "d.csv"), *extra, "--out", str(out)]) == 2
+    assert words in capsys.readouterr().err
+    assert not out.exists()

@@ -1,0 +1,133 @@
+"""Which variant of the mixture physics the data prefer, and where each one
+fails (SPEC §8.5).
+
+Two questions with two answers:
+
+* *Which physics predicts the data best*: PSIS-LOO (``arviz.compare``) on
+  each variant's pointwise log-likelihood (posterior.nc's group
+  ``log_likelihood``), with its Pareto-k diagnostics.  LOO ranks the
+  variants; it does not say that the best one is good.
+* *Whether a calibrated variant reproduces the surge*: for each curve, the
+  model's t_surge and flow ratio against the model-free measurement of
+  ``silo-uq surge`` (measured.csv).  The model's ratio is measured the way
+  the data's is, as the mean flow rates over :data:`uq.surge.WINDOW` s
+  either side of the break (the instantaneous Q_l/Q_m of the flow_ratio QoI
+  is a spike no digitized curve resolves).  ``z`` is the difference of the
+  medians over the combined spread of both 95% intervals (each read as
+  ±1.96 sd), and a curve is a misfit when |z| > :data:`Z_MISFIT` for either
+  quantity, or when fewer than :data:`MISFIT_COVERAGE` of its points lie in
+  their 95% posterior-predictive band.
+"""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+from silo_uq import model
+
+from .curves import scene_columns
+from .likelihood import curve_params
+from .surge import WINDOW
+
+#: |z| above which a curve's measured t_surge or flow ratio is not reproduced:
+#: 3 leaves ~0.3% false alarms per quantity and curve where the model is right.
+Z_MISFIT = 3.0
+#: Below this share of a curve's points inside their 95% posterior-predictive
+#: band, the model does not fit the curve (noise alone rarely gets this low
+#: with tens of points per curve).
+MISFIT_COVERAGE = 0.85
+#: adequacy.csv's columns (SPEC §8.5).
+ADEQUACY_COLUMNS = ["variant", "curve", "kind", "aperture_mm", "grain_um", "inside_95%", "pareto_k_max",
+                    "t_surge_measured", "t_surge_predicted", "t_surge_z", "flow_ratio_measured",
+                    "flow_ratio_predicted", "flow_ratio_z", "verdict"]
+#: Columns adequacy.csv adds after SPEC's: the predicted 95% intervals.
+INTERVAL_COLUMNS = [f"{name}_predicted_{q}" for name in ("t_surge", "flow_ratio") for q in ("q2.5", "q97.5")]
+#: compare.csv's columns (ArviZ's compare table, SPEC §8.5).
+COMPARE_COLUMNS = ["variant", "rank", "elpd_loo", "p_loo", "elpd_diff", "weight", "se", "dse", "warning"]
+
+
+def _arviz():
+    with warnings.catch_warnings():  # ArviZ 0.2x announces its 1.0 refactor on import
+        warnings.simplefilter("ignore", FutureWarning)
+        import arviz as az
+    return az
+
+
+def windowed_surge(scene, params, window: float = WINDOW) -> dict[str, np.ndarray]:
+    """The model's t_surge [s] and its flow ratio as ``silo-uq surge``
+    measures it: mean flow over ``window`` s before the break (or the whole
+    mixture phase if shorter) and after it (or half the drain), (n,) each;
+    NaN outside the model's domain."""
+    q = model.qoi(scene, params)
+    t_surge, t_empty = q["t_surge"], q["t_empty"]
+    ok = q.valid & np.isfinite(t_surge) & np.isfinite(t_empty)
+    t_surge, t_empty = np.where(ok, t_surge, 1.0), np.where(ok, t_empty, 2.0)
+    before, after = np.minimum(window, t_surge), np.minimum(window, (t_empty - t_surge) / 2)
+    mass = model.simulate(scene, params, np.column_stack([t_surge - before, t_surge, t_surge + after])).mass
+    ratio = ((mass[:, 1] - mass[:, 2]) / after) / ((mass[:, 0] - mass[:, 1]) / before)
+    return {"t_surge": np.where(ok, t_surge, np.nan), "flow_ratio": np.where(ok, ratio, np.nan)}
+
+
+def loo_table(posteriors: dict) -> "pd.DataFrame":
+    """compare.csv: ``arviz.compare`` (PSIS-LOO) of {variant: InferenceData}."""
+    az = _arviz()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the Pareto-k warning is the table's own ``warning`` column
+        table = az.compare(posteriors, ic="loo")
+    table.insert(0, "variant", table.index)
+    return table.reset_index(drop=True)[COMPARE_COLUMNS]
+
+
+def pareto_k_by_curve(idata) -> dict[str, float]:
+    """curve id → the largest Pareto k of its points' PSIS-LOO weights
+    (above 0.7 the LOO estimate of those points is unreliable)."""
+    az = _arviz()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        k = az.loo(idata, pointwise=True).pareto_k
+    return k.groupby("point").max().to_series().to_dict()
+
+
+def _spread(low, high):
+    return (high - low) / (2 * 1.959964)
+
+
+def adequacy(variant, curves, measured, params, coverage, pareto_k, window: float = WINDOW) -> "pd.DataFrame":
+    """adequacy.csv rows of one variant: each curve's measured against
+    predicted t_surge and flow ratio (medians), their z and the verdict,
+    then the predicted 95% intervals.
+
+    ``measured``: measured.csv; ``params``: posterior draws with each
+    curve's own parameters (``uq.propagation.draws_from``); ``coverage``:
+    ``uq.propagation.predictive_coverage`` of the same draws;
+    ``pareto_k``: :func:`pareto_k_by_curve`."""
+    import pandas as pd
+
+    value = measured.set_index(["curve", "qoi"])
+    inside = coverage.set_index("curve")["inside_95%"]
+    rows = []
+    for c in curves:
+        row = {"variant": variant, "curve": c.id, **scene_columns(c.scene), "inside_95%": inside.get(c.id, np.nan),
+               "pareto_k_max": pareto_k.get(c.id, np.nan)}
+        misfit = not row["inside_95%"] >= MISFIT_COVERAGE
+        if c.scene.kind == "mixture":
+            predicted = windowed_surge(c.scene, curve_params(c, params), window)
+            for name in ("t_surge", "flow_ratio"):
+                draws = predicted[name][np.isfinite(predicted[name])]
+                p_lo, p50, p_hi = np.quantile(draws, [0.025, 0.5, 0.975]) if draws.size else (np.nan,) * 3
+                z = m50 = np.nan
+                if (c.id, name) in value.index:
+                    lo, m50, hi = value.loc[(c.id, name), ["q2.5", "q50", "q97.5"]]
+                    z = (m50 - p50) / np.hypot(_spread(lo, hi), _spread(p_lo, p_hi))
+                    misfit |= bool(abs(z) > Z_MISFIT)
+                misfit |= not draws.size  # no posterior draw inside the model's domain for this scene
+                row |= {f"{name}_measured": m50, f"{name}_predicted": p50, f"{name}_z": z,
+                        f"{name}_predicted_q2.5": p_lo, f"{name}_predicted_q97.5": p_hi}
+        rows.append(row | {"verdict": "misfit" if misfit else "ok"})
+    return pd.DataFrame(rows).reindex(columns=ADEQUACY_COLUMNS + INTERVAL_COLUMNS)
+
+
+def preferred(table) -> str:
+    """The variant LOO ranks first (compare.csv)."""
+    return str(table.loc[table["rank"].idxmin(), "variant"])
