@@ -1,5 +1,6 @@
 """silo-uq compare (SPEC §8.5): PSIS-LOO of the variants, and each curve's
 measured surge against each variant's prediction."""
+import re
 import warnings
 
 import numpy as np
@@ -122,3 +123,24 @@ def test_bad_compare_input_exits_2_and_writes_nothing(small, tmp_path, capsys, e
     assert main(["compare", "--data", str(small / "d.csv"), *extra, "--out", str(out)]) == 2
     assert words in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_study_with_variants_opens_with_which_physics_the_data_prefer(small):
+    """study --variants: the comparison's files beside the study's, and the
+    verdict of index.html starts with the LOO preference and, for the study's
+    own variant first, whether it reproduces each curve's surge."""
+    out = small / "study"
+    assert main(["study", "--data", str(small / "d.csv"), "--variants", "paper,viscous_jet", "--sobol-n-max", "512",
+                 "--max-steps", "600", "--min-ess", "50", "--draws", "200", "--workers", "2", "--out", str(out)]) == 0
+    for name in ("compare.csv", "adequacy.csv", "measured.csv", "compare.html", "posterior_viscous_jet.nc",
+                 "posterior.nc", "index.html"):
+        assert (out / name).is_file(), name
+    assert not (out / "posterior_paper.nc").exists()  # the study's own posterior is posterior.nc
+    html = (out / "index.html").read_text()
+    verdict = html[html.index("<div class='verdict'>"):html.index("</div>")]
+    items = re.findall(r"<li class='(good|bad)'>(.*?)</li>", verdict)
+    assert items[0][1].startswith("The data prefer")
+    paper_line = next(i for i, (_, text) in enumerate(items) if text.startswith("paper "))
+    jet_line = next(i for i, (_, text) in enumerate(items) if text.startswith("viscous_jet "))
+    assert paper_line < jet_line
+    assert "<a href='compare.html'>" in html

@@ -149,3 +149,14 @@ def test_fine_grains_over_a_thin_column(variant):
         ref = qoi_mp(scene, {k: np.broadcast_to(v, (2,))[i] for k, v in p.items()}, dps=40)
         for name in ("t_surge", "q_initial", "flow_ratio"):
             assert abs(fast[name][i] / ref[name] - 1) <= 1e-9, name
+
+
+def test_sobol_indices_of_a_variant_include_its_extra_parameters():
+    """Sobol per variant (issue 12): the jet's viscosity carries most of the
+    flow ratio's variance for fine grains, and K none (it is inactive)."""
+    import silo_uq as su
+
+    table = su.sobol([model.Scene("mixture", 6.3e-3, 100e-6, variant="viscous_jet")], qoi="flow_ratio", n=256,
+                     n_max=1024, tol=0.2).set_index("parameter")
+    assert set(table.index) == {"phi", "Cd", "beta", "jet_viscosity", "jet_grains"}
+    assert table.loc["jet_viscosity", "ST"] > 0.5 > table.loc["phi", "ST"]

@@ -66,14 +66,19 @@ def read_measured(path: Path, curves):
     return frame
 
 
+def check_comparable(study, variants) -> None:
+    """A comparison needs mixture curves and every variant's priors (checked before anything runs)."""
+    if not any(c.scene.kind == "mixture" for c in study.curves):
+        raise UsageError(f"{study.curves.path}: no mixture curve; the variants differ only in the mixture physics")
+    for variant in variants:
+        study.replace(variant=variant).check_priors()
+
+
 def _run_compare(args) -> None:
     variants = parse_variants(args.variants)
     options = sampler_options(args)
     study = load_study(args)
-    if not any(c.scene.kind == "mixture" for c in study.curves):
-        raise UsageError(f"{study.curves.path}: no mixture curve; the variants differ only in the mixture physics")
-    for variant in variants:  # every variant's priors are there before anything runs
-        study.replace(variant=variant).check_priors()
+    check_comparable(study, variants)
     measured = read_measured(args.measured, study.curves) if args.measured else None
     with opened_executor(args) as executor:
         staging = Staging(args.out, "compare")
@@ -87,9 +92,11 @@ def _run_compare(args) -> None:
           + ", ".join(f"{v} {misfits.get(v, 0)}" for v in variants) + f"; open {args.out / 'compare.html'}")
 
 
-def compare_stage(study, variants, options, staging, executor, measured=None) -> dict:
+def compare_stage(study, variants, options, staging, executor, measured=None, own_chain=False) -> dict:
     """Measure the surges (unless given), calibrate each variant, and build
-    compare.csv and adequacy.csv; every file goes into ``staging``."""
+    compare.csv and adequacy.csv; every file goes into ``staging``.  With
+    ``own_chain`` (a study's comparison) the study's own variant resumes the
+    study's chain.h5 and its posterior is the study's posterior.nc."""
     import pandas as pd
 
     from silo_uq.uq import compare, surge
@@ -103,11 +110,13 @@ def compare_stage(study, variants, options, staging, executor, measured=None) ->
     posteriors, rows, runs = {}, [], {}
     for variant in variants:
         print(f"compare: calibrating {variant}")
-        vstudy = study.replace(variant=variant)
-        run, posterior, idata, seconds = calibration_stage(vstudy, options, staging, executor=executor,
-                                                           chain=f"chain_{variant}.h5")
-        with atomic_path(staging.path(f"posterior_{variant}.nc")) as tmp:
-            idata.to_netcdf(str(tmp))
+        own = own_chain and variant == study.variant
+        run, posterior, idata, seconds = calibration_stage(study.replace(variant=variant), options, staging,
+                                                           executor=executor,
+                                                           chain="chain.h5" if own else f"chain_{variant}.h5")
+        if not own:
+            with atomic_path(staging.path(f"posterior_{variant}.nc")) as tmp:
+                idata.to_netcdf(str(tmp))
         curves = posterior.likelihood.curves
         params = draws_from(idata, "posterior", DRAWS, seed=study.seed)
         noise = {n: params[n] for n in params if n.startswith("sigma_")}
@@ -122,9 +131,10 @@ def compare_stage(study, variants, options, staging, executor, measured=None) ->
     return {"table": table, "adequacy": adequacy, "measured": measured, "runs": runs}
 
 
-def verdict_lines(table, adequacy, runs) -> list[tuple[bool, str]]:
+def verdict_lines(table, adequacy, runs, first=None) -> list[tuple[bool, str]]:
     """(ok, text): which variant LOO prefers and by how much, the Pareto-k
-    warnings, and for each variant the curves whose surge it misses."""
+    warnings, and for each variant (``first`` first) the curves whose
+    surge it misses."""
     from silo_uq.reports.page import number
 
     best, second = table.iloc[0], table.iloc[1]
@@ -140,7 +150,8 @@ def verdict_lines(table, adequacy, runs) -> list[tuple[bool, str]]:
         if not runs_of["converged"]:
             lines.append((False, f"The MCMC of {variant} did NOT converge in {runs_of['steps']:,} steps: its LOO and "
                                  "predictions are unreliable."))
-    for variant, rows in adequacy.groupby("variant", sort=False):
+    order = sorted(dict.fromkeys(adequacy.variant), key=lambda v: v != first)
+    for variant, rows in ((v, adequacy[adequacy.variant == v]) for v in order):
         bad = rows[rows.verdict == "misfit"]
         if len(bad):
             lines.append((False, f"{variant} does not reproduce {len(bad)} of {len(rows)} curves: "

@@ -7,11 +7,13 @@ from ..common import add_study_arguments, load_study, opened_executor, power_of_
 from ..files import Staging, write_text
 from .calibrate import (add_sampler_arguments, calibration_stage, prepare_posterior, sampler_options,
                         synthetic_banner, write_calibration)
+from .compare import check_comparable, compare_stage, parse_variants, write_compare
+from .compare import verdict_lines as compare_verdict
 from .propagate import PropagationOptions, check_evaluable, propagation_stage, write_propagation
 from .sobol import SobolOptions, sobol_stage, tasks_of
 
 #: The commands whose files a study replaces when it publishes.
-_REPLACES = ("sobol", "calibrate", "propagate")
+_REPLACES = ("sobol", "calibrate", "propagate", "compare", "surge")
 
 
 def add(sub):
@@ -25,6 +27,9 @@ def add(sub):
     add_sampler_arguments(p)
     p.add_argument("--sobol-n-max", type=power_of_two, default=2**16, help="cap on the Sobol N (default 65536)")
     p.add_argument("--draws", type=int, default=1000, help="posterior and prior draws propagated (default 1000)")
+    p.add_argument("--variants", help="also compare these variants of the mixture physics (comma-separated, or all; "
+                                      "SPEC section 8.5): compare.csv, adequacy.csv, measured.csv, compare.html, and "
+                                      "index.html opens with the verdict")
     p.set_defaults(run=_run_study)
 
 
@@ -43,6 +48,9 @@ def _run_study(args) -> None:
     sampler = sampler_options(args)
     posterior = prepare_posterior(study)
     propagation = PropagationOptions(draws=args.draws)
+    variants = parse_variants(args.variants) if args.variants else ()
+    if variants:
+        check_comparable(study, variants)
 
     times = {}
     started = time.perf_counter()
@@ -59,6 +67,11 @@ def _run_study(args) -> None:
         summary = propagation_stage(study, idata, propagation)
         write_propagation(staging, summary, study.workers, executor)
         times["propagation (QoIs, bands, claims)"] = time.perf_counter() - mark
+        if variants:
+            mark = time.perf_counter()
+            comparison = compare_stage(study, variants, sampler, staging, executor, own_chain=True)
+            write_compare(study, staging, comparison, time.perf_counter() - mark)
+            times["comparison of the variants (surge, MCMC of each, LOO)"] = time.perf_counter() - mark
     times["total"] = time.perf_counter() - started
 
     curves = study.curves
@@ -82,6 +95,9 @@ def _run_study(args) -> None:
     claims = summary["claims"]
     verdict = ([verdict_lines.convergence(table, result.converged, result.steps)] + verdict_lines.fit(coverage)
                + verdict_lines.claims(claims))
+    if variants:  # which physics the data prefer, and where the study's own variant misses the surge, first
+        verdict = compare_verdict(comparison["table"], comparison["adequacy"], comparison["runs"],
+                                  first=study.variant) + verdict
     findings = sensitivity["sentences"] + [
         f"{row.claim}: probability {number(row.prior_probability)} under the prior, "
         f"{number(row.posterior_probability)} under the posterior" for row in claims.itertuples()
@@ -121,7 +137,7 @@ def study_links(folder: Path) -> list:
     pages = [("sensitivity.html", "Sobol indices"), ("calibration.html", "posterior fit"),
              ("compare.html", "model variants compared")]
     links = [(name, name, what) if (folder / name).is_file() else
-             (name, None, "not written: this version of silo-uq has no model comparison (SPEC §8.5)")
+             (name, None, "not written: run the study with --variants to compare variants of the physics (SPEC §8.5)")
              for name, what in pages]
     return links + [(path.name, path.name, "") for path in sorted(folder.glob("*.csv"))] + [
         ("posterior.nc", "posterior.nc", "ArviZ")]
