@@ -72,18 +72,22 @@ def ou_noise(rng, n, dt):
     return x
 
 
-def curve(rng, curve_id, scene):
-    """(rows, truth) of one recorded curve."""
+def curve(rng, curve_id, scene, physics=None):
+    """(rows, truth) of one recorded curve; ``physics(scene, p)`` → (M(t) [kg]
+    of times since the opening, t_empty [s]) replaces the paper's."""
     a, b = (PHI["lower"] - PHI["mean"]) / PHI["sd"], (PHI["upper"] - PHI["mean"]) / PHI["sd"]
     phi = float(stats.truncnorm.rvs(a, b, loc=PHI["mean"], scale=PHI["sd"], random_state=rng))
     p = {**TRUTH, "phi": phi}
-    t_empty = float(model.qoi(scene, p)["t_empty"][0])
+    if physics is None:
+        mass, t_empty = (lambda t: true_mass(scene, p, t)), float(model.qoi(scene, p)["t_empty"][0])
+    else:
+        mass, t_empty = physics(scene, p)
     t0 = float(rng.uniform(*T0_RANGE_S))
     tare = float(rng.normal(0.0, TARE_SD_G))
     n = int(np.ceil((t0 + t_empty + 10.0) * RATE_HZ))
     record = np.arange(n) / RATE_HZ  # data time: since the recording started
     opened = np.maximum(record - t0, 0.0)
-    reading = 1e3 * true_mass(scene, p, opened) + tare + ou_noise(rng, n, 1 / RATE_HZ)
+    reading = 1e3 * mass(opened) + tare + ou_noise(rng, n, 1 / RATE_HZ)
     keep = int(np.clip(round(n / POINTS), *EVERY))
     pick = np.arange(int(rng.integers(0, keep)), n, keep)
     grain = "" if scene.grain is None else f"{scene.grain * 1e6:g}"

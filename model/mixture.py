@@ -73,6 +73,11 @@ def _gauss_legendre(n):
     return (x + 1) / 2, w / 2  # nodes and weights on [0, 1]
 
 
+#: Offsets of a variant's bed, zero in the paper's: kept as scalars until set,
+#: so the paper's arithmetic does not pay for them.
+_OFFSETS = ("w0", "mass_below")
+
+
 class Coefficients:
     """The scalars of the mixture ODE for a batch of parameter sets.
 
@@ -138,7 +143,8 @@ class Coefficients:
     def seconds_per_log_level(self, h, u):
         """dt/dτ = u/v_s [s] at grain level h [m] (u = h + u0)."""
         w = self.beta1 * h
-        w += self.w0
+        if np.ndim(self.w0) or self.w0:
+            w += self.w0
         root = w * w
         root += self.kappa * u
         np.sqrt(root, out=root)
@@ -182,7 +188,8 @@ class Coefficients:
         scene constants (scalars for one scene, arrays for a stack) follow."""
         n = self.b.size
         view = object.__new__(type(self))
-        view.__dict__ = {k: fn(np.broadcast_to(v, (n,))) for k, v in self.__dict__.items()}
+        view.__dict__ = {k: v if k in _OFFSETS and np.ndim(v) == 0 else fn(np.broadcast_to(v, (n,)))
+                         for k, v in self.__dict__.items()}
         return view
 
     def take(self, rows):
@@ -195,7 +202,10 @@ class Coefficients:
 
     def mass(self, h):
         """Eq. 7: M = S1·h_s·bulk + ρ_l·S1·a [kg]."""
-        return self.s1 * (h * self.bulk + self.rho_l * self.a) + self.mass_below
+        mass = self.s1 * (h * self.bulk + self.rho_l * self.a)
+        if np.ndim(self.mass_below) or self.mass_below:
+            mass += self.mass_below
+        return mass
 
 
 def beta_limit(scene) -> float:
