@@ -58,7 +58,8 @@ QOI_PARAMETERS = {
 }
 #: Gauss–Legendre nodes for t_surge (see the module docstring).
 QOI_NODES = 24
-#: The largest span of σ the stretching may leave (see Coefficients._stretch).
+#: The stretch's floor (see Coefficients._stretch): beyond LONG_TAU in τ the
+#: map may not spread over more than SIGMA_SPAN in σ.
 SIGMA_SPAN = 4.5
 LONG_TAU = 2.0
 #: Panels and nodes per panel of the table the curve inversion brackets with.
@@ -86,7 +87,10 @@ class Coefficients:
     (inertial term), ``beta1`` [Pa·s/m²] (Kozeny–Carman resistance per unit
     bed height, times b/(1+b)), ``u0 = a/(1+b)`` [m], ``bulk`` [kg/m³] (mass
     per unit volume of bed and its liquid: (ρ_s−ρ_l)φ + ρ_l(1+b)), the
-    stretching scale ``c`` and ``sigma_top`` (σ of h_s = h_s0).
+    stretching scale ``c`` and ``sigma_top`` (σ of h_s = h_s0).  ``p["phi"]``
+    is the packing at the orifice (the inertia A); ``bed_phi``, by default
+    the same, that of the bed the resistance and bulk describe (a layer of
+    a variant's bed).
     """
 
     def __init__(self, scene, p, *, bed_phi=None):
@@ -201,7 +205,7 @@ class Coefficients:
         return self._mapped(lambda v: np.reshape(v, shape))
 
     def mass(self, h):
-        """Eq. 7: M = S1·h_s·bulk + ρ_l·S1·a [kg]."""
+        """Eq. 7: M = S1·h_s·bulk + ρ_l·S1·a [kg], plus ``mass_below`` (a layered bed)."""
         mass = self.s1 * (h * self.bulk + self.rho_l * self.a)
         if np.ndim(self.mass_below) or self.mass_below:
             mass += self.mass_below
@@ -245,8 +249,12 @@ def one_bed(coef):
 
 
 def layer_times(layers, nodes=None):
-    """The time [s] the grain level takes to cross each layer (bottom first)."""
-    return [coef.time_between(lo, hi, nodes or QOI_NODES) for coef, lo, hi in layers]
+    """The time [s] the grain level takes to cross each layer (bottom first).
+    A layer above the bottom one is far from the integrand's singularities
+    near h_s = 0, so half the nodes reach the same accuracy there."""
+    nodes = nodes or QOI_NODES
+    return [coef.time_between(lo, hi, nodes if k == 0 else max(nodes // 2, 3))
+            for k, (coef, lo, hi) in enumerate(layers)]
 
 
 def qoi_of(scene, layers, nodes):

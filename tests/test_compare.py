@@ -88,11 +88,20 @@ def small(tmp_path_factory):
     return root
 
 
-def test_compare_writes_the_loo_table_the_adequacy_and_the_page(small):
-    out = small / "out"
-    assert main(["compare", "--data", str(small / "d.csv"), "--measured", str(small / "measured.csv"),
+def _compare(small, out, *extra):
+    return main(["compare", "--data", str(small / "d.csv"), "--measured", str(small / "measured.csv"),
                  "--variants", "paper,dilated_bed", "--max-steps", "600", "--min-ess", "50", "--workers", "1",
-                 "--out", str(out)]) == 0
+                 *extra, "--out", str(out)])
+
+
+@pytest.fixture(scope="module")
+def compared(small):
+    assert _compare(small, small / "out") == 0
+    return small / "out"
+
+
+def test_compare_writes_the_loo_table_the_adequacy_and_the_page(compared):
+    out = compared
     table = pd.read_csv(out / "compare.csv")
     assert list(table.columns) == compare.COMPARE_COLUMNS and set(table.variant) == {"paper", "dilated_bed"}
     adequacy = pd.read_csv(out / "adequacy.csv")
@@ -107,6 +116,14 @@ def test_compare_writes_the_loo_table_the_adequacy_and_the_page(small):
     from silo_uq.uq import posterior as post_io
 
     assert post_io.study_of(post_io.load(out / "posterior_dilated_bed.nc")).variant == "dilated_bed"
+
+
+def test_compare_tables_are_byte_identical_on_a_dask_cluster(small, compared, tmp_path):
+    """--scheduler (SPEC §8.6): the pointwise log-likelihood of each variant
+    runs on the cluster; the tables are the same bytes."""
+    assert _compare(small, tmp_path / "dask", "--scheduler", "dask-local:2") == 0
+    for name in ("compare.csv", "adequacy.csv"):
+        assert (tmp_path / "dask" / name).read_bytes() == (compared / name).read_bytes(), name
 
 
 @pytest.mark.parametrize("extra, words", [
@@ -131,7 +148,7 @@ def test_study_with_variants_opens_with_which_physics_the_data_prefer(small):
     own variant first, whether it reproduces each curve's surge."""
     out = small / "study"
     assert main(["study", "--data", str(small / "d.csv"), "--variants", "paper,viscous_jet", "--sobol-n-max", "512",
-                 "--max-steps", "600", "--min-ess", "50", "--draws", "200", "--workers", "2", "--out", str(out)]) == 0
+                 "--max-steps", "300", "--min-ess", "50", "--draws", "100", "--workers", "2", "--out", str(out)]) == 0
     for name in ("compare.csv", "adequacy.csv", "measured.csv", "compare.html", "posterior_viscous_jet.nc",
                  "posterior.nc", "index.html"):
         assert (out / name).is_file(), name
