@@ -35,8 +35,8 @@ def _variant_terms(scene, p, S1, viscosity):
     if scene.variant == "dilated_bed":
         phi, ell = p["phi"] - p["dilation"], p["dilated_height"]
     elif scene.variant == "viscous_jet":
-        share = 1 / (1 + (p["jet_grains"] * scene.grain / scene.aperture) ** 2)
-        eta_j = viscosity + (p["jet_viscosity"] - viscosity) * share
+        share = lambda ratio: 1 / (1 + (p["jet_grains"] / ratio) ** 2)  # noqa: E731  grains across: ratio = D/d
+        eta_j = viscosity + p["jet_viscosity"] * share(scene.aperture / scene.grain) / share(20)
         jet = 3 * eta_j * S1 / (scene.aperture / 2) ** 3
     return phi, phi_top, ell, jet
 

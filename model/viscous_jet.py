@@ -18,18 +18,29 @@ Sampson's creeping flow through a circular hole in a thin wall,
 Δp = 3·η_j·Q_v/r³ (Sampson, Phil. Trans. R. Soc. A 182, 449 (1891)), with
 Q_v = S1·v_l the volume flow through the orifice (grains and liquid) and
 r = D/2; the sum of the creeping and the inertial drop is the usual bridge
-between the two limits.  With η_j = η + (η_s − η)·χ, χ = 1/(1 + (n_c·d/D)²)
-the share of the effective-fluid regime, eq. 6 keeps its form with
+between the two limits.  The jet's viscosity exceeds the liquid's by the
+effective fluid's excess times the share χ = 1/(1 + (n_c·d/D)²) of the
+effective-fluid regime, written through its value A at D/d = JET_REFERENCE:
+
+    η_j = η + A·χ(D/d)/χ(JET_REFERENCE),
+
+so eq. 6 keeps its form with
 
     B = R·h_s·b/(1 + b) + 24·η_j·S1/D³,
 
-so the mixture is the paper's quadrature with an offset resistance
+and the mixture is the paper's quadrature with an offset resistance
 (:meth:`model.mixture.Coefficients.add_resistance`).  After the surge the
 liquid column drains as water, with the liquid's C_d.
 
-Extra parameters: ``jet_viscosity`` η_s [Pa·s], the suspension's effective
-viscosity; ``jet_grains`` n_c [–], the number of grains across the jet at
-which the regimes cross.  η_s → η or n_c → ∞ is the paper's model.
+Extra parameters: ``jet_viscosity`` A [Pa·s], the jet's excess viscosity
+over the liquid's at D/d = 20 (the middle of the paper's grid); ``jet_grains``
+n_c [–], the number of grains across the jet at which the regimes cross:
+small n_c, an excess the same at every D/d; large n_c, an excess growing
+as (D/d)².  Written through A rather than the effective fluid's own
+viscosity, "no jet" is the one direction A → 0 whatever n_c, which keeps
+the posterior of curves without a jet effect easy to sample (as η_s and n_c
+both ways of removing it formed a curved ridge).  A → 0 is the paper's
+model (up to Sampson's drop of water, ~1e-4 of the bed's resistance).
 """
 from __future__ import annotations
 
@@ -39,7 +50,7 @@ from . import mixture
 
 PARAMETERS = mixture.PARAMETERS + ("jet_viscosity", "jet_grains")
 LIMITS = {**mixture.LIMITS, "jet_viscosity": (0.0, math.inf), "jet_grains": (0.0, math.inf)}
-NOMINAL = {**mixture.NOMINAL, "jet_viscosity": 1.0, "jet_grains": 20.0}
+NOMINAL = {**mixture.NOMINAL, "jet_viscosity": 0.5, "jet_grains": 20.0}
 SETUP = mixture.SETUP
 LIMIT_REASONS = mixture.LIMIT_REASONS
 #: Every QoI feels the jet: at h_s = 0 the bed has no resistance, but the jet
@@ -50,11 +61,15 @@ initial_mass = mixture.initial_mass
 check = mixture.check
 
 
+#: D/d at which ``jet_viscosity`` is the jet's excess viscosity.
+JET_REFERENCE = 20.0
+
+
 def jet_viscosity(scene, p):
-    """η_j [Pa·s]: the jet's viscosity, the liquid's plus the suspension's
-    excess in the share χ = 1/(1 + (n_c·d/D)²) of the effective-fluid regime."""
-    share = 1.0 / (1.0 + (p["jet_grains"] * scene.grain / scene.aperture) ** 2)
-    return scene.viscosity + (p["jet_viscosity"] - scene.viscosity) * share
+    """η_j [Pa·s]: the jet's viscosity, the liquid's plus the excess A·χ(D/d)/χ(20)."""
+    n_c = p["jet_grains"]
+    shape = (1.0 + (n_c / JET_REFERENCE) ** 2) / (1.0 + (n_c * scene.grain / scene.aperture) ** 2)
+    return scene.viscosity + p["jet_viscosity"] * shape
 
 
 def jet_resistance(scene, p):

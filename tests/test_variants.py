@@ -12,7 +12,7 @@ from conftest import NOMINAL, beta_for_a, draw_box
 from test_model_qoi import assert_matches_mp
 
 VARIANTS = ("viscous_jet", "dilated_bed")
-EXTRA = {"viscous_jet": {"jet_viscosity": 3.0, "jet_grains": 30.0},
+EXTRA = {"viscous_jet": {"jet_viscosity": 1.5, "jet_grains": 30.0},
          "dilated_bed": {"dilation": 0.06, "dilated_height": 0.03}}
 
 
@@ -77,7 +77,7 @@ def test_the_jet_raises_the_flow_ratio_more_for_fine_grains():
     """The paper's trend (Fig. 4a): the ratio grows with D/d, because only a
     jet many grains across is an effective fluid; the viscous jet also slows
     the mixture phase, and leaves the water phase alone."""
-    p = {**NOMINAL, "jet_viscosity": 5.0, "jet_grains": 40.0}
+    p = {**NOMINAL, "jet_viscosity": 1.0, "jet_grains": 60.0}
     fine, coarse = (model.Scene("mixture", 6.3e-3, d, variant="viscous_jet") for d in (100e-6, 690e-6))
     paper = {s: model.qoi(s.with_variant("paper"), NOMINAL) for s in (fine, coarse)}
     jet = {s: model.qoi(s, p) for s in (fine, coarse)}
@@ -87,9 +87,10 @@ def test_the_jet_raises_the_flow_ratio_more_for_fine_grains():
         assert jet[s]["t_surge"][0] > paper[s]["t_surge"][0]
         drain = jet[s]["t_empty"][0] - jet[s]["t_surge"][0]
         assert drain == pytest.approx(paper[s]["t_empty"][0] - paper[s]["t_surge"][0], rel=1e-12)
-    # With the liquid's own viscosity the jet is the paper's orifice, up to
-    # Sampson's viscous drop of water (1e-4 of the bed's resistance here).
-    water_jet = model.qoi(fine, {**p, "jet_viscosity": fine.viscosity})
+    # Without an excess viscosity the jet is the paper's orifice, up to
+    # Sampson's viscous drop of water (1e-4 of the bed's resistance here),
+    # whatever n_c.
+    water_jet = model.qoi(fine, {**p, "jet_viscosity": 1e-12, "jet_grains": 1e4})
     assert water_jet["t_surge"][0] == pytest.approx(paper[fine]["t_surge"][0], rel=2e-4)
 
 
@@ -152,11 +153,14 @@ def test_fine_grains_over_a_thin_column(variant):
 
 
 def test_sobol_indices_of_a_variant_include_its_extra_parameters():
-    """Sobol per variant (issue 12): the jet's viscosity carries most of the
-    flow ratio's variance for fine grains, and K none (it is inactive)."""
+    """Sobol per variant (issue 12): the jet's two parameters carry most of
+    the flow ratio's variance for fine grains, φ and β almost none, K none
+    (it is inactive).  (The ratio is heavy-tailed under the lognormal priors,
+    so the indices themselves converge slowly.)"""
     import silo_uq as su
 
-    table = su.sobol([model.Scene("mixture", 6.3e-3, 100e-6, variant="viscous_jet")], qoi="flow_ratio", n=256,
-                     n_max=1024, tol=0.2).set_index("parameter")
+    table = su.sobol([model.Scene("mixture", 6.3e-3, 100e-6, variant="viscous_jet")], qoi="flow_ratio", n=4096,
+                     n_max=4096, tol=0.2).set_index("parameter")
     assert set(table.index) == {"phi", "Cd", "beta", "jet_viscosity", "jet_grains"}
-    assert table.loc["jet_viscosity", "ST"] > 0.5 > table.loc["phi", "ST"]
+    assert table.ST.idxmax() == "jet_viscosity" and table.ST["jet_viscosity"] > 0.2
+    assert table.loc[["phi", "beta", "Cd"], "ST"].max() < 0.05
