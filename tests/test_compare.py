@@ -161,3 +161,25 @@ def test_study_with_variants_opens_with_which_physics_the_data_prefer(small):
     jet_line = next(i for i, (_, text) in enumerate(items) if text.startswith("viscous_jet "))
     assert paper_line < jet_line
     assert "<a href='compare.html'>" in html
+
+
+def test_the_slow_jet_process_has_the_papers_rising_ratio():
+    """benchmarks/compare_validation's process that no variant contains: its
+    windowed flow ratio rises with D/d to ~3.6 where the paper measured ~4,
+    and its mass is continuous at the surge."""
+    from benchmarks.compare_validation import slow_jet
+    from data.make_lablike import TRUTH
+    from silo_uq.model import reference
+
+    ratios = {}
+    for d in (100e-6, 690e-6):
+        scene = model.Scene("mixture", 6.3e-3, d)
+        p = {**TRUTH, "phi": 0.635}
+        mass, t_empty = slow_jet(scene, p)
+        jet = {**p, "Cd": p["Cd"] / (1 + scene.aperture / scene.grain / 33.0)}
+        ts = reference.mixture_t_surge_ivp(scene, jet, rtol=1e-10)
+        after = min(5.0, (t_empty - ts) / 2)
+        m = mass(np.array([ts - 5.0, ts * (1 - 1e-12), ts, ts + after]))
+        assert abs(m[1] - m[2]) < 1e-6 * m[0]
+        ratios[d] = ((m[2] - m[3]) / after) / ((m[0] - m[1]) / 5.0)
+    assert ratios[100e-6] > 3.3 and ratios[690e-6] < 1.8
