@@ -70,7 +70,8 @@ def curve_rows(rng, curve_id, scene):
 def generate(seed: int = SEED) -> str:
     """The CSV text of the synthetic dataset."""
     rng = np.random.default_rng(seed)
-    truth = ", ".join(f"{k}={v:g}" for k, v in model.NOMINAL.items())
+    paper = dict.fromkeys(n for kind in model.KINDS for n in model.registry.physics(kind).PARAMETERS)
+    truth = ", ".join(f"{k}={model.NOMINAL[k]:g}" for k in paper)  # the paper's physics: no variant's parameters
     header = [
         "# SYNTHETIC DATA: not measured. Made by silo-uq's own model to stand in for the",
         "# unpublished figure data of Cervantes-Alvarez et al., Phys. Fluids 30, 043302 (2018).",

@@ -48,7 +48,7 @@ def test_the_pointwise_log_likelihood_is_the_same_when_the_posterior_is_shipped_
 
     priors = load_priors()
     posterior = Posterior(Likelihood(synthetic_curves(TRUTH, seed=4, points=10), priors), priors)
-    samples = priors.sample(np.random.default_rng(0), 60).reshape(20, 3, -1)
+    samples = posterior.priors.sample(np.random.default_rng(0), 60).reshape(20, 3, -1)
     here, _ = pointwise_log_likelihood(posterior, samples)
     there, _ = pointwise_log_likelihood(posterior, samples, executor=cluster)
     np.testing.assert_array_equal(there, here)
