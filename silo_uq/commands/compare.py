@@ -92,11 +92,12 @@ def _run_compare(args) -> None:
           + ", ".join(f"{v} {misfits.get(v, 0)}" for v in variants) + f"; open {args.out / 'compare.html'}")
 
 
-def compare_stage(study, variants, options, staging, executor, measured=None, own_chain=False) -> dict:
+def compare_stage(study, variants, options, staging, executor, measured=None, calibrated=None) -> dict:
     """Measure the surges (unless given), calibrate each variant, and build
-    compare.csv and adequacy.csv; every file goes into ``staging``.  With
-    ``own_chain`` (a study's comparison) the study's own variant resumes the
-    study's chain.h5 and its posterior is the study's posterior.nc."""
+    compare.csv and adequacy.csv; every file goes into ``staging``.
+    ``calibrated`` (a study's comparison): the study's own calibration, as
+    ``calibration_stage`` returned it, used for its variant instead of a new
+    one (its posterior is the study's posterior.nc)."""
     import pandas as pd
 
     from silo_uq.uq import compare, surge
@@ -110,11 +111,11 @@ def compare_stage(study, variants, options, staging, executor, measured=None, ow
     posteriors, rows, runs = {}, [], {}
     for variant in variants:
         print(f"compare: calibrating {variant}")
-        own = own_chain and variant == study.variant
-        run, posterior, idata, seconds = calibration_stage(study.replace(variant=variant), options, staging,
-                                                           executor=executor,
-                                                           chain="chain.h5" if own else f"chain_{variant}.h5")
-        if not own:
+        if calibrated is not None and variant == study.variant:
+            run, posterior, idata, seconds = calibrated
+        else:
+            run, posterior, idata, seconds = calibration_stage(study.replace(variant=variant), options, staging,
+                                                               executor=executor, chain=f"chain_{variant}.h5")
             with atomic_path(staging.path(f"posterior_{variant}.nc")) as tmp:
                 idata.to_netcdf(str(tmp))
         curves = posterior.likelihood.curves

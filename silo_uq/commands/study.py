@@ -69,7 +69,8 @@ def _run_study(args) -> None:
         times["propagation (QoIs, bands, claims)"] = time.perf_counter() - mark
         if variants:
             mark = time.perf_counter()
-            comparison = compare_stage(study, variants, sampler, staging, executor, own_chain=True)
+            comparison = compare_stage(study, variants, sampler, staging, executor,
+                                       calibrated=(result, posterior, idata, seconds))
             write_compare(study, staging, comparison, time.perf_counter() - mark)
             times["comparison of the variants (surge, MCMC of each, LOO)"] = time.perf_counter() - mark
     times["total"] = time.perf_counter() - started
