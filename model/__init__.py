@@ -12,7 +12,7 @@ registry.register("mixture", "paper", mixture)
 registry.register("mixture", "viscous_jet", viscous_jet)
 registry.register("mixture", "dilated_bed", dilated_bed)
 
-from .discharge import QOI_NAMES, QOI_UNITS, QoIResult, SimulationResult, flow_at_level, initial_mass, qoi, qoi_parameters, simulate, simulate_many  # noqa: E402
+from .discharge import QOI_NAMES, QOI_UNITS, QoIResult, SimulationResult, flow_at_level, initial_mass, qoi, qoi_many, qoi_parameters, simulate, simulate_many  # noqa: E402
 from .scene import APERTURES, GRAINS, Scene, paper_grid  # noqa: E402
 
 #: The scene kinds (SPEC §2).
@@ -34,6 +34,7 @@ __all__ = [
     "initial_mass",
     "paper_grid",
     "qoi",
+    "qoi_many",
     "qoi_parameters",
     "registry",
     "simulate",

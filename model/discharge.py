@@ -154,24 +154,84 @@ def simulate_many(scenes, params, times, *, own=None, nodes: int | None = None) 
         raise ValueError(f"{len(scenes)} scenes but {len(times)} time arrays")
     times = [np.asarray(t, dtype=float) for t in times]
     results: list = [None] * len(scenes)
-    for physics in dict.fromkeys((s.kind, s.variant) for s in scenes):
-        idx = [i for i, s in enumerate(scenes) if (s.kind, s.variant) == physics]
-        batches = [as_batch(scenes[i], {**params, **(own[i] if own else {})}) for i in idx]
-        n = batches[0][1]
-        stack = SceneStack([scenes[i] for i in idx], n)
-        width = max(times[i].shape[-1] for i in idx)
-        padded = np.concatenate([np.pad(np.broadcast_to(times[i], (n, times[i].shape[-1])),
-                                        ((0, 0), (0, width - times[i].shape[-1])), mode="edge") for i in idx])
-        stacked = simulate(stack, {k: np.concatenate([p[k] for p, _ in batches]) for k in batches[0][0]}, padded,
-                           nodes=nodes)
-        for j, i in enumerate(idx):
-            rows, cols = slice(j * n, (j + 1) * n), slice(0, times[i].shape[-1])
-            results[i] = SimulationResult(
-                scene=scenes[i], t=times[i], mass=stacked.mass[rows, cols], flow_rate=stacked.flow_rate[rows, cols],
-                level_grains=stacked.level_grains[rows, cols], level_liquid=stacked.level_liquid[rows, cols],
-                t_surge=stacked.t_surge[rows], t_empty=stacked.t_empty[rows], valid=stacked.valid[rows],
-                reason=stacked.reason[rows])
+    for of_kind in _same_physics(scenes):
+        for idx in width_groups(of_kind, [times[i].shape[-1] for i in of_kind]):
+            _simulate_stacked(scenes, params, times, own, nodes, idx, results)
     return results
+
+
+#: The fixed cost of one stacked call, in evaluated points per parameter set
+#: (a few milliseconds of Python and numpy overhead): what a split must save.
+CALL_OVERHEAD_POINTS = 60
+
+
+def width_groups(indices, widths):
+    """``indices`` (scenes of one kind) split into groups of similar width,
+    each simulated as one stack padded to its widest: the split that
+    minimizes the padded points plus :data:`CALL_OVERHEAD_POINTS` per group
+    (dynamic programming over the widths in order).  One stack of a long
+    curve and many short ones would evaluate every short one at the long
+    one's width."""
+    order = np.argsort(widths, kind="stable")
+    w = np.asarray(widths)[order]
+    best, cut = [0.0] + [np.inf] * len(w), [0] * (len(w) + 1)
+    for end in range(1, len(w) + 1):  # best[end]: the cheapest split of the first `end` (by width)
+        for begin in range(end):
+            cost = best[begin] + (end - begin) * w[end - 1] + CALL_OVERHEAD_POINTS
+            if cost < best[end]:
+                best[end], cut[end] = cost, begin
+    groups, end = [], len(w)
+    while end:
+        groups.append(sorted(indices[j] for j in order[cut[end]:end]))
+        end = cut[end]
+    return groups[::-1]
+
+
+def _stacked(scenes, params, own, idx):
+    """The scenes ``idx`` (one kind and variant) as one :class:`SceneStack`
+    with the batch's parameters (each scene's ``own`` in place of the
+    shared ones) repeated for each: (stack, stacked params, n)."""
+    batches = [as_batch(scenes[i], {**params, **(own[i] if own else {})}) for i in idx]
+    n = batches[0][1]
+    return (SceneStack([scenes[i] for i in idx], n),
+            {k: np.concatenate([p[k] for p, _ in batches]) for k in batches[0][0]}, n)
+
+
+def _same_physics(scenes):
+    """The indices of ``scenes`` grouped by (kind, variant), in first-seen order."""
+    physics = [(s.kind, s.variant) for s in scenes]
+    return [[i for i, p in enumerate(physics) if p == key] for key in dict.fromkeys(physics)]
+
+
+def qoi_many(scenes, params, *, own=None, nodes: int | None = None) -> list[QoIResult]:
+    """:func:`qoi` of each scene for one batch of parameter sets shared by
+    all scenes (``own``: per scene, parameters of its own, as in
+    :func:`simulate_many`), one vectorized call per kind."""
+    results: list = [None] * len(scenes)
+    for idx in _same_physics(scenes):
+        stack, stacked_params, n = _stacked(scenes, params, own, idx)
+        stacked = qoi(stack, stacked_params, nodes=nodes)
+        for j, i in enumerate(idx):
+            rows = slice(j * n, (j + 1) * n)
+            results[i] = QoIResult({name: value[rows] for name, value in stacked.items()}, stacked.valid[rows],
+                                   stacked.reason[rows])
+    return results
+
+
+def _simulate_stacked(scenes, params, times, own, nodes, idx, results):
+    """Simulate the scenes ``idx`` (one kind) as one stack into ``results``."""
+    stack, stacked_params, n = _stacked(scenes, params, own, idx)
+    width = max(times[i].shape[-1] for i in idx)
+    padded = np.concatenate([np.pad(np.broadcast_to(times[i], (n, times[i].shape[-1])),
+                                    ((0, 0), (0, width - times[i].shape[-1])), mode="edge") for i in idx])
+    stacked = simulate(stack, stacked_params, padded, nodes=nodes)
+    for j, i in enumerate(idx):
+        rows, cols = slice(j * n, (j + 1) * n), slice(0, times[i].shape[-1])
+        results[i] = SimulationResult(
+            scene=scenes[i], t=times[i], mass=stacked.mass[rows, cols], flow_rate=stacked.flow_rate[rows, cols],
+            level_grains=stacked.level_grains[rows, cols], level_liquid=stacked.level_liquid[rows, cols],
+            t_surge=stacked.t_surge[rows], t_empty=stacked.t_empty[rows], valid=stacked.valid[rows],
+            reason=stacked.reason[rows])
 
 
 def simulate(scene: Scene, params, t, *, nodes: int | None = None) -> SimulationResult:

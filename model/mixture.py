@@ -62,9 +62,10 @@ QOI_NODES = 24
 #: map may not spread over more than SIGMA_SPAN in σ.
 SIGMA_SPAN = 4.5
 LONG_TAU = 2.0
-#: Panels and nodes per panel of the table the curve inversion brackets with.
+#: Panels and nodes per panel of the table the curve inversion brackets with
+#: (the nodes also give the degree of the polynomial of t on each panel).
 TABLE_PANELS = 16
-TABLE_NODES = 6
+TABLE_NODES = 10
 _NEWTON_MAX_ITER = 50
 
 
@@ -295,62 +296,90 @@ def flow_at_level(scene, p, levels):
     return flow_at_level_of(one_bed(Coefficients(scene, p)), [0.0], levels)
 
 
+@lru_cache(maxsize=None)
+def _antiderivative_matrix(n):
+    """B (n + 1, n): the monomial coefficients (in x ∈ [−1, 1]) of
+    F(x) = ∫_{−1}^x p, p the polynomial through values at the n
+    Gauss–Legendre nodes, are B @ values."""
+    x = 2 * _gauss_legendre(n)[0] - 1
+    to_p = np.linalg.inv(np.vander(x, n, increasing=True))  # values → coefficients a_k of p
+    k = np.arange(n)
+    out = np.zeros((n + 1, n))
+    out[1:] = to_p / (k + 1)[:, None]  # b_{k+1} = a_k/(k+1)
+    out[0] = -((-1.0) ** (k + 1) / (k + 1)) @ to_p  # F(−1) = 0
+    return out
+
+
 def _time_table(coef, lo, hi, nodes):
-    """σ at the edges of TABLE_PANELS equal panels from σ = lo to hi (each
-    (n,)), and the time [s] it takes to fall from each edge to lo, both
-    (n, TABLE_PANELS + 1)."""
+    """The time table of a layer from σ = lo to hi (each (n,)) in
+    TABLE_PANELS equal panels: σ at the edges and the time [s] it takes to
+    fall from each edge to lo, both (n, TABLE_PANELS + 1), and on each panel
+    the time from its lower edge as a polynomial F(x) in x ∈ [−1, 1] across
+    the panel, (n, TABLE_PANELS, nodes + 1) monomial coefficients: the
+    integral of the polynomial through dt/dx at ``nodes`` Gauss–Legendre
+    nodes, so that F(1) is the panel's Gauss–Legendre time."""
     edges = lo[:, None] + (hi - lo)[:, None] * np.linspace(0.0, 1.0, TABLE_PANELS + 1)
-    panel_time = coef.time_between(edges[:, :-1], edges[:, 1:], nodes)
+    x, w = _gauss_legendre(nodes)
+    half = (edges[:, 1:] - edges[:, :-1]) / 2  # dσ/dx
+    rate = coef.reshaped((-1, 1, 1)).integrand(edges[:, :-1, None] + (2 * half)[..., None] * x) * half[..., None]
+    panels = _combine(rate, _antiderivative_matrix(nodes).T)
+    panel_time = 2 * (rate @ w)
     cumulative = np.concatenate([np.zeros_like(edges[:, :1]), np.cumsum(panel_time, axis=1)], axis=1)
-    return edges, cumulative
+    return edges, cumulative, panels
 
 
-def _invert(coef, edges, cumulative, remaining, nodes):
-    """σ at which the time left before the surge equals ``remaining`` (n, T) [s].
+def _combine(values, matrix):
+    """values @ matrix over the last axis, summed term by term in a fixed
+    order: each row's numbers do not depend on the batch around it (a
+    matrix product's blocking may round a row differently by its shape)."""
+    out = values[..., :1] * matrix[0]
+    for i in range(1, matrix.shape[0]):
+        out += values[..., i:i + 1] * matrix[i]
+    return out
 
-    The table brackets each root in one panel; cubic Hermite interpolation of
-    σ(t) on the panel (slopes dσ/dt = 1/integrand at its edges) gives a start
-    within ~1e-5, and Newton's method (the derivative is the integrand) then
-    converges quadratically, clipped to the bracket.  Only the first residual
-    needs a quadrature over the panel; later ones add the integral over the
-    short step.  A step below 1e-10 leaves an error of order its square, so
-    the loop stops after it.
+
+def _horner(coefficients, x):
+    """p(x) and p'(x) of polynomials with monomial ``coefficients`` on the last axis."""
+    value, slope = coefficients[..., -1], np.zeros_like(x)
+    for k in range(coefficients.shape[-1] - 2, -1, -1):
+        slope = slope * x + value
+        value = value * x + coefficients[..., k]
+    return value, slope
+
+
+def _invert(edges, cumulative, panels, rows, remaining):
+    """σ at which the time left before the surge equals ``remaining`` [s]
+    (flat, with the table ``rows`` each entry belongs to).
+
+    The table brackets each root in one panel, where the time from its
+    lower edge is the polynomial F(x) of :func:`_time_table`: cubic Hermite
+    interpolation of x(t) (slopes 1/F' at the edges) gives a start within
+    ~1e-5, and Newton's method on F (no integrand evaluations) converges
+    quadratically, clipped to the panel, until its step is below 1e-13.
     """
-    j = np.sum(cumulative[:, None, 1:-1] <= remaining[:, :, None], axis=-1)  # panel index (n, T)
-    lo, hi = np.take_along_axis(edges, j, 1), np.take_along_axis(edges, j + 1, 1)
-    t_lo, t_hi = np.take_along_axis(cumulative, j, 1), np.take_along_axis(cumulative, j + 1, 1)
-    width = t_hi - t_lo
+    j = np.sum(cumulative[rows, 1:-1] <= remaining[:, None], axis=-1)  # the panel of each root
+    lo, hi = edges[rows, j], edges[rows, j + 1]
+    t_lo = cumulative[rows, j]
+    width = cumulative[rows, j + 1] - t_lo
+    poly = panels[rows, j]
+    degree = np.arange(poly.shape[-1])
+    slope_lo, slope_hi = _combine(poly, np.stack([degree * (-1.0) ** (degree + 1), degree], axis=1)).T  # F'(∓1)
     target = np.clip(remaining - t_lo, 0.0, width)
-    col = coef.reshaped((-1, 1))
-    slope = col.integrand(edges)  # dt/dσ at the edges (n, panels + 1)
     s = target / width
-    m_lo = width / np.take_along_axis(slope, j, 1)
-    m_hi = width / np.take_along_axis(slope, j + 1, 1)
     s2, s3 = s * s, s * s * s
-    sigma = (2 * s3 - 3 * s2 + 1) * lo + (s3 - 2 * s2 + s) * m_lo + (3 * s2 - 2 * s3) * hi + (s3 - s2) * m_hi
-    sigma = np.clip(sigma, lo, hi)
-    quadratic = 1e-10 * np.maximum(coef.sigma_top[:, None], 1.0)
-    residual = coef.time_between(lo, sigma, nodes) - target
-    rate = col.integrand(sigma)
-    # Iterate on the flattened entries that have not converged yet.
-    shape = sigma.shape
-    sigma, lo, hi, residual, rate = (np.array(np.broadcast_to(a, shape)).ravel() for a in (sigma, lo, hi, residual, rate))
-    tol = np.broadcast_to(quadratic, shape).ravel()
-    rows = np.repeat(np.arange(shape[0]), shape[1])
-    active = np.arange(sigma.size)
+    # x(t) on the panel as a cubic Hermite in s = (t − t_lo)/width: dx/ds = width/F' at the ends
+    x = (3 * s2 - 2 * s3) * 2 - 1 + (s3 - 2 * s2 + s) * width / slope_lo + (s3 - s2) * width / slope_hi
+    x = np.clip(x, -1.0, 1.0)
+    moving = np.ones(x.shape, dtype=bool)  # each entry stops on its own, whatever the batch around it
     for _ in range(_NEWTON_MAX_ITER):
-        new = np.clip(sigma[active] - residual[active] / rate[active], lo[active], hi[active])
-        step = new - sigma[active]
-        moving = np.abs(step) > tol[active]
-        sigma[active] = new
-        active, new, old = active[moving], new[moving], sigma[active[moving]] - step[moving]
-        if active.size == 0:
+        value, rate = _horner(poly, x)
+        new = np.clip(x - (value - target) / rate, -1.0, 1.0)
+        settled = np.abs(new - x) < 1e-13
+        x = np.where(moving, new, x)
+        moving &= ~settled
+        if not moving.any():
             break
-        # The residual moves by the integral over the (short) step: 3 nodes suffice.
-        part = coef.take(rows[active])
-        residual[active] += part.time_between(old, new, 3)
-        rate[active] = part.integrand(new)
-    return sigma.reshape(shape)
+    return lo + (x + 1) / 2 * (hi - lo)
 
 
 def curve_of(scene, layers, t, nodes):
@@ -365,11 +394,19 @@ def curve_of(scene, layers, t, nodes):
     before = t < t_surge[:, None]
     start = 0.0  # time from the bottom of the layer to the surge [s]
     for k, ((coef, lo, hi), span) in enumerate(zip(layers, spans)):
-        edges, cumulative = _time_table(coef, np.broadcast_to(lo, span.shape), np.broadcast_to(hi, span.shape), nodes)
-        cumulative *= (span / cumulative[:, -1])[:, None]  # the table ends exactly at the layer's top
+        lo, hi = np.broadcast_to(lo, span.shape), np.broadcast_to(hi, span.shape)
+        edges, cumulative, panels = _time_table(coef, lo, hi, nodes)
+        scale = span / cumulative[:, -1]  # the table ends exactly at the layer's top
+        cumulative *= scale[:, None]
+        panels *= scale[:, None, None]
         into = np.clip(remaining - np.reshape(start, (-1, 1)), 0.0, span[:, None])
+        # the layer's bottom and top need no inversion: only the times inside it
+        sigma = np.where(into <= 0.0, lo[:, None], hi[:, None])
+        inside = (into > 0.0) & (into < span[:, None])
+        rows = np.nonzero(inside)[0]
+        sigma[inside] = _invert(edges, cumulative, panels, rows, into[inside])
         layer = coef.reshaped((-1, 1))
-        h_here = layer.level(_invert(coef, edges, cumulative, into, nodes))
+        h_here = layer.level(sigma)
         mass_here, flow_here = layer.mass(h_here), layer.s1 * layer.bulk * layer.grain_speed(h_here)
         if k == 0:
             h_s, mass, flow = h_here, mass_here, flow_here

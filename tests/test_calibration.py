@@ -258,3 +258,44 @@ def test_an_sbc_run_computes_only_the_replications_it_has_not_stored(tmp_path, m
     summary = sbc.run(tmp_path, replications=5, workers=1, progress=lambda *a, **k: None)
     assert calls == [0, 1, 3, 4] and summary["replications"] == 5 and summary["converged"] == 5
     assert len(list((tmp_path / "sbc_replications").glob("*.json"))) == 5
+
+
+def test_the_simulation_memo_serves_a_move_of_the_noise_alone(monkeypatch):
+    """A Likelihood with a SimulationMemo gives the same numbers as one
+    without; a batch that changes only the noise simulates nothing, one with
+    a new opening time simulates its row again; the memo forgets the least
+    recently used beyond its size."""
+    from importlib.resources import files
+
+    from silo_uq import priors as bundled
+    from silo_uq.uq import likelihood as likelihood_module
+    from silo_uq.uq.curves import parse_curves
+    from silo_uq.uq.likelihood import SimulationMemo
+    from silo_uq.uq.priors import load_priors
+
+    gauge = load_priors(bundled.path("gauge.toml"))
+    text = (files("silo_uq.data") / "lablike_paper.csv").read_text()
+    curves = parse_curves(text, "lablike")
+    chosen = [c for c in curves if c.scene.kind == "water"][:2] + [c for c in curves if c.scene.kind == "mixture"][:2]
+    posterior = Posterior(Likelihood(chosen, gauge), gauge)
+    Z = posterior.priors.to_unconstrained(posterior.priors.sample(np.random.default_rng(3), 6))
+    plain = Likelihood(chosen, gauge)
+    params = posterior.priors.as_params(posterior.physical(Z))
+    calls = []
+    original = likelihood_module.simulate_curves
+    monkeypatch.setattr(likelihood_module, "simulate_curves", lambda *a, **k: calls.append(a[1]) or original(*a, **k))
+    first = posterior.likelihood.per_curve(params)
+    np.testing.assert_array_equal(first, plain.per_curve(params))
+    noise_moved = params | {"sigma_mixture": 2 * params["sigma_mixture"], "tcorr_water": params["tcorr_water"] / 3}
+    calls.clear()
+    np.testing.assert_array_equal(posterior.likelihood.per_curve(noise_moved), plain.per_curve(noise_moved))
+    assert len(calls) == 1  # `plain` only
+    opened = noise_moved | {f"t0[{chosen[0].id}]": np.where(np.arange(6) == 2, 0.5, noise_moved[f"t0[{chosen[0].id}]"])}
+    calls.clear()
+    # (a row simulated alone may round differently from one in a batch)
+    np.testing.assert_allclose(posterior.likelihood.per_curve(opened), plain.per_curve(opened), rtol=1e-13)
+    assert calls[0][f"t0[{chosen[0].id}]"].size == 1  # only the row whose opening moved
+    memo = SimulationMemo(size=2)
+    for key in (b"a", b"b", b"a", b"c"):
+        memo.put("curve", key, key) if memo.get("curve", key) is None else None
+    assert memo.get("curve", b"b") is None and memo.get("curve", b"a") == b"a" and memo.get("curve", b"c") == b"c"

@@ -202,6 +202,30 @@ def test_simulate_many_equals_one_scene_at_a_time(rng):
     assert not many[0].valid[3] and "phi" in many[0].reason[3]
 
 
+def test_width_groups_keep_a_long_curve_apart_from_short_ones():
+    from silo_uq.model.discharge import CALL_OVERHEAD_POINTS, width_groups
+
+    groups = width_groups([10, 11, 12, 13, 14, 15], [500, 20, 22, 21, 25, 19])
+    assert sorted(i for g in groups for i in g) == [10, 11, 12, 13, 14, 15]  # a partition
+    assert [10] in groups and len(groups) == 2
+    # equal widths, or a split that saves less than a call costs: one stack
+    assert width_groups([0, 1, 2], [80, 80, 80]) == [[0, 1, 2]]
+    assert width_groups([0, 1], [80, 80 + CALL_OVERHEAD_POINTS - 1]) == [[0, 1]]
+
+
+def test_qoi_many_equals_one_scene_at_a_time():
+    scenes = [model.Scene("mixture", 4.3e-3, 250e-6), model.Scene("dry", 3.1e-3, 480e-6), model.Scene("water", 6.3e-3),
+              model.Scene("mixture", 6.3e-3, 100e-6), model.Scene("mixture", 3.1e-3, 690e-6)]
+    params = {**{k: np.full(4, v) for k, v in NOMINAL.items()}, "phi": np.array([0.6, 0.635, 0.65, 1.2])}
+    own = [{}, {}, {}, {"phi": np.array([0.61, 0.62, 0.63, 0.64])}, {}]
+    for scene, mine, res in zip(scenes, own, model.qoi_many(scenes, params, own=own)):
+        one = model.qoi(scene, params | mine)
+        for name in model.QOI_NAMES:
+            np.testing.assert_allclose(res[name], one[name], rtol=1e-14)
+        np.testing.assert_array_equal(res.valid, one.valid)
+        np.testing.assert_array_equal(res.reason, one.reason)
+
+
 def test_flow_at_level_matches_the_curve(mixture_scene):
     t = np.linspace(0, 90, 7)
     res = model.simulate(mixture_scene, NOMINAL, t)

@@ -123,9 +123,9 @@ def test_model_runs_at_one_time_row_per_parameter_set():
     p = {k: np.array([v, 1.02 * v]) for k, v in TRUTH.items()}
     t = np.array([[-1.0, 0.0, 3.0, 9.0], [0.5, 2.0, 4.0, 30.0]])
     both = model.simulate(scene, p, t)
-    for i in range(2):
+    for i in range(2):  # to rounding: a vectorized transcendental may round a row by its place in the batch
         one = model.simulate(scene, {k: v[i] for k, v in p.items()}, t[i])
-        np.testing.assert_array_equal(both.mass[i], one.mass[0])
+        np.testing.assert_allclose(both.mass[i], one.mass[0], rtol=1e-14, atol=0)
     assert both.flow_rate[0, 0] == 0.0 and both.mass[0, 0] == model.initial_mass(scene, TRUTH)[0]
     with pytest.raises(ValueError, match=r"one row per parameter set \(2, m\)"):
         model.simulate(scene, p, np.zeros((3, 4)))

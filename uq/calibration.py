@@ -39,11 +39,13 @@ from pathlib import Path
 import emcee
 import numpy as np
 
+from silo_uq import model
+
 from .chainstore import ResumableBackend
 from .curves import curves_digest
 from .executor import open_executor, run_tasks
 from .laplace import map_and_laplace
-from .likelihood import Likelihood
+from .likelihood import Likelihood, SimulationMemo
 from .moves import BlockDEMove, Drag, GibbsSweep, IndependenceMove, PerCurveMove, TimingDrag, timing_weights
 from .priors import PriorSet, correlation_name, noise_name, split_per_curve
 
@@ -78,9 +80,14 @@ class Posterior:
         self.hyper_only = [all(self.names[j] in hyper for j in block) for block in self.shared_blocks]
         # The likelihood of each block's set of curves alone (not for the hyperparameters' blocks, which evaluate
         # priors only), made now so that forked workers hold them.
-        self._partial = {tuple(c): Likelihood([likelihood.curves[i] for i in c], priors)
+        self._partial = {tuple(c): Likelihood([likelihood.curves[i] for i in c], priors,
+                                                errors_in_variables=likelihood.errors_in_variables)
                          for c, prior_only in zip(self.block_curves, self.hyper_only)
                          if self.curve_columns.size and 0 < len(c) < len(ids) and not prior_only}
+        # One memo of simulated curves for all of them: a move of the noise alone simulates nothing.
+        likelihood.memo = SimulationMemo()
+        for partial in self._partial.values():
+            partial.memo = likelihood.memo
 
     def _touched(self, block):
         names = {self.names[j] for j in block}
@@ -488,11 +495,14 @@ def _moves(extras, posterior: Posterior):
                            hyper))
             continue
         # The opening times of the curves whose physics the block moves follow the physics (TimingDrag); the
-        # other per-curve coordinates follow their linear regression.
+        # other per-curve coordinates follow their linear regression.  A block of noise parameters moves
+        # alone: the curves' own coordinates hardly depend on it, and then the move simulates nothing (the
+        # likelihood's SimulationMemo holds the current state's curves).
         names = {posterior.names[j] for j in block}
         timing = TimingDrag(posterior, [i for i in curves
                                         if names & set(posterior.likelihood.curves[i].scene.parameters)], weights)
-        carried = np.setdiff1d(own[np.isin(posterior.column_curve, curves)], timing.columns)
+        noise = names <= {f(kind) for kind in model.KINDS for f in (noise_name, correlation_name)}
+        carried = [] if noise else np.setdiff1d(own[np.isin(posterior.column_curve, curves)], timing.columns)
         blocks.append((IndependenceMove(mean, scaled, block=block, given=np.setdiff1d(shared, block),
                                         drag=drag.restricted(block, carried), timing=timing), curves, hyper))
     timing = TimingDrag(posterior, range(len(posterior.likelihood.curves)), weights)

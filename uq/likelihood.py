@@ -31,6 +31,7 @@ A parameter set outside the model's domain for any curve has log-likelihood
 from __future__ import annotations
 
 import warnings
+from collections import OrderedDict
 
 import numpy as np
 
@@ -106,12 +107,51 @@ def ou_whitened(residual, scale, ratio):
     return e, offset, -np.log(scale) - np.log(root)
 
 
+def _batch_column(value, n):
+    """A parameter's values as an (n,) float array."""
+    value = np.asarray(value, dtype=float)
+    return value if value.shape == (n,) else np.broadcast_to(value, (n,))
+
+
+class SimulationMemo:
+    """Each curve's model mass (and flow rate) at the parameter sets it was
+    last evaluated at, to look up instead of simulating again: a Metropolis
+    move of the noise parameters alone (σ, tcorr) proposes the current
+    state's physics, opening times and fills, whose curves were simulated
+    when the state was reached.  Keyed per curve by the exact bytes of its
+    model inputs (its scene's parameters, its own φ, its t0), so a hit is the
+    same computation; least recently used entries go first, beyond
+    ``size`` per curve.  Shared by the likelihoods of one posterior (one
+    per set of curves a move touches) through ``Likelihood.memo``."""
+
+    def __init__(self, size: int = 512):
+        self.size = size
+        self._entries: dict[str, OrderedDict] = {}
+
+    def get(self, curve_id, key):
+        entries = self._entries.get(curve_id)
+        if entries is None or key not in entries:
+            return None
+        entries.move_to_end(key)
+        return entries[key]
+
+    def put(self, curve_id, key, value):
+        entries = self._entries.setdefault(curve_id, OrderedDict())
+        entries[key] = value
+        if len(entries) > self.size:
+            entries.popitem(last=False)
+
+
 class Likelihood:
     """Log-likelihood of ``curves`` as a function of a batch of parameter sets.
 
     Curves whose scene lies outside the model's domain for every prior draw
     are left out with a warning (``excluded`` lists them with the reason).
+    With a :class:`SimulationMemo` as ``memo``, curves already simulated at
+    a parameter set are looked up.
     """
+
+    memo: SimulationMemo | None = None
 
     def __init__(self, curves, priors: PriorSet, *, errors_in_variables: bool = False):
         self.priors = priors
@@ -158,7 +198,9 @@ class Likelihood:
         self.own = [{name: per_curve_name(name, c.id) for name in c.scene.parameters if name in priors.per_curve}
                     for c in kept]
         lengths = np.array([len(c) for c in kept])
+        self._lengths = lengths
         self._starts = np.cumsum(lengths) - lengths  # first point of each curve
+        self._inputs = None  # per curve, the names its model reads (set at the first memo lookup)
         self._curve_start = np.repeat(self._starts, lengths)  # first point of each point's curve
         time_sd = np.concatenate([c.time_sd if c.time_sd is not None else np.zeros(len(c)) for c in kept])
         self.time_variance = time_sd**2 if errors_in_variables else None
@@ -202,15 +244,57 @@ class Likelihood:
         """:class:`model.SimulationResult` of every kept curve, in order."""
         return simulate_curves(self.curves, params)
 
+    def _model_inputs(self, params, n):
+        """Per curve, per row, the bytes of what the curve's model reads (its
+        scene's parameters, its own φ where it has one, its t0)."""
+        if self._inputs is None:
+            self._inputs = [[per_curve_name(name, c.id) if per_curve_name(name, c.id) in params else name
+                             for name in c.scene.parameters]
+                            + [name for name in (per_curve_name("t0", c.id),) if name in params] for c in self.curves]
+        columns = {name: _batch_column(params[name], n) for names in self._inputs for name in names}
+        return [[row.tobytes() for row in np.column_stack([columns[name] for name in names])]
+                for names in self._inputs]
+
+    def _model(self, params, n):
+        """The model's mass [kg] and flow rate [kg/s] at every point,
+        (n, n_points) (flow None unless ``time_variance`` needs it), and
+        which rows are inside the domain (n,); through ``memo`` if set."""
+        flows = self.time_variance is not None
+        if self.memo is None:
+            results = self.simulate(params)
+            return (np.concatenate([r.mass for r in results], axis=1),
+                    np.concatenate([r.flow_rate for r in results], axis=1) if flows else None,
+                    np.all([r.valid for r in results], axis=0))
+        keys = self._model_inputs(params, n)
+        found = [[self.memo.get(c.id, key) for key in curve_keys] for c, curve_keys in zip(self.curves, keys)]
+        if flows:  # an entry stored without the flow rate does not serve
+            found = [[entry if entry is None or entry[1] is not None else None for entry in f] for f in found]
+        missing = np.flatnonzero([any(f[row] is None for f in found) for row in range(n)])
+        if missing.size:
+            subset = {name: v[missing] if np.ndim(v) else v for name, v in params.items()}
+            for c, curve_keys, f, r in zip(self.curves, keys, found, self.simulate(subset)):
+                mass, flow = r.mass.copy(), r.flow_rate.copy() if flows else None  # one block per curve
+                for j, row in enumerate(missing):
+                    f[row] = (mass[j], flow[j] if flows else None, bool(r.valid[j]))
+                    self.memo.put(c.id, curve_keys[row], f[row])
+        mass = np.empty((n, self.n_points))
+        flow = np.empty((n, self.n_points)) if flows else None
+        valid = np.ones(n, dtype=bool)
+        for f, start, length in zip(found, self._starts, self._lengths):
+            for row, (m, q, ok) in enumerate(f):
+                mass[row, start:start + length] = m
+                if flows:
+                    flow[row, start:start + length] = q
+                valid[row] &= ok
+        return mass, flow, valid
+
     def _residuals(self, params):
         """Data minus model [kg] and each point's noise variance [kg²], both
         (n, n_points), which parameter sets are inside the domain, and the
         log-Jacobian [per point] of the readings given as M/M0 (residuals of
         readings y are M0·y − M, in kg; 0 for the others)."""
-        results = self.simulate(params)
-        mass = np.concatenate([r.mass for r in results], axis=1)
-        valid = np.all([r.valid for r in results], axis=0)
-        n = mass.shape[0]
+        n = max((np.size(v) for v in params.values()), default=1)
+        mass, flow, valid = self._model(params, n)
         data = np.broadcast_to(self.mass, mass.shape)
         log_jacobian = 0.0
         if self._converted:
@@ -225,7 +309,6 @@ class Likelihood:
             sigma = np.broadcast_to(np.asarray(params[name], dtype=float), (n,)) * NOISE_UNIT_KG
             variance[:, points] = (sigma**2)[:, None]
         if self.time_variance is not None:
-            flow = np.concatenate([r.flow_rate for r in results], axis=1)
             variance = variance + flow**2 * self.time_variance
         return data - mass, variance, valid, log_jacobian
 

@@ -96,16 +96,18 @@ class TimingDrag:
         """f(θ) [s] of each curve for rows of unconstrained coordinates, (n, curves); NaN outside the domain."""
         from silo_uq import model
 
-        from .likelihood import curve_params
+        from .likelihood import own_params
 
         params = self.priors.as_params(self.priors.from_unconstrained(Z)[0])
-        return np.stack([model.qoi(c.scene, curve_params(c, params))["t_surge" if c.scene.kind == "mixture"
-                                                                       else "t_empty"] for c in self.curves], axis=1)
+        results = model.qoi_many([c.scene for c in self.curves], params,
+                                 own=[own_params(c, params) for c in self.curves])
+        return np.stack([r["t_surge" if c.scene.kind == "mixture" else "t_empty"]
+                         for c, r in zip(self.curves, results)], axis=1)
 
     def __call__(self, coords, proposal):
         """(``proposal`` with the opening times shifted, log proposal factor (n,))."""
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            both = self.pinned_times(np.vstack([proposal, coords]))  # one model call per curve
+            both = self.pinned_times(np.vstack([proposal, coords]))  # one model call per scene kind
             shift = self.weights * (both[:coords.shape[0]] - both[coords.shape[0]:])
             X, before = self.priors.from_unconstrained_columns(proposal)
             X[:, self.columns] -= np.nan_to_num(shift)  # outside the domain θ' is refused anyway
