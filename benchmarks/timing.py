@@ -55,14 +55,39 @@ def time_calls(fn, repeats: int = 7, min_seconds: float = 0.02) -> Timing:
     return Timing(float(np.min(per_call)), float(np.median(per_call)), float(np.max(per_call)), repeats)
 
 
+def _busy(_=None) -> float:
+    """Seconds of a fixed single-threaded numpy workload."""
+    x = np.linspace(0.0, 1.0, 100_000)
+    began = time.perf_counter()
+    for _ in range(300):
+        np.exp(x, out=x)
+        x -= 1.0
+    return time.perf_counter() - began
+
+
+def effective_cores(processes: int = 2) -> float:
+    """How many cores a run of ``processes`` processes really gets now:
+    ``processes`` × the workload's time alone / its slowest time with all
+    of them at once (a virtual machine's cores may be shared: the CPU count
+    does not say it).  About 1 s."""
+    import multiprocessing
+
+    alone = min(_busy() for _ in range(2))
+    with multiprocessing.get_context("fork").Pool(processes) as pool:
+        together = max(pool.map(_busy, range(processes)))
+    return processes * alone / together
+
+
 def machine() -> dict:
-    """CPUs, load, Python and numpy, the BLAS libraries loaded (library,
-    version, kernel, threads) and the BLAS environment variables set."""
+    """CPUs (and how many of them 2 processes get now), load, Python and
+    numpy, the BLAS libraries loaded (library, version, kernel, threads) and
+    the BLAS environment variables set."""
     from threadpoolctl import threadpool_info
 
     blas = [{key: lib.get(key) for key in ("internal_api", "version", "architecture", "num_threads")}
             for lib in threadpool_info() if lib.get("user_api") == "blas"]
-    return {"cpus": os.cpu_count(), "load_average": list(os.getloadavg()), "python": platform.python_version(),
+    return {"cpus": os.cpu_count(), "effective_cores_of_2": round(effective_cores(2), 2),
+            "load_average": list(os.getloadavg()), "python": platform.python_version(),
             "numpy": np.__version__, "blas": blas,
             "environment": {name: os.environ[name] for name in BLAS_ENVIRONMENT if name in os.environ}}
 
@@ -74,5 +99,6 @@ def machine_line(info: dict | None = None) -> str:
                      for b in info["blas"]) or "none loaded"
     settings = ", ".join(f"{k}={v}" for k, v in info["environment"].items()) or "none"
     load = "/".join(f"{x:.2f}" for x in info["load_average"])
-    return (f"machine: {info['cpus']} CPUs, load average {load} (1/5/15 min); Python {info['python']}, "
+    cores = f" ({info['effective_cores_of_2']:.2f} effective for 2 processes)" if "effective_cores_of_2" in info else ""
+    return (f"machine: {info['cpus']} CPUs{cores}, load average {load} (1/5/15 min); Python {info['python']}, "
             f"numpy {info['numpy']}; BLAS: {blas}; BLAS environment: {settings}")

@@ -26,8 +26,12 @@ with the bed, reuses all of this through :func:`qoi_of` and :func:`curve_of`.
 
 In σ the integrand is analytic in a wide strip, and Gauss–Legendre converges
 geometrically: 24 nodes reach ~1e-14 on the prior box and on every hard case
-(benchmarks/work_precision.py).  The curve M(t) inverts t(h_s) by Newton's
-method in σ, bracketed by a cumulative table of panel integrals.
+(benchmarks/work_precision.py).  The curve M(t) inverts t(h_s) on a table of
+panels in σ: on each, t is the polynomial that integrates the interpolant of
+the integrand at its Gauss–Legendre nodes (exact to the panel's quadrature at
+its ends), and Newton's method on that polynomial needs no further integrand
+evaluations (an earlier version integrated to each Newton iterate, twice as
+slow and no more accurate: 4e-7·M0 worse for the viscous jet over a thin column).
 """
 from __future__ import annotations
 
