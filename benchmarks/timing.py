@@ -57,11 +57,11 @@ def time_calls(fn, repeats: int = 7, min_seconds: float = 0.02) -> Timing:
 
 def _busy(_=None) -> float:
     """Seconds of a fixed single-threaded numpy workload."""
-    x = np.linspace(0.0, 1.0, 100_000)
+    x = np.linspace(1.0, 2.0, 100_000)
     began = time.perf_counter()
-    for _ in range(300):
+    for _ in range(600):
         np.exp(x, out=x)
-        x -= 1.0
+        np.log(x, out=x)
     return time.perf_counter() - began
 
 
@@ -69,7 +69,7 @@ def effective_cores(processes: int = 2) -> float:
     """How many cores a run of ``processes`` processes really gets now:
     ``processes`` × the workload's time alone / its slowest time with all
     of them at once (a virtual machine's cores may be shared: the CPU count
-    does not say it).  About 1 s."""
+    does not say it).  About 2 s."""
     import multiprocessing
 
     alone = min(_busy() for _ in range(2))
