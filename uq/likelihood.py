@@ -197,10 +197,12 @@ class Likelihood:
         #: Per curve, its own physical parameters (name → coordinate, e.g. phi → ``phi[<curve id>]``).
         self.own = [{name: per_curve_name(name, c.id) for name in c.scene.parameters if name in priors.per_curve}
                     for c in kept]
+        # per curve, the coordinates its model reads (the memo's key)
+        self._inputs = [[own.get(name, name) for name in c.scene.parameters] + list(self.t0_names[i:i + 1])
+                        for i, (c, own) in enumerate(zip(kept, self.own))]
         lengths = np.array([len(c) for c in kept])
         self._lengths = lengths
         self._starts = np.cumsum(lengths) - lengths  # first point of each curve
-        self._inputs = None  # per curve, the names its model reads (set at the first memo lookup)
         self._curve_start = np.repeat(self._starts, lengths)  # first point of each point's curve
         time_sd = np.concatenate([c.time_sd if c.time_sd is not None else np.zeros(len(c)) for c in kept])
         self.time_variance = time_sd**2 if errors_in_variables else None
@@ -247,10 +249,6 @@ class Likelihood:
     def _model_inputs(self, params, n):
         """Per curve, per row, the bytes of what the curve's model reads (its
         scene's parameters, its own φ where it has one, its t0)."""
-        if self._inputs is None:
-            self._inputs = [[per_curve_name(name, c.id) if per_curve_name(name, c.id) in params else name
-                             for name in c.scene.parameters]
-                            + [name for name in (per_curve_name("t0", c.id),) if name in params] for c in self.curves]
         columns = {name: _batch_column(params[name], n) for names in self._inputs for name in names}
         return [[row.tobytes() for row in np.column_stack([columns[name] for name in names])]
                 for names in self._inputs]
