@@ -30,7 +30,9 @@ def test_the_output_says_which_blas_kernel_ran_and_what_set_it(monkeypatch):
     assert info["environment"] == {"OPENBLAS_CORETYPE": "Haswell", "OPENBLAS_L2_SIZE": "262144"}
     line = machine_line(info)
     assert f"kernel {info['blas'][0]['architecture']}" in line and "OPENBLAS_CORETYPE=Haswell" in line
-    assert f"{info['cpus']} CPUs, load average" in line
+    cores = info["effective_cores_of_2"]
+    assert 0.0 < cores <= 2.5  # two processes get at most about two cores
+    assert f"{info['cpus']} CPUs ({cores:.2f} effective for 2 processes), load average" in line
 
 
 def test_the_work_precision_summary_gives_the_ratio_of_fastest_and_of_median_repeats():

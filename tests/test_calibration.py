@@ -125,6 +125,29 @@ def test_errors_in_variables_inflates_the_variance():
     assert ll_plain[0] == Likelihood([plain], priors)(params)[0]
 
 
+def test_each_block_evaluates_its_curves_as_the_whole_likelihood_does():
+    """The likelihoods of a Gibbs block's curves alone carry the whole one's
+    settings (errors in variables): the block's terms equal the whole
+    posterior's terms of those curves."""
+    from silo_uq import priors as bundled
+
+    gauge = load_priors(bundled.path("gauge.toml"))
+    rng = np.random.default_rng(4)
+    curves = []
+    for i, scene in enumerate([model.Scene("dry", 4.3e-3, 250e-6), model.Scene("water", 4.3e-3),
+                               model.Scene("mixture", 4.3e-3, 250e-6)]):
+        t = np.sort(rng.uniform(0, 60, 30))
+        mass = model.simulate(scene, TRUTH, t - 1.0).mass[0] + rng.normal(0, 3e-3, t.size)
+        curves.append(Curve(id=f"c{i}", scene=scene, time=t, mass=mass, time_sd=np.full(t.size, 0.5)))
+    posterior = Posterior(Likelihood(curves, gauge, errors_in_variables=True), gauge)
+    Z = posterior.priors.to_unconstrained(posterior.priors.sample(np.random.default_rng(5), 5))
+    whole = posterior.terms(Z)[1]
+    blocks = [c for c, prior_only in zip(posterior.block_curves, posterior.hyper_only) if not prior_only]
+    assert any(0 < len(c) < len(curves) for c in blocks)
+    for block in blocks:
+        np.testing.assert_allclose(posterior.terms(Z, block)[1], whole[:, block], rtol=1e-12)
+
+
 def test_resume_gives_the_same_chain_as_an_uninterrupted_run(tmp_path):
     priors = load_priors()
     curves = synthetic_curves(TRUTH, seed=4, points=10)
