@@ -201,10 +201,6 @@ class Coefficients:
                          for k, v in self.__dict__.items()}
         return view
 
-    def take(self, rows):
-        """The coefficients of the given batch rows (1-D, for flat work)."""
-        return self._mapped(lambda v: v[rows])
-
     def reshaped(self, shape):
         """The same coefficients reshaped (for broadcasting against curves)."""
         return self._mapped(lambda v: np.reshape(v, shape))
@@ -323,11 +319,11 @@ def _time_table(coef, lo, hi, nodes):
     integral of the polynomial through dt/dx at ``nodes`` Gauss–Legendre
     nodes, so that F(1) is the panel's Gauss–Legendre time."""
     edges = lo[:, None] + (hi - lo)[:, None] * np.linspace(0.0, 1.0, TABLE_PANELS + 1)
-    x, w = _gauss_legendre(nodes)
+    x = _gauss_legendre(nodes)[0]
     half = (edges[:, 1:] - edges[:, :-1]) / 2  # dσ/dx
     rate = coef.reshaped((-1, 1, 1)).integrand(edges[:, :-1, None] + (2 * half)[..., None] * x) * half[..., None]
     panels = _combine(rate, _antiderivative_matrix(nodes).T)
-    panel_time = 2 * (rate @ w)
+    panel_time = panels.sum(axis=-1)  # F(1): the panel's Gauss–Legendre time
     cumulative = np.concatenate([np.zeros_like(edges[:, :1]), np.cumsum(panel_time, axis=1)], axis=1)
     return edges, cumulative, panels
 

@@ -201,7 +201,6 @@ class Likelihood:
         self._inputs = [[own.get(name, name) for name in c.scene.parameters] + list(self.t0_names[i:i + 1])
                         for i, (c, own) in enumerate(zip(kept, self.own))]
         lengths = np.array([len(c) for c in kept])
-        self._lengths = lengths
         self._starts = np.cumsum(lengths) - lengths  # first point of each curve
         self._curve_start = np.repeat(self._starts, lengths)  # first point of each point's curve
         time_sd = np.concatenate([c.time_sd if c.time_sd is not None else np.zeros(len(c)) for c in kept])
@@ -275,16 +274,9 @@ class Likelihood:
                 for j, row in enumerate(missing):
                     f[row] = (mass[j], flow[j] if flows else None, bool(r.valid[j]))
                     self.memo.put(c.id, curve_keys[row], f[row])
-        mass = np.empty((n, self.n_points))
-        flow = np.empty((n, self.n_points)) if flows else None
-        valid = np.ones(n, dtype=bool)
-        for f, start, length in zip(found, self._starts, self._lengths):
-            for row, (m, q, ok) in enumerate(f):
-                mass[row, start:start + length] = m
-                if flows:
-                    flow[row, start:start + length] = q
-                valid[row] &= ok
-        return mass, flow, valid
+        mass = np.concatenate([np.stack([entry[0] for entry in f]) for f in found], axis=1)
+        flow = np.concatenate([np.stack([entry[1] for entry in f]) for f in found], axis=1) if flows else None
+        return mass, flow, np.array([[entry[2] for entry in f] for f in found]).all(axis=0)
 
     def _residuals(self, params):
         """Data minus model [kg] and each point's noise variance [kg²], both
