@@ -13,7 +13,8 @@ chi-square uniformity p-values.
 ``--model full`` checks the full observation model instead (priors
 ``priors/gauge.toml`` with a correlation-time prior of lognormal(1 s, 0.5),
 see FULL_TCORR): six curves of 80 points (three dry scenes of different D/d,
-water, two mixtures), each opening at its own t0 (a flat start before),
+water, two mixtures) recorded past the end of the discharge (RECORDED), each
+opening at its own t0 (a flat start before),
 sitting on its own tare, holding grains at its own φ drawn around (phi_mu,
 phi_sd), and carrying Ornstein–Uhlenbeck noise (σ, tcorr of its kind)
 generated exactly on its irregular times; the ranks of t0, φ and tare are
@@ -52,6 +53,11 @@ FULL_SCENES = [model.Scene("dry", 6.3e-3, 250e-6), model.Scene("dry", 4.3e-3, 69
                model.Scene("dry", 6.3e-3, 690e-6), model.Scene("water", 4.3e-3),
                model.Scene("mixture", 4.3e-3, 250e-6), model.Scene("mixture", 6.3e-3, 100e-6)]
 FULL_POINTS = 80
+#: The full model's curves are recorded until this multiple of the discharge time, past the end as a gauge
+#: records (and data/make_lablike.py): the empty silo's readings give the tare, so the initial mass gives each
+#: fill's φ.  Cut at 0.9 of it the fills are pinned only loosely against their spread, and the posterior is a
+#: funnel the sampler needs far more than 4,000 steps to cross (replication 0: R-hat of phi_sd 1.09 at 4,000).
+RECORDED = 1.15
 #: The SBC's correlation-time prior (gauge.toml's is lognormal(1 s, 1.5), which puts a third of the draws beyond
 #: 4 s, where 80 points of one curve barely inform it): a gauge whose correlation time is known within a factor 3.
 FULL_TCORR = {"dist": "lognormal", "median": 1.0, "sigma": 0.5, "unit": "s"}
@@ -112,7 +118,7 @@ def full_replication(r: int):
     for cid, scene, o in zip(ids, FULL_SCENES, own):
         p = draw | o
         t0 = draw[f"t0[{cid}]"]
-        t = np.sort(rng.uniform(0, max(t0, 0) + 0.9 * model.qoi(scene, p)["t_empty"][0], FULL_POINTS))
+        t = np.sort(rng.uniform(0, max(t0, 0) + RECORDED * model.qoi(scene, p)["t_empty"][0], FULL_POINTS))
         tare = rng.normal(priors.per_curve["tare"].args["mean"], priors.per_curve["tare"].args["sd"])
         noise = _ou_noise(rng, t, draw[noise_name(scene.kind)], draw[correlation_name(scene.kind)])
         mass = model.simulate(scene, p, t - t0).mass[0] + 1e-3 * (tare + noise)

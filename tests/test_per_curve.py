@@ -436,3 +436,72 @@ def test_the_timing_drag_is_reversible_with_its_jacobian():
             "t_surge" if c.scene.kind == "mixture" else "t_empty"] for c in curves]
 
     np.testing.assert_allclose(pinned(forward), pinned(Z), rtol=1e-12)
+
+
+class _Fixed:
+    """A random source that gives set values: the move's width and step draws."""
+
+    def __init__(self, width, step):
+        self.width, self.step = np.asarray(width), np.asarray(step)
+
+    def uniform(self, low, high, size):
+        return np.log(self.width)
+
+    def standard_normal(self, size):
+        return self.step
+
+
+def test_the_population_scale_move_is_reversible_with_its_jacobian_and_keeps_the_prior():
+    """s → s·e^ε with every φ → μ + e^ε(φ − μ), and C dragged along the
+    φ's: the step −ε returns every coordinate; the log factor is
+    log|det ∂z'/∂z| of the moved unconstrained coordinates (central
+    differences); a member pushed out of [0.55, 0.70] is refused; and a
+    chain of this move and a random walk keeps the prior (the spread's
+    quantiles as halfnormal(0.03)'s)."""
+    import emcee
+
+    from silo_uq.uq.moves import Drag, PopulationScaleMove
+
+    tables = gauge_priors().to_tables()
+    ids = list("abcd")
+    prior = priors_from_tables({n: tables[n] for n in ("phi", "phi_mu", "phi_sd", "C")}, "test").sampled_per_curve(ids)
+    names = prior.names
+    spread, mean, physics = names.index("phi_sd"), names.index("phi_mu"), names.index("C")
+    members = [names.index(f"phi[{c}]") for c in ids]
+    A = np.random.default_rng(1).standard_normal((len(names), len(names)))
+    move = PopulationScaleMove(prior, spread, mean, members, drag=Drag(members, [physics], A @ A.T + np.eye(len(names))))
+    rng = np.random.default_rng(3)
+    Z = prior.to_unconstrained(prior.sample(rng, 5))
+    width, step = np.full(5, 0.3), np.array([0.1, -0.2, -0.05, 0.15, -0.1])
+    forward, factor = move.get_proposal(Z, _Fixed(width, step))
+    assert np.all(np.isfinite(factor))
+    back, reverse = move.get_proposal(forward, _Fixed(width, -step))
+    np.testing.assert_allclose(back, Z, atol=1e-9)
+    np.testing.assert_allclose(reverse, -factor, atol=1e-9)
+    assert np.all(forward[:, physics] != Z[:, physics])  # C follows the members
+    moved, h = [spread] + members + [physics], 1e-6
+    for row in range(5):
+        jac = np.empty((len(moved), len(moved)))
+        for a, column in enumerate(moved):
+            up, down = Z[[row]].copy(), Z[[row]].copy()
+            up[0, column] += h
+            down[0, column] -= h
+            one = _Fixed(width[[row]], step[[row]])
+            jac[:, a] = (move.get_proposal(up, one)[0][0, moved] - move.get_proposal(down, one)[0][0, moved]) / (2 * h)
+        np.testing.assert_allclose(factor[row], np.log(abs(np.linalg.det(jac))), atol=1e-6)
+    far, refused = move.get_proposal(Z, _Fixed(width, np.full(5, 4.0)))  # e^(1.2) the spread: some φ leave
+    out = ~np.isfinite(refused)
+    assert out.any() and np.array_equal(far[out], Z[out])
+
+    def log_prob(Zs):
+        X, log_jacobian = prior.from_unconstrained(Zs)
+        with np.errstate(invalid="ignore"):
+            out = prior.logpdf(X) + log_jacobian
+        return np.where(np.isfinite(out), out, -np.inf)
+
+    sampler = emcee.EnsembleSampler(32, len(names), log_prob, vectorize=True,
+                                    moves=[(move, 0.5), (emcee.moves.GaussianMove(0.05), 0.5)])
+    sampler.run_mcmc(prior.to_unconstrained(prior.sample(rng, 32)), 4000, progress=False)
+    sd = prior.from_unconstrained(sampler.get_chain(discard=1000, thin=10).reshape(-1, len(names)))[0][:, spread]
+    np.testing.assert_allclose(np.quantile(sd, [0.25, 0.5, 0.75]), stats.halfnorm(scale=0.03).ppf([0.25, 0.5, 0.75]),
+                               rtol=0.08)

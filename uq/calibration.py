@@ -46,7 +46,8 @@ from .curves import curves_digest
 from .executor import open_executor, run_tasks
 from .laplace import map_and_laplace
 from .likelihood import Likelihood, SimulationMemo
-from .moves import BlockDEMove, Drag, GibbsSweep, IndependenceMove, PerCurveMove, TimingDrag, timing_weights
+from .moves import (BlockDEMove, Drag, DraggedWalk, GibbsSweep, IndependenceMove, PerCurveMove, PopulationScaleMove,
+                    TimingDrag, timing_weights)
 from .priors import PriorSet, correlation_name, noise_name, split_per_curve
 
 
@@ -78,6 +79,9 @@ class Posterior:
         self.block_curves = [self._touched(block) for block in self.shared_blocks]
         #: Per block, whether it holds hyperparameters only: moved alone, it changes prior terms only.
         self.hyper_only = [all(self.names[j] in hyper for j in block) for block in self.shared_blocks]
+        #: Per hierarchical prior with a free spread: (the spread's column, the mean's column, the members'
+        #: columns), for :class:`~uq.moves.PopulationScaleMove`.
+        self.populations = self._populations()
         # The likelihood of each block's set of curves alone (not for the hyperparameters' blocks, which evaluate
         # priors only), made now so that forked workers hold them.
         self._partial = {tuple(c): Likelihood([likelihood.curves[i] for i in c], priors,
@@ -99,6 +103,14 @@ class Posterior:
             if names & uses or own & hyper:
                 touched.append(i)
         return np.array(touched, dtype=int)
+
+    def _populations(self):
+        groups = {}
+        for j in self.curve_columns:
+            hyper = self.priors.free[self.names[j]].hyper
+            if "sd" in hyper and hyper["sd"] in self.names and hyper.get("mean") in self.names:
+                groups.setdefault((hyper["sd"], hyper["mean"]), []).append(j)
+        return [(self.names.index(sd), self.names.index(mean), np.array(members)) for (sd, mean), members in groups.items()]
 
     def physical(self, Z):
         return self.priors.from_unconstrained(Z)[0]
@@ -249,6 +261,31 @@ CURVE_WALK_SHARE = 0.5
 #: an optimizer stops at a kink (a slow curve's opening), and a short chain's covariance in tens of dimensions is
 #: itself rough: the second refit starts from a chain that already mixes (benchmarks/lablike_coverage.py).
 ADAPT_AT = (100,)
+
+#: The share of the Gibbs sweeps that also move each population of fills as a whole (its spread with the
+#: fills' φ scaled along, its mean with everything along the regression on it; two whole evaluations), by how
+#: well the data pin each fill's φ (:func:`population_share`): every sweep where they pin it loosely against
+#: the spread (a funnel: benchmarks/sbc.py --model full, whose chains sat in its neck with these moves in a
+#: quarter of the sweeps), one in ten where they pin it well (the lab-like set: every sweep would make a step
+#: ~45% dearer and gain no steps, benchmarks/lablike_sampler.py).
+POPULATION_SHARE_PINNED = 0.1
+#: A fill's φ is loosely pinned where its conditional sd, given everything else, exceeds this share of the spread.
+LOOSELY_PINNED = 0.5
+
+
+def population_share(posterior: Posterior, mean, cov) -> float:
+    """The share of sweeps with the population moves under the Gaussian
+    approximation N(``mean``, ``cov``) (unconstrained coordinates): 1 if in
+    some population the median over its fills of φ's conditional sd given
+    everything else exceeds :data:`LOOSELY_PINNED` times the spread, else
+    :data:`POPULATION_SHARE_PINNED`."""
+    precision = np.linalg.inv(cov)
+    X, log_jacobian = posterior.priors.from_unconstrained_columns(mean[None, :])
+    for spread, _, members in posterior.populations:
+        sd = np.exp(log_jacobian[0, members]) / np.sqrt(np.diag(precision)[members])
+        if np.median(sd) > LOOSELY_PINNED * X[0, spread]:
+            return 1.0
+    return POPULATION_SHARE_PINNED
 ADAPT_AT_PER_CURVE = (150, 400)
 
 _IN_WORKERS: dict = {}  # posteriors being evaluated in forked processes (Posterior.parallel)
@@ -505,6 +542,15 @@ def _moves(extras, posterior: Posterior):
         carried = [] if noise else np.setdiff1d(own[np.isin(posterior.column_curve, curves)], timing.columns)
         blocks.append((IndependenceMove(mean, scaled, block=block, given=np.setdiff1d(shared, block),
                                         drag=drag.restricted(block, carried), timing=timing), curves, hyper))
+    # Each population's spread with its members scaled along (the funnel of few fills, see the move), and its
+    # mean with everything else along the regression on it.
+    population = []
+    every_curve = np.arange(len(posterior.likelihood.curves))
+    for spread, mean_column, members in posterior.populations:
+        physics = np.setdiff1d(shared, [spread, mean_column])
+        scale = PopulationScaleMove(posterior.priors, spread, mean_column, members, drag=Drag(members, physics, cov))
+        population += [(scale, every_curve, False), (DraggedWalk([mean_column], cov), every_curve, False)]
     timing = TimingDrag(posterior, range(len(posterior.likelihood.curves)), weights)
     de = BlockDEMove(shared, drag.restricted(shared, np.setdiff1d(own, timing.columns)), timing=timing)
-    return [(GibbsSweep(posterior, blocks, [independent]), 0.9), (de, 0.1)]
+    sweep = GibbsSweep(posterior, blocks, [independent], population, population_share(posterior, mean, cov))
+    return [(sweep, 0.9), (de, 0.1)]

@@ -194,6 +194,80 @@ class IndependenceMove(emcee.moves.MHMove):
         return proposal, factor
 
 
+class PopulationScaleMove(emcee.moves.MHMove):
+    """A random walk of a hierarchical prior's spread that carries its
+    members along: s → s·e^ε and every member x → μ + e^ε·(x − μ), μ the
+    population mean (held).  With few curves each fill's φ is pinned only
+    loosely, and the joint density grows like s^(−n) as s → 0 with every φ
+    on μ: a funnel whose neck holds a chain whose moves change s or the φ's
+    one at a time (the full-model SBC's walkers sat there, benchmarks/sbc.py).
+    Along this move the deviations keep their standardized values, the
+    s^(−n) is cancelled by the map's Jacobian, and the neck is left in a step.
+
+    ε ~ N(0, w²), w log-uniform in ``widths`` for each proposal (the choice is
+    independent of the state, so each kernel is exact and so is their
+    mixture): wide steps cross the neck, narrow ones move an informed spread.
+    In the sampler's unconstrained coordinates the move's log proposal
+    factor is (n + 1)·ε plus the bijections' log-derivative ratios of the
+    moved coordinates.  With ``drag`` (a :class:`Drag` of other coordinates
+    on the members) the physics the data tie to the members follows them
+    (k with the ratios of the dry fills' φ): a shift that depends on the
+    members only, so the factor is unchanged."""
+
+    def __init__(self, priors, spread: int, mean: int, members, widths=(0.05, 2.0), drag: Drag | None = None):
+        self.priors, self.spread, self.mean, self.drag = priors, int(spread), int(mean), drag
+        self.members = np.asarray(members, dtype=int)
+        self.moved = np.concatenate([[self.spread], self.members])
+        self.widths = np.log(widths)
+        super().__init__(self._propose)
+
+    def _propose(self, coords, random):
+        n = coords.shape[0]
+        X, before = self.priors.from_unconstrained_columns(coords)
+        eps = np.exp(random.uniform(*self.widths, size=n)) * random.standard_normal(n)
+        ratio = np.exp(eps)
+        mu = X[:, [self.mean]]
+        X[:, self.spread] *= ratio
+        X[:, self.members] = mu + ratio[:, None] * (X[:, self.members] - mu)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            moved = self.priors.to_unconstrained(X)
+            after = self.priors.from_unconstrained_columns(moved)[1]
+            factor = self.moved.size * eps + np.sum(before[:, self.moved] - after[:, self.moved], axis=1)
+        proposal = coords.copy()
+        proposal[:, self.moved] = moved[:, self.moved]
+        # a member pushed out of its prior's support is refused (the row stays where it is, and finite)
+        out = ~np.all(np.isfinite(proposal[:, self.moved]), axis=1) | ~np.isfinite(factor)
+        if self.drag is not None:
+            proposal[out] = coords[out]
+            proposal = self.drag(coords, proposal)
+        proposal[out], factor[out] = coords[out], -np.inf
+        return proposal, factor
+
+
+class DraggedWalk(emcee.moves.MHMove):
+    """A Gaussian random walk of the coordinates ``block`` with covariance
+    (2.38²/len(block))·Σ_bb, every other coordinate carried along its
+    regression on them (a :class:`Drag` of N(·, ``cov``)): a walk along the
+    Gaussian approximation's own direction of the block, of unit Jacobian
+    and symmetric.  It moves a population's mean with its members and the
+    physics that the data tie to them (C·φ of a dry curve, its initial mass
+    φ + tare), which no move of the mean alone or of the physics alone can
+    where the fills' spread is small (benchmarks/sbc.py, ``--model full``)."""
+
+    def __init__(self, block, cov):
+        cov = np.asarray(cov, dtype=float)
+        self.block = np.asarray(block, dtype=int)
+        others = np.setdiff1d(np.arange(cov.shape[0]), self.block)
+        self.drag = Drag(self.block, others, cov)
+        self.chol = 2.38 / np.sqrt(self.block.size) * np.linalg.cholesky(cov[np.ix_(self.block, self.block)])
+        super().__init__(self._propose)
+
+    def _propose(self, coords, random):
+        proposal = coords.copy()
+        proposal[:, self.block] += random.standard_normal((coords.shape[0], self.block.size)) @ self.chol.T
+        return self.drag(coords, proposal), np.zeros(coords.shape[0])
+
+
 class BlockDEMove(emcee.moves.DEMove):
     """Differential evolution on the coordinates ``block`` only, with the
     stretch factor 2.38/√(2·len(block)) of its dimension; the others held or
@@ -303,10 +377,15 @@ class GibbsSweep(emcee.moves.Move):
     :class:`PerCurveMove` sweep.  ``blocks``: [(move, curve indices,
     prior_only)]; a ``prior_only`` move changes the priors' terms only (the
     hyperparameters of the curves' priors, no drag), which
-    ``posterior.prior_terms`` gives without the likelihood."""
+    ``posterior.prior_terms`` gives without the likelihood.  The blocks
+    ``occasional`` (same form) join a sweep with probability
+    ``occasional_share`` (drawn whatever the state, so the sweep stays
+    exact): moves that cost a whole evaluation and are needed only where
+    the posterior has their shape (:class:`PopulationScaleMove`)."""
 
-    def __init__(self, posterior, blocks, curve_moves):
+    def __init__(self, posterior, blocks, curve_moves, occasional=(), occasional_share: float = 0.0):
         self.posterior, self.blocks, self.curve_moves = posterior, blocks, curve_moves
+        self.occasional, self.occasional_share = list(occasional), float(occasional_share)
         self._last = None  # (coordinates, shared, per-curve terms) where the last sweep ended
 
     def propose(self, model, state):
@@ -317,7 +396,10 @@ class GibbsSweep(emcee.moves.Move):
         else:
             shared, per_curve = self.posterior.terms(Z)
         moved = np.zeros(walkers, dtype=bool)
-        for move, curves, prior_only in self.blocks:
+        blocks = self.blocks
+        if self.occasional and model.random.rand() < self.occasional_share:
+            blocks = blocks + self.occasional
+        for move, curves, prior_only in blocks:
             trial, factor = move.get_proposal(Z, model.random)
             if prior_only:  # the likelihood is unchanged: only the prior terms move
                 shared_trial, own_trial = self.posterior.prior_terms(trial, curves)
