@@ -505,3 +505,39 @@ def test_the_population_scale_move_is_reversible_with_its_jacobian_and_keeps_the
     sd = prior.from_unconstrained(sampler.get_chain(discard=1000, thin=10).reshape(-1, len(names)))[0][:, spread]
     np.testing.assert_allclose(np.quantile(sd, [0.25, 0.5, 0.75]), stats.halfnorm(scale=0.03).ppf([0.25, 0.5, 0.75]),
                                rtol=0.08)
+
+
+def test_population_moves_join_the_sweeps_where_the_fills_are_loosely_pinned_and_keep_it_exact():
+    """population_share: every sweep where a fill's φ is pinned more loosely
+    than half the spread, one in ten where it is pinned well; and a sweep
+    with the population moves returns the posterior's log-probabilities."""
+    from emcee.state import State
+
+    from silo_uq.uq.calibration import POPULATION_SHARE_PINNED, _moves, initial_walkers, population_share
+    from silo_uq.uq.laplace import map_and_laplace
+    from silo_uq.uq.moves import GibbsSweep, PopulationScaleMove
+
+    rng = np.random.default_rng(5)
+    post = Posterior(Likelihood(three_curves(rng), gauge_priors()), gauge_priors())
+    (spread, _, members), = post.populations
+    assert [post.names[j] for j in members] == ["phi[dry0]", "phi[mixture1]"]
+    X = post.priors.ppf(np.full((1, len(post.names)), 0.5))
+    X[0, spread] = 0.02
+    mean = post.priors.to_unconstrained(X)[0]
+    slope = np.exp(post.priors.from_unconstrained_columns(mean[None])[1][0, members])  # dφ/dz
+    for sd, share in ((0.002, POPULATION_SHARE_PINNED), (0.03, 1.0)):
+        variances = np.ones(len(post.names))
+        variances[members] = (sd / slope) ** 2
+        assert population_share(post, mean, np.diag(variances)) == share
+
+    z, cov = map_and_laplace(post)
+    sweep = next(m for m, _ in _moves({"laplace_mean": z, "laplace_cov": cov}, post) if isinstance(m, GibbsSweep))
+    assert any(isinstance(move, PopulationScaleMove) for move, _, _ in sweep.occasional)
+    sweep.occasional_share = 1.0
+    coords = initial_walkers(post, 12, rng, "map", z, cov)
+    state = State(coords, log_prob=post(coords))
+    model_stub = type("Model", (), {"random": np.random.RandomState(1)})
+    for _ in range(3):
+        state, moved = sweep.propose(model_stub, state)
+        np.testing.assert_allclose(state.log_prob, post(state.coords), rtol=1e-12, atol=1e-8)
+    assert moved.any()

@@ -110,7 +110,8 @@ class Posterior:
             hyper = self.priors.free[self.names[j]].hyper
             if "sd" in hyper and hyper["sd"] in self.names and hyper.get("mean") in self.names:
                 groups.setdefault((hyper["sd"], hyper["mean"]), []).append(j)
-        return [(self.names.index(sd), self.names.index(mean), np.array(members)) for (sd, mean), members in groups.items()]
+        return [(self.names.index(sd), self.names.index(mean), np.array(members))
+                for (sd, mean), members in groups.items()]
 
     def physical(self, Z):
         return self.priors.from_unconstrained(Z)[0]
@@ -261,6 +262,7 @@ CURVE_WALK_SHARE = 0.5
 #: an optimizer stops at a kink (a slow curve's opening), and a short chain's covariance in tens of dimensions is
 #: itself rough: the second refit starts from a chain that already mixes (benchmarks/lablike_coverage.py).
 ADAPT_AT = (100,)
+ADAPT_AT_PER_CURVE = (150, 400)
 
 #: The share of the Gibbs sweeps that also move each population of fills as a whole (its spread with the
 #: fills' φ scaled along, its mean with everything along the regression on it; two whole evaluations), by how
@@ -286,7 +288,7 @@ def population_share(posterior: Posterior, mean, cov) -> float:
         if np.median(sd) > LOOSELY_PINNED * X[0, spread]:
             return 1.0
     return POPULATION_SHARE_PINNED
-ADAPT_AT_PER_CURVE = (150, 400)
+
 
 _IN_WORKERS: dict = {}  # posteriors being evaluated in forked processes (Posterior.parallel)
 

@@ -237,11 +237,8 @@ class PopulationScaleMove(emcee.moves.MHMove):
         proposal[:, self.moved] = moved[:, self.moved]
         # a member pushed out of its prior's support is refused (the row stays where it is, and finite)
         out = ~np.all(np.isfinite(proposal[:, self.moved]), axis=1) | ~np.isfinite(factor)
-        if self.drag is not None:
-            proposal[out] = coords[out]
-            proposal = self.drag(coords, proposal)
         proposal[out], factor[out] = coords[out], -np.inf
-        return proposal, factor
+        return proposal if self.drag is None else self.drag(coords, proposal), factor
 
 
 class DraggedWalk(emcee.moves.MHMove):
