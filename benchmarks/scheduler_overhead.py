@@ -3,10 +3,13 @@ of the paper's grid and an SBC, each on ``processes`` and on
 ``dask-local:N`` with the same number of workers, the same tasks and the
 same results (checked), with the number of tasks and the bytes each ships.
 
-    python -m benchmarks.scheduler_overhead [--workers 2] [--replications 100] [--out benchmarks/results]
+    python -m benchmarks.scheduler_overhead [--workers 2] [--replications 100] [--repeats 7] [--stages sobol,sbc]
+        [--out benchmarks/results]
 
 The wall times exclude opening the executor (a LocalCluster takes a few
-seconds to start, once per command), which is reported apart.
+seconds to start, once per command), which is reported apart.  The Sobol
+runs (a few seconds each) are repeated, the schedulers taking turns, and
+the overhead is that of the medians.
 """
 from __future__ import annotations
 
@@ -17,9 +20,11 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from silo_uq import model
 from silo_uq.uq import sensitivity
-from silo_uq.uq.executor import open_executor
+from silo_uq.uq.executor import open_executor, parcelled
 from silo_uq.uq.priors import load_priors
 
 from . import sbc
@@ -27,17 +32,20 @@ from .timing import machine, machine_line
 
 
 def sobol(scheduler: str, workers: int, seed: int = 2018) -> dict:
-    """Sobol of each kind's QoIs on the paper's grid (the QoI runs of ``silo-uq sobol``)."""
+    """Sobol of each kind's QoIs on the paper's grid (the QoI runs of ``silo-uq sobol``): a scene-QoI run
+    per job, the jobs in parcels (``sensitivity.PARCELS_PER_WORKER`` per worker), the priors sent once."""
     priors, tasks = load_priors().for_new_fill(), sensitivity.default_tasks(model.QOI_NAMES)
     opened = time.perf_counter()
     with open_executor(workers, scheduler) as executor:
         started = time.perf_counter()
         results = sensitivity.run_many(priors, tasks, seed=seed, executor=executor)
         seconds = time.perf_counter() - started
+        parcels = parcelled(sensitivity.sobol_jobs(tasks, seed), sensitivity.PARCELS_PER_WORKER, executor.workers)
     table = sensitivity.indices_table(results)
-    shipped = [len(pickle.dumps((priors, *t[:2], seed, None, {}))) for t in tasks]
-    return {"seconds": seconds, "open_seconds": started - opened, "tasks": len(tasks),
-            "bytes_per_task": int(sum(shipped) / len(shipped)), "result": table.to_csv(index=False)}
+    shipped = [len(pickle.dumps(parcel)) for parcel in parcels]
+    return {"seconds": seconds, "open_seconds": started - opened, "jobs": len(tasks), "tasks": len(parcels),
+            "bytes_per_task": int(sum(shipped) / len(shipped)), "priors_bytes_once_per_worker": len(pickle.dumps(priors)),
+            "result": table.to_csv(index=False)}
 
 
 def sbc_run(scheduler: str, workers: int, replications: int) -> dict:
@@ -55,20 +63,27 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--replications", type=int, default=100)
+    parser.add_argument("--repeats", type=int, default=7,
+                        help="Sobol runs on each scheduler, interleaved (this machine's speed drifts by tens of %%)")
+    parser.add_argument("--stages", default="sobol,sbc", help="which of sobol,sbc to measure")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results"))
     args = parser.parse_args(argv)
     where = machine()
     print(machine_line(where), flush=True)
     report = {"workers": args.workers, "machine": where}
-    for name, run in (("sobol", lambda s: sobol(s, args.workers)),
-                      ("sbc", lambda s: sbc_run(s, args.workers, args.replications))):
-        here = run("processes")
-        there = run(f"dask-local:{args.workers}")
-        report[name] = {
-            "tasks": here["tasks"], "bytes_per_task": here["bytes_per_task"],
-            "processes_seconds": here["seconds"], "dask_seconds": there["seconds"],
-            "dask_cluster_start_seconds": there.get("open_seconds"),
-            "overhead": there["seconds"] / here["seconds"] - 1, "identical": here["result"] == there["result"]}
+    stages = {"sobol": (lambda s: sobol(s, args.workers), args.repeats),
+              "sbc": (lambda s: sbc_run(s, args.workers, args.replications), 1)}
+    for name in args.stages.split(","):
+        run, repeats = stages[name]
+        pairs = [(run("processes"), run(f"dask-local:{args.workers}")) for _ in range(repeats)]
+        here, there = pairs[0]
+        mine, theirs = np.median([h["seconds"] for h, _ in pairs]), np.median([t["seconds"] for _, t in pairs])
+        report[name] = {key: here[key] for key in ("jobs", "tasks", "bytes_per_task", "priors_bytes_once_per_worker")
+                        if key in here} | {
+            "processes_seconds": float(mine), "dask_seconds": float(theirs),
+            "dask_cluster_start_seconds": there.get("open_seconds"), "overhead": float(theirs / mine - 1),
+            "pairs_seconds": [[h["seconds"], t["seconds"]] for h, t in pairs],
+            "identical": all(h["result"] == here["result"] and t["result"] == here["result"] for h, t in pairs)}
         print(f"{name}: {json.dumps(report[name])}", flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "scheduler_overhead.json").write_text(json.dumps(report, indent=1) + "\n")

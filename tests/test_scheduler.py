@@ -85,3 +85,23 @@ def test_a_bad_scheduler_exits_2_and_writes_nothing(tmp_path, value, words):
                            "--n-max", "256", "--scheduler", value, "--out", str(out)], capture_output=True, text=True)
     assert proc.returncode == 2 and words in proc.stderr, proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and not out.exists()
+
+
+def _plus(shared, task):
+    return shared + task
+
+
+@pytest.mark.parametrize("scheduler, workers", [("processes", 1), ("processes", 2), ("dask-local:2", 2)])
+def test_tasks_travel_in_parcels_and_come_back_one_by_one_in_order(scheduler, workers):
+    """With ``per_worker`` the tasks go in about that many parcels per worker,
+    and every task's result, done() and progress() come back as without."""
+    from silo_uq.uq.executor import parcelled
+
+    assert [len(p) for p in parcelled(list(range(10)), 2, 2)] == [3, 3, 3, 1]
+    assert [len(p) for p in parcelled(list(range(10)), None, 2)] == [1] * 10
+    seen, ticks = [], []
+    with open_executor(workers, scheduler) as executor:
+        results = run_tasks(_plus, list(range(23)), executor=executor, shared=100, per_worker=3,
+                            done=lambda i, r: seen.append((i, r)), progress=lambda: ticks.append(1))
+    assert results == [100 + i for i in range(23)]
+    assert seen == list(enumerate(results)) and len(ticks) == 23

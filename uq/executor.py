@@ -29,6 +29,8 @@ SCHEDULERS = "processes (this machine; default), dask-local:N (a dask LocalClust
 class SerialExecutor(cf.Executor):
     """Runs each task at ``submit``, in the caller's process."""
 
+    workers = 1
+
     def share(self, value):
         """``value`` as tasks receive it (here: itself)."""
         return value
@@ -66,6 +68,7 @@ class ProcessExecutor(cf.ProcessPoolExecutor):
 
     def __init__(self, workers: int):
         super().__init__(max_workers=workers, mp_context=multiprocessing.get_context("fork"), initializer=_worker_init)
+        self.workers = workers
 
     def share(self, value):
         """``value`` as tasks receive it (pickled with each task: a pool on one machine is cheap to feed)."""
@@ -109,6 +112,11 @@ class DaskExecutor(cf.Executor):
 
         self.client.register_plugin(WorkerSetup(), name=WorkerSetup.name)
 
+    @property
+    def workers(self) -> int:
+        """The worker threads of the cluster now (at least 1)."""
+        return max(1, sum(self.client.nthreads().values()))
+
     def submit(self, fn, /, *args, **kwargs):
         return self.client.submit(fn, *args, pure=False, **kwargs)
 
@@ -147,27 +155,40 @@ def open_executor(workers: int = 1, scheduler: str = "processes") -> cf.Executor
     return ProcessExecutor(workers)
 
 
+def parcelled(tasks: list, per_worker: int | None, workers: int) -> list[list]:
+    """``tasks`` in consecutive parcels, about ``per_worker`` per worker (one task each without)."""
+    size = 1 if per_worker is None else max(1, -(-len(tasks) // (per_worker * workers)))
+    return [tasks[i:i + size] for i in range(0, len(tasks), size)]
+
+
+def _each(fn, tasks, *shared):
+    return [fn(*shared, task) for task in tasks]
+
+
 def run_tasks(fn, tasks, *, workers: int = 1, executor: cf.Executor | None = None, progress=None,
-              shared=None, done=None) -> list:
+              shared=None, done=None, per_worker: int | None = None) -> list:
     """``[fn(task) for task in tasks]`` (``fn(shared, task)`` with
     ``shared``, sent to each worker once) on an executor (``executor``, or
     one opened for ``workers`` and closed after), in task order;
     ``progress()`` and ``done(i, result)`` are called once per task done, in
-    order, in the caller's process."""
+    order, in the caller's process.  With ``per_worker``, consecutive tasks
+    travel together, about ``per_worker`` parcels per worker of the
+    executor: for tasks of tens of milliseconds, whose round trips through a
+    dask scheduler would otherwise cost a tenth of the run."""
     tasks = list(tasks)
     if executor is None:
         with open_executor(workers if len(tasks) > 1 else 1) as own:
-            return run_tasks(fn, tasks, executor=own, progress=progress, shared=shared, done=done)
-    if shared is None:
-        futures = [executor.submit(fn, task) for task in tasks]
-    else:
-        handle = executor.share(shared)
-        futures = [executor.submit(fn, handle, task) for task in tasks]
+            return run_tasks(fn, tasks, executor=own, progress=progress, shared=shared, done=done,
+                             per_worker=per_worker)
+    parcels = parcelled(tasks, per_worker, getattr(executor, "workers", 1))
+    extra = () if shared is None else (executor.share(shared),)
+    futures = [executor.submit(_each, fn, parcel, *extra) for parcel in parcels]
     results = []
-    for i, future in enumerate(futures):
-        results.append(future.result())
-        if done:
-            done(i, results[-1])
-        if progress:
-            progress()
+    for future in futures:
+        for result in future.result():
+            results.append(result)
+            if done:
+                done(len(results) - 1, result)
+            if progress:
+                progress()
     return results

@@ -321,9 +321,18 @@ def default_tasks(qois, scenes=None, *, every_qoi: bool = False):
             and (every_qoi or name in DEFAULT_QOIS.get(scene.kind, model.QOI_NAMES))]
 
 
-def _run_one(task):
-    priors, scene, output, seed, times, options = task
+def _run_one(priors, task):
+    scene, output, seed, times, options = task
     return scene_sobol(priors, scene, output, seed=seed, times=times, **options)
+
+
+#: Parcels of Sobol tasks per worker (:func:`uq.executor.run_tasks`): a QoI's run on one scene lasts ~10-100 ms.
+PARCELS_PER_WORKER = 8
+
+
+def sobol_jobs(tasks, seed: int, **options) -> list[tuple]:
+    """What each task of :func:`run_many` ships (the priors go to each worker once)."""
+    return [(t[0], t[1], seed, t[2] if len(t) > 2 else None, options) for t in tasks]
 
 
 def run_many(priors: PriorSet, tasks, *, seed: int, workers: int = 1, executor=None, progress=None,
@@ -331,8 +340,8 @@ def run_many(priors: PriorSet, tasks, *, seed: int, workers: int = 1, executor=N
     """:func:`scene_sobol` for each ``(scene, output[, times])`` task, in task
     order, on ``executor`` (or ``workers`` processes); ``progress`` is called
     once per task done."""
-    jobs = [(priors, t[0], t[1], seed, t[2] if len(t) > 2 else None, options) for t in tasks]
-    return run_tasks(_run_one, jobs, workers=workers, executor=executor, progress=progress)
+    return run_tasks(_run_one, sobol_jobs(tasks, seed, **options), workers=workers, executor=executor,
+                     progress=progress, shared=priors, per_worker=PARCELS_PER_WORKER)
 
 
 SOBOL_COLUMNS = ("kind", "aperture_mm", "grain_um", "qoi", "parameter", "S1", "S1_conf", "ST", "ST_conf",
