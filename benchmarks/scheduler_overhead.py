@@ -86,7 +86,15 @@ def main(argv=None):
             "identical": all(h["result"] == here["result"] and t["result"] == here["result"] for h, t in pairs)}
         print(f"{name}: {json.dumps(report[name])}", flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "scheduler_overhead.json").write_text(json.dumps(report, indent=1) + "\n")
+    path = args.out / "scheduler_overhead.json"
+    earlier = json.loads(path.read_text()) if path.is_file() else {}
+    for entry in earlier.values():  # an entry of a run that measured every stage: its machine is the run's
+        if isinstance(entry, dict) and "overhead" in entry:
+            entry.setdefault("machine", earlier.get("machine"))
+    for name in args.stages.split(","):  # the stages not measured now keep their earlier entry
+        report[name]["machine"] = where
+    path.write_text(json.dumps({key: value for key, value in earlier.items() if key != "machine"} | report,
+                               indent=1) + "\n")
 
 
 if __name__ == "__main__":
