@@ -44,7 +44,8 @@ def sobol(scheduler: str, workers: int, seed: int = 2018) -> dict:
     table = sensitivity.indices_table(results)
     shipped = [len(pickle.dumps(parcel)) for parcel in parcels]
     return {"seconds": seconds, "open_seconds": started - opened, "jobs": len(tasks), "tasks": len(parcels),
-            "bytes_per_task": int(sum(shipped) / len(shipped)), "priors_bytes_once_per_worker": len(pickle.dumps(priors)),
+            "bytes_per_task": int(sum(shipped) / len(shipped)),
+            "priors_bytes_once_per_worker": len(pickle.dumps(priors)),
             "result": table.to_csv(index=False)}
 
 

@@ -469,7 +469,8 @@ def test_the_population_scale_move_is_reversible_with_its_jacobian_and_keeps_the
     spread, mean, physics = names.index("phi_sd"), names.index("phi_mu"), names.index("C")
     members = [names.index(f"phi[{c}]") for c in ids]
     A = np.random.default_rng(1).standard_normal((len(names), len(names)))
-    move = PopulationScaleMove(prior, spread, mean, members, drag=Drag(members, [physics], A @ A.T + np.eye(len(names))))
+    drag = Drag(members, [physics], A @ A.T + np.eye(len(names)))
+    move = PopulationScaleMove(prior, spread, mean, members, drag=drag)
     rng = np.random.default_rng(3)
     Z = prior.to_unconstrained(prior.sample(rng, 5))
     width, step = np.full(5, 0.3), np.array([0.1, -0.2, -0.05, 0.15, -0.1])

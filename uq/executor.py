@@ -71,7 +71,7 @@ class ProcessExecutor(cf.ProcessPoolExecutor):
         self.workers = workers
 
     def share(self, value):
-        """``value`` as tasks receive it (pickled with each task: a pool on one machine is cheap to feed)."""
+        """``value`` as tasks receive it (pickled with each parcel of tasks: a pool here is cheap to feed)."""
         return value
 
 
