@@ -111,25 +111,15 @@ class TimingDrag:
             shift = self.weights * (both[:coords.shape[0]] - both[coords.shape[0]:])
             X, before = self.priors.from_unconstrained_columns(proposal)
             X[:, self.columns] -= np.nan_to_num(shift)  # outside the domain θ' is refused anyway
-        return physical_move(self.priors, proposal, X, before, self.columns, coords)
-
-
-def physical_move(priors, base, X, before, columns, fallback):
-    """A move made in physical units, back in the sampler's coordinates:
-    ``base`` with ``columns`` set from the rows ``X``, and the log proposal
-    factor Σ (log|dx/dz| before − after) over those columns (``before`` from
-    ``priors.from_unconstrained_columns`` of the rows moved).  A row whose
-    coordinates leave their prior's support is ``fallback``'s, with factor
-    −inf (refused, and finite)."""
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        moved = priors.to_unconstrained(X)
-        after = priors.from_unconstrained_columns(moved)[1]
-        factor = np.sum(before[:, columns] - after[:, columns], axis=1)
-    proposal = base.copy()
-    proposal[:, columns] = moved[:, columns]
-    out = ~np.all(np.isfinite(proposal[:, columns]), axis=1) | ~np.isfinite(factor)
-    proposal[out], factor[out] = fallback[out], -np.inf
-    return proposal, factor
+            moved = self.priors.to_unconstrained(X)
+            after = self.priors.from_unconstrained_columns(moved)[1]
+        proposal = proposal.copy()
+        proposal[:, self.columns] = moved[:, self.columns]
+        factor = np.sum(before[:, self.columns] - after[:, self.columns], axis=1)
+        # a t0 pushed out of its prior's support is refused (the row stays where it is, and finite)
+        out = ~np.all(np.isfinite(proposal[:, self.columns]), axis=1) | ~np.isfinite(factor)
+        proposal[out], factor[out] = coords[out], -np.inf
+        return proposal, factor
 
 
 def timing_weights(posterior, mean, cov, draws: int = 400) -> dict:
@@ -239,8 +229,15 @@ class PopulationScaleMove(emcee.moves.MHMove):
         mu = X[:, [self.mean]]
         X[:, self.spread] *= ratio
         X[:, self.members] = mu + ratio[:, None] * (X[:, self.members] - mu)
-        proposal, factor = physical_move(self.priors, coords, X, before, self.moved, coords)
-        factor = self.moved.size * eps + factor
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            moved = self.priors.to_unconstrained(X)
+            after = self.priors.from_unconstrained_columns(moved)[1]
+            factor = self.moved.size * eps + np.sum(before[:, self.moved] - after[:, self.moved], axis=1)
+        proposal = coords.copy()
+        proposal[:, self.moved] = moved[:, self.moved]
+        # a member pushed out of its prior's support is refused (the row stays where it is, and finite)
+        out = ~np.all(np.isfinite(proposal[:, self.moved]), axis=1) | ~np.isfinite(factor)
+        proposal[out], factor[out] = coords[out], -np.inf
         return proposal if self.drag is None else self.drag(coords, proposal), factor
 
 
