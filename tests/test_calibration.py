@@ -148,6 +148,77 @@ def test_each_block_evaluates_its_curves_as_the_whole_likelihood_does():
         np.testing.assert_allclose(posterior.terms(Z, block)[1], whole[:, block], rtol=1e-12)
 
 
+def _three_kinds_posterior(curves_per_kind=2, seed=4):
+    """OU noise, t0, tare and φ per fill (priors/gauge.toml, β up to 20:
+    beyond the domain of the mixture at D = 6.3 mm, d = 480 µm above 13.1)."""
+    from silo_uq import priors as bundled
+    from silo_uq.uq.priors import priors_from_tables
+
+    tables = load_priors(bundled.path("gauge.toml")).to_tables()
+    tables["beta"] |= {"upper": 20.0}
+    gauge = priors_from_tables(tables, "gauge.toml, wide beta")
+    rng = np.random.default_rng(seed)
+    curves = []
+    for scene in [model.Scene("dry", 4.3e-3, 250e-6), model.Scene("water", 4.3e-3),
+                  model.Scene("mixture", 4.3e-3, 250e-6)]:
+        for i in range(curves_per_kind):
+            here = model.Scene("mixture", 6.3e-3, 480e-6) if scene.kind == "mixture" and i == 0 else scene
+            t = np.sort(rng.uniform(0, 60, 20 + 10 * i))
+            mass = model.simulate(here, TRUTH, t - 1.0).mass[0] + rng.normal(0, 3e-3, t.size)
+            curves.append(Curve(id=f"{here.kind}{i}", scene=here, time=t, mass=mass))
+    return Posterior(Likelihood(curves, gauge), gauge)
+
+
+def test_curves_split_into_groups_of_equal_cost_each_kind_shared_out():
+    from silo_uq.uq.calibration import split_curves
+
+    posterior = _three_kinds_posterior(curves_per_kind=4)
+    curves = posterior.likelihood.curves
+    groups = split_curves(curves, 2)
+    assert sorted(np.concatenate(groups).tolist()) == list(range(len(curves)))
+    for kind in ("dry", "water", "mixture"):
+        assert [sum(curves[i].scene.kind == kind for i in g) for g in groups] == [2, 2]
+    assert len(split_curves(curves[:1], 2)) == 1  # one curve: nothing to split
+
+
+def test_terms_split_by_curves_over_processes_equal_one_process_s():
+    """In ``parallel(2)`` each process evaluates its own curves for every
+    row: the terms agree with one process's to rounding, a row outside the
+    model's domain for one curve is −inf for all, and a block's curves
+    alone give that block's terms."""
+    posterior = _three_kinds_posterior()
+    X = posterior.priors.sample(np.random.default_rng(5), 6)
+    X[2, posterior.names.index("beta")] = 15.0  # beyond the domain of one mixture curve, in one process
+    Z = posterior.priors.to_unconstrained(X)
+    blocks = [c for c, prior_only in zip(posterior.block_curves, posterior.hyper_only) if not prior_only]
+    serial = [posterior.terms(Z)] + [posterior.terms(Z, block) for block in blocks]
+    assert np.all(serial[0][1][2] == -np.inf) and np.isfinite(serial[0][1]).sum() > 0
+    with posterior.parallel(2):
+        assert posterior._split is not None
+        split = [posterior.terms(Z)] + [posterior.terms(Z, block) for block in blocks]
+        again = posterior.terms(Z)  # served by each process's memo
+    for (shared, per_curve), (shared_split, per_curve_split) in zip(serial, split):
+        np.testing.assert_array_equal(shared_split, shared)
+        np.testing.assert_allclose(per_curve_split, per_curve, rtol=1e-12)
+    np.testing.assert_array_equal(again[1], split[0][1])
+
+
+def test_a_forked_worker_answers_in_order_and_raises_the_workers_errors():
+    from silo_uq.uq.executor import ForkedWorker
+
+    with ForkedWorker(lambda task: 1.0 / task) as worker:
+        for task in (4, 2):
+            worker.send(task)
+        assert [worker.receive(), worker.receive()] == [0.25, 0.5]
+        worker.send(0)
+        with pytest.raises(ZeroDivisionError):
+            worker.receive()
+        worker.send(8)  # and goes on
+        assert worker.receive() == 0.125
+        process = worker._process
+    assert not process.is_alive()
+
+
 def test_resume_gives_the_same_chain_as_an_uninterrupted_run(tmp_path):
     priors = load_priors()
     curves = synthetic_curves(TRUTH, seed=4, points=10)

@@ -3,9 +3,10 @@ parameters given a set of digitized curves.
 
 The sampler works in the unconstrained coordinates of the priors' bijections
 (log-Jacobian included) and evaluates every walker in one vectorized call
-(split over processes with ``workers``).  With per-curve parameters (t0 and
-φ of each curve, tens of coordinates) it is a Metropolis-within-Gibbs scheme
-of emcee moves (:mod:`uq.moves`): the shared parameters in blocks (each
+(the curves split over processes with ``workers``).  With per-curve
+parameters (t0 and φ of each curve, tens of coordinates) it is a
+Metropolis-within-Gibbs scheme of emcee moves (:mod:`uq.moves`): the
+shared parameters in blocks (each
 kind's physics, its noise, the hyperparameters), from the Gaussian
 approximation's conditional and carrying the per-curve ones along their
 regression on them, each curve's opening time along the physics of its
@@ -32,7 +33,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -43,7 +44,7 @@ from silo_uq import model
 
 from .chainstore import ResumableBackend
 from .curves import curves_digest
-from .executor import open_executor, run_tasks
+from .executor import ForkedWorker
 from .laplace import map_and_laplace
 from .likelihood import Likelihood, SimulationMemo
 from .moves import (BlockDEMove, Drag, DraggedWalk, GibbsSweep, IndependenceMove, PerCurveMove, PopulationScaleMove,
@@ -63,7 +64,6 @@ class Posterior:
 
     def __init__(self, likelihood: Likelihood, priors: PriorSet):
         self.likelihood = likelihood
-        self._pool = None
         ids = [c.id for c in likelihood.curves]
         hyper = [h for p in priors.per_curve.values() for h in p.hyper.values()]
         self.priors = priors.sampled_per_curve(ids).subset(tuple(likelihood.parameters) + tuple(hyper))
@@ -82,16 +82,11 @@ class Posterior:
         #: Per hierarchical prior with a free spread: (the spread's column, the mean's column, the members'
         #: columns), for :class:`~uq.moves.PopulationScaleMove`.
         self.populations = self._populations()
-        # The likelihood of each block's set of curves alone (not for the hyperparameters' blocks, which evaluate
-        # priors only), made now so that forked workers hold them.
-        self._partial = {tuple(c): Likelihood([likelihood.curves[i] for i in c], priors,
-                                                errors_in_variables=likelihood.errors_in_variables)
-                         for c, prior_only in zip(self.block_curves, self.hyper_only)
-                         if self.curve_columns.size and 0 < len(c) < len(ids) and not prior_only}
-        # One memo of simulated curves for all of them: a move of the noise alone simulates nothing.
+        # The likelihood of each set of curves evaluated alone (a block's, a worker's share of one), made at
+        # its first use; all share one memo of simulated curves: a move of the noise alone simulates nothing.
+        self._partial: dict[tuple, Likelihood] = {}
         likelihood.memo = SimulationMemo()
-        for partial in self._partial.values():
-            partial.memo = likelihood.memo
+        self._split = None  # (groups of curves, a worker process for each group but the first) in parallel()
 
     def _touched(self, block):
         names = {self.names[j] for j in block}
@@ -118,37 +113,59 @@ class Posterior:
 
     @contextmanager
     def parallel(self, workers: int):
-        """Within the block, :meth:`terms` splits each batch of rows over
-        ``workers`` forked processes.  Row by row the numbers agree to
-        rounding (numpy's SIMD loops may round a row differently by its place
-        in the batch, ~1e-13 in the log-density), so a Metropolis decision
-        could differ with ``workers`` about once in 10¹³."""
-        if workers <= 1:
+        """Within the block, :meth:`terms` splits the curves into ``workers``
+        groups of about equal cost (:func:`split_curves`): this process
+        evaluates the first, one forked process each of the others, every
+        group always in the same process, so that each memo of simulated
+        curves keeps its hits.  An evaluation's cost is per curve; each
+        process evaluates every row of its curves.  The numbers agree with
+        one process's to rounding (~1e-13 in the log-density: a likelihood of
+        fewer curves sums its points in other batches), so a Metropolis
+        decision could differ with ``workers`` about once in 10¹³.  With one
+        curve there is nothing to split."""
+        groups = split_curves(self.likelihood.curves, workers)
+        if len(groups) <= 1:
             yield self
             return
         _IN_WORKERS[id(self)] = self  # inherited by the processes forked below
         try:
-            with open_executor(workers) as pool:
-                self._pool, self._workers = pool, workers
+            with ExitStack() as stack:
+                workers = [stack.enter_context(ForkedWorker(_terms_in_worker)) for _ in groups[1:]]
+                self._split = (groups, workers)
                 yield self
         finally:
-            self._pool = None
+            self._split = None
             del _IN_WORKERS[id(self)]
+
+    def _key(self, curves):
+        """How :meth:`_local_terms` names a set of curves: None for all, in order."""
+        curves = np.asarray(curves, dtype=int)
+        return None if np.array_equal(curves, np.arange(len(self.likelihood.curves))) else tuple(curves.tolist())
 
     def terms(self, Z, curves=None):
         """The log-posterior split as (shared (n,), per curve (n, curves)):
         the shared coordinates' log prior and log-Jacobian, and for each curve
         its log-likelihood plus its own coordinates' terms (a hierarchical
         prior's given the row's hyperparameters); −inf outside the support or
-        the model's domain.  With ``curves`` (one of ``block_curves``), the
-        terms of those curves only, the others not evaluated."""
+        the model's domain (a row outside it for any curve is −inf for every
+        one).  With ``curves`` (one of ``block_curves``), the terms of those
+        curves only, the others not evaluated."""
         Z = np.atleast_2d(Z)
-        key = None if curves is None or len(curves) == len(self.likelihood.curves) else tuple(curves)
-        if self._pool is not None and Z.shape[0] >= 2 * self._workers:
-            parts = np.array_split(Z, self._workers)
-            done = run_tasks(_terms_in_worker, [(id(self), part, key) for part in parts], executor=self._pool)
-            return np.concatenate([d[0] for d in done]), np.concatenate([d[1] for d in done])
-        return self._local_terms(Z, key)
+        selected = np.arange(len(self.likelihood.curves)) if curves is None else np.asarray(curves, dtype=int)
+        if self._split is None:
+            return self._local_terms(Z, self._key(selected))
+        groups, workers = self._split
+        shares = [np.isin(selected, group) for group in groups]
+        busy = [g for g, share in enumerate(shares) if g and share.any()]
+        for g in busy:
+            workers[g - 1].send((id(self), Z, self._key(selected[shares[g]])))
+        done = {0: self._local_terms(Z, self._key(selected[shares[0]]))} if shares[0].any() else {}
+        done |= {g: workers[g - 1].receive() for g in busy}
+        per_curve = np.empty((Z.shape[0], selected.size))
+        for g, (_, part) in done.items():
+            per_curve[:, shares[g]] = part
+        shared = next(iter(done.values()))[0]  # every process has the same prior terms
+        return shared, np.where(np.all(np.isfinite(per_curve), axis=1, keepdims=True), per_curve, -np.inf)
 
     def prior_terms(self, Z, curves=None):
         """The priors' part of :meth:`terms` (no likelihood): the shared
@@ -171,6 +188,10 @@ class Posterior:
         X, shared, per_curve = self._prior_terms(Z)
         likelihood = self.likelihood
         if key is not None:
+            if key not in self._partial:
+                self._partial[key] = Likelihood([likelihood.curves[i] for i in key], likelihood.priors,
+                                                errors_in_variables=likelihood.errors_in_variables)
+                self._partial[key].memo = likelihood.memo
             per_curve, likelihood = per_curve[:, list(key)], self._partial[key]
         ok = np.isfinite(shared) & np.all(np.isfinite(per_curve), axis=1)
         out = np.full(per_curve.shape, -np.inf)
@@ -290,6 +311,31 @@ def population_share(posterior: Posterior, mean, cov) -> float:
     return POPULATION_SHARE_PINNED
 
 
+#: The relative cost of a data point's evaluation by scene kind, and of a
+#: curve's own overhead in dry points (measured on the lab-like curves: 0.27,
+#: 0.22 and 1.2 µs per point and parameter set; ~0.6 ms per curve and call).
+POINT_COST = {"dry": 1.0, "water": 1.0, "mixture": 4.5}
+CURVE_COST = 80.0
+
+
+def split_curves(curves, parts: int) -> list[np.ndarray]:
+    """The indices of ``curves`` in up to ``parts`` non-empty groups of
+    about equal cost, each scene kind spread evenly over them (a Gibbs block
+    moves one kind's physics: its curves too are shared out): the longest
+    curves first, each to the group with the least of that kind so far
+    (then the least in all)."""
+    cost = [CURVE_COST + POINT_COST[c.scene.kind] * len(c) for c in curves]
+    parts = max(1, min(parts, len(curves)))
+    groups, kind_load, load = [[] for _ in range(parts)], {}, np.zeros(parts)
+    for i in sorted(range(len(curves)), key=lambda i: -cost[i]):
+        mine = kind_load.setdefault(curves[i].scene.kind, np.zeros(parts))
+        g = min(range(parts), key=lambda g: (mine[g], load[g]))
+        groups[g].append(i)
+        mine[g] += cost[i]
+        load[g] += cost[i]
+    return [np.array(sorted(g), dtype=int) for g in groups if g]
+
+
 _IN_WORKERS: dict = {}  # posteriors being evaluated in forked processes (Posterior.parallel)
 
 
@@ -377,7 +423,7 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
     progress : callable, optional
         ``progress(check)`` after each convergence check, with a :class:`Check`.
     workers : int
-        Processes that evaluate each batch of walkers (:meth:`Posterior.parallel`).
+        Processes that share out the curves, each evaluating its own for every walker (:meth:`Posterior.parallel`).
     """
     with posterior.parallel(workers):
         return _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_multiple, tau_rtol, rhat_max,

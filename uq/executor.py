@@ -75,6 +75,58 @@ class ProcessExecutor(cf.ProcessPoolExecutor):
         return value
 
 
+class ForkedWorker:
+    """One forked process (through :func:`_worker_init`) that runs
+    ``fn(task)`` for each task sent to it, in order, over a pipe: for one
+    caller's many small tasks (milliseconds each) that must always reach
+    the same process.  No helper thread stands between (a pool's does, and
+    waits for the interpreter lock while the caller computes: ~5 ms a round
+    trip).  ``send(task)``, then ``receive()`` its result (an exception in
+    the worker is raised here)."""
+
+    def __init__(self, fn):
+        context = multiprocessing.get_context("fork")
+        self._connection, child = context.Pipe()
+        self._process = context.Process(target=_serve, args=(fn, child, self._connection), daemon=True)
+        self._process.start()
+        child.close()
+
+    def send(self, task):
+        self._connection.send(task)
+
+    def receive(self):
+        try:
+            ok, value = self._connection.recv()
+        except EOFError:
+            raise RuntimeError(f"a worker process ended (exit code {self._process.exitcode})") from None
+        if not ok:
+            raise value
+        return value
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self._connection.close()  # the worker's recv ends, and so does it
+        self._process.join(timeout=10)
+        if self._process.is_alive():
+            self._process.terminate()
+
+
+def _serve(fn, connection, callers_end):
+    callers_end.close()  # the worker's copy: the pipe then ends when the caller closes its own
+    _worker_init()
+    while True:
+        try:
+            task = connection.recv()
+        except EOFError:
+            return
+        try:
+            connection.send((True, fn(task)))
+        except Exception as exc:  # noqa: BLE001  (delivered to the caller, as a future would)
+            connection.send((False, exc))
+
+
 #: The dask setting that leaves out of each LocalCluster worker's environment
 #: dask's MALLOC_TRIM_THRESHOLD_=65536, which returns every freed block to
 #: the system at once and made silo-uq's array-heavy Sobol tasks 40% slower
