@@ -3,16 +3,15 @@ parameters given a set of digitized curves.
 
 The sampler works in the unconstrained coordinates of the priors' bijections
 (log-Jacobian included) and evaluates every walker in one vectorized call
-(the curves split over processes with ``workers``).  With per-curve
+(the curves split over processes with ``workers``). With per-curve
 parameters (t0 and φ of each curve, tens of coordinates) it is a
-Metropolis-within-Gibbs scheme of emcee moves (:mod:`uq.moves`): the
-shared parameters in blocks (each
-kind's physics, its noise, the hyperparameters), from the Gaussian
-approximation's conditional and carrying the per-curve ones along their
-regression on them, each curve's opening time along the physics of its
-discharge (the hyperparameters alone, which changes priors only),
-and every curve's own coordinates at once, each curve accepted on its own
-likelihood.
+Metropolis-within-Gibbs scheme of emcee moves (:mod:`uq.moves`): the shared
+parameters in blocks (each kind's physics, its noise, the hyperparameters),
+from the Gaussian approximation's conditional and carrying the per-curve
+ones along their regression on them, each curve's opening time along the
+physics of its discharge (the hyperparameters alone, which changes priors
+only), and every curve's own coordinates at once, each curve accepted on its
+own likelihood.
 
 From the maximum a posteriori point (L-BFGS-B on the unconstrained
 log-posterior, gradients by central differences in one batch; see
