@@ -146,6 +146,9 @@ def _small_data(path):
 STUDY_OPTIONS = ["--sobol-n-max", "512", "--max-steps", "1500", "--min-ess", "200", "--draws", "300", "--workers", "2"]
 
 
+# Slow (80 s: three more studies): tests/test_any_silo.py kills a study and finds the previous one whole, and
+# tests/test_calibration.py resumes a killed chain to the same numbers; this one does both for a whole study.
+@pytest.mark.slow
 def test_a_killed_study_leaves_complete_files_and_resumes_to_the_same_numbers(small_study, tmp_path):
     """Killed twice and run again, the study finishes with the tables of an
     uninterrupted run of the same seed, byte for byte (so this is also the
