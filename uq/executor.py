@@ -15,6 +15,11 @@ what every task of a stage shares (the posterior, say) goes to each worker
 once (:meth:`share`); every task carries its own seed, and the results are
 collected in task order, so the result does not depend on where a task ran,
 nor on a dask worker that died and whose tasks ran again elsewhere.
+
+Within one calibration the evaluations are too small for an executor (tens
+of milliseconds, thousands of them): :class:`ForkedWorker` is one forked
+process fed through a pipe, for a caller that keeps each share of the work
+in the same process (``Posterior.parallel``).
 """
 from __future__ import annotations
 
