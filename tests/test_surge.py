@@ -87,6 +87,33 @@ def test_out_of_order_or_empty_pieces_have_zero_posterior():
     assert np.all(target(rows) == -np.inf)
 
 
+def test_the_break_jump_keeps_a_two_mode_posterior_of_the_break_and_crosses_it():
+    """Alone, the jump of the break (uniform between each walker's opening
+    and end) samples a two-mode density of the break exactly: from walkers
+    all in one mode, the chain holds each mode in its share (0.3 / 0.7)."""
+    import emcee
+
+    names = ("t_open", "t_break", "t_end")
+
+    def log_density(theta):
+        t_open, t_break, t_end = theta.T
+        modes = 0.3 * np.exp(-0.5 * ((t_break - 30) / 2) ** 2) + 0.7 * np.exp(-0.5 * ((t_break - 70) / 2) ** 2)
+        inside = (t_open < t_break) & (t_break < t_end)
+        with np.errstate(divide="ignore"):
+            return np.where(inside, np.log(modes), -np.inf)
+
+    walkers = 32
+    start = np.column_stack([np.zeros(walkers), 30 + np.random.default_rng(0).normal(0, 1, walkers),
+                             np.full(walkers, 100.0)])
+    sampler = emcee.EnsembleSampler(walkers, 3, log_density, vectorize=True, moves=[surge.BreakJump(names)])
+    sampler.random_state = np.random.RandomState(3).get_state()
+    sampler.run_mcmc(start, 3000, progress=False, skip_initial_state_check=True)  # only the break differs
+    chain = sampler.get_chain(discard=200)
+    assert np.all(chain[..., 0] == 0.0) and np.all(chain[..., 2] == 100.0)  # only the break moves
+    upper = np.mean(chain[..., 1] > 50)
+    assert abs(upper - 0.7) < 0.03, upper
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_a_curve_of_another_process_is_measured_within_its_intervals(seed):
     """Recovery on a curve the measurement's model does not contain exactly

@@ -24,7 +24,8 @@ of squares of the least-squares fit (the (1 + g)^(−p/2) factor is the same
 for every θ and cancels).  That the flow rate jumps *up* multiplies it by
 P(jump < 0 | θ, data), a Student-t probability (the g-prior gives either sign
 probability ½ for every θ).  The posterior of θ is sampled with emcee
-(differential evolution and stretch moves, every walker in one vectorized
+(differential evolution and stretch moves, and for a break jumps of it
+anywhere between the opening and the end, every walker in one vectorized
 evaluation) until converged (τ, R-hat, ESS); for each draw the coefficients
 are drawn from their exact conditional given a jump up (a multivariate t,
 by rejection), which gives q_before and q_after as the mean flow rates over
@@ -299,6 +300,26 @@ class SegmentedCurve:
         return np.column_stack([columns[n] for n in self.names])
 
 
+class BreakJump(emcee.moves.MHMove):
+    """Each walker's break drawn anew, uniform between its own opening and
+    end (its prior given them; the other coordinates stay): a symmetric
+    proposal, so the posterior ratio alone decides.  Where the break is weak
+    its posterior has several modes, which differential evolution crosses
+    only slowly (τ of hundreds of steps); this jumps between them."""
+
+    def __init__(self, names):
+        column, end = names.index("t_break"), names.index("t_end")
+        opening = names.index("t_open") if "t_open" in names else None
+
+        def proposal(coords, random):
+            low = coords[:, opening] if opening is not None else np.zeros(coords.shape[0])
+            trial = coords.copy()
+            trial[:, column] = random.uniform(low, coords[:, end])
+            return trial, np.zeros(coords.shape[0])
+
+        super().__init__(proposal)
+
+
 def _search(target: SegmentedCurve, rng, candidates=4096):
     """A high-posterior θ: the best of ``candidates`` spread draws, refined by Nelder–Mead."""
     theta = target.candidates(rng, candidates)
@@ -328,8 +349,10 @@ def measure(curve: Curve, priors: PriorSet, seed: int, *, window: float | None =
         if not bad.any():
             break
         start[bad] = center + shrink * 1e-3 * target.span * rng.standard_normal((bad.sum(), k))
-    sampler = emcee.EnsembleSampler(walkers, k, target, vectorize=True,
-                                    moves=[(emcee.moves.DEMove(), 0.8), (emcee.moves.StretchMove(), 0.2)])
+    moves = [(emcee.moves.DEMove(), 0.8), (emcee.moves.StretchMove(), 0.2)]
+    if target.breaks:
+        moves = [(emcee.moves.DEMove(), 0.7), (emcee.moves.StretchMove(), 0.2), (BreakJump(target.names), 0.1)]
+    sampler = emcee.EnsembleSampler(walkers, k, target, vectorize=True, moves=moves)
     sampler.random_state = np.random.RandomState(seed).get_state()
     state, previous, converged, tau, rhat = start, None, False, np.full(k, np.inf), np.inf
     while sampler.iteration < max_steps and not converged:
