@@ -125,32 +125,10 @@ def test_errors_in_variables_inflates_the_variance():
     assert ll_plain[0] == Likelihood([plain], priors)(params)[0]
 
 
-def test_each_block_evaluates_its_curves_as_the_whole_likelihood_does():
-    """The likelihoods of a Gibbs block's curves alone carry the whole one's
-    settings (errors in variables): the block's terms equal the whole
-    posterior's terms of those curves."""
-    from silo_uq import priors as bundled
-
-    gauge = load_priors(bundled.path("gauge.toml"))
-    rng = np.random.default_rng(4)
-    curves = []
-    for i, scene in enumerate([model.Scene("dry", 4.3e-3, 250e-6), model.Scene("water", 4.3e-3),
-                               model.Scene("mixture", 4.3e-3, 250e-6)]):
-        t = np.sort(rng.uniform(0, 60, 30))
-        mass = model.simulate(scene, TRUTH, t - 1.0).mass[0] + rng.normal(0, 3e-3, t.size)
-        curves.append(Curve(id=f"c{i}", scene=scene, time=t, mass=mass, time_sd=np.full(t.size, 0.5)))
-    posterior = Posterior(Likelihood(curves, gauge, errors_in_variables=True), gauge)
-    Z = posterior.priors.to_unconstrained(posterior.priors.sample(np.random.default_rng(5), 5))
-    whole = posterior.terms(Z)[1]
-    blocks = [c for c, prior_only in zip(posterior.block_curves, posterior.hyper_only) if not prior_only]
-    assert any(0 < len(c) < len(curves) for c in blocks)
-    for block in blocks:
-        np.testing.assert_allclose(posterior.terms(Z, block)[1], whole[:, block], rtol=1e-12)
-
-
-def _three_kinds_posterior(curves_per_kind=2, seed=4):
+def _three_kinds_posterior(curves_per_kind=2, seed=4, errors_in_variables=False):
     """OU noise, t0, tare and φ per fill (priors/gauge.toml, β up to 20:
-    beyond the domain of the mixture at D = 6.3 mm, d = 480 µm above 13.1)."""
+    beyond the domain of the mixture at D = 6.3 mm, d = 480 µm above 13.1);
+    with ``errors_in_variables``, every point's time uncertain by 0.5 s."""
     from silo_uq import priors as bundled
     from silo_uq.uq.priors import priors_from_tables
 
@@ -165,8 +143,24 @@ def _three_kinds_posterior(curves_per_kind=2, seed=4):
             here = model.Scene("mixture", 6.3e-3, 480e-6) if scene.kind == "mixture" and i == 0 else scene
             t = np.sort(rng.uniform(0, 60, 20 + 10 * i))
             mass = model.simulate(here, TRUTH, t - 1.0).mass[0] + rng.normal(0, 3e-3, t.size)
-            curves.append(Curve(id=f"{here.kind}{i}", scene=here, time=t, mass=mass))
-    return Posterior(Likelihood(curves, gauge), gauge)
+            time_sd = np.full(t.size, 0.5) if errors_in_variables else None
+            curves.append(Curve(id=f"{here.kind}{i}", scene=here, time=t, mass=mass, time_sd=time_sd))
+    return Posterior(Likelihood(curves, gauge, errors_in_variables=errors_in_variables), gauge)
+
+
+def test_each_block_evaluates_its_curves_as_the_whole_likelihood_does():
+    """The likelihoods of a Gibbs block's curves alone carry the whole one's
+    settings (errors in variables): the block's terms equal the whole
+    posterior's terms of those curves."""
+    posterior = _three_kinds_posterior(curves_per_kind=1, errors_in_variables=True)
+    Z = posterior.priors.to_unconstrained(posterior.priors.sample(np.random.default_rng(5), 5))
+    whole = posterior.terms(Z)[1]
+    blocks = [c for c, prior_only in zip(posterior.block_curves, posterior.hyper_only) if not prior_only]
+    assert any(0 < len(c) < len(posterior.likelihood.curves) for c in blocks)
+    for block in blocks:
+        np.testing.assert_allclose(posterior.terms(Z, block)[1], whole[:, block], rtol=1e-12)
+
+
 
 
 def test_curves_split_into_groups_of_equal_cost_each_kind_shared_out():
