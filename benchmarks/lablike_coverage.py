@@ -29,7 +29,8 @@ import pandas as pd
 
 from silo_uq import priors as bundled_priors
 from silo_uq.data import make_lablike
-from silo_uq.uq.calibration import Posterior, _diagnostics, calibrate
+from silo_uq.uq.calibration import Posterior, calibrate
+from silo_uq.uq.convergence import diagnostics
 from silo_uq.uq.curves import load_curves
 from silo_uq.uq.executor import open_executor
 from silo_uq.uq.likelihood import Likelihood
@@ -101,7 +102,7 @@ def replication(seed: int, workers: int = 2, max_steps: int = 3000, chains: Path
     tare_names = [f"tare[{c.id}]" for c in posterior.likelihood.curves]
     names = list(result.names) + tare_names
     draws = np.hstack([flat, np.moveaxis(tare, 0, 1).reshape(-1, len(tare_names))])
-    rhat, ess = _diagnostics(result.samples)
+    rhat, ess = diagnostics(result.samples)
     return {"seed": seed, "seconds": seconds, "steps": result.steps, "converged": result.converged,
             "max_rhat": rhat, "min_ess_bulk": ess, "checks": checks(names, draws, make_lablike.truths(text))}
 

@@ -39,7 +39,8 @@ from .timing import machine, machine_line
 from silo_uq import priors as bundled_priors
 from .lablike_coverage import PINNED_T0_SD, checks
 from silo_uq.data import make_lablike
-from silo_uq.uq.calibration import Posterior, _diagnostics, calibrate, initial_walkers
+from silo_uq.uq.calibration import Posterior, calibrate
+from silo_uq.uq.convergence import diagnostics, initial_walkers
 from silo_uq.uq.curves import load_curves
 from silo_uq.uq.laplace import map_and_laplace
 from silo_uq.uq.likelihood import Likelihood
@@ -69,7 +70,7 @@ def _run_blocks(posterior, max_steps):
     started = time.perf_counter()
     result = calibrate(posterior, seed=1, max_steps=max_steps, min_ess=400, workers=2)
     seconds = time.perf_counter() - started
-    rhat, ess = _diagnostics(result.samples)
+    rhat, ess = diagnostics(result.samples)
     return result, {"seconds": seconds, "steps": result.steps, "converged": result.converged, "max_rhat": rhat,
                     "min_ess_bulk": ess, "max_tau_steps": float(np.max(result.tau)),
                     "walkers": result.samples.shape[1]}
@@ -89,7 +90,7 @@ def _run_stretch(posterior, seconds, seed=1):
         spent = time.perf_counter() - began
     chain = sampler.get_chain()
     half = chain[chain.shape[0] // 2:]
-    rhat, ess = _diagnostics(half)
+    rhat, ess = diagnostics(half)
     return {"seconds": spent, "steps": sampler.iteration, "walkers": walkers, "max_rhat": rhat,
             "min_ess_bulk_second_half": ess, "ess_per_s": ess / spent,
             "acceptance": float(np.mean(sampler.acceptance_fraction))}

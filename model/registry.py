@@ -23,7 +23,11 @@ spirit of emcee's ``Move``: a new model variant is one module plus one
 ``initial_mass(scene, p)``, ``qoi(scene, p, nodes)``, ``curve(scene, p, t, nodes)``
     the physics, numpy in, numpy out (see ``model.discharge``);
 ``flow_at_level(scene, p, levels)``
-    optional: Q(h_s) of a mixture.
+    optional: Q(h_s) of a mixture;
+``PRIOR_DRAWN``
+    optional: the parameters that stop acting where the variant's effect
+    vanishes (the jet's n_c when its excess viscosity A → 0), which the data
+    may then leave at their prior; the sampler also draws them from it.
 """
 from __future__ import annotations
 

@@ -59,6 +59,8 @@ QOI_PARAMETERS = {name: names + ("jet_viscosity", "jet_grains") for name, names 
 scene_limits = mixture.scene_limits
 initial_mass = mixture.initial_mass
 check = mixture.check
+#: With A → 0 (no jet) n_c no longer acts: the sampler draws it from its prior too.
+PRIOR_DRAWN = ("jet_grains",)
 
 
 #: D/d at which ``jet_viscosity`` is the jet's excess viscosity.

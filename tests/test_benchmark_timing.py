@@ -22,6 +22,10 @@ def test_the_warm_up_and_the_slow_repeats_do_not_count():
 
 
 def test_the_output_says_which_blas_kernel_ran_and_what_set_it(monkeypatch):
+    from benchmarks.timing import BLAS_ENVIRONMENT
+
+    for name in BLAS_ENVIRONMENT:  # a dask LocalCluster's nanny sets some in the process that started it
+        monkeypatch.delenv(name, raising=False)
     monkeypatch.setenv("OPENBLAS_CORETYPE", "Haswell")
     monkeypatch.setenv("OPENBLAS_L2_SIZE", "262144")
     np.ones((50, 50)) @ np.ones((50, 50))  # numpy's BLAS is loaded

@@ -387,3 +387,38 @@ def test_the_simulation_memo_serves_a_move_of_the_noise_alone(monkeypatch):
     for key in (b"a", b"b", b"a", b"c"):
         memo.put("curve", key, key) if memo.get("curve", key) is None else None
     assert memo.get("curve", b"b") is None and memo.get("curve", b"a") == b"a" and memo.get("curve", b"c") == b"c"
+
+
+def test_r_hat_compares_four_groups_of_walkers():
+    """walker_groups pools each group's walkers step by step (the early
+    draws first, the remainder walkers left out); on chains that sample the
+    target exactly (52 walkers of 400 AR(1) draws, ρ = 0.9, stationary from
+    the start: τ = 19, ESS ~1,100) walker-by-walker R-hat exceeds 1.02 from
+    its own noise while the groups' is below 1.01; a group of walkers off by
+    0.7 standard deviation is still caught; summary.csv's r_hat is the
+    groups' one."""
+    import arviz as az
+
+    from silo_uq.uq.convergence import diagnostics, walker_groups
+    from silo_uq.uq.posterior import summary
+
+    walkers, draws = np.meshgrid(np.arange(9), np.arange(3), indexing="ij")
+    grouped = walker_groups(10 * walkers + draws)  # 9 walkers: 4 groups of 2, walker 8 left out
+    assert grouped.shape == (4, 6) and grouped[0].tolist() == [0, 10, 1, 11, 2, 12]
+    assert grouped[3].tolist() == [60, 70, 61, 71, 62, 72]
+    rng, rho = np.random.default_rng(1), 0.9
+    Z = np.empty((400, 52, 2))  # (draws, walkers, k)
+    Z[0] = rng.standard_normal((52, 2))
+    for t in range(1, 400):
+        Z[t] = rho * Z[t - 1] + np.sqrt(1 - rho**2) * rng.standard_normal((52, 2))
+    chains = np.moveaxis(Z, 1, 0)
+    assert min(float(az.rhat(chains[:, :, j])) for j in range(2)) > 1.02
+    rhat, ess = diagnostics(Z)
+    assert rhat < 1.01 and ess > 600
+    shifted = Z.copy()
+    shifted[:, :13, 0] += 0.7
+    assert diagnostics(shifted)[0] > 1.02
+    idata = az.from_dict(posterior={"a": chains[:, :, 0], "b": np.moveaxis(shifted, 1, 0)[:, :, 0]})
+    table = summary(idata).set_index("parameter")
+    np.testing.assert_allclose(table.r_hat, [float(az.rhat(walker_groups(chains[:, :, 0]))),
+                                             float(az.rhat(walker_groups(np.moveaxis(shifted, 1, 0)[:, :, 0])))])

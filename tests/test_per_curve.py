@@ -258,13 +258,69 @@ def test_moves_are_exact_on_a_gaussian_target():
     move = IndependenceMove(mean, cov, df=1e8, block=block, given=[2],
                             drag=Drag(shared, own, cov).restricted(block))
     sampler = emcee.EnsembleSampler(20, 5, log_prob, vectorize=True, moves=[move])
+    sampler.random_state = np.random.RandomState(1).get_state()
     sampler.run_mcmc(rng.multivariate_normal(mean, cov, 20), 50, progress=False)
     assert sampler.acceptance_fraction.mean() > 0.999
     # without the drag the same proposal is no longer the conditional: rejections
     plain = IndependenceMove(mean, cov, df=1e8, block=block, given=[2])
     sampler = emcee.EnsembleSampler(20, 5, log_prob, vectorize=True, moves=[plain])
+    sampler.random_state = np.random.RandomState(1).get_state()
     sampler.run_mcmc(rng.multivariate_normal(mean, cov, 20), 50, progress=False)
     assert sampler.acceptance_fraction.mean() < 0.9
+
+
+def test_a_draw_from_the_prior_is_exact():
+    """PriorDraw alone (an independence proposal from the priors of n_c,
+    lognormal, and Δφ, uniform on [0, 0.09]) samples prior × likelihood:
+    with a Gaussian likelihood of log n_c (log 40, sd 0.5) and of Δφ (0.03,
+    0.01), log n_c's posterior is the Gaussian product (mean 3.55, sd 0.447)
+    and Δφ's N(0.03, 0.01) (truncated 3 sd away); a proposal whose factor
+    left out the Jacobian would sample n_c's prior shifted by σ²."""
+    import emcee
+
+    from silo_uq.uq.moves import PriorDraw
+
+    tables = load_priors().to_tables()
+    prior = priors_from_tables({n: tables[n] for n in ("jet_grains", "dilation")}, "test")
+
+    def log_prob(Z):
+        X, log_jacobian = prior.from_unconstrained(Z)
+        like = -0.5 * ((np.log(X[:, 0]) - np.log(40.0)) / 0.5) ** 2 - 0.5 * ((X[:, 1] - 0.03) / 0.01) ** 2
+        return prior.logpdf(X) + log_jacobian + like
+
+    rng = np.random.default_rng(2)
+    sampler = emcee.EnsembleSampler(32, 2, log_prob, vectorize=True, moves=[PriorDraw(prior, [0, 1])])
+    sampler.random_state = np.random.RandomState(3).get_state()
+    sampler.run_mcmc(prior.to_unconstrained(prior.sample(rng, 32)), 3000, progress=False)
+    X = prior.from_unconstrained(sampler.get_chain(discard=200).reshape(-1, 2))[0]
+    log_n = np.log(X[:, 0])
+    precision = 1 / 1.0**2 + 1 / 0.5**2
+    np.testing.assert_allclose([log_n.mean(), log_n.std()],
+                               [(np.log(20.0) + 4 * np.log(40.0)) / precision, precision**-0.5], atol=0.02)
+    np.testing.assert_allclose([X[:, 1].mean(), X[:, 1].std()], [0.03, 0.01], atol=4e-4)
+
+
+def test_a_variants_parameter_that_can_stop_acting_is_drawn_from_its_prior():
+    """The jet's n_c (viscous_jet's PRIOR_DRAWN) gets a PriorDraw block in
+    the Gibbs sweep, over the mixture curves it acts on; the paper's
+    physics has none."""
+    from silo_uq.uq.calibration import _moves
+    from silo_uq.uq.laplace import map_and_laplace
+    from silo_uq.uq.moves import GibbsSweep, PriorDraw
+
+    rng = np.random.default_rng(5)
+    curves = three_curves(rng)
+    paper = Posterior(Likelihood(curves, gauge_priors()), gauge_priors())
+    assert paper.prior_drawn == []
+    jet = [dataclasses.replace(c, scene=c.scene.with_variant("viscous_jet")) if c.scene.kind == "mixture" else c
+           for c in curves]
+    post = Posterior(Likelihood(jet, gauge_priors()), gauge_priors())
+    assert [(post.names[j], [jet[i].id for i in touched]) for j, touched in post.prior_drawn] == \
+        [("jet_grains", [c.id for c in jet if c.scene.kind == "mixture"])]
+    z, cov = map_and_laplace(post)
+    sweep = next(m for m, _ in _moves({"laplace_mean": z, "laplace_cov": cov}, post) if isinstance(m, GibbsSweep))
+    drawn = [(move, curves) for move, curves, _ in sweep.blocks if isinstance(move, PriorDraw)]
+    assert [[post.names[j] for j in move.columns] for move, _ in drawn] == [["jet_grains"]]
 
 
 def test_a_gibbs_sweep_keeps_each_walkers_log_probability_exact():
@@ -502,6 +558,7 @@ def test_the_population_scale_move_is_reversible_with_its_jacobian_and_keeps_the
 
     sampler = emcee.EnsembleSampler(32, len(names), log_prob, vectorize=True,
                                     moves=[(move, 0.5), (emcee.moves.GaussianMove(0.05), 0.5)])
+    sampler.random_state = np.random.RandomState(4).get_state()  # emcee's own stream, not numpy's global one
     sampler.run_mcmc(prior.to_unconstrained(prior.sample(rng, 32)), 4000, progress=False)
     sd = prior.from_unconstrained(sampler.get_chain(discard=1000, thin=10).reshape(-1, len(names)))[0][:, spread]
     np.testing.assert_allclose(np.quantile(sd, [0.25, 0.5, 0.75]), stats.halfnorm(scale=0.03).ppf([0.25, 0.5, 0.75]),

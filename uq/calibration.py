@@ -42,12 +42,13 @@ import numpy as np
 from silo_uq import model
 
 from .chainstore import ResumableBackend
+from .convergence import diagnostics
 from .curves import curves_digest
 from .executor import ForkedWorker
 from .laplace import map_and_laplace
 from .likelihood import Likelihood, SimulationMemo
 from .moves import (BlockDEMove, Drag, DraggedWalk, GibbsSweep, IndependenceMove, PerCurveMove, PopulationScaleMove,
-                    TimingDrag, timing_weights)
+                    PriorDraw, TimingDrag, timing_weights)
 from .priors import PriorSet, correlation_name, noise_name, split_per_curve
 
 
@@ -81,6 +82,11 @@ class Posterior:
         #: Per hierarchical prior with a free spread: (the spread's column, the mean's column, the members'
         #: columns), for :class:`~uq.moves.PopulationScaleMove`.
         self.populations = self._populations()
+        #: Per shared parameter that some curve's physics may leave at its prior (its ``PRIOR_DRAWN``): (its
+        #: column, the curves it acts on), for :class:`~uq.moves.PriorDraw`.
+        self.prior_drawn = [(j, self._touched([j])) for j in self.shared_columns
+                            if any(self.names[j] in getattr(c.scene.physics, "PRIOR_DRAWN", ())
+                                   for c in likelihood.curves)]
         # The likelihood of each set of curves evaluated alone (a block's, a worker's share of one), made at
         # its first use; all share one memo of simulated curves: a move of the noise alone simulates nothing.
         self._partial: dict[tuple, Likelihood] = {}
@@ -380,16 +386,6 @@ def _burn_and_thin(tau, steps):
     return int(min(np.ceil(5 * np.max(tau)), steps // 2)), max(1, int(0.5 * np.min(tau)))
 
 
-def _diagnostics(Z):
-    """(max split R-hat, min bulk ESS) over parameters of a (draws, walkers, k) chain."""
-    import arviz as az
-
-    chains = np.moveaxis(Z, 1, 0)  # (walkers, draws, k): walkers as chains, as az.from_emcee does
-    rhat = max(float(az.rhat(chains[:, :, j])) for j in range(Z.shape[2]))
-    ess = min(float(az.ess(chains[:, :, j], method="bulk")) for j in range(Z.shape[2]))
-    return rhat, ess
-
-
 def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, max_steps: int = 20000,
               start: str = "map", check_every: int = 50, tau_multiple: float = 50.0, tau_rtol: float = 0.05,
               rhat_max: float = 1.01, min_ess: float = 1000.0, adapt_at=None, store=None,
@@ -399,7 +395,9 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
     Converged means: the chain is longer than ``tau_multiple`` integrated
     autocorrelation times, τ moved by less than ``tau_rtol`` since the last
     check, and after burn-in (5τ) and thinning (τ/2) every parameter has split
-    R-hat ≤ ``rhat_max`` and bulk ESS ≥ ``min_ess`` (ArviZ, walkers as chains).
+    R-hat ≤ ``rhat_max`` (ArviZ, over four groups of walkers: :func:`~uq.convergence.walker_groups`) and
+    bulk ESS ≥
+    ``min_ess`` (ArviZ, walkers as chains).
 
     At the steps in ``adapt_at`` (if not yet converged; by default
     :data:`ADAPT_AT` or, with per-curve coordinates, :data:`ADAPT_AT_PER_CURVE`)
@@ -472,7 +470,7 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
         tau = autocorr(sampler.iteration)
         length = sampler.iteration - start_of_segment()
         burn, thin = _burn_and_thin(tau, length)
-        rhat, ess = _diagnostics(sampler.get_chain(discard=start_of_segment() + burn, thin=thin))
+        rhat, ess = diagnostics(sampler.get_chain(discard=start_of_segment() + burn, thin=thin))
         settled = previous is not None and np.all(np.abs(previous - tau) <= tau_rtol * tau)
         converged = bool(np.all(np.isfinite(tau)) and np.all(tau_multiple * tau < length) and settled
                          and rhat <= rhat_max and ess >= min_ess)
@@ -558,7 +556,11 @@ def _moves(extras, posterior: Posterior):
         if "laplace_cov" not in extras:
             return [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
         independence = IndependenceMove(extras["laplace_mean"], 1.2**2 * extras["laplace_cov"])
-        return [(independence, 0.5), (emcee.moves.DEMove(), 0.4), (emcee.moves.DESnookerMove(), 0.1)]
+        moves = [(independence, 0.5), (emcee.moves.DEMove(), 0.4), (emcee.moves.DESnookerMove(), 0.1)]
+        if posterior.prior_drawn:
+            drawn = PriorDraw(posterior.priors, [j for j, _ in posterior.prior_drawn])
+            moves = [(move, 0.9 * weight) for move, weight in moves] + [(drawn, 0.1)]
+        return moves
     shared, own, cov = posterior.shared_columns, posterior.curve_columns, extras.get("laplace_cov")
     if cov is None:
         walk = PerCurveMove(posterior, own, posterior.column_curve, _curve_scales(posterior, cov, walk=True))
@@ -589,6 +591,8 @@ def _moves(extras, posterior: Posterior):
         carried = [] if noise else np.setdiff1d(own[np.isin(posterior.column_curve, curves)], timing.columns)
         blocks.append((IndependenceMove(mean, scaled, block=block, given=np.setdiff1d(shared, block),
                                         drag=drag.restricted(block, carried), timing=timing), curves, hyper))
+    # A parameter the data may leave at its prior is drawn from it as well (its own block of the sweep).
+    blocks += [(PriorDraw(posterior.priors, [j]), curves, False) for j, curves in posterior.prior_drawn]
     # Each population's spread with its members scaled along (the funnel of few fills, see the move), and its
     # mean with everything else along the regression on it.
     population = []

@@ -11,7 +11,9 @@ the shared parameters, so the sampler is a Metropolis-within-Gibbs scheme:
   the physics of its discharge (:class:`TimingDrag`);
 * :class:`PerCurveMove` moves every curve's own parameters at once, each
   curve accepted or rejected on its own likelihood, so one evaluation of all
-  curves updates all of them.
+  curves updates all of them;
+* :class:`PriorDraw` draws a parameter that the data may leave at its prior
+  (a variant's ``PRIOR_DRAWN``) afresh from it.
 
 Each move leaves the walker's joint posterior invariant whatever the held
 coordinates are, so their mixture does too.
@@ -263,6 +265,38 @@ class DraggedWalk(emcee.moves.MHMove):
         proposal = coords.copy()
         proposal[:, self.block] += random.standard_normal((coords.shape[0], self.block.size)) @ self.chol.T
         return self.drag(coords, proposal), np.zeros(coords.shape[0])
+
+
+class PriorDraw(emcee.moves.MHMove):
+    """Independence Metropolis of the coordinates ``columns`` from their own
+    priors (``priors``, a :class:`~uq.priors.PriorSet` without hyperparameters
+    for them), the others held: the proposal density is the prior's part of
+    the target, so a walker moves with the likelihood ratio alone.  It is
+    the move of a parameter that the data can leave at its prior: with a
+    variant's effect absent (the jet's excess viscosity A → 0) its other
+    parameter (the jet's n_c) no longer acts, and a walk along its prior's
+    whole width is slow where one draw crosses it."""
+
+    def __init__(self, priors, columns):
+        self.columns = np.asarray(columns, dtype=int)
+        self.laws = [list(priors.free.values())[j] for j in self.columns]
+        if any(law.hyper for law in self.laws):
+            raise ValueError("PriorDraw needs priors without hyperparameters")
+        super().__init__(self._propose)
+
+    def _log_density(self, Z):
+        """The prior's log-density of the moved coordinates, unconstrained (with the Jacobian)."""
+        total = np.zeros(Z.shape[0])
+        for law, j in zip(self.laws, self.columns):
+            x, log_jacobian = law.from_unconstrained(Z[:, j])
+            total += law.logpdf(x) + log_jacobian
+        return total
+
+    def _propose(self, coords, random):
+        proposal = coords.copy()
+        for law, j in zip(self.laws, self.columns):
+            proposal[:, j] = law.to_unconstrained(law.ppf(random.uniform(size=coords.shape[0])))
+        return proposal, self._log_density(coords) - self._log_density(proposal)
 
 
 class BlockDEMove(emcee.moves.DEMove):

@@ -142,12 +142,21 @@ def study_of(idata):
 
 
 def summary(idata: az.InferenceData):
-    """The ArviZ summary with SPEC §5's columns (94% HDI), then one row per
-    fixed parameter: its value as mean and both HDI bounds, sd 0, and no ESS
-    or R-hat (nothing was sampled)."""
+    """The ArviZ summary with SPEC §5's columns (94% HDI), R-hat over four
+    groups of walkers as the calibration's convergence rule computes it
+    (:func:`~uq.convergence.walker_groups`), then one row per fixed
+    parameter: its value as mean and both HDI bounds, sd 0, and no ESS or
+    R-hat (nothing was sampled)."""
     import pandas as pd
+    import xarray as xr
+
+    from .convergence import walker_groups
 
     table = az.summary(idata, kind="all", hdi_prob=0.94, round_to="none")
+    posterior = idata.posterior
+    grouped = xr.Dataset({name: (var.dims, walker_groups(var.values)) for name, var in posterior.data_vars.items()},
+                         coords={dim: posterior.coords[dim] for dim in posterior.dims if dim not in ("chain", "draw")})
+    table["r_hat"] = az.summary(grouped, kind="diagnostics", round_to="none")["r_hat"].reindex(table.index)
     table = table.rename_axis("parameter").reset_index()[SUMMARY_COLUMNS]
     fixed = json.loads(idata.attrs.get("fixed_parameters", "{}"))
     rows = [{"parameter": name, "mean": value, "sd": 0.0, "hdi_3%": value, "hdi_97%": value} for name, value in

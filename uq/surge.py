@@ -335,9 +335,10 @@ def measure(curve: Curve, priors: PriorSet, seed: int, *, window: float | None =
     """The measured QoIs of ``curve`` (see the module docstring): the posterior
     of its changepoints sampled until the chain is ``tau_multiple`` τ long,
     τ has settled, and after burn-in (5τ) and thinning (τ/2) the split R-hat
-    is at most ``rhat_max`` and the bulk ESS at least ``min_ess`` for every
+    (four groups of walkers) is at most ``rhat_max`` and the bulk ESS at least ``min_ess`` for every
     coordinate; or ``max_steps``."""
-    from .calibration import _burn_and_thin, _diagnostics
+    from .calibration import _burn_and_thin
+    from .convergence import diagnostics
 
     target = SegmentedCurve(curve, priors)
     rng = np.random.default_rng(seed)
@@ -362,12 +363,12 @@ def measure(curve: Curve, priors: PriorSet, seed: int, *, window: float | None =
         previous = tau
         if np.all(np.isfinite(tau)) and np.all(tau_multiple * tau < sampler.iteration) and settled:
             burn, thin = _burn_and_thin(tau, sampler.iteration)
-            rhat, ess = _diagnostics(sampler.get_chain(discard=burn, thin=thin))
+            rhat, ess = diagnostics(sampler.get_chain(discard=burn, thin=thin))
             converged = rhat <= rhat_max and ess >= min_ess
     burn, thin = _burn_and_thin(tau, sampler.iteration)
     chain = sampler.get_chain(discard=burn, thin=thin)
     if not converged:
-        rhat, _ = _diagnostics(chain)
+        rhat, _ = diagnostics(chain)
     flat = chain.reshape(-1, k)
     flat = flat[np.linspace(0, flat.shape[0] - 1, min(DRAWS, flat.shape[0])).round().astype(int)]
     draws = target.quantities(flat, np.random.default_rng(seed + 1), window)
