@@ -39,8 +39,8 @@ from .timing import machine, machine_line
 from silo_uq import priors as bundled_priors
 from .lablike_coverage import PINNED_T0_SD, checks
 from silo_uq.data import make_lablike
-from silo_uq.uq.calibration import Posterior, calibrate
-from silo_uq.uq.convergence import diagnostics, initial_walkers
+from silo_uq.uq.calibration import Posterior, calibrate, initial_walkers
+from silo_uq.uq.convergence import diagnostics
 from silo_uq.uq.curves import load_curves
 from silo_uq.uq.laplace import map_and_laplace
 from silo_uq.uq.likelihood import Likelihood
