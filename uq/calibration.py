@@ -395,9 +395,9 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
     Converged means: the chain is longer than ``tau_multiple`` integrated
     autocorrelation times, τ moved by less than ``tau_rtol`` since the last
     check, and after burn-in (5τ) and thinning (τ/2) every parameter has split
-    R-hat ≤ ``rhat_max`` (ArviZ, over four groups of walkers: :func:`~uq.convergence.walker_groups`) and
-    bulk ESS ≥
-    ``min_ess`` (ArviZ, walkers as chains).
+    R-hat ≤ ``rhat_max`` (ArviZ, over four groups of walkers:
+    :func:`~uq.convergence.walker_groups`) and bulk ESS ≥ ``min_ess``
+    (ArviZ, walkers as chains).
 
     At the steps in ``adapt_at`` (if not yet converged; by default
     :data:`ADAPT_AT` or, with per-curve coordinates, :data:`ADAPT_AT_PER_CURVE`)
