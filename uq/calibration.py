@@ -42,7 +42,7 @@ import numpy as np
 from silo_uq import model
 
 from .chainstore import ResumableBackend
-from .convergence import diagnostics
+from .convergence import burn_and_thin, diagnostics
 from .curves import curves_digest
 from .executor import ForkedWorker
 from .laplace import map_and_laplace
@@ -380,12 +380,6 @@ def initial_walkers(posterior: Posterior, walkers: int, rng, start: str, z_map=N
     return Z
 
 
-def _burn_and_thin(tau, steps):
-    if not np.all(np.isfinite(tau)):
-        return steps // 2, 1
-    return int(min(np.ceil(5 * np.max(tau)), steps // 2)), max(1, int(0.5 * np.min(tau)))
-
-
 def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, max_steps: int = 20000,
               start: str = "map", check_every: int = 50, tau_multiple: float = 50.0, tau_rtol: float = 0.05,
               rhat_max: float = 1.01, min_ess: float = 1000.0, adapt_at=None, store=None,
@@ -469,7 +463,7 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
         """The convergence check of the chain so far: (τ, converged)."""
         tau = autocorr(sampler.iteration)
         length = sampler.iteration - start_of_segment()
-        burn, thin = _burn_and_thin(tau, length)
+        burn, thin = burn_and_thin(tau, length)
         rhat, ess = diagnostics(sampler.get_chain(discard=start_of_segment() + burn, thin=thin))
         settled = previous is not None and np.all(np.abs(previous - tau) <= tau_rtol * tau)
         converged = bool(np.all(np.isfinite(tau)) and np.all(tau_multiple * tau < length) and settled
@@ -511,7 +505,7 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
             continue
         tau, converged = check(previous)
         previous = tau
-    burn, thin = _burn_and_thin(tau, sampler.iteration - start_of_segment())
+    burn, thin = burn_and_thin(tau, sampler.iteration - start_of_segment())
     burn += start_of_segment()
     Z = sampler.get_chain(discard=burn, thin=thin)
     X = posterior.physical(Z.reshape(-1, k)).reshape(Z.shape)

@@ -1,5 +1,6 @@
 """Convergence diagnostics of an ensemble's chain: R-hat over groups of
-walkers, bulk ESS with the walkers as chains (ArviZ both)."""
+walkers, bulk ESS with the walkers as chains (ArviZ both), and the burn-in
+and thinning the calibration and the surge measurement apply."""
 from __future__ import annotations
 
 import numpy as np
@@ -36,3 +37,12 @@ def diagnostics(Z):
     rhat = max(float(az.rhat(grouped[:, :, j])) for j in range(Z.shape[2]))
     ess = min(float(az.ess(chains[:, :, j], method="bulk")) for j in range(Z.shape[2]))
     return rhat, ess
+
+
+def burn_and_thin(tau, steps):
+    """(burn-in, thinning) [steps] of a chain of ``steps`` with autocorrelation
+    times ``tau``: 5 of the longest τ (at most half the chain), half the
+    shortest (at least 1); half the chain and no thinning while τ is unknown."""
+    if not np.all(np.isfinite(tau)):
+        return steps // 2, 1
+    return int(min(np.ceil(5 * np.max(tau)), steps // 2)), max(1, int(0.5 * np.min(tau)))

@@ -335,10 +335,9 @@ def measure(curve: Curve, priors: PriorSet, seed: int, *, window: float | None =
     """The measured QoIs of ``curve`` (see the module docstring): the posterior
     of its changepoints sampled until the chain is ``tau_multiple`` τ long,
     τ has settled, and after burn-in (5τ) and thinning (τ/2) the split R-hat
-    (four groups of walkers) is at most ``rhat_max`` and the bulk ESS at least ``min_ess`` for every
-    coordinate; or ``max_steps``."""
-    from .calibration import _burn_and_thin
-    from .convergence import diagnostics
+    (four groups of walkers) is at most ``rhat_max`` and the bulk ESS at
+    least ``min_ess`` for every coordinate; or ``max_steps``."""
+    from .convergence import burn_and_thin, diagnostics
 
     target = SegmentedCurve(curve, priors)
     rng = np.random.default_rng(seed)
@@ -362,10 +361,10 @@ def measure(curve: Curve, priors: PriorSet, seed: int, *, window: float | None =
         settled = previous is not None and np.all(np.abs(previous - tau) <= 0.05 * tau)
         previous = tau
         if np.all(np.isfinite(tau)) and np.all(tau_multiple * tau < sampler.iteration) and settled:
-            burn, thin = _burn_and_thin(tau, sampler.iteration)
+            burn, thin = burn_and_thin(tau, sampler.iteration)
             rhat, ess = diagnostics(sampler.get_chain(discard=burn, thin=thin))
             converged = rhat <= rhat_max and ess >= min_ess
-    burn, thin = _burn_and_thin(tau, sampler.iteration)
+    burn, thin = burn_and_thin(tau, sampler.iteration)
     chain = sampler.get_chain(discard=burn, thin=thin)
     if not converged:
         rhat, _ = diagnostics(chain)
