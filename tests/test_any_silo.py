@@ -178,7 +178,8 @@ def test_calibrate_starts_a_new_chain_when_the_data_changed(tmp_path, capsys):
     assert "resumed from 0" in (out / "calibration.html").read_text()
 
 
-STUDY = ["--sobol-n-max", "256", "--max-steps", "1500", "--min-ess", "150", "--draws", "100", "--workers", "2"]
+# A study that stops at 600 steps, converged or not: these tests check what it writes, not its chain.
+STUDY = ["--sobol-n-max", "256", "--max-steps", "600", "--min-ess", "150", "--draws", "100", "--workers", "2"]
 
 
 def _partial_priors(path, kinds):

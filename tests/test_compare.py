@@ -90,7 +90,7 @@ def small(tmp_path_factory):
 
 def _compare(small, out, *extra):
     return main(["compare", "--data", str(small / "d.csv"), "--measured", str(small / "measured.csv"),
-                 "--variants", "paper,dilated_bed", "--max-steps", "600", "--min-ess", "50", "--workers", "1",
+                 "--variants", "paper,dilated_bed", "--max-steps", "300", "--min-ess", "50", "--workers", "1",
                  *extra, "--out", str(out)])
 
 
