@@ -3,13 +3,15 @@ of the paper's grid and an SBC, each on ``processes`` and on
 ``dask-local:N`` with the same number of workers, the same tasks and the
 same results (checked), with the number of tasks and the bytes each ships.
 
-    python -m benchmarks.scheduler_overhead [--workers 2] [--replications 100] [--repeats 7] [--stages sobol,sbc]
-        [--out benchmarks/results]
+    python -m benchmarks.scheduler_overhead [--workers 2] [--replications 100] [--repeats 7]
+        [--stages idle,sobol,sbc] [--out benchmarks/results]
 
 The wall times exclude opening the executor (a LocalCluster takes a few
 seconds to start, once per command), which is reported apart.  The Sobol
 runs (a few seconds each) are repeated, the schedulers taking turns, and
-the overhead is that of the medians.
+the overhead is that of the medians.  ``idle``: the cores an idle
+LocalCluster uses (its scheduler and nannies in this process, its workers),
+with dask's default settings and with ``uq/dask.yaml``.
 """
 from __future__ import annotations
 
@@ -60,13 +62,38 @@ def sbc_run(scheduler: str, workers: int, replications: int) -> dict:
             "result": ranks, "converged": summary["converged"]}
 
 
+def idle(workers: int, seconds: float = 10.0) -> dict:
+    """Cores used by an idle ``dask-local:workers`` cluster over ``seconds``: by this process (the scheduler
+    and the nannies) and by the workers, with dask's defaults and with silo-uq's settings."""
+    import logging
+
+    import psutil
+    from distributed import Client, LocalCluster
+
+    def measure():
+        time.sleep(2.0)  # past the start
+        processes = [psutil.Process(), *psutil.Process().children(recursive=True)]
+        before = [p.cpu_times() for p in processes]
+        time.sleep(seconds)
+        used = [(a.user + a.system - b.user - b.system) / seconds
+                for a, b in zip((p.cpu_times() for p in processes), before)]
+        return {"caller": round(used[0], 4), "workers": round(sum(used[1:]), 4)}
+
+    with LocalCluster(n_workers=workers, threads_per_worker=1, dashboard_address=None,
+                      silence_logs=logging.ERROR) as cluster, Client(cluster):
+        defaults = measure()
+    with open_executor(workers, f"dask-local:{workers}"):
+        ours = measure()
+    return {"seconds": seconds, "dask_defaults_cores": defaults, "silo_uq_cores": ours}
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--replications", type=int, default=100)
     parser.add_argument("--repeats", type=int, default=7,
                         help="Sobol runs on each scheduler, interleaved (this machine's speed drifts by tens of %%)")
-    parser.add_argument("--stages", default="sobol,sbc", help="which of sobol,sbc to measure")
+    parser.add_argument("--stages", default="idle,sobol,sbc", help="which of idle,sobol,sbc to measure")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results"))
     args = parser.parse_args(argv)
     where = machine()
@@ -75,6 +102,10 @@ def main(argv=None):
     stages = {"sobol": (lambda s: sobol(s, args.workers), args.repeats),
               "sbc": (lambda s: sbc_run(s, args.workers, args.replications), 1)}
     for name in args.stages.split(","):
+        if name == "idle":
+            report[name] = idle(args.workers)
+            print(f"idle: {json.dumps(report[name])}", flush=True)
+            continue
         run, repeats = stages[name]
         pairs = [(run("processes"), run(f"dask-local:{args.workers}")) for _ in range(repeats)]
         here, there = pairs[0]

@@ -13,6 +13,7 @@ import pytest
 pytest.importorskip("distributed")
 
 from silo_uq.cli import main  # noqa: E402
+from silo_uq.uq import executor  # noqa: E402
 from silo_uq.uq.executor import open_executor, run_tasks  # noqa: E402
 
 
@@ -62,6 +63,24 @@ def test_every_worker_runs_blas_on_one_thread(cluster):
 
     threads = cluster.client.run(blas_threads)
     assert len(threads) == 2 and all(t == [1] for t in threads.values()), threads
+
+
+def test_local_workers_keep_malloc_adaptive_and_their_housekeeping_quiet(cluster):
+    """uq/dask.yaml reaches every worker: no MALLOC_TRIM_THRESHOLD_, no
+    sampling profiler, the event loop's tick at 1 s (dask's defaults cost 0.2
+    of a core when idle); and workers started by hand read the same file."""
+    def settings():
+        import dask
+
+        return (os.environ.get("MALLOC_TRIM_THRESHOLD_"), dask.config.get("distributed.worker.profile.enabled"),
+                dask.config.get("distributed.admin.tick.interval"))
+
+    seen = cluster.client.run(settings)
+    assert len(seen) == 2 and all(s == (None, False, "1s") for s in seen.values()), seen
+    by_hand = subprocess.run([sys.executable, "-c", "import dask, distributed; print(dask.config.get("
+                              "'distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_'))"],
+                             env=os.environ | {"DASK_CONFIG": str(executor.WORKER_CONFIG)}, capture_output=True, text=True)
+    assert by_hand.stdout.strip() == "None", by_hand.stderr
 
 
 def test_a_worker_that_dies_costs_only_its_tasks(cluster):

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import multiprocessing
+from pathlib import Path
 
 
 #: The values of ``--scheduler`` (SPEC §8.6), for help texts.
@@ -132,12 +133,22 @@ def _serve(fn, connection, callers_end):
             connection.send((False, exc))
 
 
-#: The dask setting that leaves out of each LocalCluster worker's environment
-#: dask's MALLOC_TRIM_THRESHOLD_=65536, which returns every freed block to
-#: the system at once and made silo-uq's array-heavy Sobol tasks 40% slower
-#: (glibc's adaptive threshold stays on; dask's BLAS settings stay).  For
-#: workers started by hand: DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON__MALLOC_TRIM_THRESHOLD_=None.
-KEEP_MALLOC_ADAPTIVE = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+#: The dask settings of silo-uq's workers, applied to every ``dask-local:N``
+#: cluster (whose scheduler and nannies run in the caller's process, its
+#: workers beside them): why each, in the file.  Workers started by hand read
+#: it with ``DASK_CONFIG=<this path>`` (README).
+WORKER_CONFIG = Path(__file__).with_name("dask.yaml")
+
+
+def _dotted(tree: dict, prefix: str = "") -> dict:
+    """A nested mapping as dotted keys (``dask.config.set`` replaces a whole subtree given as a mapping)."""
+    out = {}
+    for key, value in tree.items():
+        if isinstance(value, dict) and value:
+            out |= _dotted(value, f"{prefix}{key}.")
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
 
 
 class DaskExecutor(cf.Executor):
@@ -157,7 +168,9 @@ class DaskExecutor(cf.Executor):
         if address is None:
             import dask
 
-            with dask.config.set(KEEP_MALLOC_ADAPTIVE):
+            import yaml
+
+            with dask.config.set(_dotted(yaml.safe_load(WORKER_CONFIG.read_text()))):
                 self.cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
                                             dashboard_address=None, silence_logs=logging.ERROR)
             address = self.cluster
