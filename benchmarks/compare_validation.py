@@ -20,7 +20,11 @@ and ``compare_validation.json``: the LOO ranking, the misfit curves of each
 variant, and the measured against predicted flow ratio at D = 6.3 mm,
 d = 100 µm.
 
-    python -m benchmarks.compare_validation [--process paper slow-jet] [--out benchmarks/results]
+    python -m benchmarks.compare_validation [--process paper slow-jet] [--max-steps 3000] [--out benchmarks/results]
+
+Each variant's chain stops at ``--max-steps`` (``compare``'s own default is
+20,000): on the slow-jet process the paper variant's chain does not mix
+(τ grows with the chain), and the comparison is to say so in minutes.
 """
 from __future__ import annotations
 
@@ -69,6 +73,15 @@ def _water_empty(scene, p, h0):
 PROCESSES = {"paper": None, "slow-jet": slow_jet}
 
 
+def _runs(page: Path) -> dict:
+    """Each variant's chain as compare.html states it: {variant: {steps, converged, seconds}}."""
+    import re
+
+    text = page.read_text(encoding="utf-8")
+    return {v: {"steps": int(steps.replace(",", "")), "converged": state == "converged", "seconds": int(secs)}
+            for v, steps, state, secs in re.findall(r"(\w+): ([\d,]+) steps, (converged|NOT converged), (\d+) s", text)}
+
+
 def dataset(process: str, seed: int = SEED) -> str:
     """The CSV text of the water and mixture curves of ``process``, labelled SYNTHETIC."""
     rng = np.random.default_rng(seed)
@@ -83,7 +96,7 @@ def dataset(process: str, seed: int = SEED) -> str:
     return "\n".join(header + [",".join(make_lablike.COLUMNS)] + [",".join(r) for r in rows]) + "\n"
 
 
-def run(process: str, out: Path, workers: int = 2) -> dict:
+def run(process: str, out: Path, workers: int = 2, max_steps: int = 3000) -> dict:
     import pandas as pd
 
     from silo_uq import priors as bundled
@@ -96,7 +109,7 @@ def run(process: str, out: Path, workers: int = 2) -> dict:
     gauge = Path(str(bundled.path())).with_name("gauge.toml")
     started = time.perf_counter()
     code = main(["compare", "--data", str(data), "--priors", str(gauge), "--variants", "all", "--workers",
-                 str(workers), "--out", str(folder)])
+                 str(workers), "--max-steps", str(max_steps), "--out", str(folder)])
     seconds = time.perf_counter() - started
     if code != 0:
         raise SystemExit(f"compare failed on {process}")
@@ -105,6 +118,7 @@ def run(process: str, out: Path, workers: int = 2) -> dict:
     fine = adequacy[(adequacy.aperture_mm == 6.3) & (adequacy.grain_um == 100)]
     return {
         "process": process, "seconds": round(seconds, 1), "curves": int(adequacy.curve.nunique()),
+        "max_steps": max_steps, "runs": _runs(folder / "compare.html"),
         "loo": table.to_dict(orient="records"),
         "misfits": {v: sorted(rows.curve[rows.verdict == "misfit"]) for v, rows in adequacy.groupby("variant")},
         "flow_ratio_D6.3_d100": {row.variant: {"measured": row.flow_ratio_measured,
@@ -120,10 +134,11 @@ if __name__ == "__main__":
     parser.add_argument("--process", nargs="+", choices=tuple(PROCESSES), default=list(PROCESSES))
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--max-steps", type=int, default=3000)
     args = parser.parse_args()
     path = args.out / "compare_validation.json"
     results = json.loads(path.read_text()) if path.is_file() else {}
     for process in args.process:
-        results[process] = run(process, args.out, args.workers)
+        results[process] = run(process, args.out, args.workers, args.max_steps)
         path.write_text(json.dumps(results, indent=1, default=float) + "\n")
         print(json.dumps(results[process], indent=1, default=float))
