@@ -140,17 +140,6 @@ def _serve(fn, connection, callers_end):
 WORKER_CONFIG = Path(__file__).with_name("dask.yaml")
 
 
-def _dotted(tree: dict, prefix: str = "") -> dict:
-    """A nested mapping as dotted keys (``dask.config.set`` replaces a whole subtree given as a mapping)."""
-    out = {}
-    for key, value in tree.items():
-        if isinstance(value, dict) and value:
-            out |= _dotted(value, f"{prefix}{key}.")
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
-
-
 class DaskExecutor(cf.Executor):
     """Tasks on dask.distributed workers: a ``LocalCluster`` of ``n_workers``
     single-threaded processes, or the cluster of the scheduler at ``address``.
@@ -167,10 +156,10 @@ class DaskExecutor(cf.Executor):
         self.cluster = None
         if address is None:
             import dask
-
             import yaml
 
-            with dask.config.set(_dotted(yaml.safe_load(WORKER_CONFIG.read_text()))):
+            # merged into the whole configuration (set() would replace the "distributed" tree, not update it)
+            with dask.config.set(dask.config.merge(dask.config.config, yaml.safe_load(WORKER_CONFIG.read_text()))):
                 self.cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
                                             dashboard_address=None, silence_logs=logging.ERROR)
             address = self.cluster
