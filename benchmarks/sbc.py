@@ -126,8 +126,8 @@ def full_replication(r: int):
         tares.append(tare)
     posterior = Posterior(Likelihood(curves, priors), priors)
     start = time.perf_counter()
-    # 99 nearly independent draws are needed: 20 τ of chain (not 50), R-hat ≤ 1.05, ESS ≥ 150
-    result = calibrate(posterior, seed=r, max_steps=4000, min_ess=150, rhat_max=1.05, tau_multiple=20)
+    # 99 nearly independent draws are needed: R-hat ≤ 1.05, ESS ≥ 150
+    result = calibrate(posterior, seed=r, max_steps=4000, min_ess=150, rhat_max=1.05)
     flat = result.samples.reshape(-1, result.samples.shape[-1])
     pick = np.linspace(0, flat.shape[0] - 1, RANK_DRAWS).round().astype(int)
     chosen = flat[np.random.default_rng(r).permutation(flat.shape[0])][pick]

@@ -217,7 +217,7 @@ def test_resume_gives_the_same_chain_as_an_uninterrupted_run(tmp_path):
     priors = load_priors()
     curves = synthetic_curves(TRUTH, seed=4, points=10)
     posterior = Posterior(Likelihood(curves, priors), priors)
-    options = dict(seed=11, check_every=50, min_ess=50, rhat_max=1.1, tau_multiple=10)
+    options = dict(seed=11, check_every=50, min_ess=400, rhat_max=1.1, tau_multiple=10)
     whole = calibrate(posterior, max_steps=400, store=tmp_path / "whole.h5", **options)
     first = calibrate(posterior, max_steps=100, store=tmp_path / "part.h5", **options)
     assert first.steps == 100 and not first.converged
@@ -225,6 +225,7 @@ def test_resume_gives_the_same_chain_as_an_uninterrupted_run(tmp_path):
     assert resumed.resumed_from == 100
     assert resumed.steps == whole.steps and resumed.samples.shape == whole.samples.shape
     np.testing.assert_array_equal(resumed.samples, whole.samples)
+    assert whole.converged and whole.steps > 150  # it stopped on the criteria, checked after the resumption
     with pytest.raises(ChainMismatch, match="another run"):
         calibrate(posterior, max_steps=400, store=tmp_path / "part.h5", **{**options, "seed": 12})
 

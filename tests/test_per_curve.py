@@ -567,7 +567,7 @@ def test_the_population_scale_move_is_reversible_with_its_jacobian_and_keeps_the
 
 def test_population_moves_join_the_sweeps_where_the_fills_are_loosely_pinned_and_keep_it_exact():
     """population_share: every sweep where a fill's φ is pinned more loosely
-    than half the spread, one in ten where it is pinned well; and a sweep
+    than half the spread, none where it is pinned well; and a sweep
     with the population moves returns the posterior's log-probabilities."""
     from emcee.state import State
 

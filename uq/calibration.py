@@ -25,8 +25,8 @@ constant vs d²).  Walkers start in a small ball (a tenth of the Laplace
 standard deviations) around the MAP, or from prior draws (then DE moves only
 until the proposal is first fitted to the chain, see :func:`calibrate`).  It
 stops once the chain is longer than ``tau_multiple`` integrated
-autocorrelation times, the estimate has settled and R-hat and ESS reach their
-targets, or at ``max_steps``; then it drops 5·τ of burn-in and thins by τ/2.
+autocorrelation times and R-hat and ESS reach their targets, or at
+``max_steps``; then it drops 5·τ of burn-in and thins by τ/2.
 """
 from __future__ import annotations
 
@@ -286,17 +286,20 @@ CURVE_WALK_SHARE = 0.5
 #: The steps at which the proposals are refitted to the chain (see :func:`calibrate`): once, early, with the
 #: few shared coordinates only; with per-curve ones twice, since the Laplace approximation can be far off where
 #: an optimizer stops at a kink (a slow curve's opening), and a short chain's covariance in tens of dimensions is
-#: itself rough: the second refit starts from a chain that already mixes (benchmarks/lablike_coverage.py).
+#: itself rough: the second refit starts from a chain that already mixes.  On lab-like seed 2 one refit at 100
+#: left τ at 40 steps after 1,400; on the bundled set a second at 250 rather than 400 stops the chain at 500
+#: steps instead of 800 (benchmarks/lablike_coverage.py, benchmarks/lablike_sampler.py).
 ADAPT_AT = (100,)
-ADAPT_AT_PER_CURVE = (150, 400)
+ADAPT_AT_PER_CURVE = (100, 250)
 
 #: The share of the Gibbs sweeps that also move each population of fills as a whole (its spread with the
 #: fills' φ scaled along, its mean with everything along the regression on it; two whole evaluations), by how
 #: well the data pin each fill's φ (:func:`population_share`): every sweep where they pin it loosely against
 #: the spread (a funnel: benchmarks/sbc.py --model full, whose chains sat in its neck with these moves in a
-#: quarter of the sweeps), one in ten where they pin it well (the lab-like set: every sweep would make a step
-#: ~45% dearer and gain no steps, benchmarks/lablike_sampler.py).
-POPULATION_SHARE_PINNED = 0.1
+#: quarter of the sweeps), none where they pin it well: on the lab-like set, in one sweep of ten, the scale
+#: move accepted 0.7% and cost 7% of the time, and the hyperparameters' own block moves φ's mean and spread
+#: (70% accepted; benchmarks/lablike_sampler.py).
+POPULATION_SHARE_PINNED = 0.0
 #: A fill's φ is loosely pinned where its conditional sd, given everything else, exceeds this share of the spread.
 LOOSELY_PINNED = 0.5
 
@@ -381,17 +384,20 @@ def initial_walkers(posterior: Posterior, walkers: int, rng, start: str, z_map=N
 
 
 def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, max_steps: int = 20000,
-              start: str = "map", check_every: int = 50, tau_multiple: float = 50.0, tau_rtol: float = 0.05,
-              rhat_max: float = 1.01, min_ess: float = 1000.0, adapt_at=None, store=None,
-              identity: dict | None = None, progress=None, workers: int = 1) -> CalibrationResult:
+              start: str = "map", check_every: int = 50, tau_multiple: float = 20.0, rhat_max: float = 1.01,
+              min_ess: float = 1000.0, adapt_at=None, store=None, identity: dict | None = None, progress=None,
+              workers: int = 1) -> CalibrationResult:
     """Sample the posterior with emcee until converged (see the module docstring).
 
     Converged means: the chain is longer than ``tau_multiple`` integrated
-    autocorrelation times, τ moved by less than ``tau_rtol`` since the last
-    check, and after burn-in (5τ) and thinning (τ/2) every parameter has split
-    R-hat ≤ ``rhat_max`` (ArviZ, over four groups of walkers:
-    :func:`~uq.convergence.walker_groups`) and bulk ESS ≥ ``min_ess``
-    (ArviZ, walkers as chains).
+    autocorrelation times and after burn-in (5τ) and thinning (τ/2) every
+    parameter has split R-hat ≤ ``rhat_max`` (ArviZ, over four groups of
+    walkers: :func:`~uq.convergence.walker_groups`) and bulk ESS ≥
+    ``min_ess`` (ArviZ, walkers as chains).  τ is not asked to settle: its
+    estimate grows slowly with the chain long after R-hat and the ESS are
+    met (lab-like seed 1: 6.9 steps at 350, 10.5 at 900, none of 79 within
+    5% of the last check's for 800 steps), which R-hat and the ESS, whose
+    estimators see the between-walker variance, do not need.
 
     At the steps in ``adapt_at`` (if not yet converged; by default
     :data:`ADAPT_AT` or, with per-curve coordinates, :data:`ADAPT_AT_PER_CURVE`)
@@ -417,11 +423,11 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
         Processes that share out the curves, each evaluating its own for every walker (:meth:`Posterior.parallel`).
     """
     with posterior.parallel(workers):
-        return _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_multiple, tau_rtol, rhat_max,
+        return _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_multiple, rhat_max,
                           min_ess, adapt_at, store, identity, progress)
 
 
-def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_multiple, tau_rtol, rhat_max, min_ess,
+def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_multiple, rhat_max, min_ess,
                adapt_at, store, identity, progress):
     k = len(posterior.names)
     # Gibbs moves need no large ensemble: R-hat wants long chains more than many
@@ -456,17 +462,13 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
     def start_of_segment():  # the chain kept for analysis begins at the last adaptation
         return int(backend.extras.get("adapted_at", 0))
 
-    def autocorr(steps):
-        return emcee.autocorr.integrated_time(sampler.get_chain()[start_of_segment():steps], tol=0)
-
-    def check(previous):
+    def check():
         """The convergence check of the chain so far: (τ, converged)."""
-        tau = autocorr(sampler.iteration)
+        tau = emcee.autocorr.integrated_time(sampler.get_chain()[start_of_segment():], tol=0)
         length = sampler.iteration - start_of_segment()
         burn, thin = burn_and_thin(tau, length)
         rhat, ess = diagnostics(sampler.get_chain(discard=start_of_segment() + burn, thin=thin))
-        settled = previous is not None and np.all(np.abs(previous - tau) <= tau_rtol * tau)
-        converged = bool(np.all(np.isfinite(tau)) and np.all(tau_multiple * tau < length) and settled
+        converged = bool(np.all(np.isfinite(tau)) and np.all(tau_multiple * tau < length)
                          and rhat <= rhat_max and ess >= min_ess)
         if progress:
             expected = sampler.iteration if converged else min(max_steps, _expected_steps(
@@ -477,12 +479,9 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
 
     # Decisions are taken at multiples of check_every only, from the chain so far,
     # so that a resumed run stops exactly where an uninterrupted one does.
-    tau, previous, converged = np.full(k, np.inf), None, False
+    tau, converged = np.full(k, np.inf), False
     if sampler.iteration - start_of_segment() >= check_every:
-        if sampler.iteration - start_of_segment() >= 2 * check_every:
-            previous = autocorr(sampler.iteration - check_every)
-        tau, converged = check(previous)
-        previous = tau
+        tau, converged = check()
     while not converged and sampler.iteration < max_steps:
         chunk = min(check_every - sampler.iteration % check_every, max_steps - sampler.iteration)
         state = sampler.run_mcmc(state, chunk, progress=False,  # fewer walkers than coordinates is
@@ -497,14 +496,12 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
         if store is not None:
             sampler.backend.save(store, stamp)
         if sampler.iteration - start_of_segment() < check_every:
-            previous = None
             if progress:
                 progress(Check(sampler.iteration, max_steps, np.nan, np.nan, np.nan, min(max_steps, _expected_steps(
                     sampler.iteration, start_of_segment(), np.inf, np.nan, np.nan, walkers, adapt_at, tau_multiple,
                     rhat_max, min_ess, check_every)), False))
             continue
-        tau, converged = check(previous)
-        previous = tau
+        tau, converged = check()
     burn, thin = burn_and_thin(tau, sampler.iteration - start_of_segment())
     burn += start_of_segment()
     Z = sampler.get_chain(discard=burn, thin=thin)
