@@ -80,6 +80,33 @@ def test_inference_data_has_the_spec_groups(recovery, tmp_path):
     assert list(post_io.summary(back).columns) == post_io.SUMMARY_COLUMNS
 
 
+@pytest.mark.parametrize("seed", [1000, 1022])
+def test_a_water_curves_posterior_matches_the_exact_one_on_a_grid(seed):
+    """The sampler against quadrature: one water curve of 15 points (the
+    paper SBC's design), C_d and sigma_water free.  The exact posterior on a
+    300 × 300 grid of the unconstrained coordinates (log-Jacobian included)
+    has the chain's 5, 50 and 95% quantiles of each within a fifth of a
+    posterior sd (the chain's own error there is ~0.07 sd at an ESS of 1,000)."""
+    priors = load_priors().subset(["Cd", "sigma_water"])
+    scene = model.Scene("water", 4.3e-3)
+    rng = np.random.default_rng(seed)
+    draw = dict(zip(priors.names, priors.sample(rng, 1)[0]))
+    t = np.sort(rng.uniform(0, 0.9 * model.qoi(scene, draw)["t_empty"][0], 15))
+    mass = model.simulate(scene, draw, t).mass[0] + rng.normal(0, draw["sigma_water"] * 1e-3, 15)
+    posterior = Posterior(Likelihood([Curve(id="w", scene=scene, time=t, mass=mass)], priors), priors)
+    result = calibrate(posterior, seed=seed, max_steps=3000, min_ess=1000)
+    assert result.converged, result.notes
+    Z = priors.to_unconstrained(result.samples.reshape(-1, 2))
+    sd = Z.std(axis=0)
+    axes = [np.linspace(Z[:, j].mean() - 7 * sd[j], Z[:, j].mean() + 7 * sd[j], 300) for j in range(2)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 2)
+    density = np.exp(posterior(grid) - posterior(grid).max()).reshape(300, 300)
+    for j, marginal in enumerate((density.sum(axis=1), density.sum(axis=0))):
+        cdf = np.cumsum(marginal) / marginal.sum()
+        exact = np.interp([0.05, 0.5, 0.95], cdf, axes[j])
+        np.testing.assert_array_less(np.abs(np.quantile(Z[:, j], [0.05, 0.5, 0.95]) - exact), 0.2 * sd[j])
+
+
 def test_out_of_domain_scene_is_left_out_with_a_warning():
     priors = load_priors()
     curves = synthetic_curves(TRUTH, seed=1, points=5)
