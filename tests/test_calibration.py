@@ -100,7 +100,8 @@ def test_a_water_curves_posterior_matches_the_exact_one_on_a_grid(seed):
     sd = Z.std(axis=0)
     axes = [np.linspace(Z[:, j].mean() - 7 * sd[j], Z[:, j].mean() + 7 * sd[j], 300) for j in range(2)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 2)
-    density = np.exp(posterior(grid) - posterior(grid).max()).reshape(300, 300)
+    log_density = posterior(grid)
+    density = np.exp(log_density - log_density.max()).reshape(300, 300)
     for j, marginal in enumerate((density.sum(axis=1), density.sum(axis=0))):
         cdf = np.cumsum(marginal) / marginal.sum()
         exact = np.interp([0.05, 0.5, 0.95], cdf, axes[j])
