@@ -80,6 +80,23 @@ def test_inference_data_has_the_spec_groups(recovery, tmp_path):
     assert list(post_io.summary(back).columns) == post_io.SUMMARY_COLUMNS
 
 
+def test_inference_data_thins_to_at_most_max_draws(recovery):
+    """max_draws (compare's LOO): every walker's draws at the smallest
+    stride that keeps at most that many, the same draws as the whole one's,
+    with their own pointwise log-likelihood."""
+    posterior, result = recovery
+    whole = post_io.inference_data(result, posterior, prior_draws=10)
+    draws, walkers = result.samples.shape[:2]
+    cap = draws * walkers // 3 - 1  # one below a third: a stride of 4
+    thin = post_io.inference_data(result, posterior, prior_draws=10, max_draws=cap)
+    assert thin.posterior.sizes["draw"] == len(range(0, draws, 4)) and thin.posterior.sizes["chain"] == walkers
+    assert thin.posterior.sizes["draw"] * walkers <= cap and thin.attrs["thin"] == 4 * result.thin
+    for name in ("Cd", "kozeny"):
+        np.testing.assert_array_equal(thin.posterior[name].values, whole.posterior[name].values[:, ::4])
+    np.testing.assert_array_equal(thin.log_likelihood["mass"].values, whole.log_likelihood["mass"].values[:, ::4])
+    untouched = post_io.inference_data(result, posterior, prior_draws=10, max_draws=draws * walkers)
+    assert untouched.posterior.sizes["draw"] == draws
+
 @pytest.mark.parametrize("seed", [1000, 1022])
 def test_a_water_curves_posterior_matches_the_exact_one_on_a_grid(seed):
     """The sampler against quadrature: one water curve of 15 points (the

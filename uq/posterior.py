@@ -4,6 +4,7 @@ constant_data with each curve's times and the study's description) and its
 summary table."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import warnings
 
@@ -52,13 +53,19 @@ def pointwise_log_likelihood(posterior, samples, *, executor=None, blocks: int =
 
 
 def inference_data(result, posterior, study=None, *, prior_draws: int = 2000, attrs=None,
-                   executor=None) -> az.InferenceData:
+                   executor=None, max_draws: int | None = None) -> az.InferenceData:
     """InferenceData of a :class:`~uq.calibration.CalibrationResult`: walkers
     as chains, physical units; observed masses [kg] and times [s] per curve;
     the pointwise log-likelihood (group ``log_likelihood``, variable
     ``mass``, dims chain, draw, point: ``arviz.loo`` works on it); and the
     :class:`~uq.study.Study` as JSON (attribute ``study``; by default the
-    study of the likelihood's curves and priors)."""
+    study of the likelihood's curves and priors).  With ``max_draws``, every
+    walker's draws are thinned further by the smallest stride that keeps at
+    most that many in all (attribute ``thin`` is the whole thinning)."""
+    stride = 1 if max_draws is None else max(1, -(-result.samples.shape[0] * result.samples.shape[1] // max_draws))
+    if stride > 1:
+        result = dataclasses.replace(result, samples=result.samples[::stride], log_prob=result.log_prob[::stride],
+                                     thin=result.thin * stride)
     curves = posterior.likelihood.curves
     if study is None:
         from .curves import CurveSet

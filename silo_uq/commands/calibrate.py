@@ -90,8 +90,10 @@ def prepare_posterior(study):
     return posterior
 
 
-def calibration_stage(study, options: SamplerOptions, staging, posterior=None, executor=None, chain="chain.h5"):
-    """Run the calibration and build the InferenceData.  The chain is stored in
+def calibration_stage(study, options: SamplerOptions, staging, posterior=None, executor=None, chain="chain.h5",
+                      max_draws=None):
+    """Run the calibration and build the InferenceData (of at most
+    ``max_draws`` draws: :func:`~uq.posterior.inference_data`).  The chain is stored in
     the staging folder (file ``chain``); an interrupted run of the same study
     resumes it, as does a rerun of a finished one (its published chain); a
     chain of another study is set aside (the published results stay until
@@ -133,7 +135,7 @@ def calibration_stage(study, options: SamplerOptions, staging, posterior=None, e
     seconds = time.perf_counter() - started
     attrs = {"data": str(study.curves.path), "synthetic": int(study.curves.synthetic), "priors": str(study.priors.path),
              "seed": study.seed, "silo_uq_version": __version__, "seconds": seconds}
-    idata = post_io.inference_data(result, posterior, study, attrs=attrs, executor=executor)
+    idata = post_io.inference_data(result, posterior, study, attrs=attrs, executor=executor, max_draws=max_draws)
     if not result.converged:
         print(f"silo-uq: warning: {'; '.join(result.notes)}", file=sys.stderr)
     return result, posterior, idata, seconds

@@ -14,6 +14,10 @@ from .calibrate import add_sampler_arguments, calibration_stage, sampler_options
 
 #: Posterior draws per variant for the predictions and the coverage.
 DRAWS = 400
+#: At most this many draws per variant in its PSIS-LOO and posterior_<variant>.nc (a longer chain is thinned
+#: further): the pointwise log-likelihood of every draw of a long chain made 140-250 MB files on 19 curves and
+#: a tenth of a compare's time, for no better LOO (its Monte Carlo error at 4,000 draws is far below the dse).
+LOO_DRAWS = 4000
 #: Columns of measured.csv that compare reads (SPEC §8.4).
 MEASURED_COLUMNS = ("curve", "qoi", "q2.5", "q50", "q97.5")
 
@@ -115,7 +119,8 @@ def compare_stage(study, variants, options, staging, executor, measured=None, ca
             run, posterior, idata, seconds = calibrated
         else:
             run, posterior, idata, seconds = calibration_stage(study.replace(variant=variant), options, staging,
-                                                               executor=executor, chain=f"chain_{variant}.h5")
+                                                               executor=executor, chain=f"chain_{variant}.h5",
+                                                               max_draws=LOO_DRAWS)
             with atomic_path(staging.path(f"posterior_{variant}.nc")) as tmp:
                 idata.to_netcdf(str(tmp))
         curves = posterior.likelihood.curves
