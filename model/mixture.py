@@ -315,35 +315,43 @@ def _time_table(coef, lo, hi, nodes):
     TABLE_PANELS equal panels: σ at the edges and the time [s] it takes to
     fall from each edge to lo, both (n, TABLE_PANELS + 1), and on each panel
     the time from its lower edge as a polynomial F(x) in x ∈ [−1, 1] across
-    the panel, (n, TABLE_PANELS, nodes + 1) monomial coefficients: the
-    integral of the polynomial through dt/dx at ``nodes`` Gauss–Legendre
-    nodes, so that F(1) is the panel's Gauss–Legendre time."""
+    the panel, (nodes + 1, n, TABLE_PANELS) monomial coefficients (the
+    coefficient first: :func:`_invert` gathers and evaluates them over a
+    whole batch of roots at once): the integral of the polynomial through
+    dt/dx at ``nodes`` Gauss–Legendre nodes, so that F(1) is the panel's
+    Gauss–Legendre time."""
     edges = lo[:, None] + (hi - lo)[:, None] * np.linspace(0.0, 1.0, TABLE_PANELS + 1)
-    x = _gauss_legendre(nodes)[0]
+    x = _gauss_legendre(nodes)[0][:, None, None]
     half = (edges[:, 1:] - edges[:, :-1]) / 2  # dσ/dx
-    rate = coef.reshaped((-1, 1, 1)).integrand(edges[:, :-1, None] + (2 * half)[..., None] * x) * half[..., None]
+    rate = coef.reshaped((1, -1, 1)).integrand(edges[:, :-1] + (2 * half) * x) * half  # (nodes, n, panels)
     panels = _combine(rate, _antiderivative_matrix(nodes).T)
-    panel_time = panels.sum(axis=-1)  # F(1): the panel's Gauss–Legendre time
+    # F(1): the panel's Gauss–Legendre time, summed coefficient by coefficient as numpy sums a row
+    panel_time = np.ascontiguousarray(np.moveaxis(panels, 0, -1)).sum(axis=-1)
     cumulative = np.concatenate([np.zeros_like(edges[:, :1]), np.cumsum(panel_time, axis=1)], axis=1)
     return edges, cumulative, panels
 
 
-def _combine(values, matrix):
-    """values @ matrix over the last axis, summed term by term in a fixed
-    order: each row's numbers do not depend on the batch around it (a
-    matrix product's blocking may round a row differently by its shape)."""
-    out = values[..., :1] * matrix[0]
+def _combine(terms, matrix):
+    """Σ_i terms[i]·matrix[i, j] for each column j of ``matrix``, terms on
+    the first axis and the result's columns too, summed term by term in a
+    fixed order: each entry's number does not depend on the batch around it
+    (a matrix product's blocking may round a row differently by its shape),
+    and each product runs over the whole batch at once."""
+    column = (matrix.shape[1],) + (1,) * (terms.ndim - 1)
+    out = terms[0] * matrix[0].reshape(column)
     for i in range(1, matrix.shape[0]):
-        out += values[..., i:i + 1] * matrix[i]
+        out += terms[i] * matrix[i].reshape(column)
     return out
 
 
 def _horner(coefficients, x):
-    """p(x) and p'(x) of polynomials with monomial ``coefficients`` on the last axis."""
-    value, slope = coefficients[..., -1], np.zeros_like(x)
-    for k in range(coefficients.shape[-1] - 2, -1, -1):
-        slope = slope * x + value
-        value = value * x + coefficients[..., k]
+    """p(x) and p'(x) of polynomials with monomial ``coefficients`` on the first axis."""
+    value, slope = coefficients[-1].copy(), np.zeros_like(x)
+    for k in range(coefficients.shape[0] - 2, -1, -1):
+        slope *= x
+        slope += value
+        value *= x
+        value += coefficients[k]
     return value, slope
 
 
@@ -361,9 +369,9 @@ def _invert(edges, cumulative, panels, rows, remaining):
     lo, hi = edges[rows, j], edges[rows, j + 1]
     t_lo = cumulative[rows, j]
     width = cumulative[rows, j + 1] - t_lo
-    poly = panels[rows, j]
-    degree = np.arange(poly.shape[-1])
-    slope_lo, slope_hi = _combine(poly, np.stack([degree * (-1.0) ** (degree + 1), degree], axis=1)).T  # F'(∓1)
+    poly = panels[:, rows, j]  # (coefficients, roots)
+    degree = np.arange(poly.shape[0])
+    slope_lo, slope_hi = _combine(poly, np.stack([degree * (-1.0) ** (degree + 1), degree], axis=1))  # F'(∓1)
     target = np.clip(remaining - t_lo, 0.0, width)
     s = target / width
     s2, s3 = s * s, s * s * s
@@ -398,7 +406,7 @@ def curve_of(scene, layers, t, nodes):
         edges, cumulative, panels = _time_table(coef, lo, hi, nodes)
         scale = span / cumulative[:, -1]  # the table ends exactly at the layer's top
         cumulative *= scale[:, None]
-        panels *= scale[:, None, None]
+        panels *= scale[:, None]
         into = np.clip(remaining - np.reshape(start, (-1, 1)), 0.0, span[:, None])
         # the layer's bottom and top need no inversion: only the times inside it
         sigma = np.where(into <= 0.0, lo[:, None], hi[:, None])
