@@ -15,8 +15,8 @@ from .calibrate import add_sampler_arguments, calibration_stage, sampler_options
 #: Posterior draws per variant for the predictions and the coverage.
 DRAWS = 400
 #: At most this many draws per variant in its PSIS-LOO and posterior_<variant>.nc (a longer chain is thinned
-#: further): the pointwise log-likelihood of every draw of a long chain made 140-250 MB files on 19 curves and
-#: a tenth of a compare's time, for no better LOO (its Monte Carlo error at 4,000 draws is far below the dse).
+#: further): on the lab-like set (paper physics, 18,356 draws) every draw's pointwise log-likelihood took 181 s
+#: and 245 MB, 3,692 of them 21 s and 60 MB, with elpd_loo 0.2 apart at an se of 47.5 (README, compare).
 LOO_DRAWS = 4000
 #: Columns of measured.csv that compare reads (SPEC §8.4).
 MEASURED_COLUMNS = ("curve", "qoi", "q2.5", "q50", "q97.5")
