@@ -325,7 +325,7 @@ def _time_table(coef, lo, hi, nodes):
     half = (edges[:, 1:] - edges[:, :-1]) / 2  # dσ/dx
     rate = coef.reshaped((1, -1, 1)).integrand(edges[:, :-1] + (2 * half) * x) * half  # (nodes, n, panels)
     panels = _combine(rate, _antiderivative_matrix(nodes).T)
-    # F(1): the panel's Gauss–Legendre time, summed coefficient by coefficient as numpy sums a row
+    # F(1): the panel's Gauss–Legendre time, its coefficients summed as numpy sums a contiguous row
     panel_time = np.ascontiguousarray(np.moveaxis(panels, 0, -1)).sum(axis=-1)
     cumulative = np.concatenate([np.zeros_like(edges[:, :1]), np.cumsum(panel_time, axis=1)], axis=1)
     return edges, cumulative, panels
