@@ -97,6 +97,7 @@ def test_inference_data_thins_to_at_most_max_draws(recovery):
     untouched = post_io.inference_data(result, posterior, prior_draws=10, max_draws=draws * walkers)
     assert untouched.posterior.sizes["draw"] == draws
 
+
 @pytest.mark.parametrize("seed", [1000, 1022])
 def test_a_water_curves_posterior_matches_the_exact_one_on_a_grid(seed):
     """The sampler against quadrature: one water curve of 15 points (the

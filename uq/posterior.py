@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import warnings
 
 import numpy as np
@@ -62,7 +63,8 @@ def inference_data(result, posterior, study=None, *, prior_draws: int = 2000, at
     study of the likelihood's curves and priors).  With ``max_draws``, every
     walker's draws are thinned further by the smallest stride that keeps at
     most that many in all (attribute ``thin`` is the whole thinning)."""
-    stride = 1 if max_draws is None else max(1, -(-result.samples.shape[0] * result.samples.shape[1] // max_draws))
+    total = result.samples.shape[0] * result.samples.shape[1]
+    stride = 1 if max_draws is None else max(1, math.ceil(total / max_draws))
     if stride > 1:
         result = dataclasses.replace(result, samples=result.samples[::stride], log_prob=result.log_prob[::stride],
                                      thin=result.thin * stride)

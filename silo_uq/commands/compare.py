@@ -14,8 +14,8 @@ from .calibrate import add_sampler_arguments, calibration_stage, sampler_options
 
 #: Posterior draws per variant for the predictions and the coverage.
 DRAWS = 400
-#: At most this many draws per variant in its PSIS-LOO and posterior_<variant>.nc (a longer chain is thinned
-#: further): on the lab-like set (paper physics, 18,356 draws) every draw's pointwise log-likelihood took 181 s
+#: At most this many draws of each variant calibrated here in its PSIS-LOO and posterior_<variant>.nc (a longer
+#: chain is thinned further; a study's own variant keeps its posterior.nc whole, its log-likelihood already paid): on the lab-like set (paper physics, 18,356 draws) every draw's pointwise log-likelihood took 181 s
 #: and 245 MB, 3,692 of them 21 s and 60 MB, with elpd_loo 0.2 apart at an se of 47.5 (README, compare).
 LOO_DRAWS = 4000
 #: Columns of measured.csv that compare reads (SPEC §8.4).
