@@ -170,6 +170,14 @@ def uniformity(ranks):
     return float(stats.chisquare(counts).pvalue), counts
 
 
+def _pooled_p_value(results, name):
+    """Uniformity p-value of ``name``'s ranks pooled over the stored
+    ``results`` (NaN when there are none)."""
+    if not results:
+        return float("nan")
+    return uniformity(np.concatenate([r[1][name] for r in results]))[0]
+
+
 def plot(names, ranks, path, title="SBC rank histograms"):
     import matplotlib.pyplot as plt
     from scipy import stats
@@ -254,7 +262,11 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print, fu
         results[r] = result
     names = results[0][0]
     ranks = {n: np.concatenate([r[1][n] for r in results]) for n in names}
+    converged = [r for r in results if r[3]]
+    unconverged = [r for r in results if not r[3]]
     table = pd.DataFrame([{"parameter": n, "ranks": ranks[n].size, "chi2_p_value": uniformity(ranks[n])[0],
+                           "p_value_converged": _pooled_p_value(converged, n),
+                           "p_value_unconverged": _pooled_p_value(unconverged, n),
                            "mean_rank": ranks[n].mean(), "expected_mean_rank": RANK_DRAWS / 2} for n in names])
     with atomic_path(out / f"sbc{suffix}_ranks.csv") as tmp:
         pd.DataFrame([{"replication": i, "parameter": n, "rank": rank} for i, r in enumerate(results)
@@ -268,7 +280,11 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print, fu
                "converged": int(sum(r[3] for r in results)),
                "mean_seconds_per_calibration": float(np.mean([r[2] for r in results])),
                "wall_seconds": time.perf_counter() - started,
-               "p_values": dict(zip(table.parameter, table.chi2_p_value.round(4))), "scheduler": scheduler,
+               "p_values": dict(zip(table.parameter, table.chi2_p_value.round(4))),
+               "p_values_converged": dict(zip(table.parameter, table.p_value_converged.round(4))),
+               "p_values_unconverged": dict(zip(table.parameter, table.p_value_unconverged.round(4))),
+               "smallest_p_value_bonferroni": float(min(1.0, table.chi2_p_value.min() * len(names))),
+               "scheduler": scheduler,
                "machine": machine()}
     write_text(out / f"sbc{suffix}.json", json.dumps(summary, indent=2) + "\n")
     return summary

@@ -395,6 +395,27 @@ def test_an_sbc_run_computes_only_the_replications_it_has_not_stored(tmp_path, m
     assert len(list((tmp_path / "sbc_replications").glob("*.json"))) == 5
 
 
+def test_sbc_reports_converged_and_unconverged_replications_apart(tmp_path, monkeypatch):
+    """Ranks uniform in the converged replications and piled at the top in
+    the unconverged ones: the pooled p-value mixes them, the split ones
+    tell them apart."""
+    import pandas as pd
+
+    from benchmarks import sbc
+
+    def fake(r):
+        converged = r % 2 == 0
+        ranks = np.arange(r, r + 50) * 37 % (sbc.RANK_DRAWS + 1) if converged else np.full(50, sbc.RANK_DRAWS)
+        return ["a"], {"a": [int(v) for v in ranks]}, 0.1, converged
+
+    monkeypatch.setattr(sbc, "replication", fake)
+    summary = sbc.run(tmp_path, replications=6, workers=1, progress=lambda *a, **k: None)
+    assert summary["converged"] == 3
+    assert summary["p_values_converged"]["a"] > 0.5 > 1e-6 > summary["p_values_unconverged"]["a"]
+    table = pd.read_csv(tmp_path / "sbc_uniformity.csv")
+    assert table.p_value_converged.iloc[0] == pytest.approx(summary["p_values_converged"]["a"], abs=1e-3)
+
+
 def test_the_simulation_memo_serves_a_move_of_the_noise_alone(monkeypatch):
     """A Likelihood with a SimulationMemo gives the same numbers as one
     without; a batch that changes only the noise simulates nothing, one with
