@@ -113,6 +113,9 @@ def test_compare_writes_the_loo_table_the_adequacy_and_the_page(compared):
     assert "Verdict" in html and "The data prefer" in html and "SYNTHETIC" in html and "compare.png" in html
     for name in ("posterior_paper.nc", "posterior_dilated_bed.nc", "compare.png"):
         assert (out / name).is_file(), name
+    runs = pd.read_csv(out / "runs.csv")
+    assert list(runs.variant) == ["paper", "dilated_bed"] and (runs.steps <= 300).all() and (runs.seconds > 0).all()
+    assert runs.converged.dtype == bool
     from silo_uq.uq import posterior as post_io
 
     assert post_io.study_of(post_io.load(out / "posterior_dilated_bed.nc")).variant == "dilated_bed"

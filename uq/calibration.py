@@ -464,7 +464,8 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
 
     def check():
         """The convergence check of the chain so far: (τ, converged)."""
-        tau = emcee.autocorr.integrated_time(sampler.get_chain()[start_of_segment():], tol=0)
+        with np.errstate(invalid="ignore"):  # a coordinate no walker has moved yet: τ is NaN, and shown as such
+            tau = emcee.autocorr.integrated_time(sampler.get_chain()[start_of_segment():], tol=0)
         length = sampler.iteration - start_of_segment()
         burn, thin = burn_and_thin(tau, length)
         rhat, ess = diagnostics(sampler.get_chain(discard=start_of_segment() + burn, thin=thin))

@@ -98,7 +98,8 @@ def _run_compare(args) -> None:
 
 def compare_stage(study, variants, options, staging, executor, measured=None, calibrated=None) -> dict:
     """Measure the surges (unless given), calibrate each variant, and build
-    compare.csv and adequacy.csv; every file goes into ``staging``.
+    compare.csv, adequacy.csv and runs.csv (each variant's MCMC: steps,
+    converged, seconds); every file goes into ``staging``.
     ``calibrated`` (a study's comparison): the study's own calibration, as
     ``calibration_stage`` returned it, used for its variant instead of a new
     one (its posterior is the study's posterior.nc)."""
@@ -134,6 +135,7 @@ def compare_stage(study, variants, options, staging, executor, measured=None, ca
     adequacy = pd.concat(rows, ignore_index=True)
     write_csv(staging.path("compare.csv"), table)
     write_csv(staging.path("adequacy.csv"), adequacy)
+    write_csv(staging.path("runs.csv"), pd.DataFrame([{"variant": v, **r} for v, r in runs.items()]))
     return {"table": table, "adequacy": adequacy, "measured": measured, "runs": runs}
 
 
