@@ -75,6 +75,22 @@ def test_loo_ranks_the_variant_that_predicts_the_points_best():
     assert set(compare.pareto_k_by_curve(sets["near"])) == {"a", "b"}
 
 
+def test_the_verdict_names_the_curves_whose_points_psis_loo_cannot_weigh():
+    from silo_uq.commands.compare import verdict_lines
+
+    table = pd.DataFrame({"variant": ["paper", "viscous_jet"], "rank": [0, 1], "elpd_loo": [10.0, 4.0],
+                          "elpd_diff": [0.0, 6.0], "dse": [0.0, 1.0], "warning": [True, False]})
+    adequacy = pd.DataFrame({"variant": ["paper"] * 3 + ["viscous_jet"] * 3, "curve": ["a", "b", "c"] * 2,
+                             "pareto_k_max": [0.75, 1.31, 0.2, 0.3, 0.4, 0.5], "verdict": ["ok"] * 6})
+    lines = verdict_lines(table, adequacy, {"paper": {"converged": True, "steps": 10},
+                                            "viscous_jet": {"converged": True, "steps": 10}})
+    assert lines[0] == (True, "The data prefer paper: its PSIS-LOO elpd is 6 above viscous_jet's "
+                              "(se of the difference 1).")
+    bad = [text for ok, text in lines if not ok]
+    assert len(bad) == 1 and bad[0].startswith("PSIS-LOO of paper is unreliable: points of 2 of 3 curves")
+    assert "(the largest 1.31, b)" in bad[0]
+
+
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
     """One mixture and one water curve of the bundled SYNTHETIC data, and a

@@ -153,7 +153,8 @@ def verdict_lines(table, adequacy, runs, first=None) -> list[tuple[bool, str]]:
                     + ").")]
     for row in table.itertuples():
         if str(row.warning).lower() == "true":
-            lines.append((False, f"PSIS-LOO of {row.variant} is unreliable: some points have Pareto k > 0.7."))
+            lines.append((False, f"PSIS-LOO of {row.variant} is unreliable: "
+                                 + _high_pareto_k(adequacy[adequacy.variant == row.variant]) + "."))
     for variant, runs_of in runs.items():
         if not runs_of["converged"]:
             lines.append((False, f"The MCMC of {variant} did NOT converge in {runs_of['steps']:,} steps: its LOO and "
@@ -167,6 +168,17 @@ def verdict_lines(table, adequacy, runs, first=None) -> list[tuple[bool, str]]:
         else:
             lines.append((True, f"{variant} reproduces the measured surge time and flow ratio of every curve."))
     return lines
+
+
+def _high_pareto_k(rows) -> str:
+    """Which curves of one variant's adequacy rows hold points whose Pareto
+    k exceeds 0.7, and the largest."""
+    high = rows[rows.pareto_k_max > 0.7].sort_values("pareto_k_max", ascending=False)
+    if not len(high):
+        return "some points have Pareto k > 0.7"
+    top = high.iloc[0]
+    return (f"points of {len(high)} of {len(rows)} curves have Pareto k > 0.7 (the largest {top.pareto_k_max:.2f}, "
+            f"{top.curve}); leaving one of them out moves the posterior more than the draws can weigh")
 
 
 def write_compare(study, staging, result, seconds) -> None:
