@@ -29,6 +29,7 @@ def page(title, facts, sentences, images, tables=(), *, verdict=(), links=()):
              "<style>body{font-family:sans-serif;max-width:1100px;margin:2em auto;line-height:1.45}"
              "img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}"
              "table{border-collapse:collapse;font-size:0.85em}td,th{border:1px solid #ccc;padding:2px 6px}"
+             "td{white-space:nowrap}.wide{overflow-x:auto}"
              ".warn{background:#fff3cd;padding:0.5em;border:1px solid #e0c36a}"
              ".verdict{border:2px solid #888;padding:0.3em 1em;margin:1em 0}.verdict li.bad{color:#8a1c00;"
              "font-weight:bold}.verdict li.bad::marker{content:'⚠ '}.verdict li.good::marker{content:'✓ '}"
@@ -50,7 +51,8 @@ def page(title, facts, sentences, images, tables=(), *, verdict=(), links=()):
     for caption, name in images:
         parts.append(f"<h3>{esc(caption)}</h3><img src='{esc(name)}' alt='{esc(caption)}'>")
     for caption, frame, *why in tables:
-        parts.append(f"<h3>{esc(caption)}</h3>" + frame.to_html(index=False, na_rep=MISSING, float_format=number))
+        parts.append(f"<h3>{esc(caption)}</h3><div class='wide'>"
+                     + frame.to_html(index=False, na_rep=MISSING, float_format=number) + "</div>")
         if why and frame.isna().any().any():
             parts.append(f"<p class='note'>{MISSING}: {esc(why[0])}</p>")
     parts.append("</body></html>")
