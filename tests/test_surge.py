@@ -117,11 +117,15 @@ def test_the_break_jump_keeps_a_two_mode_posterior_of_the_break_and_crosses_it()
 @pytest.mark.parametrize("seed", [0, 1])
 def test_a_curve_of_another_process_is_measured_within_its_intervals(seed):
     """Recovery on a curve the measurement's model does not contain exactly
-    (a flow rate that falls linearly after the jump, OU noise, a tare)."""
+    (a flow rate that falls linearly after the jump, OU noise, a tare).
+    Each truth inside its central 99.8% interval: an honest measurement
+    misses one of these 10 about 2% of the time (its 95% intervals two
+    times in five: benchmarks/surge_coverage.py measures those), a biased
+    one by more than ~3 sd fails."""
     curve, truth = _two_regime(seed=seed, ratio=2.5 + seed)
     result = surge.measure(curve, GAUGE, seed=seed)
     for name in surge.QOIS:
-        lo, hi = np.quantile(result.draws[name], [0.025, 0.975])
+        lo, hi = np.quantile(result.draws[name], [0.001, 0.999])
         assert lo <= truth[name] <= hi, (name, lo, truth[name], hi)
     lo, hi = np.quantile(result.draws["t_surge"], [0.025, 0.975])
     assert hi - lo < 5.0
