@@ -190,7 +190,7 @@ def plot(names, ranks, path, title="SBC rank histograms"):
         lo, hi = stats.binom.ppf([0.005, 0.995], len(ranks[name]), 1 / BINS)
         ax.axhspan(lo, hi, color="0.85", lw=0)
         ax.bar(np.arange(BINS) + 0.5, counts, width=0.9, color="C0")
-        ax.set_title(f"{name} ({len(ranks[name])} ranks): chi-square p = {p:.2f}", fontsize=9)
+        ax.set_title(f"{name} ({len(ranks[name])} ranks): chi-square p = {p:.2g}", fontsize=9)
         ax.set_xticks([])
     for ax in axes.flat[len(names):]:
         ax.set_visible(False)
@@ -279,7 +279,8 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print, fu
     summary = {"model": "full" if full else "paper", "replications": replications,
                "converged": int(sum(r[3] for r in results)),
                "mean_seconds_per_calibration": float(np.mean([r[2] for r in results])),
-               "wall_seconds": time.perf_counter() - started,
+               "calibration_seconds_total": float(np.sum([r[2] for r in results])),
+               "wall_seconds": time.perf_counter() - started,  # of this run (the stored replications cost none)
                "p_values": dict(zip(table.parameter, table.chi2_p_value.round(4))),
                "p_values_converged": dict(zip(table.parameter, table.p_value_converged.round(4))),
                "p_values_unconverged": dict(zip(table.parameter, table.p_value_unconverged.round(4))),
