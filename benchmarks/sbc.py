@@ -264,7 +264,7 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print, fu
     ranks = {n: np.concatenate([r[1][n] for r in results]) for n in names}
     converged = [r for r in results if r[3]]
     unconverged = [r for r in results if not r[3]]
-    table = pd.DataFrame([{"parameter": n, "ranks": ranks[n].size, "chi2_p_value": uniformity(ranks[n])[0],
+    table = pd.DataFrame([{"parameter": n, "ranks": ranks[n].size, "chi2_p_value": _pooled_p_value(results, n),
                            "p_value_converged": _pooled_p_value(converged, n),
                            "p_value_unconverged": _pooled_p_value(unconverged, n),
                            "mean_rank": ranks[n].mean(), "expected_mean_rank": RANK_DRAWS / 2} for n in names])
@@ -277,7 +277,7 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print, fu
         plot(names, ranks, tmp, f"SBC rank histograms, {replications} replications"
              + (", full observation model" if full else ""))
     summary = {"model": "full" if full else "paper", "replications": replications,
-               "converged": int(sum(r[3] for r in results)),
+               "converged": len(converged),
                "mean_seconds_per_calibration": float(np.mean([r[2] for r in results])),
                "calibration_seconds_total": float(np.sum([r[2] for r in results])),
                "wall_seconds": time.perf_counter() - started,  # of this run (the stored replications cost none)
