@@ -80,6 +80,20 @@ def test_bijection_round_trip_and_jacobian_against_finite_differences(dist, args
     np.testing.assert_allclose(np.exp(log_jac), numeric, rtol=1e-6)
 
 
+def test_a_far_proposal_of_a_lower_bounded_prior_maps_to_infinity_quietly():
+    """exp overflows for a coordinate far out (a wild proposal): the value is
+    inf, its prior density 0, and numpy's overflow warning stays out of the
+    log of a long run."""
+    import warnings
+
+    prior = _table("lognormal", median=5.9, sigma=0.1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        x, _ = prior.from_unconstrained(np.array([0.0, 800.0]))
+        assert np.isfinite(x[0]) and x[1] == np.inf
+        assert prior.logpdf(x)[1] == -np.inf
+
+
 def test_set_level_vectors_and_jacobian():
     p = load_priors()
     rng = np.random.default_rng(7)

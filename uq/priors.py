@@ -194,7 +194,8 @@ class Prior:
             x = lo + (hi - lo) * special.expit(z)
             return x, math.log(hi - lo) - np.logaddexp(0.0, z) - np.logaddexp(0.0, -z)
         if math.isfinite(lo):
-            return lo + np.exp(z), z
+            with np.errstate(over="ignore"):  # a proposal far out: x = inf, whose prior density is 0
+                return lo + np.exp(z), z
         return z, np.zeros_like(z)
 
 
