@@ -11,8 +11,8 @@ Ornstein–Uhlenbeck noise, a tare), and never through the paper's equations:
   jumps up: before it a quadratic plus two terms in a time stretched near
   the break (the flow rate of a suspension may speed up steeply as its bed
   runs out), after it a drain whose flow rate falls to zero as a power of
-  the time left to ``t_end`` (:meth:`SegmentedCurve.design`).  The break is found from
-  the jump of the slope, not from the curvature of draining;
+  the time left to ``t_end`` (:meth:`SegmentedCurve.design`).  The break is
+  found from the jump of the slope, not from the curvature of draining;
 * after ``t_end`` the silo is empty (a constant: the residue and the tare).
 
 With the changepoints θ = (t_open, t_break, t_end[, tcorr]) fixed the curve is

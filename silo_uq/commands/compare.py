@@ -15,8 +15,9 @@ from .calibrate import add_sampler_arguments, calibration_stage, sampler_options
 #: Posterior draws per variant for the predictions and the coverage.
 DRAWS = 400
 #: At most this many draws of each variant calibrated here in its PSIS-LOO and posterior_<variant>.nc (a longer
-#: chain is thinned further; a study's own variant keeps its posterior.nc whole, its log-likelihood already paid): on the lab-like set (paper physics, 18,356 draws) every draw's pointwise log-likelihood took 181 s
-#: and 245 MB, 3,692 of them 21 s and 60 MB, with elpd_loo 0.2 apart at an se of 47.5 (README, compare).
+#: chain is thinned further; a study's own variant keeps its posterior.nc whole, its log-likelihood already
+#: paid): on the lab-like set (paper physics, 18,356 draws) every draw's pointwise log-likelihood took 181 s and
+#: 245 MB, 3,692 of them 21 s and 60 MB, with elpd_loo 0.2 apart at an se of 47.5 (README, compare).
 LOO_DRAWS = 4000
 #: Columns of measured.csv that compare reads (SPEC §8.4).
 MEASURED_COLUMNS = ("curve", "qoi", "q2.5", "q50", "q97.5")
@@ -174,8 +175,8 @@ def _high_pareto_k(rows) -> str:
     """Which curves of one variant's adequacy rows hold points whose Pareto
     k exceeds 0.7, and the largest."""
     high = rows[rows.pareto_k_max > 0.7].sort_values("pareto_k_max", ascending=False)
-    if not len(high):
-        return "some points have Pareto k > 0.7"
+    if not len(high):  # ArviZ's threshold is below 0.7 for fewer than ~2,200 draws
+        return "some points have Pareto k above ArviZ's threshold for this many draws"
     top = high.iloc[0]
     return (f"points of {len(high)} of {len(rows)} curves have Pareto k > 0.7 (the largest {top.pareto_k_max:.2f}, "
             f"{top.curve}); leaving one of them out moves the posterior more than the draws can weigh")
