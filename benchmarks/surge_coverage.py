@@ -1,6 +1,6 @@
 """Coverage of the model-free surge measurements (``silo-uq surge``, SPEC §8.4)
 on mixture curves from two generating processes that are not the
-measurement's own piecewise-quadratic model:
+measurement's own piecewise model, and one that is:
 
 * ``lablike``: the paper's physics by the independent references, each
   curve as ``data/make_lablike.py`` records it (a flat start of 1-4 s, a
@@ -17,6 +17,11 @@ measurement's own piecewise-quadratic model:
   noise of 1 g and OU noise of 1-4 g with a correlation time of 0.5-3 s;
   readings at 5 Hz, each kept with probability 1/k (irregular times, about
   100 points).
+* ``own-noise``: the two-regime curves with the measurement's own
+  observation model: the same draws, without the drift and the white noise
+  (OU noise and a tare only).  Its mean is in the measurement's family too
+  (a quadratic, a jump, a power-law drain; the jump smoothed over 0.3 s), so
+  this process checks the inference itself, not the model.
 
 Each curve's truth is the process's own: the opening time, the time from
 it to the surge, and the mean flow rates over the windows of
@@ -24,7 +29,7 @@ it to the surge, and the mean flow rates over the windows of
 The table gives, per process and QoI, how often the central 95% interval
 holds the truth and its median width.
 
-    python -m benchmarks.surge_coverage [--curves 40] [--workers 2] [--out benchmarks/results]
+    python -m benchmarks.surge_coverage [--curves 40] [--processes lablike,...] [--workers 2] [--out DIR]
 """
 from __future__ import annotations
 
@@ -45,7 +50,7 @@ from silo_uq.uq.curves import Curve
 from silo_uq.uq.executor import open_executor, run_tasks
 from silo_uq.uq.priors import load_priors
 
-PROCESSES = ("lablike", "two-regime")
+PROCESSES = ("lablike", "two-regime", "own-noise")
 RATE_HZ = 5.0
 #: The two-regime process's flow rate rises over this time [s] around the surge (a logistic of this width).
 TRANSITION_S = 0.3
@@ -86,8 +91,10 @@ def _ou(rng, n, dt, sd, tcorr):
     return x
 
 
-def two_regime_curve(index: int):
-    """(curve, truth) of the two-regime process (see the module docstring)."""
+def two_regime_curve(index: int, own_noise: bool = False):
+    """(curve, truth) of the two-regime process, or with ``own_noise`` of the
+    own-noise process: the same draws, the gauge's drift and white noise left
+    out (see the module docstring)."""
     rng = np.random.default_rng(9000 + index)
     m0 = rng.uniform(600, 1500)
     t_surge = rng.uniform(30, 200)
@@ -112,20 +119,23 @@ def two_regime_curve(index: int):
     t0 = rng.uniform(0.5, 5.0)
     n = int(np.ceil((t0 + t_empty + 10) * RATE_HZ))
     record = np.arange(n) / RATE_HZ
-    gauge = (rng.uniform(-2, 2) * record / record[-1] + rng.normal(0, 1.0, n)
-             + _ou(rng, n, 1 / RATE_HZ, rng.uniform(1, 4), rng.uniform(0.5, 3.0)) + rng.normal(0, 3))
+    drift, white = rng.uniform(-2, 2) * record / record[-1], rng.normal(0, 1.0, n)
+    gauge = _ou(rng, n, 1 / RATE_HZ, rng.uniform(1, 4), rng.uniform(0.5, 3.0)) + rng.normal(0, 3)
+    if not own_noise:
+        gauge += drift + white
     reading = np.round(mass(np.maximum(record - t0, 0)) + gauge, 1)
     keep = rng.random(n) < min(1.0, 100 / n)
     keep[0] = True
     scene = model.Scene("mixture", 6.3e-3, 100e-6)  # a label only: the measurement reads no physics
     truth = {"t_open": t0, "t_surge": t_surge} | windowed(mass, t_surge, t_empty, surge.WINDOW)
-    return Curve(id=f"two-regime-{index}", scene=scene, time=record[keep], mass=1e-3 * reading[keep]), truth
+    name = "own-noise" if own_noise else "two-regime"
+    return Curve(id=f"{name}-{index}", scene=scene, time=record[keep], mass=1e-3 * reading[keep]), truth
 
 
 def replication(task):
     """The checks of one curve: (process, index) → rows of the coverage table."""
     process, index = task
-    curve, truth = (lablike_curve if process == "lablike" else two_regime_curve)(index)
+    curve, truth = lablike_curve(index) if process == "lablike" else two_regime_curve(index, process == "own-noise")
     priors = load_priors(bundled_priors.path("gauge.toml"))
     start = time.perf_counter()
     result = surge.measure(curve, priors, seed=index)
@@ -150,10 +160,16 @@ def table(rows: pd.DataFrame) -> pd.DataFrame:
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--curves", type=int, default=40, help="curves per process (default 40)")
+    parser.add_argument("--processes", default=",".join(PROCESSES),
+                        help=f"comma-separated, of {', '.join(PROCESSES)} (default all)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results")
     args = parser.parse_args(argv)
-    tasks = [(process, i) for process in PROCESSES for i in range(args.curves)]
+    processes = args.processes.split(",")
+    unknown = sorted(set(processes) - set(PROCESSES))
+    if unknown:
+        parser.error(f"unknown process(es) {', '.join(unknown)}; choose from {', '.join(PROCESSES)}")
+    tasks = [(process, i) for process in processes for i in range(args.curves)]
     started = time.perf_counter()
     with open_executor(args.workers) as executor:
         rows = pd.DataFrame([row for part in run_tasks(replication, tasks, executor=executor) for row in part])

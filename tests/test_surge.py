@@ -44,7 +44,8 @@ def _two_regime(seed=0, sigma=1.0, tcorr=1.0, t_open=2.0, t_surge=60.0, q_before
 def test_the_marginal_likelihood_matches_a_dense_gls_reference():
     """log p(θ | data) differences between changepoints equal those of a dense
     computation: the OU covariance exp(−|Δt|/tcorr), generalized least squares,
-    −½ log det Σ − (n/2) log(rᵀΣ⁻¹r) (the g-prior limit)."""
+    Harville's restricted likelihood −½ log det Σ − ½ log det(XᵀΣ⁻¹X) +
+    ½ log det(XᵀX) − ((n − p)/2) log(rᵀΣ⁻¹r) (β flat, p(σ) ∝ 1/σ)."""
     curve, truth = _two_regime(seed=3)
     target = surge.SegmentedCurve(curve, GAUGE)
     assert target.names == ("t_open", "t_break", "t_end", "drain_exponent", "log_tcorr")
@@ -59,15 +60,17 @@ def test_the_marginal_likelihood_matches_a_dense_gls_reference():
         y = 1e3 * curve.mass
         beta = np.linalg.solve(X.T @ np.linalg.solve(cov, X), X.T @ np.linalg.solve(cov, y))
         r = y - X @ beta
-        fit = -0.5 * np.linalg.slogdet(cov)[1] - 0.5 * y.size * np.log(r @ np.linalg.solve(cov, r))
+        dof = y.size - X.shape[1]
+        fit = (-0.5 * np.linalg.slogdet(cov)[1] - 0.5 * np.linalg.slogdet(X.T @ np.linalg.solve(cov, X))[1]
+               + 0.5 * np.linalg.slogdet(X.T @ X)[1] - 0.5 * dof * np.log(r @ np.linalg.solve(cov, r)))
         prior = GAUGE.per_curve["t0"].logpdf(t_open) + GAUGE.free["tcorr_mixture"].logpdf(tcorr) + np.log(tcorr)
         # the jump-up factor: P(jump < 0) under the coefficients' Student t
         from scipy import stats
 
         inverse = np.linalg.inv(X.T @ np.linalg.solve(cov, X))
-        s2 = (r @ np.linalg.solve(cov, r)) / y.size
+        s2 = (r @ np.linalg.solve(cov, r)) / dof
         w = target.jump(cp)[0]
-        jump = stats.t.logcdf(-(w @ beta) / np.sqrt(s2 * w @ inverse @ w), y.size)
+        jump = stats.t.logcdf(-(w @ beta) / np.sqrt(s2 * w @ inverse @ w), dof)
         return fit + prior + jump
 
     got = target(rows)
@@ -188,3 +191,20 @@ def test_the_api_measures_like_the_command():
     table = su.measure_surge(curves, bundled_priors.path("gauge.toml"), seed=3)
     direct = surge.summary_rows(surge.measure(curves.curves[0], GAUGE, seed=3))
     assert list(table.qoi) == ["t_open"] and list(table.q50) == [row["q50"] for row in direct]
+
+
+def test_the_own_noise_process_is_the_two_regime_curve_without_drift_and_white_noise():
+    """benchmarks/surge_coverage's check of the inference: the same draws (times,
+    truth) as the two-regime curve, the difference a drift linear in time plus
+    white noise of 1 g (its sd within sampling error)."""
+    from benchmarks.surge_coverage import two_regime_curve
+
+    other, truth = two_regime_curve(5)
+    own, own_truth = two_regime_curve(5, own_noise=True)
+    assert own_truth == truth and own.id == "own-noise-5"
+    np.testing.assert_array_equal(own.time, other.time)
+    difference = 1e3 * (other.mass - own.mass)
+    trend = np.polynomial.polynomial.polyfit(other.time, difference, 1)
+    residual = difference - np.polynomial.polynomial.polyval(other.time, trend)
+    assert abs(trend[0]) < 0.5 and abs(trend[1] * other.time[-1]) <= 2.0 + 0.5
+    assert 0.8 < np.std(residual) < 1.2

@@ -16,17 +16,24 @@ Ornstein–Uhlenbeck noise, a tare), and never through the paper's equations:
 * after ``t_end`` the silo is empty (a constant: the residue and the tare).
 
 With the changepoints θ = (t_open, t_break, t_end[, tcorr]) fixed the curve is
-linear in its coefficients β, so β and the noise σ are integrated out
-exactly: under Zellner's g-prior β | σ ~ N(0, g σ² (XᵀX)⁻¹) with g → ∞ and
-p(σ) ∝ 1/σ the marginal likelihood is |W| · RSS(θ)^(−n/2), W the AR(1)
-whitening of the noise (identity for iid) and RSS the whitened residual sum
-of squares of the least-squares fit (the (1 + g)^(−p/2) factor is the same
-for every θ and cancels).  That the flow rate jumps *up* multiplies it by
-P(jump < 0 | θ, data), a Student-t probability (the g-prior gives either sign
-probability ½ for every θ).  The posterior of θ is sampled with emcee
-(differential evolution and stretch moves, and for a break jumps of it
-anywhere between the opening and the end, every walker in one vectorized
-evaluation) until converged (τ, R-hat, ESS); for each draw the coefficients
+linear in its p coefficients β, so β and the noise σ are integrated out
+exactly: under β ~ N(0, g s² (XᵀX)⁻¹) with g → ∞ (a flat prior that does not
+depend on the units of the basis, nor on the noise) and p(σ) ∝ 1/σ the
+marginal likelihood is Harville's restricted likelihood
+|W| · (|XᵀX| / |X̃ᵀX̃|)^(1/2) · RSS(θ)^(−(n−p)/2), W the AR(1) whitening of
+the noise (identity for iid), X̃ = WX and RSS the whitened residual sum of
+squares of the least-squares fit (the factor (g s²)^(−p/2) is the same for
+every θ and cancels).  The determinants matter: a prior scaled by the
+whitened X̃ᵀX̃ (Zellner's g-prior under the noise model) drops them, and
+then the correlation time comes out short as a maximum-likelihood estimate
+does (the fitted curve takes up the slow part of the noise) and the
+intervals too narrow (the README's surge section gives the coverage of
+both).  That the flow rate jumps *up* multiplies it by P(jump < 0 | θ,
+data), a Student-t probability with n − p degrees of freedom (the prior
+gives either sign probability ½ for every θ).  The posterior of θ is
+sampled with emcee (differential evolution and stretch moves, and for a
+break jumps of it anywhere between the opening and the end, every walker in
+one vectorized evaluation) until converged (τ, R-hat, ESS); for each draw the coefficients
 are drawn from their exact conditional given a jump up (a multivariate t,
 by rejection), which gives q_before and q_after as the mean flow rates over
 ``window`` seconds each side of the break, and their ratio.  Each piece
@@ -80,10 +87,26 @@ class SurgeResult:
 
 
 def _cholesky_or_nan(gram):
+    """Cholesky factors of a batch (m, k, k), NaN for a matrix that is not positive definite."""
     try:
         return np.linalg.cholesky(gram)
-    except np.linalg.LinAlgError:
-        return np.full_like(gram, np.nan)
+    except np.linalg.LinAlgError:  # one degenerate matrix: factor them one by one
+        out = np.full_like(gram, np.nan)
+        for i, g in enumerate(gram):
+            try:
+                out[i] = np.linalg.cholesky(g)
+            except np.linalg.LinAlgError:
+                pass
+        return out
+
+
+def _log_det(gram):
+    """log|G| of a batch (m, p, p) of Gram matrices, scaled to a unit diagonal
+    first; NaN where one is singular on the data."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.sqrt(np.diagonal(gram, axis1=1, axis2=2))
+        factor = _cholesky_or_nan(gram / scale[:, :, None] / scale[:, None, :])
+        return 2 * np.sum(np.log(np.diagonal(factor, axis1=1, axis2=2)) + np.log(scale), axis=1)
 
 
 def check_priors(priors: PriorSet, kinds) -> None:
@@ -135,6 +158,7 @@ class SegmentedCurve:
         self.names = tuple(n for n, used in (("t_open", self.open_prior is not None), ("t_break", self.breaks),
                                              ("t_end", True), ("drain_exponent", self.breaks),
                                              ("log_tcorr", self.tcorr_prior is not None)) if used)
+        self.dof = self.t.size - (6 if self.breaks else 3)  # n − p, p the columns of the basis (design)
         self.end_upper = float(self.t[-1] + 0.1 * self.span)  # a record may stop a little before the silo is empty
 
     def changepoints(self, theta) -> Changepoints:
@@ -206,18 +230,21 @@ class SegmentedCurve:
 
     def fit(self, cp: Changepoints):
         """Generalized least squares at each row of θ: (β̂ (m, p), L (m, p, p)
-        the Cholesky factor of X̃ᵀX̃, RSS (m,), log|W| (m,)), by the Cholesky
+        the Cholesky factor of X̃ᵀX̃, RSS (m,), log|W| + ½ log(|XᵀX| / |X̃ᵀX̃|)
+        (m,): the marginal likelihood's factors but RSS's), by the Cholesky
         factor of the whitened [X y]'s Gram matrix (whose last pivot² is the
         RSS); RSS is NaN where the basis is degenerate on the data."""
         tcorr = cp.tcorr
         X = self.design(cp)
         A = np.concatenate([X, np.broadcast_to(self.y, X.shape[:2])[..., None]], axis=-1)
-        log_w = np.zeros(A.shape[0])
-        if not np.all(np.isinf(tcorr)):  # the AR(1) whitening of a unit OU process on the curve's times
+        log_factor = np.zeros(A.shape[0])
+        whiten = not np.all(np.isinf(tcorr))
+        if whiten:  # the AR(1) whitening of a unit OU process on the curve's times
+            raw = np.matmul(np.swapaxes(X, 1, 2), X)
             ratio = np.diff(self.t) / tcorr[:, None]
             rho, root = np.exp(-ratio)[..., None], np.sqrt(-np.expm1(-2 * ratio))[..., None]
             A = np.concatenate([A[:, :1], (A[:, 1:] - rho * A[:, :-1]) / root], axis=1)
-            log_w = -np.log(root[..., 0]).sum(axis=1)
+            log_factor = -np.log(root[..., 0]).sum(axis=1) + 0.5 * _log_det(raw)
         gram = np.matmul(np.swapaxes(A, 1, 2), A)
         p = X.shape[-1]
         scale = np.sqrt(np.diagonal(gram, axis1=1, axis2=2))[:, :p]
@@ -226,15 +253,15 @@ class SegmentedCurve:
         full = np.concatenate([scale, np.ones((scale.shape[0], 1))], axis=1)
         gram = gram / full[:, :, None] / full[:, None, :]  # unit diagonal: well scaled
         gram[degenerate] = np.eye(p + 1)
-        try:
-            factor = np.linalg.cholesky(gram)
-        except np.linalg.LinAlgError:  # one degenerate row: factor row by row
-            factor = np.array([_cholesky_or_nan(g) for g in gram])
+        factor = _cholesky_or_nan(gram)
         rss = factor[:, p, p] ** 2
         chol = factor[:, :p, :p] * scale[:, :, None]  # of X̃ᵀX̃
         beta = np.linalg.solve(np.swapaxes(factor[:, :p, :p], 1, 2), factor[:, p, :p, None])[..., 0] / scale
-        bad = degenerate | ~np.isfinite(rss)
-        return beta, chol, np.where(bad, np.nan, rss), log_w
+        if whiten:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                log_factor -= np.sum(np.log(np.diagonal(chol, axis1=1, axis2=2)), axis=1)
+        bad = degenerate | ~np.isfinite(rss) | ~np.isfinite(log_factor)
+        return beta, chol, np.where(bad, np.nan, rss), log_factor
 
     def __call__(self, theta):
         theta = np.atleast_2d(theta)
@@ -242,14 +269,14 @@ class SegmentedCurve:
         ok = np.isfinite(out)
         if ok.any():
             cp = self.changepoints(theta[ok])
-            beta, chol, rss, log_w = self.fit(cp)
-            out[ok] += log_w - 0.5 * self.t.size * np.log(rss)
+            beta, chol, rss, log_factor = self.fit(cp)
+            out[ok] += log_factor - 0.5 * self.dof * np.log(rss)
             if self.breaks:  # the flow rate jumps up: P(jump of dM/dt < 0 | θ, data), a Student t
                 weights = self.jump(cp)
                 spread = np.linalg.solve(chol, weights[..., None])[..., 0]  # wᵀ(X̃ᵀX̃)⁻¹w = |L⁻¹w|²
-                scale = np.sqrt(rss / self.t.size * np.sum(spread**2, axis=1))
+                scale = np.sqrt(rss / self.dof * np.sum(spread**2, axis=1))
                 with np.errstate(divide="ignore", invalid="ignore"):
-                    out[ok] += np.log(special.stdtr(self.t.size, -np.sum(weights * beta, axis=1) / scale))
+                    out[ok] += np.log(special.stdtr(self.dof, -np.sum(weights * beta, axis=1) / scale))
         return np.where(np.isfinite(out), out, -np.inf)
 
     def quantities(self, theta, rng, window=None):
@@ -270,7 +297,7 @@ class SegmentedCurve:
         weights = self.jump(cp)
         beta, todo = np.empty_like(beta_hat), np.arange(rss.size)
         for _ in range(100):  # rejection: the coefficients' conditional given a jump up
-            sigma = np.sqrt(rss[todo] / rng.chisquare(self.t.size, todo.size))  # p(σ) ∝ 1/σ, g → ∞
+            sigma = np.sqrt(rss[todo] / rng.chisquare(self.dof, todo.size))  # p(σ) ∝ 1/σ, β flat
             z = rng.standard_normal((todo.size, beta.shape[1]))
             beta[todo] = beta_hat[todo] + sigma[:, None] * np.einsum("mij,mj->mi", r_inv[todo], z)
             todo = todo[np.sum(weights[todo] * beta[todo], axis=1) >= 0]
