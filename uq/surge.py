@@ -33,10 +33,10 @@ data), a Student-t probability with n − p degrees of freedom (the prior
 gives either sign probability ½ for every θ).  The posterior of θ is
 sampled with emcee (differential evolution and stretch moves, and for a
 break jumps of it anywhere between the opening and the end, every walker in
-one vectorized evaluation) until converged (τ, R-hat, ESS); for each draw the coefficients
-are drawn from their exact conditional given a jump up (a multivariate t,
-by rejection), which gives q_before and q_after as the mean flow rates over
-``window`` seconds each side of the break, and their ratio.  Each piece
+one vectorized evaluation) until converged (τ, R-hat, ESS); for each draw
+the coefficients are drawn from their exact conditional given a jump up (a
+multivariate t, by rejection), which gives q_before and q_after as the mean
+flow rates over ``window`` seconds each side of the break, and their ratio.  Each piece
 needs three points.
 
 The opening time has the priors file's ``t0`` prior (fixed at 0 without one:
