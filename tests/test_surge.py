@@ -208,3 +208,22 @@ def test_the_own_noise_process_is_the_two_regime_curve_without_drift_and_white_n
     residual = difference - np.polynomial.polynomial.polyval(other.time, trend)
     assert abs(trend[0]) < 0.5 and abs(trend[1] * other.time[-1]) <= 2.0 + 0.5
     assert 0.8 < np.std(residual) < 1.2
+
+
+def test_the_correlation_time_is_not_biased_short():
+    """The restricted likelihood's estimate of the OU correlation time, at the
+    true changepoints of 40 curves (σ 3 g, tcorr 2 s, 90 readings each), is
+    unbiased in ln tcorr: mean error 0.02 (sd 0.35, so the bound is ~2.7
+    standard errors).  A coefficients' prior scaled by the whitened design
+    (Zellner's g-prior under the noise model) gives −0.40 here."""
+    grid = np.linspace(np.log(0.2), np.log(20.0), 400)
+    tau = 2 * (1000.0 - 12.0 * 60.0) / (3.0 * 12.0)  # _two_regime's drain time at its defaults
+    changepoints = np.tile([2.0, 62.0, 62.0 + tau, 1.0], (grid.size, 1))
+    errors = []
+    for seed in range(100, 140):
+        curve, _ = _two_regime(seed=seed, sigma=3.0, tcorr=2.0)
+        target = surge.SegmentedCurve(curve, GAUGE)
+        log_posterior = target(np.column_stack([changepoints, grid]))
+        likelihood = log_posterior - GAUGE.free["tcorr_mixture"].logpdf(np.exp(grid)) - grid  # prior and Jacobian out
+        errors.append(grid[np.argmax(likelihood)] - np.log(2.0))
+    assert abs(np.mean(errors)) < 0.15, np.mean(errors)
