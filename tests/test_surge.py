@@ -37,7 +37,7 @@ def _two_regime(seed=0, sigma=1.0, tcorr=1.0, t_open=2.0, t_surge=60.0, q_before
     late_w = window_after
     drop_after = q_after * late_w - 0.5 * q_after * late_w**2 / tau
     truth = {"t_open": t_open, "t_surge": t_surge, "q_before": q_before, "q_after": drop_after / window_after,
-             "flow_ratio": drop_after / window_after / q_before}
+             "flow_ratio": drop_after / window_after / q_before, "t_empty": t_empty}
     return Curve(id=f"two-regime-{seed}", scene=SCENE, time=t, mass=1e-3 * (mass + e + 2.0)), truth
 
 
@@ -61,6 +61,7 @@ def test_the_marginal_likelihood_matches_a_dense_gls_reference():
         beta = np.linalg.solve(X.T @ np.linalg.solve(cov, X), X.T @ np.linalg.solve(cov, y))
         r = y - X @ beta
         dof = y.size - X.shape[1]
+        assert target.dof == dof
         fit = (-0.5 * np.linalg.slogdet(cov)[1] - 0.5 * np.linalg.slogdet(X.T @ np.linalg.solve(cov, X))[1]
                + 0.5 * np.linalg.slogdet(X.T @ X)[1] - 0.5 * dof * np.log(r @ np.linalg.solve(cov, r)))
         prior = GAUGE.per_curve["t0"].logpdf(t_open) + GAUGE.free["tcorr_mixture"].logpdf(tcorr) + np.log(tcorr)
@@ -217,11 +218,12 @@ def test_the_correlation_time_is_not_biased_short():
     standard errors).  A coefficients' prior scaled by the whitened design
     (Zellner's g-prior under the noise model) gives −0.40 here."""
     grid = np.linspace(np.log(0.2), np.log(20.0), 400)
-    tau = 2 * (1000.0 - 12.0 * 60.0) / (3.0 * 12.0)  # _two_regime's drain time at its defaults
-    changepoints = np.tile([2.0, 62.0, 62.0 + tau, 1.0], (grid.size, 1))
     errors = []
     for seed in range(100, 140):
-        curve, _ = _two_regime(seed=seed, sigma=3.0, tcorr=2.0)
+        curve, truth = _two_regime(seed=seed, sigma=3.0, tcorr=2.0)
+        opening = truth["t_open"]
+        at_truth = [opening, opening + truth["t_surge"], opening + truth["t_empty"], 1.0]  # γ = 1: a linear fall
+        changepoints = np.tile(at_truth, (grid.size, 1))
         target = surge.SegmentedCurve(curve, GAUGE)
         log_posterior = target(np.column_stack([changepoints, grid]))
         likelihood = log_posterior - GAUGE.free["tcorr_mixture"].logpdf(np.exp(grid)) - grid  # prior and Jacobian out
