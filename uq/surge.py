@@ -36,8 +36,8 @@ break jumps of it anywhere between the opening and the end, every walker in
 one vectorized evaluation) until converged (τ, R-hat, ESS); for each draw
 the coefficients are drawn from their exact conditional given a jump up (a
 multivariate t, by rejection), which gives q_before and q_after as the mean
-flow rates over ``window`` seconds each side of the break, and their ratio.  Each piece
-needs three points.
+flow rates over ``window`` seconds each side of the break, and their ratio.
+Each piece needs three points.
 
 The opening time has the priors file's ``t0`` prior (fixed at 0 without one:
 the data time is then the time since the opening), the correlation time the
