@@ -43,6 +43,9 @@ LIMIT_REASONS = mixture.LIMIT_REASONS
 QOI_PARAMETERS = {**{name: PARAMETERS for name in mixture.QOI_PARAMETERS},
                   "flow_ratio": mixture.QOI_PARAMETERS["flow_ratio"] + ("dilation",)}
 scene_limits = mixture.scene_limits
+level_slope = mixture.level_slope
+PINNED_QOI = mixture.PINNED_QOI
+POINT_COST = mixture.POINT_COST
 #: With Δφ → 0 (no looser layer) ℓ no longer acts: the sampler draws it from its prior too.
 PRIOR_DRAWN = ("dilated_height",)
 

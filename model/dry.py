@@ -24,6 +24,9 @@ SETUP = ("silo_diameter", "fill_grains", "rho_grain", "g")
 #: Why a parameter must stay within its scene limits (see scene_limits).
 LIMIT_REASONS = {"k": "a larger k makes D - k*d <= 0: the orifice is clogged"}
 QOI_PARAMETERS = {"t_empty": ("C", "k"), "q_initial": ("phi", "C", "k")}
+PINNED_QOI = "t_empty"
+#: Relative cost of one data point (measured on lab-like curves: 0.27 µs per point and parameter set).
+POINT_COST = 1.0
 
 
 def free_width(scene, k):

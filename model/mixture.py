@@ -61,6 +61,9 @@ QOI_PARAMETERS = {
     "q_initial": PARAMETERS,
 }
 #: Gauss–Legendre nodes for t_surge (see the module docstring).
+PINNED_QOI = "t_surge"
+#: Relative cost of one data point, a dry point being 1 (1.2 µs per point and parameter set).
+POINT_COST = 4.5
 QOI_NODES = 24
 #: The stretch's floor (see Coefficients._stretch): beyond LONG_TAU in τ the
 #: map may not spread over more than SIGMA_SPAN in σ.
@@ -99,12 +102,12 @@ class Coefficients:
     """
 
     def __init__(self, scene, p, *, bed_phi=None):
-        phi, Cd, kozeny, beta = p["phi"], p["Cd"], p["kozeny"], p["beta"]
+        phi, Cd, kozeny = p["phi"], p["Cd"], p["kozeny"]
         bed_phi = phi if bed_phi is None else bed_phi
         rho_l, g, s1 = scene.rho_liquid, scene.g, scene.silo_area
         eps = 1.0 - phi
         s2 = water.orifice_area(scene, Cd)
-        self.b = beta * scene.grain / scene.aperture
+        self.b = level_slope(scene, p)
         self.a = (scene.fill_liquid - scene.fill_grains) - self.b * scene.fill_grains
         # A = ½ρ_l((S1/(εS2))² − 1), with S1 − εS2 = (S1 − S2) + φS2 free of cancellation.
         inertia = 0.5 * rho_l * (water.area_gap(scene, Cd) + phi * s2) * (s1 + eps * s2) / (eps * s2) ** 2
@@ -230,10 +233,15 @@ def initial_mass(scene, p):
                               + scene.rho_liquid * scene.fill_liquid)
 
 
+def level_slope(scene, p):
+    """b = β·d/D of the level coupling h_l = a + (1 + b)·h_s (eq. 5; dimensionless)."""
+    return p["beta"] * scene.grain / scene.aperture
+
+
 def check(scene, p, domain):
     """Refuse S2 ≥ S1, and a ≤ 0 (the liquid meets the bed first)."""
     water.check(scene, p, domain)
-    b = p["beta"] * scene.grain / scene.aperture
+    b = level_slope(scene, p)
     a = (scene.fill_liquid - scene.fill_grains) - b * scene.fill_grains
     domain.refuse(
         a <= 0,

@@ -12,6 +12,13 @@ spirit of emcee's ``Move``: a new model variant is one module plus one
     name → the paper's (or the variant's) nominal value of each parameter;
 ``QOI_PARAMETERS``
     QoI name → the parameters that can change it (absent: not defined);
+``PINNED_QOI``
+    the QoI whose time a curve's data pin most sharply (the mixture's surge,
+    the others' emptying): the sampler moves a curve's opening time along
+    it when the physics moves;
+``POINT_COST``
+    the relative cost of evaluating one data point (a dry point is 1), by
+    which the sampler shares the curves out between processes;
 ``SETUP``
     the :class:`~model.Scene` fields the physics reads (a scene's set-up);
 ``check(scene, p, domain)``
@@ -24,6 +31,8 @@ spirit of emcee's ``Move``: a new model variant is one module plus one
     the physics, numpy in, numpy out (see ``model.discharge``);
 ``flow_at_level(scene, p, levels)``
     optional: Q(h_s) of a mixture;
+``level_slope(scene, p)``
+    optional: b of a mixture's level coupling h_l = a + (1 + b)·h_s;
 ``PRIOR_DRAWN``
     optional: the parameters that stop acting where the variant's effect
     vanishes (the jet's n_c when its excess viscosity A → 0), which the data
@@ -32,8 +41,8 @@ spirit of emcee's ``Move``: a new model variant is one module plus one
 from __future__ import annotations
 
 _ENTRIES: dict[tuple[str, str], object] = {}
-_REQUIRED = ("PARAMETERS", "LIMITS", "NOMINAL", "QOI_PARAMETERS", "SETUP", "check", "scene_limits", "LIMIT_REASONS",
-             "initial_mass", "qoi", "curve")
+_REQUIRED = ("PARAMETERS", "LIMITS", "NOMINAL", "QOI_PARAMETERS", "PINNED_QOI", "POINT_COST", "SETUP", "check",
+             "scene_limits", "LIMIT_REASONS", "initial_mass", "qoi", "curve")
 DEFAULT_VARIANT = "paper"
 
 

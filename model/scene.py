@@ -84,7 +84,11 @@ class Scene:
         if self.aperture >= self.silo_diameter:
             raise ValueError(
                 f"aperture {self.aperture} m must be smaller than the silo diameter {self.silo_diameter} m"
+                + _unit_hint(self.aperture, "mm", 1e-3, self.silo_diameter)
             )
+        if self.grain is not None and self.grain >= self.silo_diameter:
+            raise ValueError(f"grain {self.grain} m must be smaller than the silo diameter {self.silo_diameter} m"
+                             + _unit_hint(self.grain, "µm", 1e-6, self.aperture))
         if self.kind == "mixture" and self.fill_liquid <= self.fill_grains:
             raise ValueError(
                 f"mixture fill_liquid {self.fill_liquid} m must exceed fill_grains {self.fill_grains} m"
@@ -136,3 +140,10 @@ def paper_grid(kind: str, variant: str = registry.DEFAULT_VARIANT) -> list[Scene
     if kind == "water":
         return [Scene("water", D, variant=variant) for D in APERTURES]
     return [Scene(kind, D, d, variant=variant) for D in APERTURES for d in GRAINS]
+
+
+def _unit_hint(value: float, unit: str, scale: float, limit: float) -> str:
+    """``"; Scene takes SI units (m): ..."`` when ``value`` [m] would fit below ``limit`` [m] read in ``unit``."""
+    if value * scale < limit:
+        return f"; Scene takes SI units (m): {value:g} looks like {unit}, i.e. {value * scale:g} m"
+    return ""

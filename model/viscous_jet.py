@@ -57,6 +57,9 @@ LIMIT_REASONS = mixture.LIMIT_REASONS
 #: keeps its viscosity, so flow_ratio depends on it (and still not on K).
 QOI_PARAMETERS = {name: names + ("jet_viscosity", "jet_grains") for name, names in mixture.QOI_PARAMETERS.items()}
 scene_limits = mixture.scene_limits
+level_slope = mixture.level_slope
+PINNED_QOI = mixture.PINNED_QOI
+POINT_COST = mixture.POINT_COST
 initial_mass = mixture.initial_mass
 check = mixture.check
 #: With A → 0 (no jet) n_c no longer acts: the sampler draws it from its prior too.

@@ -21,6 +21,9 @@ SETUP = ("silo_diameter", "fill_liquid", "rho_liquid", "g")
 #: Why a parameter must stay within its scene limits (see scene_limits).
 LIMIT_REASONS = {"Cd": "a larger Cd makes the orifice area S2 not smaller than the silo area S1"}
 QOI_PARAMETERS = {"t_empty": ("Cd",), "q_initial": ("Cd",)}
+PINNED_QOI = "t_empty"
+#: Relative cost of one data point, a dry point being 1 (0.22 µs per point and parameter set).
+POINT_COST = 1.0
 
 
 def orifice_area(scene, Cd):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 
+from .figures import subplots
 from .sensitivity import PARAM_LABELS
 
 LABELS = PARAM_LABELS | {f"sigma_{k}": f"σ {k} [g]" for k in ("dry", "water", "mixture")} | {
@@ -12,10 +13,11 @@ LABELS = PARAM_LABELS | {f"sigma_{k}": f"σ {k} [g]" for k in ("dry", "water", "
                                                                          "phi_sd": "φ spread of fills"}
 
 
-def trace_plot(names, samples, save):
-    """Each parameter's walkers against draw (left) and its marginal (right)."""
+def trace_plot(names, samples, ax=None):
+    """Each parameter's walkers against draw (left) and its marginal (right);
+    ``ax``: (parameters, 2) axes.  The Figure."""
     k = len(names)
-    fig, axes = plt.subplots(k, 2, figsize=(11, 1.35 * k + 0.6), gridspec_kw={"width_ratios": [4, 1]}, squeeze=False)
+    fig, axes, new = subplots(ax, k, 2, figsize=(11, 1.35 * k + 0.6), gridspec_kw={"width_ratios": [4, 1]})
     for j, name in enumerate(names):
         x = samples[:, :, j]
         axes[j, 0].plot(x, lw=0.4, alpha=0.5)
@@ -26,20 +28,22 @@ def trace_plot(names, samples, save):
         axes[j, 0].tick_params(labelsize=7)
     axes[-1, 0].set_xlabel("kept draw (after burn-in and thinning)")
     axes[0, 0].set_title("Traces of every walker")
-    fig.subplots_adjust(left=0.09, right=0.99, top=0.96, bottom=0.05, hspace=0.35, wspace=0.02)
-    return save(fig, "calibration_trace.png")
+    if new:
+        fig.subplots_adjust(left=0.09, right=0.99, top=0.96, bottom=0.05, hspace=0.35, wspace=0.02)
+    return fig
 
 
-def corner_plot(names, samples, save, max_points=3000):
+def corner_plot(names, samples, ax=None, max_points=3000):
     """Pairwise scatter and marginals of the physical parameters, with the
-    posterior correlation in each panel (the trade-offs the data leave)."""
+    posterior correlation in each panel (the trade-offs the data leave);
+    ``ax``: (k, k) axes, k the physical parameters.  The Figure."""
     keep = [j for j, n in enumerate(names) if not n.startswith(("sigma_", "tcorr_"))]
     flat = samples.reshape(-1, samples.shape[2])[:, keep]
     rng = np.random.default_rng(0)
     flat_small = flat[rng.permutation(flat.shape[0])[:max_points]]
     corr = np.corrcoef(flat.T)
     k = len(keep)
-    fig, axes = plt.subplots(k, k, figsize=(1.7 * k + 0.5, 1.7 * k + 0.5), squeeze=False)
+    fig, axes, new = subplots(ax, k, k, figsize=(1.7 * k + 0.5, 1.7 * k + 0.5))
     for a in range(k):
         for b in range(k):
             ax = axes[a, b]
@@ -62,17 +66,19 @@ def corner_plot(names, samples, save, max_points=3000):
                 ax.set_ylabel(LABELS.get(names[keep[a]], names[keep[a]]), fontsize=8)
             elif b > 0:
                 ax.set_yticklabels([])
-    fig.suptitle("Posterior of the physical parameters (r: posterior correlation)")
-    fig.subplots_adjust(left=0.08, right=0.98, top=0.94, bottom=0.07, hspace=0.08, wspace=0.08)
-    return save(fig, "calibration_corner.png")
+    if new:
+        fig.suptitle("Posterior of the physical parameters (r: posterior correlation)")
+        fig.subplots_adjust(left=0.08, right=0.98, top=0.94, bottom=0.07, hspace=0.08, wspace=0.08)
+    return fig
 
 
-def prior_posterior_plot(names, samples, priors, save):
-    """Each parameter's prior density (line) and posterior histogram."""
+def prior_posterior_plot(names, samples, priors, ax=None):
+    """Each parameter's prior density (line) and posterior histogram;
+    ``ax``: (⌈parameters/3⌉, 3) axes.  The Figure."""
     k = len(names)
     cols = 3
     rows = int(np.ceil(k / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(11, 2.4 * rows + 0.5), squeeze=False)
+    fig, axes, new = subplots(ax, rows, cols, figsize=(11, 2.4 * rows + 0.5))
     for ax, j in zip(axes.flat, range(k)):
         name = names[j]
         x = samples[:, :, j].ravel()
@@ -91,22 +97,23 @@ def prior_posterior_plot(names, samples, priors, save):
     for ax in axes.flat[k:]:
         ax.set_visible(False)
     handles = [plt.Line2D([], [], color="C0", lw=6, alpha=0.7), plt.Line2D([], [], color="C1")]
-    fig.legend(handles, ["posterior (histogram)", "prior (density, own scale)"], loc="upper right", fontsize=8)
-    fig.subplots_adjust(left=0.03, right=0.98, top=0.9, bottom=0.07, hspace=0.55, wspace=0.08)
-    return save(fig, "calibration_prior_posterior.png")
+    if new:
+        fig.legend(handles, ["posterior (histogram)", "prior (density, own scale)"], loc="upper right", fontsize=8)
+        fig.subplots_adjust(left=0.03, right=0.98, top=0.9, bottom=0.07, hspace=0.55, wspace=0.08)
+    return fig
 
 
-def per_curve_plot(names, samples, save):
+def per_curve_plot(names, samples, ax=None):
     """Each curve's own parameters (t0, φ per fill): posterior median and
-    94% interval per curve, one panel per parameter."""
+    94% interval per curve, one panel per parameter (``ax``: one axes each).
+    The Figure."""
     families = {}
     for j, name in enumerate(names):
         base, bracket, rest = name.partition("[")
         if bracket:
             families.setdefault(base, []).append((rest[:-1], j))
-    fig, axes = plt.subplots(1, len(families), figsize=(4.2 * len(families) + 1.5,
-                                                         0.16 * max(len(m) for m in families.values()) + 1.2),
-                             squeeze=False)
+    fig, axes, new = subplots(ax, 1, len(families), figsize=(4.2 * len(families) + 1.5,
+                                                             0.16 * max(len(m) for m in families.values()) + 1.2))
     for ax, (family, members) in zip(axes[0], families.items()):
         x = np.array([np.quantile(samples[:, :, j], [0.03, 0.5, 0.97]) for _, j in members])
         y = np.arange(len(members))[::-1]
@@ -117,9 +124,10 @@ def per_curve_plot(names, samples, save):
                       fontsize=8)
         ax.tick_params(axis="x", labelsize=7)
         ax.grid(alpha=0.3, axis="x")
-    fig.suptitle("Each curve's own parameters: posterior median and 94% interval")
-    fig.tight_layout()
-    return save(fig, "calibration_per_curve.png")
+    if new:
+        fig.suptitle("Each curve's own parameters: posterior median and 94% interval")
+        fig.tight_layout()
+    return fig
 
 
 def fit_panels(curves, params, points: int = 120):
@@ -145,30 +153,32 @@ def draw_fit(ax, title, t, m, grid, med, lo, hi):
     return ax
 
 
-def fit_plot(kind, panels, save):
+def fit_plot(kind, panels, ax=None):
     """Data, posterior median and 95% band of what the gauge reads for
-    every curve of a kind (``panels``: :func:`fit_panels`)."""
+    every curve of a kind (``panels``: :func:`fit_panels`; ``ax``: (⌈panels/4⌉,
+    4) axes).  The Figure."""
     cols = 4
     rows = int(np.ceil(len(panels) / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(12, 2.3 * rows + 0.7), squeeze=False)
+    fig, axes, new = subplots(ax, rows, cols, figsize=(12, 2.3 * rows + 0.7))
     for ax, panel in zip(axes.flat, panels):
         draw_fit(ax, *panel).tick_params(labelsize=7)
     for ax in axes.flat[len(panels):]:
         ax.set_visible(False)
     axes[0, 0].legend(fontsize=6)
     axes[0, 0].set_ylabel("M [g]")
-    fig.suptitle(f"Posterior fits, {kind} curves: M(t) [g] against t [s]")
-    fig.subplots_adjust(left=0.06, right=0.99, top=1 - 0.5 / fig.get_figheight(), bottom=0.4 / fig.get_figheight(),
-                        hspace=0.5, wspace=0.22)
-    return save(fig, f"calibration_fit_{kind}.png")
+    if new:
+        fig.suptitle(f"Posterior fits, {kind} curves: M(t) [g] against t [s]")
+        fig.subplots_adjust(left=0.06, right=0.99, top=1 - 0.5 / fig.get_figheight(),
+                            bottom=0.4 / fig.get_figheight(), hspace=0.5, wspace=0.22)
+    return fig
 
 
-def residual_plot(kind, panels, save):
+def residual_plot(kind, panels, ax=None):
     """Data minus posterior median [g] for every curve of a kind, with the
-    fitted noise level as a band."""
+    fitted noise level as a band (``ax``: (⌈panels/4⌉, 4) axes).  The Figure."""
     cols = 4
     rows = int(np.ceil(len(panels) / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(12, 1.8 * rows + 0.7), squeeze=False, sharey=True)
+    fig, axes, new = subplots(ax, rows, cols, figsize=(12, 1.8 * rows + 0.7), sharey=True)
     for ax, (title, t, residual, sigma) in zip(axes.flat, panels):
         ax.axhspan(-2 * sigma, 2 * sigma, color="0.85", lw=0)
         ax.axhline(0, color="0.5", lw=0.8)
@@ -178,7 +188,8 @@ def residual_plot(kind, panels, save):
     for ax in axes.flat[len(panels):]:
         ax.set_visible(False)
     axes[0, 0].set_ylabel("residual [g]")
-    fig.suptitle(f"Residuals, {kind} curves (grey: +/- 2 sigma of the fitted noise)")
-    fig.subplots_adjust(left=0.06, right=0.99, top=1 - 0.5 / fig.get_figheight(), bottom=0.4 / fig.get_figheight(),
-                        hspace=0.6, wspace=0.1)
-    return save(fig, f"calibration_residuals_{kind}.png")
+    if new:
+        fig.suptitle(f"Residuals, {kind} curves (grey: +/- 2 sigma of the fitted noise)")
+        fig.subplots_adjust(left=0.06, right=0.99, top=1 - 0.5 / fig.get_figheight(),
+                            bottom=0.4 / fig.get_figheight(), hspace=0.6, wspace=0.1)
+    return fig

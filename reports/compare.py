@@ -4,21 +4,23 @@ from __future__ import annotations
 import numpy as np
 
 
-def ratio_figure(adequacy, measured, save, synthetic: bool = False):
+def ratio_figure(adequacy, measured, synthetic: bool = False, ax=None):
     """Left: the measured flow ratio (median, 95%) against D/d and each
     variant's predicted one, both as mean flow rates 5 s either side of the
     break; right: each curve's z for t_surge and the flow ratio, per variant,
-    with the band |z| ≤ 3 inside which a curve counts as reproduced.
-    None without mixture curves."""
-    import matplotlib.pyplot as plt
+    with the band |z| ≤ 3 inside which a curve counts as reproduced
+    (``ax``: two axes).  The Figure; None without mixture curves."""
     from matplotlib.ticker import NullFormatter, ScalarFormatter
 
     from silo_uq.uq.compare import Z_MISFIT
 
+    from .figures import subplots
+
     mixtures = adequacy[adequacy.kind == "mixture"]
     if mixtures.empty:
         return None
-    fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.6), layout="constrained")
+    fig, axes, new = subplots(ax, 1, 2, figsize=(12, 4.6), layout="constrained")
+    left, right = axes[0]
     variants = list(dict.fromkeys(mixtures.variant))
     spread = np.exp(0.05 * (np.arange(len(variants) + 1) - len(variants) / 2))  # side by side on a log axis
     ratio = measured[measured.qoi == "flow_ratio"].set_index("curve")
@@ -56,6 +58,6 @@ def ratio_figure(adequacy, measured, save, synthetic: bool = False):
         ax.legend(fontsize=7)
     left.set_title("Flow-rate ratio at the surge (the paper's Fig. 4a)", fontsize=10)
     right.set_title("Where each variant misses the measured surge", fontsize=10)
-    if synthetic:
+    if synthetic and new:
         fig.suptitle("SYNTHETIC data", fontsize=10, color="#8a1c00")
-    return save(fig, "compare.png")
+    return fig

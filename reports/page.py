@@ -111,3 +111,18 @@ def priors_fact(prior_set) -> str:
 
 SETUP_CAPTION = ("Set-up of the scenes (each kind reads only its own fields: a dry silo has no liquid, "
                  "a water silo no grains)")
+
+
+def synthetic_banner(curves) -> list[str]:
+    """The warning line of a page whose data say they are synthetic (none otherwise)."""
+    if curves is None or not curves.synthetic:
+        return []
+    lines = [c.lstrip("# ").strip() for c in curves.comments]
+    first = next(i for i, c in enumerate(lines) if "synthetic" in c.lower())
+    sentence = lines[first]
+    for more in lines[first + 1:]:  # the sentence may run on over the next header lines
+        if sentence.endswith((".", ")", ";")) or not more:
+            break
+        sentence += " " + more
+    return [f"SYNTHETIC data: {curves.path} says of itself \"{sentence}\"; every result is a test of the method, "
+            "not of the physics"]

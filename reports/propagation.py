@@ -2,21 +2,25 @@
 and credible bands of M(t), Q(t) and Q(h_s) with the data overlaid."""
 from __future__ import annotations
 
-import matplotlib.pyplot as plt
 import numpy as np
 
 from silo_uq.uq.curves import SETUP, setup_difference
 
+from .figures import subplots
 from .sensitivity import QOI_LABELS
 
 BAND_ALPHAS = {0.95: 0.18, 0.9: 0.3, 0.5: 0.5}
 
 
-def qoi_grid(table, qoi, save):
-    """One QoI against grain size, a line per aperture: posterior median and
-    95% interval (bars), prior 95% interval (light band)."""
+def qoi_grid(table, qoi, ax=None):
+    """One QoI of the mixture scenes against grain size, a line per
+    aperture: posterior median and 95% interval (bars), prior 95% interval
+    (light band).  The Figure; None if no mixture scene has the QoI."""
     part = table[(table.qoi == qoi) & (table.kind == "mixture")]
-    fig, ax = plt.subplots(figsize=(7.5, 4.6))
+    if part.empty:
+        return None
+    fig, axes, new = subplots(ax, 1, 1, figsize=(7.5, 4.6))
+    ax = axes[0, 0]
     for i, ((D, *setup), rows) in enumerate(part.groupby(["aperture_mm", *SETUP], dropna=False)):
         rows = rows.sort_values("grain_um")
         x = rows.grain_um * (1 + 0.03 * (i - 1.5))
@@ -34,8 +38,9 @@ def qoi_grid(table, qoi, save):
                  "missing points: outside the model's domain)", fontsize=10)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    return save(fig, f"qoi_grid_{qoi}.png")
+    if new:
+        fig.tight_layout()
+    return fig
 
 
 def _bands(ax, x, quantiles, probabilities, color):
@@ -62,25 +67,28 @@ def _deviation_panel(ax, x, bands, probs, data):
     ax.grid(alpha=0.3)
 
 
-def band_plot(kind, what, panels, save):
+def band_plot(kind, what, panels, ax=None):
     """Credible bands of one quantity for every scene of a kind.
 
     ``what``: "mass" (M(t)), "flow_rate" (Q(t)) or "flow_at_level" (Q(h_s));
     ``panels``: list of (title, bands dict, data (t, m) or None).  A band of
     a few grams is invisible on a 1 kg curve, so each M(t) panel has a
     second one below it: the bands, the 95% band of a new reading and the
-    data as their difference from the posterior median [g]."""
+    data as their difference from the posterior median [g].  ``ax``: (R, 4)
+    axes, R = ⌈panels/4⌉ (twice that for M(t)).  The Figure; None without
+    panels."""
+    if not panels:
+        return None
     cols = 4
     rows = int(np.ceil(len(panels) / cols))
     deviations = what == "mass"
     height = (3.4 if deviations else 2.4) * rows + 0.8
-    fig = plt.figure(figsize=(12, height))
-    grid = fig.add_gridspec(rows * (2 if deviations else 1), cols,
-                            height_ratios=[1.6, 1.0] * rows if deviations else None)
+    fig, axes, new = subplots(ax, rows * (2 if deviations else 1), cols, figsize=(12, height),
+                              gridspec_kw={"height_ratios": [1.6, 1.0] * rows} if deviations else None)
     label = {"mass": ("t [s]", "M [g]"), "flow_rate": ("t [s]", "Q [g/s]"), "flow_at_level": ("h_s [cm]", "Q [g/s]")}
     for i, (title, bands, data) in enumerate(panels):
         row, col = divmod(i, cols)
-        ax = fig.add_subplot(grid[2 * row if deviations else row, col])
+        ax = axes[2 * row if deviations else row, col]
         probs = [round(p, 10) for p in bands["probabilities"]]
         x = bands["level"] * 100 if what == "flow_at_level" else bands["t"]
         _bands(ax, x, 1e3 * bands[what], probs, "C0")
@@ -99,7 +107,8 @@ def band_plot(kind, what, panels, save):
             ax.legend(fontsize=6, ncol=2)
         if deviations:
             ax.tick_params(labelbottom=False)
-            ax = fig.add_subplot(grid[2 * row + 1, col], sharex=ax)
+            top, ax = ax, axes[2 * row + 1, col]
+            ax.sharex(top)
             _deviation_panel(ax, x, bands, probs, data)
             if col == 0:
                 ax.set_ylabel("M − median [g]", fontsize=8)
@@ -110,7 +119,13 @@ def band_plot(kind, what, panels, save):
     name = {"mass": "M(t)", "flow_rate": "Q(t)", "flow_at_level": "Q(h_s)"}[what]
     extra = ("\nbelow each: the bands and the data minus the posterior median [g]; orange: 95% of a new reading "
              "(model and gauge noise)" if deviations else "")
-    fig.suptitle(f"Posterior bands of {name} (50/90/95%), {kind} scenes{extra}", fontsize=11)
-    fig.subplots_adjust(left=0.06, right=0.99, top=1 - (1.0 if deviations else 0.75) / height, bottom=0.5 / height,
-                        hspace=0.35 if deviations else 0.55, wspace=0.25)
-    return save(fig, f"bands_{what}_{kind}.png")
+    for row in range(rows):  # the panels of the last row that no scene fills
+        for col in range(cols):
+            if row * cols + col >= len(panels):
+                for r in ((2 * row, 2 * row + 1) if deviations else (row,)):
+                    axes[r, col].set_visible(False)
+    if new:
+        fig.suptitle(f"Posterior bands of {name} (50/90/95%), {kind} scenes{extra}", fontsize=11)
+        fig.subplots_adjust(left=0.06, right=0.99, top=1 - (1.0 if deviations else 0.75) / height,
+                            bottom=0.5 / height, hspace=0.35 if deviations else 0.55, wspace=0.25)
+    return fig

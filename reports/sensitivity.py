@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import hashlib
 
-import matplotlib.pyplot as plt
 import numpy as np
 
 from silo_uq.uq.curves import SETUP, setup_difference
 
+from .figures import FigureJob, subplots
 from .page import number
 
 PARAM_COLORS = {"phi": "C0", "Cd": "C1", "C": "C2", "k": "C3", "kozeny": "C4", "beta": "C5"}
@@ -42,11 +42,12 @@ def _groups(df, keys=SCENE_KEYS):
     return df.groupby([k for k in keys if k in df], dropna=False, sort=True)
 
 
-def bar_chart(by_qoi, qoi, save):
+def bar_chart(by_qoi, qoi, ax=None):
     """One QoI, a row per scene kind: each scene's total indices (coloured
-    bars, 95% intervals) and first-order indices (black ticks)."""
+    bars, 95% intervals) and first-order indices (black ticks); ``ax``: one
+    axes per kind.  The Figure."""
     kinds = list(dict.fromkeys(by_qoi.kind))
-    fig, axes = plt.subplots(len(kinds), 1, figsize=(12, 2.9 * len(kinds) + 0.4), squeeze=False)
+    fig, axes, new = subplots(ax, len(kinds), 1, figsize=(12, 2.9 * len(kinds) + 0.4))
     for ax, kind in zip(axes[:, 0], kinds):
         part = by_qoi[by_qoi.kind == kind]
         scenes = list(_groups(part))
@@ -68,20 +69,18 @@ def bar_chart(by_qoi, qoi, save):
         ax.legend(fontsize=7, ncol=len(params) + 1, loc="upper right")
     axes[0, 0].set_title(f"Sobol indices of the {QOI_LABELS.get(qoi, qoi)} (bars: total ST with 95% "
                          "bootstrap intervals; ticks: first order S1)")
-    fig.subplots_adjust(left=0.06, right=0.99, bottom=0.6 / fig.get_figheight() + 0.02, top=0.93, hspace=0.45)
-    name = f"sobol_bars_{qoi}.png"
-    save(fig, name)
-    return name
+    if new:
+        fig.subplots_adjust(left=0.06, right=0.99, bottom=0.6 / fig.get_figheight() + 0.02, top=0.93, hspace=0.45)
+    return fig
 
 
-def heatmap(part, kind, qoi, setup, save):
+def heatmap(part, kind, qoi, setup, ax=None):
     """One kind, QoI and set-up (in words; "" for the paper's) over the D×d
-    grid: each parameter's ST."""
+    grid: each parameter's ST (``ax``: one axes per parameter).  The Figure."""
     params = list(dict.fromkeys(part.parameter))
     apertures = sorted(part.aperture_mm.unique())
     grains = sorted(part.grain_um.unique())
-    fig, axes = plt.subplots(1, len(params), figsize=(3.2 * len(params) + 0.8, 3.3), squeeze=False,
-                             layout="constrained")
+    fig, axes, new = subplots(ax, 1, len(params), figsize=(3.2 * len(params) + 0.8, 3.3), layout="constrained")
     for ax, p in zip(axes[0], params):
         grid = np.full((len(apertures), len(grains)), np.nan)
         for row in part[part.parameter == p].itertuples():
@@ -98,20 +97,21 @@ def heatmap(part, kind, qoi, setup, save):
         ax.set_title(f"ST of {PARAM_LABELS.get(p, p)}")
     axes[0, 0].set_ylabel("aperture D [mm]")
     fig.colorbar(image, ax=axes[0, -1], shrink=0.8, label="total index ST")
-    fig.suptitle(f"{QOI_LABELS.get(qoi, qoi)} ({kind}{'; ' + setup if setup else ''}): which parameter matters where")
-    tag = hashlib.sha1(setup.encode()).hexdigest()[:8] if setup else ""
-    name = f"sobol_heatmap_{kind}_{qoi}" + (f"_{tag}" if tag else "") + ".png"
-    save(fig, name)
-    return name
+    if new:
+        fig.suptitle(f"{QOI_LABELS.get(qoi, qoi)} ({kind}{'; ' + setup if setup else ''}): which parameter matters "
+                     "where")
+    return fig
 
 
-def time_plot(part, kind, save):
-    """One kind: ST of M(t) (solid) and Q(t) (dashed) against time per scene."""
+def time_plot(part, kind, ax=None):
+    """One kind: ST of M(t) (solid) and Q(t) (dashed) against time per scene
+    (``ax``: (⌈scenes/4⌉, 4) axes).  The Figure."""
     scenes = list(_groups(part))
     cols = 4
     rows = int(np.ceil(len(scenes) / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(3.0 * cols, 2.3 * rows + 0.8), squeeze=False, sharey=True)
-    _grid_layout(fig, rows)
+    fig, axes, new = subplots(ax, rows, cols, figsize=(3.0 * cols, 2.3 * rows + 0.8), sharey=True)
+    if new:
+        _grid_layout(fig, rows)
     for ax, (_, scene) in zip(axes.flat, scenes):
         for p, by_p in scene.groupby("parameter", sort=False):
             for output, ls in (("mass", "-"), ("flow_rate", "--")):
@@ -127,30 +127,30 @@ def time_plot(part, kind, save):
         ax.set_xlabel("time t [s]")
     axes[0, 0].set_ylabel("total index ST")
     axes[0, 0].legend(fontsize=7, ncol=2)
-    fig.suptitle(f"Which parameter matters when: ST of M(t) (solid) and Q(t) (dashed), {kind} scenes")
-    name = f"sobol_time_{kind}.png"
-    save(fig, name)
-    return name
+    if new:
+        fig.suptitle(f"Which parameter matters when: ST of M(t) (solid) and Q(t) (dashed), {kind} scenes")
+    return fig
 
 
-def figure_jobs(indices, timed=None):
-    """(caption, function, arguments) for every figure of the report; each
-    job draws one figure given a ``save(fig, name)`` callback.  The slowest
-    come first, so that a pool of workers finishes them together."""
+def figure_jobs(indices, timed=None) -> list[FigureJob]:
+    """Every figure of the report (:class:`~reports.figures.FigureJob`); the
+    slowest come first, so that a pool of workers finishes them together.
+    The heatmap of the mixture's surge time is a headline of a study."""
     jobs = []
     if timed is not None:
-        jobs += [(f"Time-resolved indices of M(t) and Q(t), {k} scenes", time_plot, (part, k))
-                 for k, part in timed.groupby("kind", sort=False)]
-    jobs += [(f"Indices of the {QOI_LABELS.get(q, q)}", bar_chart, (part, q))
-            for q, part in indices.groupby("qoi", sort=False)]
+        jobs += [FigureJob(f"Time-resolved indices of M(t) and Q(t), {k} scenes", f"sobol_time_{k}.png", time_plot,
+                           (part, k)) for k, part in timed.groupby("kind", sort=False)]
+    jobs += [FigureJob(f"Indices of the {QOI_LABELS.get(q, q)}", f"sobol_bars_{q}.png", bar_chart, (part, q))
+             for q, part in indices.groupby("qoi", sort=False)]
     setups = [c for c in SETUP if c in indices]
     for (k, q, *setup), part in indices.groupby(["kind", "qoi", *setups], sort=False, dropna=False):
         if not part.grain_um.isna().all():
             other = setup_difference(k, dict(zip(setups, setup)))
             where = f"{k}" + (f"; {other}" if other else "")
-            jobs.append((f"Total index over the D x d grid: {QOI_LABELS.get(q, q)} ({where})", heatmap,
-                         (part, k, q, other)))
-    return jobs
+            tag = f"_{hashlib.sha1(other.encode()).hexdigest()[:8]}" if other else ""
+            jobs.append(FigureJob(f"Total index over the D x d grid: {QOI_LABELS.get(q, q)} ({where})",
+                                  f"sobol_heatmap_{k}_{q}{tag}.png", heatmap, (part, k, q, other),
+                                  headline=k == "mixture"))
     return jobs
 
 

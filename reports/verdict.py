@@ -62,3 +62,45 @@ def claims(table) -> list[tuple[bool, str]]:
     if held:
         lines.append((True, f"The posterior supports the paper's claims {', '.join(held)} (probability > 0.95)."))
     return lines
+
+
+def comparison(table, adequacy, runs, first=None) -> list[tuple[bool, str]]:
+    """The lines of a comparison of variants: which variant LOO prefers and
+    by how much (``table``: compare.csv), the Pareto-k warnings, the chains
+    that did not converge (``runs``: runs.csv), and for each variant
+    (``first`` first) the curves whose surge it misses (``adequacy``:
+    adequacy.csv)."""
+    best, second = table.iloc[0], table.iloc[1]
+    gap = second.elpd_diff
+    clear = gap > 2 * second.dse
+    lines = [(True, f"The data prefer {best.variant}: its PSIS-LOO elpd is {number(gap)} above {second.variant}'s "
+                    f"(se of the difference {number(second.dse)}" + ("" if clear else "; not a clear preference")
+                    + ").")]
+    for row in table.itertuples():
+        if str(row.warning).lower() == "true":
+            lines.append((False, f"PSIS-LOO of {row.variant} is unreliable: "
+                                 + _high_pareto_k(adequacy[adequacy.variant == row.variant]) + "."))
+    for run in runs.itertuples():
+        if not run.converged:
+            lines.append((False, f"The MCMC of {run.variant} did NOT converge in {run.steps:,} steps: its LOO and "
+                                 "predictions are unreliable."))
+    order = sorted(dict.fromkeys(adequacy.variant), key=lambda v: v != first)
+    for variant, rows in ((v, adequacy[adequacy.variant == v]) for v in order):
+        bad = rows[rows.verdict == "misfit"]
+        if len(bad):
+            lines.append((False, f"{variant} does not reproduce {len(bad)} of {len(rows)} curves: "
+                                 + ", ".join(bad.curve) + "."))
+        else:
+            lines.append((True, f"{variant} reproduces the measured surge time and flow ratio of every curve."))
+    return lines
+
+
+def _high_pareto_k(rows) -> str:
+    """Which curves of one variant's adequacy rows hold points whose Pareto
+    k exceeds 0.7, and the largest."""
+    high = rows[rows.pareto_k_max > 0.7].sort_values("pareto_k_max", ascending=False)
+    if not len(high):  # ArviZ's threshold is below 0.7 for fewer than ~2,200 draws
+        return "some points have Pareto k above ArviZ's threshold for this many draws"
+    top = high.iloc[0]
+    return (f"points of {len(high)} of {len(rows)} curves have Pareto k > 0.7 (the largest {top.pareto_k_max:.2f}, "
+            f"{top.curve}); leaving one of them out moves the posterior more than the draws can weigh")

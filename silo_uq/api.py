@@ -3,21 +3,30 @@
     import silo_uq as su
 
     curves = su.read_curves(su.bundled_data_path())  # a file, or a DataFrame of its columns
-    fit = su.calibrate(curves, seed=2018)
+    fit = su.calibrate(curves, seed=2018)            # a workflow.Calibration
     fit.summary                                      # DataFrame: summary.csv
-    su.propagate(fit)                                # DataFrame: qoi.csv
-    su.plot_fit(fit, "mixture-4.3-250", ax=None)     # a matplotlib Figure
+    su.propagate(fit).qoi                            # DataFrame: qoi.csv
+    su.plot_fit(fit, "mixture-D4.3-d250", ax=None)   # a matplotlib Figure
+    fit.write("out")                                 # the files of `silo-uq calibrate --out out`
 
-Every table in and out is a pandas DataFrame whose columns carry their unit
-(``time_s``, ``mass_g``, ``flow_rate_g_s``; the names of SPEC §4 and §5).
-Scenes (:class:`Scene`) and the model's own arrays are SI (m, kg, s).
-Nothing here chooses a matplotlib backend: the plot functions draw on the
-``ax`` given (else on a new figure of pyplot's current backend) and return
-the Figure.
+Each function runs the same stage as its command (:mod:`silo_uq.workflow`)
+and returns its result object, whose ``write(out)`` writes the command's
+files: for the same data, priors and seed they are the same bytes.  Every
+table in and out is a pandas DataFrame whose columns carry their unit
+(``time_s``, ``mass_g``, ``flow_rate_g_s``).  Scenes (:class:`Scene`) and
+the model's own arrays are SI (m, kg, s).  Nothing here chooses a
+matplotlib backend: the plot functions draw on the ``ax`` given (else on a
+new figure of pyplot's current backend) and return the Figure.
+
+Inputs are checked as the command line checks them: a misspelled
+parameter, a string where a Scene is expected (or ``"mixture:4.3:250"``,
+accepted on purpose), a DataFrame where curves are expected (read through
+:func:`read_curves`) each raise one ``ValueError`` that names the problem.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import difflib
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -26,24 +35,104 @@ from silo_uq import model
 from silo_uq.model import Scene
 from silo_uq.uq.curves import CurveSet, bundled_data_path, curves_frame, load_curves, parse_curves
 from silo_uq.uq.priors import PriorSet, load_priors
+from silo_uq.uq.study import Study, parse_scenes
 
-__all__ = ["Scene", "Fit", "bundled_data_path", "calibrate", "curves_frame", "load_priors", "measure_surge",
-           "plot_curve", "plot_fit", "propagate", "read_curves", "simulate", "sobol"]
+from . import workflow
+from .workflow import (Calibration, Comparison, Propagation, SamplerOptions, Sensitivity, StudyResult,
+                       SurgeMeasurement)
+
+__all__ = ["Calibration", "Comparison", "Propagation", "Scene", "Sensitivity", "StudyResult", "SurgeMeasurement",
+           "bundled_data_path", "calibrate", "compare", "curves_frame", "load_priors", "measure_surge", "plot_curve",
+           "plot_fit", "propagate", "read_curves", "simulate", "sobol", "study"]
 
 
 def read_curves(source, name: str = "<DataFrame>") -> CurveSet:
-    """Curves from a tidy CSV file (SPEC §4) or a DataFrame with its columns
-    (validated alike: a bad value raises ``DataError`` naming curve and row)."""
+    """Curves from a tidy CSV file or a DataFrame with its columns.
+
+    Parameters
+    ----------
+    source : str, Path or DataFrame
+        The file, or a frame with the columns of a curve file (``curve``,
+        ``scene``, ``aperture_mm`` [mm], ``grain_um`` [µm], ``time_s`` [s],
+        ``mass_g`` [g], ...).
+    name : str
+        How errors name a DataFrame.
+
+    Returns
+    -------
+    CurveSet
+        Validated alike: a bad value raises ``DataError`` (a ``ValueError``) naming curve and row.
+    """
+    if isinstance(source, CurveSet):
+        return source
     if isinstance(source, pd.DataFrame):
         return parse_curves(source.to_csv(index=False), name)
-    return load_curves(source)
+    if isinstance(source, (str, Path)):
+        return load_curves(source)
+    raise TypeError(f"curves must be a curve file's path, a DataFrame of its columns or a CurveSet, "
+                    f"not {type(source).__name__}")
 
 
-def simulate(scene: Scene, params: dict, times) -> pd.DataFrame:
-    """M(t), Q(t) and the levels of one parameter set at ``times`` [s]:
-    columns time_s, mass_g, flow_rate_g_s, level_grains_cm, level_liquid_cm
-    (those of ``silo-uq simulate``'s curve.csv); ``ValueError`` outside the
-    model's domain."""
+def _priors(priors) -> PriorSet:
+    if priors is None or isinstance(priors, (str, Path)):
+        return load_priors(priors)
+    if isinstance(priors, PriorSet):
+        return priors
+    raise TypeError(f"priors must be a priors file's path or a PriorSet, not {type(priors).__name__}")
+
+
+def _scenes(scenes) -> list[Scene]:
+    """Scenes from a Scene, a text such as ``"mixture:4.3:250,water:5"`` (mm and µm, as ``--scenes``), or a sequence of either."""
+    if isinstance(scenes, (Scene, str)):
+        scenes = [scenes]
+    out = []
+    for s in scenes:
+        if isinstance(s, Scene):
+            out.append(s)
+        elif isinstance(s, str):
+            out += parse_scenes(s)
+        else:
+            raise TypeError(f"a scene must be a Scene or a text like 'mixture:4.3:250' (mm, µm), "
+                            f"not {type(s).__name__}")
+    return out
+
+
+def _check_params(scene: Scene, params: dict) -> None:
+    """Refuse a parameter ``scene`` does not take (with "did you mean") and one it lacks."""
+    if not isinstance(params, dict):
+        raise TypeError(f"params must be a dict of parameter name -> value, not {type(params).__name__}")
+    takes = scene.parameters
+    for name in params:
+        if name not in takes:
+            near = difflib.get_close_matches(name, takes, n=1)
+            raise ValueError(f"unknown parameter {name!r} for a {scene.kind} scene"
+                             + (f" (did you mean {near[0]!r}?)" if near else "") + f"; it takes {', '.join(takes)}")
+    missing = [n for n in takes if n not in params]
+    if missing:
+        raise ValueError(f"a {scene.kind} scene needs {', '.join(missing)}; params has {', '.join(params) or 'none'}")
+
+
+def simulate(scene, params: dict, times) -> pd.DataFrame:
+    """M(t), Q(t) and the levels of one parameter set.
+
+    Parameters
+    ----------
+    scene : Scene or str
+        The scene (SI units), or a text like ``"mixture:4.3:250"`` (D in mm, d in µm).
+    params : dict
+        Every parameter of the scene (``scene.parameters``) → a float.
+    times : array_like
+        Times since the opening [s].
+
+    Returns
+    -------
+    DataFrame
+        Columns time_s, mass_g, flow_rate_g_s, level_grains_cm,
+        level_liquid_cm (those of ``silo-uq simulate``'s curve.csv); attrs
+        scene, t_surge_s, t_empty_s.  ``ValueError`` outside the model's domain.
+    """
+    scene, = _scenes(scene)
+    _check_params(scene, params)
     times = np.asarray(times, dtype=float)
     result = model.simulate(scene, params, times)
     if not result.valid[0]:
@@ -55,96 +144,202 @@ def simulate(scene: Scene, params: dict, times) -> pd.DataFrame:
     return frame
 
 
-@dataclass
-class Fit:
-    """A calibration: the study it ran, emcee's result and the InferenceData
-    (``idata``: what ``silo-uq calibrate`` writes as posterior.nc)."""
+def calibrate(curves, priors=None, *, variant: str = "paper", seed: int = 2018, max_steps: int = 20000,
+              min_ess: float = 1000.0, walkers: int | None = None, start: str = "map",
+              errors_in_variables: bool = False, moves=None, store=None, workers: int = 1,
+              progress: bool = True) -> Calibration:
+    """Sample the posterior of the curves (``silo-uq calibrate``).
 
-    study: object
-    result: object
-    idata: object
+    Parameters
+    ----------
+    curves : CurveSet, DataFrame or path
+        The data (:func:`read_curves`).
+    priors : PriorSet or path, optional
+        Default: the bundled ``priors/paper.toml``.
+    variant : str
+        Model variant of the physics.
+    seed : int
+        Seed of every random step.
+    max_steps : int
+        Step budget [steps].
+    min_ess : float
+        Bulk ESS every parameter must reach [draws].
+    walkers : int, optional
+        Walkers (default: by the number of coordinates).
+    start : {"map", "prior"}
+        Start at the posterior's mode or from prior draws.
+    errors_in_variables : bool
+        Inflate each point's variance by (Q·time_sd)² where the data give ``time_sd_s``.
+    moves : list of (emcee.moves.Move, float), optional
+        The move schedule, as emcee's ``moves=`` (default: silo-uq's own).
+    store : path, optional
+        HDF5 chain store, resumed if it holds a chain of the same study and schedule.
+    workers : int
+        Processes that share out the curves.
+    progress : bool
+        Report progress on stderr.
 
-    @property
-    def converged(self) -> bool:
-        return bool(self.result.converged)
-
-    @property
-    def summary(self) -> pd.DataFrame:
-        """summary.csv: mean, sd, 94% HDI, ESS and R-hat of every parameter (fixed ones with their value)."""
-        from silo_uq.uq import posterior
-
-        return posterior.summary(self.idata)
-
-    def draws(self, n: int = 1000, seed: int = 0) -> pd.DataFrame:
-        """``n`` posterior draws (seeded), one column per parameter (per-curve ones as ``t0[<curve>]``)."""
-        from silo_uq.uq.propagation import draws_from
-
-        return pd.DataFrame(draws_from(self.idata, "posterior", n, seed))
-
-
-def calibrate(curves: CurveSet, priors: PriorSet | str | None = None, *, variant: str = "paper", seed: int = 2018,
-              max_steps: int = 20000, min_ess: float = 1000.0, workers: int = 1, progress: bool = True) -> Fit:
-    """Sample the posterior of ``curves`` (as ``silo-uq calibrate``, without
-    files); ``priors`` a :class:`PriorSet` or a priors file (default: the
-    bundled ``priors/paper.toml``); ``progress`` reports on stderr."""
-    from silo_uq.uq import calibration, posterior
-    from silo_uq.uq.study import Study
-
-    priors = priors if isinstance(priors, PriorSet) else load_priors(priors)
-    study = Study(curves, priors, variant=variant, seed=seed, workers=workers)
-    post = calibration.Posterior(study.likelihood(), study.priors)
-    from silo_uq.progress import mcmc_progress
-
-    report, close = mcmc_progress(max_steps, min_ess) if progress else (None, lambda: None)
-    try:
-        result = calibration.calibrate(post, seed=seed, max_steps=max_steps, min_ess=min_ess, progress=report,
-                                       workers=workers)
-    finally:
-        close()
-    return Fit(study, result, posterior.inference_data(result, post, study))
+    Returns
+    -------
+    Calibration
+    """
+    sampler = {k: v for k, v in {"walkers": walkers, "start": start,
+                                 "errors_in_variables": errors_in_variables}.items() if v}
+    study = Study(read_curves(curves), _priors(priors), variant=variant, seed=seed, workers=workers, sampler=sampler)
+    return workflow.run_calibration(study, SamplerOptions(max_steps, min_ess), store=store, moves=moves,
+                                    progress=progress)
 
 
-def measure_surge(curves: CurveSet, priors: PriorSet | str | None = None, *, seed: int = 2018,
-                  window: float | None = None, workers: int = 1) -> pd.DataFrame:
-    """measured.csv (as ``silo-uq surge``, without files): each curve's
-    t_open and, for mixtures, t_surge, q_before, q_after [g/s] (mean flow
-    rates over ``window`` s, default 5, each side of the break) and
-    flow_ratio, from the data alone, under the observation model of
-    ``priors`` (a :class:`PriorSet` or a priors file)."""
-    from silo_uq.uq import surge
+def propagate(fit: Calibration, scenes=None, *, draws: int = 1000, band_draws: int = 400,
+              seed: int | None = None) -> Propagation:
+    """Posterior (and prior) QoIs, credible bands, coverage and the paper's claims (``silo-uq propagate``).
 
-    priors = priors if isinstance(priors, PriorSet) else load_priors(priors)
-    return surge.measure_all(curves, priors, seed, window=window, workers=workers)[0]
+    Parameters
+    ----------
+    fit : Calibration
+    scenes : Scene, str or sequence, optional
+        Scenes to report (default: those of the fitted curves); a per-curve φ is drawn for a new fill.
+    draws, band_draws : int
+        Draws behind the QoIs and behind the bands.
+    seed : int, optional
+        Seed of the draws (default: the calibration's).
 
-
-def propagate(fit: Fit, scenes=None, draws: int = 1000) -> pd.DataFrame:
-    """qoi.csv: posterior (and prior) intervals of every QoI of ``scenes``
-    (default: the scenes of the fitted curves), with a ``unit`` column (SPEC
-    §3: s, kg/s, or "" for the ratio); a per-curve φ is drawn for a new fill."""
-    from silo_uq.uq import propagation
-
-    study = fit.study
-    post = propagation.with_new_fill(propagation.draws_from(fit.idata, "posterior", draws, study.seed),
-                                     study.priors, study.seed + 2)
-    prior = propagation.with_new_fill(propagation.draws_from(fit.idata, "prior", draws, study.seed + 1),
-                                      study.priors, study.seed + 3)
-    scenes = study.report_scenes if scenes is None else [study.with_variant(s) for s in scenes]
-    table = propagation.qoi_table(list(scenes), post, prior)
-    table.insert(table.columns.get_loc("qoi") + 1, "unit", table.qoi.map(model.QOI_UNITS))
-    return table
+    Returns
+    -------
+    Propagation
+        ``.qoi`` is qoi.csv (with a ``unit`` column: s, kg/s, or "" for the ratio).
+    """
+    if not isinstance(fit, Calibration):
+        raise TypeError(f"propagate takes the Calibration of su.calibrate, not {type(fit).__name__}")
+    changes = {} if seed is None else {"seed": seed}
+    if scenes is not None:
+        changes["scenes"] = tuple(_scenes(scenes))
+    study = fit.study.replace(**changes) if changes else fit.study
+    return workflow.run_propagation(study, fit.idata, workflow.PropagationOptions(draws, band_draws))
 
 
-def sobol(scenes, priors: PriorSet | str | None = None, qoi: str = "t_surge", *, seed: int = 2018, n: int = 1024,
-          n_max: int = 2**16, tol: float = 0.02, workers: int = 1) -> pd.DataFrame:
-    """sobol.csv for ``qoi`` in each of ``scenes``: S1, ST and their 95%
-    confidence half-widths of every active parameter, N doubled from ``n``
-    until every total index is known to ``tol``."""
-    from silo_uq.uq import sensitivity
+def sobol(scenes=None, priors=None, qoi="t_surge", *, variant: str = "paper", seed: int = 2018, n: int = 1024,
+          n_max: int = 2**16, tol: float = 0.02, time_resolved: bool = True, workers: int = 1,
+          progress: bool = True) -> Sensitivity:
+    """Sobol indices of the QoIs ``qoi`` on each of ``scenes`` (``silo-uq sobol --scenes ... --qoi ...``).
 
-    priors = priors if isinstance(priors, PriorSet) else load_priors(priors)
-    results = sensitivity.run_many(priors.for_new_fill(), [(s, qoi) for s in scenes], seed=seed,
-                                   workers=workers, n_start=n, n_max=n_max, tol=tol)
-    return sensitivity.indices_table(results)
+    Parameters
+    ----------
+    scenes : Scene, str or sequence, optional
+        The scenes (default: the paper's grid).
+    priors : PriorSet or path, optional
+    qoi : str or sequence of str
+        QoIs of ``model.QOI_NAMES``.
+    variant : str
+    seed : int
+    n, n_max : int
+        Starting and largest base sample N (powers of two).
+    tol : float
+        Target widest 95% half-width of any total index.
+    time_resolved : bool
+        Also the indices of M(t) and Q(t).
+    workers : int
+    progress : bool
+
+    Returns
+    -------
+    Sensitivity
+        ``.indices`` is sobol.csv.
+    """
+    qois = (qoi,) if isinstance(qoi, str) else tuple(qoi)
+    study = Study(None, _priors(priors), variant=variant, seed=seed, workers=workers,
+                  scenes=None if scenes is None else tuple(_scenes(scenes)))
+    options = workflow.SobolOptions(qois=qois, n=n, n_max=n_max, tol=tol, time_resolved=time_resolved,
+                                    every_qoi=True)
+    return workflow.run_sobol(study, options, progress=progress)
+
+
+def measure_surge(curves, priors=None, *, seed: int = 2018, window: float | None = None, workers: int = 1,
+                  progress: bool = True) -> SurgeMeasurement:
+    """Each curve's t_open and, for mixtures, t_surge, q_before, q_after [g/s]
+    and flow_ratio, from the data alone (``silo-uq surge``).
+
+    Parameters
+    ----------
+    curves : CurveSet, DataFrame or path
+    priors : PriorSet or path, optional
+        The observation model (noise model, ``t0`` and ``tcorr_<kind>`` priors).
+    seed : int
+    window : float, optional
+        Width [s] of the mean flow rates either side of the break (default 5).
+    workers : int
+    progress : bool
+
+    Returns
+    -------
+    SurgeMeasurement
+        ``.measured`` is measured.csv.
+    """
+    study = Study(read_curves(curves), _priors(priors), seed=seed, workers=workers, physics=False)
+    return workflow.run_surge(study, window=window, progress=progress)
+
+
+def compare(curves, priors=None, variants="all", *, seed: int = 2018, max_steps: int = 20000,
+            min_ess: float = 1000.0, measured=None, workers: int = 1, progress: bool = True) -> Comparison:
+    """Calibrate each variant of the mixture physics and compare them (``silo-uq compare``).
+
+    Parameters
+    ----------
+    curves : CurveSet, DataFrame or path
+    priors : PriorSet or path, optional
+        Priors of every variant's parameters.
+    variants : sequence of str or "all"
+    seed : int
+    max_steps, min_ess
+        When each chain stops.
+    measured : DataFrame or path, optional
+        measured.csv of the surge measurement (default: measured here).
+    workers : int
+    progress : bool
+
+    Returns
+    -------
+    Comparison
+    """
+    study = Study(read_curves(curves), _priors(priors), seed=seed, workers=workers)
+    if measured is not None and not isinstance(measured, pd.DataFrame):
+        measured = workflow.read_measured(measured, study.curves)
+    return workflow.run_comparison(study, variants, SamplerOptions(max_steps, min_ess), measured=measured,
+                                   progress=progress)
+
+
+def study(curves=None, priors=None, *, scenes=None, variant: str = "paper", variants=(), seed: int = 2018,
+          max_steps: int = 20000, min_ess: float = 1000.0, draws: int = 1000, sobol_n_max: int = 2**16,
+          workers: int = 1, progress: bool = True) -> StudyResult:
+    """The whole study (``silo-uq study``): Sobol, calibration, propagation and, with ``variants``, their comparison.
+
+    Parameters
+    ----------
+    curves : CurveSet, DataFrame or path, optional
+        Default: the bundled SYNTHETIC data.
+    priors : PriorSet or path, optional
+    scenes : Scene, str or sequence, optional
+        Scenes to report (default: the data's own).
+    variant : str
+        The study's variant of the physics.
+    variants : sequence of str or "all"
+        Variants to compare (none: no comparison).
+    seed, max_steps, min_ess, draws, sobol_n_max, workers, progress
+        As the command's options.
+
+    Returns
+    -------
+    StudyResult
+        ``.write(out)`` writes every file of the study and index.html.
+    """
+    described = Study(read_curves(bundled_data_path() if curves is None else curves), _priors(priors),
+                      variant=variant, seed=seed, workers=workers,
+                      scenes=None if scenes is None else tuple(_scenes(scenes)))
+    options = workflow.StudyOptions(
+        sobol=workflow.SobolOptions(n=min(1024, sobol_n_max), n_max=sobol_n_max, every_qoi=scenes is not None),
+        sampler=SamplerOptions(max_steps, min_ess), propagation=workflow.PropagationOptions(draws=draws),
+        variants=tuple(variants) if variants != "all" else "all")
+    return workflow.run_study(described, options, progress=progress)
 
 
 def plot_curve(frame: pd.DataFrame, column: str = "mass_g", ax=None):
@@ -154,15 +349,17 @@ def plot_curve(frame: pd.DataFrame, column: str = "mass_g", ax=None):
     return draw_curve(_axes(ax), frame, column).figure
 
 
-def plot_fit(fit: Fit, curve: str, ax=None, draws: int = 200):
+def plot_fit(fit: Calibration, curve: str, ax=None, draws: int = 200):
     """One calibrated curve as the gauge read it, with the posterior median
     and 95% band of the model (its own t0, φ and tare); the Figure."""
     from silo_uq.reports.calibration import draw_fit, fit_panels
     from silo_uq.uq.propagation import draws_from
 
-    curves = {c.id: c for c in fit.study.likelihood().curves}
+    curves = {c.id: c for c in fit.curves}
     if curve not in curves:
-        raise KeyError(f"no calibrated curve {curve!r}; the fit has {', '.join(curves)}")
+        near = difflib.get_close_matches(curve, curves, n=1)
+        raise KeyError(f"no calibrated curve {curve!r}" + (f" (did you mean {near[0]!r}?)" if near else "")
+                       + f"; the fit has {', '.join(curves)}")
     panel, = fit_panels([curves[curve]], draws_from(fit.idata, "posterior", draws, seed=0))
     ax = draw_fit(_axes(ax), *panel)
     ax.set(xlabel="time t [s]", ylabel="mass in silo M [g]")

@@ -16,6 +16,7 @@ from silo_uq.uq.wpd import WPDError
 from . import __version__
 from .commands import bench, calibrate, compare, data, propagate, simulate, sobol, study, surge
 from .common import UsageError
+from .files import OutError, check_out
 
 
 class _Parser(argparse.ArgumentParser):
@@ -32,15 +33,28 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """A warning of a stage as one line on stderr: ``silo-uq: note: ...`` or ``silo-uq: warning: ...``."""
+    from .workflow import Note
+
+    kind = "note" if issubclass(category, Note) else "warning"
+    print(f"silo-uq: {kind}: {message}", file=sys.stderr, flush=True)
+
+
 def main(argv=None) -> int:
     import os
+    import warnings
 
     os.environ.setdefault("MPLBACKEND", "Agg")  # files only, here and in the workers (a library import sets none)
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-        args.run(args)
-    except (UsageError, DataError, PriorsError, WPDError, StudyError) as exc:
+        if getattr(args, "out", None) is not None:  # before any work: nothing computed, nothing touched
+            check_out(args.out)
+        with warnings.catch_warnings():  # restores warnings.showwarning after the run
+            warnings.showwarning = _show_warning
+            args.run(args)
+    except (UsageError, DataError, PriorsError, WPDError, StudyError, OutError) as exc:
         print(f"silo-uq: error: {exc}", file=sys.stderr)
         return 2
     return 0

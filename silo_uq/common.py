@@ -1,17 +1,13 @@
-"""Helpers shared by the commands: the usage error, argument types, progress bars, figure drawing and atomic CSV writing."""
+"""Helpers shared by the commands: the usage error, argument types, the study and options of the arguments."""
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
 
-from silo_uq import model
 from silo_uq.uq.curves import bundled_data_path, load_curves
 from silo_uq.uq.priors import load_priors
-
-from .files import atomic_path
 
 
 class UsageError(Exception):
@@ -41,51 +37,6 @@ def power_of_two(text: str) -> int:
 SCENES_HELP = ("scenes to report: 'paper' (the paper's grid), a kind (its paper grid) or kind:D_mm[:d_um] "
                "(e.g. mixture:8:300, water:5), comma-separated; a named scene takes the set-up of the data's curves "
                "of its kind when they share one (default: the data's own scenes)")
-
-
-def parse_scenes(text: str, study=None) -> list:
-    """Scenes from ``--scenes``: ``paper``, a kind, or ``kind:D_mm[:d_um]``,
-    comma-separated.  With a ``study``, ``paper`` keeps the kinds its priors
-    cover, and a named scene takes the set-up its kind's curves share."""
-    from silo_uq.uq.curves import scene_from_columns
-    from silo_uq.uq.study import paper_scenes
-
-    scenes = []
-    for item in filter(None, (s.strip() for s in text.split(","))):
-        kind, *sizes = item.split(":")
-        if kind == "paper" and not sizes:
-            covered = [k for k in model.KINDS if study is None
-                       or all(n in study.priors for n in model.registry.physics(k).PARAMETERS)]
-            scenes += paper_scenes(covered)
-            continue
-        if kind not in model.KINDS:
-            raise UsageError(f"--scenes {item!r}: unknown kind {kind!r}; expected paper or one of {', '.join(model.KINDS)}")
-        if not sizes:
-            scenes += model.paper_grid(kind)
-            continue
-        expected = 1 if kind == "water" else 2
-        if len(sizes) != expected:
-            form = "water:D_mm" if kind == "water" else f"{kind}:D_mm:d_um"
-            raise UsageError(f"--scenes {item!r}: a {kind} scene is written {form}")
-        try:
-            values = [float(s) for s in sizes]
-            scenes.append(scene_from_columns(kind, values[0], values[1] if len(values) > 1 else None,
-                                             _shared_setup(study, kind)))
-        except ValueError as exc:
-            raise UsageError(f"--scenes {item!r}: {exc}") from None
-    if not scenes:
-        raise UsageError("--scenes names no scene")
-    return scenes
-
-
-def _shared_setup(study, kind) -> dict | None:
-    """The set-up columns shared by every curve of ``kind`` in the study, if one."""
-    from silo_uq.uq.curves import setup_columns
-
-    if study is None or study.curves is None:
-        return None
-    setups = {tuple(setup_columns(c.scene).items()) for c in study.curves if c.scene.kind == kind}
-    return dict(setups.pop()) if len(setups) == 1 else None
 
 
 def add_study_arguments(p, *, data: bool = True, scenes: bool = True, variant: bool = True) -> None:
@@ -143,56 +94,29 @@ def positive_int(text: str) -> int:
     return value
 
 
-def load_study(args, *, need_data: bool = True, sampler=None):
+def load_study(args, *, need_data: bool = True, sampler=None, physics: bool = True):
     """The :class:`~uq.study.Study` the arguments describe, validated before
-    anything is written (bad input raises and is reported with exit 2)."""
-    from silo_uq.uq.study import Study
+    anything is written (bad input raises and is reported with exit 2);
+    ``physics`` False for a measurement from the data alone."""
+    from silo_uq.uq.study import Study, parse_scenes
 
     curves = load_curves(args.data or bundled_data_path()) if need_data or getattr(args, "data", None) else None
     study = Study(curves, load_priors(args.priors), variant=getattr(args, "variant", "paper"), seed=args.seed,
                   workers=args.workers,
-                  sampler=sampler or {})
+                  sampler=sampler or {}, physics=physics)
     if getattr(args, "scenes", None):
         study = study.replace(scenes=tuple(parse_scenes(args.scenes, study)))
     return study
 
 
-def progress_bar(total, what, unit="run"):
-    """(step, close) of a count of ``total`` ``unit`` items on stderr (:class:`~silo_uq.progress.Progress`)."""
-    from .progress import Progress
-
-    bar = Progress(what, total, unit)
-    count = iter(range(1, total + 1))
-    return lambda: bar.update(next(count)), bar.close
+def add_sampler_arguments(p) -> None:
+    """``--max-steps`` and ``--min-ess``: when the MCMC stops."""
+    p.add_argument("--max-steps", type=int, default=20000, help="MCMC step budget (default 20000)")
+    p.add_argument("--min-ess", type=float, default=1000.0, help="bulk ESS every parameter must reach (default 1000)")
 
 
-def figure_saver(out):
-    import matplotlib.pyplot as plt
+def sampler_options(args):
+    """The :class:`~silo_uq.workflow.SamplerOptions` of the arguments."""
+    from .workflow import SamplerOptions
 
-    def save(fig, name):
-        with atomic_path(out / name) as tmp:
-            fig.savefig(tmp, dpi=110, format="png")
-        plt.close(fig)
-        return name
-
-    return save
-
-
-def _draw_one(job):
-    caption, draw, arguments, out = job
-    return caption, draw(*arguments, figure_saver(out))
-
-
-def draw_figures(jobs, out, workers=1, executor=None):
-    """Draw the report's figures (each job one figure) into the folder
-    ``out``, on ``executor`` or ``workers`` processes; [(caption, file
-    name)] in job order."""
-    from silo_uq.uq.executor import run_tasks
-
-    Path(out).mkdir(parents=True, exist_ok=True)
-    return run_tasks(_draw_one, [(*job, out) for job in jobs], workers=workers, executor=executor)
-
-
-def write_csv(path, frame) -> None:
-    with atomic_path(path) as tmp:
-        frame.to_csv(tmp, index=False, float_format="%.6g")
+    return SamplerOptions(max_steps=args.max_steps, min_ess=args.min_ess)

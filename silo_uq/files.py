@@ -62,6 +62,16 @@ class Staging:
     def published(self, filename: str) -> Path:
         return self.out / filename
 
+    def resumable(self, filename: str) -> Path:
+        """The staging path of a file a run resumes (a chain store): where an
+        interrupted run left it, else a copy of the last published one."""
+        import shutil
+
+        staged, published = self.path(filename), self.published(filename)
+        if not staged.exists() and published.is_file():
+            shutil.copyfile(published, staged)
+        return staged
+
     def _manifest(self, name: str) -> Path:
         return self.out / f".{name}.manifest.json"
 
@@ -87,3 +97,37 @@ class Staging:
             leftover.unlink()
         self.dir.rmdir()
         return [self.out / n for n in new]
+
+
+def write_csv(target, frame) -> None:
+    """``frame`` as a CSV file (no index; 6 significant digits), atomically."""
+    with atomic_path(target) as tmp:
+        frame.to_csv(tmp, index=False, float_format="%.6g")
+
+
+class OutError(ValueError):
+    """An output folder that cannot be used, with why in one line."""
+
+
+def check_out(out) -> Path:
+    """``out`` as a folder results can be written to, checked before any
+    work starts: it may not exist yet (its nearest existing parent must then
+    be a writable folder), but it may not be a file nor a folder that cannot
+    be written.  Creates nothing; ``OutError`` naming the problem."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise OutError(f"--out {out}: is a file, not a folder")
+    existing = out
+    while not existing.exists():
+        if existing.parent == existing:
+            break
+        existing = existing.parent
+    if not existing.is_dir():
+        raise OutError(f"--out {out}: {existing} is a file, not a folder")
+    try:  # the one honest test (permissions, a read-only file system, root alike): write a file there
+        fd, probe = tempfile.mkstemp(prefix=".silo-uq-probe.", dir=existing)
+    except OSError as exc:
+        raise OutError(f"--out {out}: {existing} cannot be written to ({exc.strerror or exc})") from None
+    os.close(fd)
+    os.unlink(probe)
+    return out

@@ -11,6 +11,7 @@ import math
 import os
 import sys
 import time
+from contextlib import contextmanager
 
 
 def _interval() -> float:
@@ -99,3 +100,18 @@ def mcmc_progress(max_steps: int, min_ess: float, stream=None):
                    **{"R-hat": shown(check.rhat, ".3f")}, ESS=shown(check.ess, ".0f"))
 
     return progress, bar.close
+
+
+@contextmanager
+def count_progress(total: int, what: str, unit: str = "run", shown: bool = True):
+    """A count of ``total`` ``unit`` items on stderr, as a context: yields
+    ``step()``, to call once per item done (None when not ``shown``)."""
+    if not shown:
+        yield None
+        return
+    bar = Progress(what, total, unit)
+    count = iter(range(1, total + 1))
+    try:
+        yield lambda: bar.update(next(count))
+    finally:
+        bar.close()

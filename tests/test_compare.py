@@ -76,14 +76,14 @@ def test_loo_ranks_the_variant_that_predicts_the_points_best():
 
 
 def test_the_verdict_names_the_curves_whose_points_psis_loo_cannot_weigh():
-    from silo_uq.commands.compare import verdict_lines
+    from silo_uq.reports.verdict import comparison as verdict_lines
 
     table = pd.DataFrame({"variant": ["paper", "viscous_jet"], "rank": [0, 1], "elpd_loo": [10.0, 4.0],
                           "elpd_diff": [0.0, 6.0], "dse": [0.0, 1.0], "warning": [True, False]})
     adequacy = pd.DataFrame({"variant": ["paper"] * 3 + ["viscous_jet"] * 3, "curve": ["a", "b", "c"] * 2,
                              "pareto_k_max": [0.75, 1.31, 0.2, 0.3, 0.4, 0.5], "verdict": ["ok"] * 6})
-    lines = verdict_lines(table, adequacy, {"paper": {"converged": True, "steps": 10},
-                                            "viscous_jet": {"converged": True, "steps": 10}})
+    runs = pd.DataFrame({"variant": ["paper", "viscous_jet"], "converged": [True, True], "steps": [10, 10]})
+    lines = verdict_lines(table, adequacy, runs)
     assert lines[0] == (True, "The data prefer paper: its PSIS-LOO elpd is 6 above viscous_jet's "
                               "(se of the difference 1).")
     bad = [text for ok, text in lines if not ok]

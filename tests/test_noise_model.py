@@ -270,3 +270,42 @@ def test_calibrate_reports_the_tare_of_each_curve(tmp_path):
     prop = tmp_path / "prop"  # propagation draws only the model's parameters
     assert main(["propagate", "--posterior", str(out / "posterior.nc"), "--draws", "50", "--band-draws", "20",
                  "--workers", "1", "--out", str(prop)]) == 0
+
+
+def test_a_noise_model_registered_from_a_test_file_calibrates(tmp_path):
+    """The noise interface: a Student-t model plugs in without touching
+    silo-uq, the likelihood is its density (checked against scipy), and the
+    fit recovers the generator's C_d."""
+    import silo_uq as su
+    from scipy import stats
+
+    from silo_uq.uq import noise
+    from silo_uq.uq.likelihood import Likelihood
+    from toy_noise import NU, SCALE, StudentT
+
+    noise.register(StudentT())
+    try:
+        priors_file = tmp_path / "t.toml"
+        priors_file.write_text(su.load_priors(None).path.read_text(encoding="utf-8")
+                               + '\n[noise]\nmodel = "student_t"\nsource = "a test"\n', encoding="utf-8")
+        priors = su.load_priors(priors_file)
+        assert priors.noise_model == "student_t"
+        curves = su.read_curves(su.bundled_data_path())
+        water = [c for c in curves if c.id == "water-D4.3"]
+        likelihood = Likelihood(water, priors)
+        params = {"Cd": np.array([0.9, 0.88]), "sigma_water": np.array([3.0, 5.0])}
+        r = water[0].mass - model.simulate(water[0].scene, params, water[0].time).mass  # kg
+        sigma = params["sigma_water"][:, None] * 1e-3
+        expected = stats.t.logpdf(r / sigma, NU, scale=SCALE).sum(axis=1) - np.log(sigma).sum(axis=1)
+        np.testing.assert_allclose(likelihood(params), expected, rtol=1e-12)
+        frame = su.curves_frame(curves)
+        fit = su.calibrate(frame[frame.curve == "water-D4.3"], priors, seed=3, max_steps=2000, min_ess=200,
+                           progress=False)
+        cd = fit.summary.set_index("parameter").loc["Cd"]
+        assert fit.converged and abs(cd["mean"] - 0.9) < 4 * cd["sd"] + 0.005  # the generator's C_d is 0.9
+        fit.write(tmp_path / "out")
+        assert "noise student_t" in (tmp_path / "out" / "calibration.html").read_text(encoding="utf-8")
+    finally:
+        noise.unregister("student_t")
+    with pytest.raises(Exception, match="unknown noise model 'student_t'"):
+        su.load_priors(priors_file)

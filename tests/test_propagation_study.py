@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from silo_uq import model
+from silo_uq import model, paper
 from silo_uq.cli import main
 
 from conftest import image_sources
@@ -71,7 +71,7 @@ def test_qoi_table_has_the_spec_columns_and_contains_the_truth():
 
 def test_claims_are_probabilities():
     params = spread(TRUTH, 200, 4)
-    result = propagation.claims(params)
+    result = paper.claims(params)
     assert len(result) == 4 and all(0 <= c["probability"] <= 1 for c in result)
     assert result[1]["probability"] == 1.0  # β = 6.05: (1 + β d/D) within 5% of (1 + 6 d/D)
     assert result[3]["probability"] == 0.0 and result[3]["median"] < 2  # the model's ratio is ~1.4, not 4

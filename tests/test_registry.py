@@ -84,6 +84,7 @@ def test_the_registry_refuses_incomplete_entries_and_conflicting_limits():
 
     for name in ("NOMINAL", "QOI_PARAMETERS", "SETUP", "LIMIT_REASONS"):
         setattr(Conflict, name, {})
+    Conflict.PINNED_QOI, Conflict.POINT_COST = "t_empty", 1.0
     for name in ("check", "scene_limits", "initial_mass", "qoi", "curve"):
         setattr(Conflict, name, staticmethod(lambda *a: None))
     with pytest.raises(ValueError, match="already registered with limits"):

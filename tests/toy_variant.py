@@ -15,6 +15,8 @@ NOMINAL = {"Cd": 0.9, "toy_loss": 0.8}
 SETUP = water.SETUP
 LIMIT_REASONS = {**water.LIMIT_REASONS, "toy_loss": "a loss factor cannot create flow"}
 QOI_PARAMETERS = {"t_empty": PARAMETERS, "q_initial": PARAMETERS}
+PINNED_QOI = water.PINNED_QOI
+POINT_COST = water.POINT_COST
 
 
 def _effective(p):

@@ -49,7 +49,7 @@ from .laplace import map_and_laplace
 from .likelihood import Likelihood, SimulationMemo
 from .moves import (BlockDEMove, Drag, DraggedWalk, GibbsSweep, IndependenceMove, PerCurveMove, PopulationScaleMove,
                     PriorDraw, TimingDrag, timing_weights)
-from .priors import PriorSet, correlation_name, noise_name, split_per_curve
+from .priors import PriorSet, split_per_curve
 
 
 class Posterior:
@@ -74,7 +74,7 @@ class Posterior:
         self.shared_columns = np.flatnonzero(np.array(owner) < 0)
         #: Groups of shared coordinates moved together: the physics of each
         #: scene kind, its noise, and the hyperparameters.
-        self.shared_blocks = _shared_blocks(self.names, self.shared_columns, likelihood.curves, hyper)
+        self.shared_blocks = _shared_blocks(self.names, self.shared_columns, likelihood, hyper)
         #: Per block, the curves whose terms it changes (their physics, noise or own priors use it).
         self.block_curves = [self._touched(block) for block in self.shared_blocks]
         #: Per block, whether it holds hyperparameters only: moved alone, it changes prior terms only.
@@ -98,7 +98,7 @@ class Posterior:
         hyper = {name for name, p in self.priors.free.items() if names & set(p.hyper.values())}
         touched = []
         for i, c in enumerate(self.likelihood.curves):
-            uses = set(c.scene.parameters) | {noise_name(c.scene.kind), correlation_name(c.scene.kind)}
+            uses = set(c.scene.parameters) | set(self.likelihood.noise_parameters(c.scene.kind))
             own = {self.names[j] for j in self.curve_columns[self.column_curve == i]}
             if names & uses or own & hyper:
                 touched.append(i)
@@ -263,12 +263,13 @@ class CalibrationResult:
     notes: list[str] = field(default_factory=list)
 
 
-def _shared_blocks(names, shared, curves, hyper):
+def _shared_blocks(names, shared, likelihood, hyper):
+    curves = likelihood.curves
     groups = []
     for kind in dict.fromkeys(c.scene.kind for c in curves):
         physics = {n for c in curves if c.scene.kind == kind for n in c.scene.parameters}
         groups.append([j for j in shared if names[j] in physics])
-        groups.append([j for j in shared if names[j] in (noise_name(kind), correlation_name(kind))])
+        groups.append([j for j in shared if names[j] in likelihood.noise_parameters(kind)])
     groups.append([j for j in shared if names[j] in hyper])
     covered = {j for g in groups for j in g}
     groups.append([j for j in shared if j not in covered])
@@ -319,10 +320,8 @@ def population_share(posterior: Posterior, mean, cov) -> float:
     return POPULATION_SHARE_PINNED
 
 
-#: The relative cost of a data point's evaluation by scene kind, and of a
-#: curve's own overhead in dry points (measured on the lab-like curves: 0.27,
-#: 0.22 and 1.2 µs per point and parameter set; ~0.6 ms per curve and call).
-POINT_COST = {"dry": 1.0, "water": 1.0, "mixture": 4.5}
+#: A curve's own overhead in an evaluation, in dry data points (~0.6 ms per curve and call); a point's cost is its
+#: physics' ``POINT_COST``.
 CURVE_COST = 80.0
 
 
@@ -332,7 +331,7 @@ def split_curves(curves, parts: int) -> list[np.ndarray]:
     moves one kind's physics: its curves too are shared out): the longest
     curves first, each to the group with the least of that kind so far
     (then the least in all)."""
-    cost = [CURVE_COST + POINT_COST[c.scene.kind] * len(c) for c in curves]
+    cost = [CURVE_COST + c.scene.physics.POINT_COST * len(c) for c in curves]
     parts = max(1, min(parts, len(curves)))
     groups, kind_load, load = [[] for _ in range(parts)], {}, np.zeros(parts)
     for i in sorted(range(len(curves)), key=lambda i: -cost[i]):
@@ -386,7 +385,7 @@ def initial_walkers(posterior: Posterior, walkers: int, rng, start: str, z_map=N
 def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, max_steps: int = 20000,
               start: str = "map", check_every: int = 50, tau_multiple: float = 20.0, rhat_max: float = 1.01,
               min_ess: float = 1000.0, adapt_at=None, store=None, identity: dict | None = None, progress=None,
-              workers: int = 1) -> CalibrationResult:
+              workers: int = 1, moves=None) -> CalibrationResult:
     """Sample the posterior with emcee until converged (see the module docstring).
 
     Converged means: the chain is longer than ``tau_multiple`` integrated
@@ -421,21 +420,36 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
         ``progress(check)`` after each convergence check, with a :class:`Check`.
     workers : int
         Processes that share out the curves, each evaluating its own for every walker (:meth:`Posterior.parallel`).
+    moves : list of (emcee.moves.Move, float), optional
+        The move schedule, as emcee's ``moves=`` (weights need not sum to
+        one); default: :func:`default_moves`, rebuilt at each refit.  The
+        schedule's description (:func:`describe_moves`) is part of the
+        chain's fingerprint, so a stored chain is never resumed under
+        another kernel.
     """
     with posterior.parallel(workers):
         return _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_multiple, rhat_max,
-                          min_ess, adapt_at, store, identity, progress)
+                          min_ess, adapt_at, store, identity, progress, moves)
+
+
+def describe_moves(moves=None) -> list:
+    """What identifies a move schedule: [qualified class name, weight] of
+    each move of ``moves``, or for the default schedule its function and
+    weights (:data:`DEFAULT_WEIGHTS`)."""
+    if moves is None:
+        return [f"{default_moves.__module__}.{default_moves.__qualname__}", DEFAULT_WEIGHTS]
+    return [[f"{type(move).__module__}.{type(move).__qualname__}", float(weight)] for move, weight in moves]
 
 
 def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_multiple, rhat_max, min_ess,
-               adapt_at, store, identity, progress):
+               adapt_at, store, identity, progress, moves):
     k = len(posterior.names)
     # Gibbs moves need no large ensemble: R-hat wants long chains more than many
     walkers = walkers or (max(24, 2 * posterior.shared_columns.size) if posterior.curve_columns.size
                           else max(32, 4 * posterior.shared_columns.size))
     if start not in ("map", "prior"):
         raise ValueError(f"start must be 'map' or 'prior', got {start!r}")
-    stamp = fingerprint(posterior, walkers, seed, start) | (identity or {})
+    stamp = fingerprint(posterior, walkers, seed, start) | {"moves": describe_moves(moves)} | (identity or {})
     rng = np.random.default_rng(seed)
     if store is not None and Path(store).is_file():
         backend = ResumableBackend.load(store, stamp)
@@ -450,8 +464,8 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
                 backend.extras = {"laplace_mean": z_map, "laplace_cov": cov}
         state = initial_walkers(posterior, walkers, rng, start, z_map, cov)
     def make_sampler():
-        return emcee.EnsembleSampler(walkers, k, posterior, vectorize=True, moves=_moves(backend.extras, posterior),
-                                     backend=backend)
+        schedule = default_moves(backend.extras, posterior) if moves is None else list(moves)
+        return emcee.EnsembleSampler(walkers, k, posterior, vectorize=True, moves=schedule, backend=backend)
 
     if adapt_at is None:
         adapt_at = ADAPT_AT_PER_CURVE if posterior.curve_columns.size else ADAPT_AT
@@ -534,7 +548,19 @@ def _curve_scales(posterior: Posterior, cov, walk: bool):
     return scale
 
 
-def _moves(extras, posterior: Posterior):
+#: The weights of the default schedule (:func:`default_moves`), by the
+#: posterior's shape: shared coordinates only, before and after a Gaussian
+#: approximation is known (a share of prior draws where the physics may
+#: leave a parameter at its prior), and with per-curve coordinates.
+DEFAULT_WEIGHTS = {
+    "shared, no approximation": {"de": 0.8, "de_snooker": 0.2},
+    "shared": {"independence": 0.5, "de": 0.4, "de_snooker": 0.1, "prior_draw_share": 0.1},
+    "per curve, no approximation": {"block_de": 0.5, "per_curve_walk": 0.5},
+    "per curve": {"gibbs_sweep": 0.9, "block_de": 0.1},
+}
+
+
+def default_moves(extras, posterior: Posterior) -> list:
     """The move mixture: independence proposals (when a proposal is known)
     and differential evolution; with per-curve coordinates, a
     :class:`~uq.moves.GibbsSweep` (every block of shared coordinates, then
@@ -546,17 +572,22 @@ def _moves(extras, posterior: Posterior):
     cost more time than it saved steps)."""
     if posterior.curve_columns.size == 0:
         if "laplace_cov" not in extras:
-            return [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
+            w = DEFAULT_WEIGHTS["shared, no approximation"]
+            return [(emcee.moves.DEMove(), w["de"]), (emcee.moves.DESnookerMove(), w["de_snooker"])]
+        w = DEFAULT_WEIGHTS["shared"]
         independence = IndependenceMove(extras["laplace_mean"], 1.2**2 * extras["laplace_cov"])
-        moves = [(independence, 0.5), (emcee.moves.DEMove(), 0.4), (emcee.moves.DESnookerMove(), 0.1)]
+        moves = [(independence, w["independence"]), (emcee.moves.DEMove(), w["de"]),
+                 (emcee.moves.DESnookerMove(), w["de_snooker"])]
         if posterior.prior_drawn:
             drawn = PriorDraw(posterior.priors, [j for j, _ in posterior.prior_drawn])
-            moves = [(move, 0.9 * weight) for move, weight in moves] + [(drawn, 0.1)]
+            share = w["prior_draw_share"]
+            moves = [(move, (1 - share) * weight) for move, weight in moves] + [(drawn, share)]
         return moves
     shared, own, cov = posterior.shared_columns, posterior.curve_columns, extras.get("laplace_cov")
     if cov is None:
         walk = PerCurveMove(posterior, own, posterior.column_curve, _curve_scales(posterior, cov, walk=True))
-        return [(BlockDEMove(shared), 0.5), (walk, 0.5)]
+        w = DEFAULT_WEIGHTS["per curve, no approximation"]
+        return [(BlockDEMove(shared), w["block_de"]), (walk, w["per_curve_walk"])]
     drag = Drag(shared, own, cov)
     mean, scaled = extras["laplace_mean"], 1.2**2 * cov
 
@@ -579,7 +610,7 @@ def _moves(extras, posterior: Posterior):
         names = {posterior.names[j] for j in block}
         timing = TimingDrag(posterior, [i for i in curves
                                         if names & set(posterior.likelihood.curves[i].scene.parameters)], weights)
-        noise = names <= {f(kind) for kind in model.KINDS for f in (noise_name, correlation_name)}
+        noise = names <= {n for kind in model.KINDS for n in posterior.likelihood.noise_parameters(kind)}
         carried = [] if noise else np.setdiff1d(own[np.isin(posterior.column_curve, curves)], timing.columns)
         blocks.append((IndependenceMove(mean, scaled, block=block, given=np.setdiff1d(shared, block),
                                         drag=drag.restricted(block, carried), timing=timing), curves, hyper))
@@ -596,4 +627,5 @@ def _moves(extras, posterior: Posterior):
     timing = TimingDrag(posterior, range(len(posterior.likelihood.curves)), weights)
     de = BlockDEMove(shared, drag.restricted(shared, np.setdiff1d(own, timing.columns)), timing=timing)
     sweep = GibbsSweep(posterior, blocks, [independent], population, population_share(posterior, mean, cov))
-    return [(sweep, 0.9), (de, 0.1)]
+    w = DEFAULT_WEIGHTS["per curve"]
+    return [(sweep, w["gibbs_sweep"]), (de, w["block_de"])]

@@ -2,9 +2,10 @@
 
 Each curve is simulated at its own times for every parameter set of a batch
 (all curves of a kind in one vectorized call, :func:`model.simulate_many`).
-The mass residuals are Gaussian, independent (the priors file's noise model
-"iid", the default) or an Ornstein–Uhlenbeck process along each curve
-("ou": correlation exp(−Δt/tcorr_<kind>), SPEC §8.2), with standard deviation
+The mass residuals follow the priors file's noise model (:mod:`uq.noise`:
+independent Gaussian, "iid", the default; an Ornstein–Uhlenbeck process
+along each curve, "ou", correlation exp(−Δt/tcorr_<kind>), SPEC §8.2; or a
+registered one), with standard deviation
 
 * the point's own ``mass_sd`` where the file gives one, else the noise
   parameter of the curve's scene kind (``sigma_dry``, ``sigma_water``,
@@ -38,7 +39,8 @@ import numpy as np
 from silo_uq import model
 
 from .curves import to_mass
-from .priors import PriorSet, correlation_name, noise_name, per_curve_name
+from . import noise as noise_models
+from .priors import PriorSet, noise_name, per_curve_name
 
 NOISE_UNIT_KG = 1e-3  # noise parameters are given in grams
 
@@ -85,26 +87,6 @@ def mass_as_read(curve, params):
     if curve.reading is None:
         return curve.mass
     return to_mass(curve.measured, curve.reading, float(np.nanmedian(curve_initial_mass(curve, params))))
-
-
-def ou_whitened(residual, scale, ratio):
-    """Residuals ``residual`` of sd ``scale`` along curves, whitened as an
-    Ornstein–Uhlenbeck process: with ``ratio`` = Δt/tcorr from each point's
-    predecessor (inf at a curve's first point), z = r/σ is a unit OU process
-    and e_i = (z_i − ρ_i z_{i−1})/√(1 − ρ_i²), ρ_i = exp(−ratio_i): the AR(1)
-    recursion, O(n), never a dense covariance.  Returns e (i.i.d. N(0, 1)),
-    how a constant offset of unit size enters e, and log|de/dr|; arrays
-    broadcast, points on the last axis."""
-    z = residual / scale
-    rho = np.exp(-ratio)
-    root = np.sqrt(-np.expm1(-2 * ratio))  # √(1 − ρ²), accurate when Δt ≪ tcorr
-    shape = np.broadcast_shapes(z.shape, np.shape(rho))
-    z, scale = np.broadcast_to(z, shape), np.broadcast_to(scale, shape)
-    z_prev, scale_prev = np.zeros(shape), scale.copy()
-    z_prev[..., 1:], scale_prev[..., 1:] = z[..., :-1], scale[..., :-1]  # ρ = 0 cuts the link between curves
-    e = (z - rho * z_prev) / root
-    offset = (1.0 / scale - rho / scale_prev) / root
-    return e, offset, -np.log(scale) - np.log(root)
 
 
 def _batch_column(value, n):
@@ -184,11 +166,10 @@ class Likelihood:
                              "(points without mass_sd_g need one per scene kind)")
         self._noise_of_point = {noise_name(k): (kinds == k) & np.isnan(known) for k in model.KINDS
                                 if noise_name(k) in self.noise_names}
-        self.noise = priors.noise_model
-        self.correlation_names, self._correlation_of_point = [], {}
+        #: The observation model (:mod:`uq.noise`) and the priors-file names of its own parameters.
+        self.noise = noise_models.get(priors.noise_model)
         self._gap = np.concatenate([np.concatenate([[np.inf], np.diff(c.time)]) for c in kept])
-        if self.noise == "ou":
-            self._setup_ou(kept, kinds, priors)
+        self._setup_noise(kept, kinds, priors)
         #: The Gaussian prior of each curve's tare [kg] (mean, sd), integrated out; None without one.
         tare = priors.per_curve.get("tare")
         self.tare = None if tare is None else (tare.args["mean"] * NOISE_UNIT_KG, tare.args["sd"] * NOISE_UNIT_KG)
@@ -216,21 +197,27 @@ class Likelihood:
         self._tare_sign = np.concatenate([np.full(len(c), -1.0 if c.measured == "discharged_g" else 1.0)
                                           for c in kept])
 
-    def _setup_ou(self, kept, kinds, priors):
-        """Per point: the time since the previous point of its curve (inf for
-        a curve's first point) and which correlation time applies."""
+    def _setup_noise(self, kept, kinds, priors):
+        """Check that the noise model describes every curve and that the
+        priors hold its parameters; per parameter, the points it applies to."""
         for c in kept:
-            repeated = np.flatnonzero(np.diff(c.time) == 0)
-            if repeated.size:
-                raise ValueError(f"curve {c.id!r} has two points at t = {c.time[repeated[0]]:g} s; the OU noise "
-                                 "model (correlation exp(-dt/tcorr)) cannot describe two readings at one time")
-        self.correlation_names = [correlation_name(k) for k in model.KINDS if np.any(kinds == k)]
+            self.noise.check(c)
+        if "tare" in priors.per_curve and not self.noise.gaussian:
+            raise ValueError(f"the tare is integrated out under Gaussian noise only; the noise model "
+                             f"{self.noise.name!r} is not Gaussian (remove the tare prior or choose iid or ou)")
+        present = [k for k in model.KINDS if np.any(kinds == k)]
+        #: The noise model's own parameters the curves need (``tcorr_<kind>``, ...), and their points.
+        self.correlation_names = [n for k in present for n in noise_models.parameter_names(self.noise, k)]
         missing = [n for n in self.correlation_names if n not in priors]
         if missing:
-            raise ValueError(f"the priors lack the correlation time(s) {', '.join(missing)} that the OU noise model "
-                             "needs (one per scene kind, in s; priors/gauge.toml has them)")
-        self._correlation_of_point = {correlation_name(k): kinds == k for k in model.KINDS
-                                      if correlation_name(k) in self.correlation_names}
+            raise ValueError(f"the priors lack {', '.join(missing)}, which the {self.noise.name} noise model needs "
+                             "(one per scene kind; priors/gauge.toml has the OU model's tcorr_<kind> in s)")
+        self._noise_parameter_of_point = {(base, f"{base}_{k}"): kinds == k for k in present
+                                          for base in self.noise.PARAMETERS}
+
+    def noise_parameters(self, kind: str) -> tuple[str, ...]:
+        """The noise parameters of the curves of ``kind``: σ and the noise model's own (``tcorr_<kind>``, ...)."""
+        return (noise_name(kind),) + noise_models.parameter_names(self.noise, kind)
 
     @property
     def parameters(self) -> tuple[str, ...]:
@@ -318,17 +305,19 @@ class Likelihood:
         return (ll, *self._tare_given(e, a)) if with_tare else ll
 
     def _whitened(self, residual, variance, params):
-        """The residuals whitened along each curve: ``e`` (n, N), i.i.d.
-        N(0, 1) given the tare; ``a``, how a unit tare enters ``e``; and
-        log|de/dr| per point.  iid noise: e = r/σ; OU noise: :func:`ou_whitened`."""
+        """The residuals whitened along each curve by the noise model: ``e``
+        (n, N), independent with the model's unit density given the tare;
+        ``a``, how a unit tare enters ``e`` (the whitening is linear); and
+        log|de/dr| per point."""
         scale = np.sqrt(variance)
-        if self.noise != "ou":
-            return residual / scale, 1.0 / scale, -np.log(scale)
         n = residual.shape[0]
-        tcorr = np.empty_like(residual)
-        for name, points in self._correlation_of_point.items():
-            tcorr[:, points] = np.broadcast_to(np.asarray(params[name], dtype=float), (n,))[:, None]
-        return ou_whitened(residual, scale, self._gap / tcorr)
+        values = {}
+        for (base, name), points in self._noise_parameter_of_point.items():
+            values.setdefault(base, np.empty_like(residual))[:, points] = \
+                np.broadcast_to(np.asarray(params[name], dtype=float), (n,))[:, None]
+        e, log_jacobian = self.noise.whiten(residual / scale, self._gap, values)
+        a, _ = self.noise.whiten(np.broadcast_to(1.0 / scale, residual.shape), self._gap, values)
+        return e, a, log_jacobian - np.log(scale)
 
     def _sequential(self, e, a, log_jacobian):
         """log p(r_i | r_1..r_{i−1}) of each point along its curve (SPEC §8.3).
@@ -340,7 +329,7 @@ class Likelihood:
         mean m = (μ/s² + Σ a_j e_j)/P over the earlier points, both running
         sums: T is integrated out exactly, in O(n)."""
         if self.tare is None:
-            return -0.5 * (e * e + np.log(2 * np.pi)) + log_jacobian
+            return self.noise.logpdf(e) + log_jacobian
         a = np.broadcast_to(a, e.shape)
         precision, m = self._tare_update(self._earlier_in_curve(a * a), self._earlier_in_curve(a * e))
         predictive = a * a / precision + 1.0

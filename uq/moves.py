@@ -103,8 +103,7 @@ class TimingDrag:
         params = self.priors.as_params(self.priors.from_unconstrained(Z)[0])
         results = model.qoi_many([c.scene for c in self.curves], params,
                                  own=[own_params(c, params) for c in self.curves])
-        return np.stack([r["t_surge" if c.scene.kind == "mixture" else "t_empty"]
-                         for c, r in zip(self.curves, results)], axis=1)
+        return np.stack([r[c.scene.physics.PINNED_QOI] for c, r in zip(self.curves, results)], axis=1)
 
     def __call__(self, coords, proposal):
         """(``proposal`` with the opening times shifted, log proposal factor (n,))."""

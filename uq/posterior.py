@@ -183,3 +183,11 @@ def load(path) -> az.InferenceData:
     if "posterior" not in idata.groups() or "study" not in idata.attrs:
         raise ValueError(f"{path}: not a silo-uq posterior of this version (no posterior group with its study)")
     return idata
+
+
+def calibrated_curves(idata, study) -> list:
+    """The curves of ``study`` that the calibration of ``idata`` was fitted to
+    (those inside the model's domain, attribute ``curves``), in order."""
+    kept = json.loads(idata.attrs["curves"])
+    by_id = {c.id: c for c in study.curves}
+    return [by_id[cid] for cid in kept]

@@ -26,10 +26,10 @@ from scipy import special, stats
 
 from silo_uq import model
 
+from . import noise as noise_models
+
 #: Observation models of the likelihood (SPEC §8.2): independent Gaussian
 #: residuals, or an Ornstein–Uhlenbeck process along each curve.
-NOISE_MODELS = ("iid", "ou")
-
 
 def correlation_name(kind: str) -> str:
     """The OU noise's correlation time [s] of a scene kind (SPEC §8.2)."""
@@ -44,8 +44,11 @@ def noise_name(kind: str) -> str:
 
 def known_parameters() -> dict[str, tuple[float, float]]:
     """Every parameter a priors file may name, with its open physical range:
-    the registered physics' parameters (``model.registry``), then the noise."""
-    noise = {name(kind): (0.0, math.inf) for name in (noise_name, correlation_name) for kind in model.KINDS}
+    the registered physics' parameters (``model.registry``), then the noise
+    (σ of each kind and every registered noise model's own parameters)."""
+    noise = {noise_name(kind): (0.0, math.inf) for kind in model.KINDS} | {
+        name: (0.0, math.inf) for kind in model.KINDS for m in noise_models.names()
+        for name in noise_models.parameter_names(noise_models.get(m), kind)}
     per_curve = {name: (-math.inf, math.inf) for name in ALWAYS_PER_CURVE}
     return model.registry.parameter_limits() | noise | per_curve | HYPERPARAMETERS
 
@@ -520,13 +523,14 @@ def priors_from_tables(data: dict, where: str = "<priors>", origins: dict[str, s
 def _noise_model(where, table) -> str:
     """The [noise] table: ``model = "iid" | "ou"`` (and an optional source)."""
     if not isinstance(table, dict):
-        raise PriorsError(f"{where}, noise: must be a table [noise] with model = one of {', '.join(NOISE_MODELS)}")
+        raise PriorsError(f"{where}, noise: must be a table [noise] with model = one of {', '.join(noise_models.names())}")
     for key in table:
         if key not in ("model", "source", "description"):
             raise PriorsError(f"{where}, [noise] {key}: unknown key; [noise] takes model (and source)")
     model_name = table.get("model", "iid")
-    if model_name not in NOISE_MODELS:
-        raise PriorsError(f"{where}, [noise] model: unknown noise model {model_name!r}; one of {', '.join(NOISE_MODELS)}")
+    if model_name not in noise_models.names():
+        raise PriorsError(f"{where}, [noise] model: unknown noise model {model_name!r}; one of "
+                          f"{', '.join(noise_models.names())}")
     return model_name
 
 

@@ -9,17 +9,17 @@ import json
 import numpy as np
 
 from silo_uq import model
-from silo_uq.model.scene import APERTURES, GRAINS
 
 from .curves import SETUP, scene_columns, setup_columns, to_reading
+from . import noise as noise_models
 from .likelihood import curve_initial_mass, simulate_curves
 from .priors import noise_name
 
 BAND_LEVELS = (0.5, 0.9, 0.95)
 #: qoi.csv (SPEC §5), then the set-up of each scene (SPEC §8.1).
-QOI_COLUMNS = ["kind", "aperture_mm", "grain_um", "qoi", "mean", "sd", "q2.5", "q50", "q97.5",
+QOI_COLUMNS = ["kind", "aperture_mm", "grain_um", "qoi", "unit", "mean", "sd", "q2.5", "q50", "q97.5",
                "prior_q2.5", "prior_q97.5", *SETUP]
-_STAT_COLUMNS = QOI_COLUMNS[4:11]
+_STAT_COLUMNS = QOI_COLUMNS[5:12]
 
 
 def thinned_draws(samples, names, fixed, n: int, seed: int) -> dict[str, np.ndarray]:
@@ -113,8 +113,9 @@ def band_probabilities(levels=BAND_LEVELS):
 
 
 def qoi_table(scenes, posterior_params, prior_params):
-    """Rows of qoi.csv (SPEC §5): posterior mean, sd, 2.5/50/97.5% and prior
-    2.5/97.5% of every QoI a scene defines, over the draws inside the domain."""
+    """Rows of qoi.csv (SPEC §5): the QoI's unit, posterior mean, sd,
+    2.5/50/97.5% and prior 2.5/97.5% of every QoI a scene defines, over the
+    draws inside the domain."""
     import pandas as pd
 
     rows = []
@@ -132,15 +133,16 @@ def qoi_table(scenes, posterior_params, prior_params):
                               "q97.5": np.quantile(x, 0.975)})
             if y.size:
                 stats.update({"prior_q2.5": np.quantile(y, 0.025), "prior_q97.5": np.quantile(y, 0.975)})
-            rows.append({**scene_columns(scene), "qoi": name, **stats, **setup_columns(scene)})
+            rows.append({**scene_columns(scene), "qoi": name, "unit": model.QOI_UNITS[name], **stats,
+                         **setup_columns(scene)})
     return pd.DataFrame(rows, columns=QOI_COLUMNS)
 
 
-def curve_bands(scene, params, n_times: int = 150, n_levels: int = 80, seed: int = 0):
+def curve_bands(scene, params, n_times: int = 150, n_levels: int = 80, seed: int = 0, observation=noise_models.IID):
     """Quantiles (see :func:`band_probabilities`) of M(t) and Q(t) on a time
     grid up to the 97.5% emptying time, of a new reading of M(t) (the model
-    plus Gaussian noise of the draw's σ of the kind, where the draws hold
-    one: ``mass_predictive``; its marginal is the same under OU noise), and
+    plus the noise model ``observation``'s marginal of the draw's σ of the
+    kind, where the draws hold one: ``mass_predictive``), and
     of Q(h_s) for mixtures on a grain-level grid from 0 (the region h_s < 5
     cm the paper could not measure included) to h_s0.  None when every draw
     is outside the domain."""
@@ -155,7 +157,7 @@ def curve_bands(scene, params, n_times: int = 150, n_levels: int = 80, seed: int
     noise = params.get(noise_name(scene.kind))
     if noise is not None:  # what a new reading would show: the model plus the gauge noise of each draw
         rng = np.random.default_rng(seed)
-        reading = res.mass + rng.standard_normal(res.mass.shape) * (np.asarray(noise)[:, None] * 1e-3)
+        reading = res.mass + observation.draws(rng, res.mass.shape) * (np.asarray(noise)[:, None] * 1e-3)
         out["mass_predictive"] = np.nanquantile(reading, probs, axis=0)
     if scene.kind == "mixture":
         levels = np.linspace(0.0, scene.fill_grains, n_levels)
@@ -164,9 +166,10 @@ def curve_bands(scene, params, n_times: int = 150, n_levels: int = 80, seed: int
     return out
 
 
-def predictive_coverage(curves, params, noise, seed: int, levels=BAND_LEVELS):
+def predictive_coverage(curves, params, noise, seed: int, levels=BAND_LEVELS, observation=noise_models.IID):
     """Share of each curve's data points inside its central posterior-predictive
-    bands (model plus Gaussian noise of the draw's σ, or the point's mass_sd).
+    bands (model plus the noise model ``observation``'s marginal of the
+    draw's σ, or of the point's mass_sd).
 
     ``noise``: name → (n,) noise draws [g] per kind (``sigma_<kind>``);
     ``params`` may hold each curve's tare draws [g] (``tare[<curve id>]``),
@@ -186,7 +189,7 @@ def predictive_coverage(curves, params, noise, seed: int, levels=BAND_LEVELS):
         else:
             sd = np.broadcast_to(noise[noise_name(c.scene.kind)][:, None] * 1e-3, r.mass.shape)
         tare = np.asarray(params.get(f"tare[{c.id}]", 0.0)) * 1e-3
-        offset = np.reshape(tare, (-1, 1)) + rng.standard_normal(r.mass.shape) * sd  # on the reading, in kg
+        offset = np.reshape(tare, (-1, 1)) + observation.draws(rng, r.mass.shape) * sd  # on the reading, in kg
         full = curve_initial_mass(c, params)[:, None]
         if c.measured == "mass_frac":  # the reading is (M + offset)/M0
             predictive = (r.mass + offset) / full
@@ -201,61 +204,14 @@ def predictive_coverage(curves, params, noise, seed: int, levels=BAND_LEVELS):
     return pd.DataFrame(rows)
 
 
-def _mean_flow(scene, params):
-    """M0 / t_empty [kg/s]: the mean discharge rate of each draw (NaN outside the domain)."""
-    return model.initial_mass(scene, params) / model.qoi(scene, params)["t_empty"]
+def model_frame(curve, draws):
+    """A curve's points in the model's frame, to show against the bands of
+    its scene: time since the opening [s] and mass without the tare [kg],
+    at the posterior medians of its own t0 and tare where it has them."""
+    from .likelihood import mass_as_read
 
-
-def claim_parameters(variant: str = "paper") -> tuple[str, ...]:
-    """The parameters the paper's claims need: those of all three kinds."""
-    return tuple(dict.fromkeys(n for kind in model.KINDS for n in _claim_scene(kind, 4.3e-3, 250e-6, variant).parameters))
-
-
-def _claim_scene(kind, D, d, variant):
-    variant = variant if model.registry.has(kind, variant) else "paper"
-    return model.Scene(kind, D, None if kind == "water" else d, variant=variant)
-
-
-def claims(params, variant: str = "paper") -> list[dict]:
-    """The paper's three claims, each with the share of ``params`` draws for
-    which the model makes it true (over the in-domain scenes of the paper's
-    grid and set-up); ``params`` must hold :func:`claim_parameters`."""
-    n = np.size(next(iter(params.values())))
-    order_all = np.ones(n, dtype=bool)
-    ratio_ok = np.ones(n, dtype=bool)
-    ratios, d_over_D, headline = [], [], None
-    for D in APERTURES:
-        q_l = _mean_flow(_claim_scene("water", D, None, variant), params)
-        for d in GRAINS:
-            mix = _claim_scene("mixture", D, d, variant)
-            q_m = _mean_flow(mix, params)
-            inside = np.isfinite(q_m)
-            q_g = _mean_flow(_claim_scene("dry", D, d, variant), params)
-            order_all &= ~inside | ((q_g < q_m) & (q_m < q_l))
-            b = params["beta"] * d / D
-            ratio_ok &= ~inside | (np.abs((1 + b) / (1 + 6 * d / D) - 1) <= 0.05)
-            ratios.append(model.qoi(mix, params)["flow_ratio"])
-            d_over_D.append(D / d)
-            if (D, d) == (6.3e-3, 100e-6):
-                headline = ratios[-1]
-    ratios, x = np.array(ratios), np.array(d_over_D)  # ratios: (scenes, n)
-    grows = np.array([_increasing(x, ratios[:, i]) for i in range(n)])
-    almost_four = np.abs(headline - 4.0) <= 0.5
-    return [
-        {"claim": "(i) Q_g < Q_m < Q_l: the mixture empties faster than dry grains and slower than water "
-                  "(mean rates M0/t_empty), in every in-domain scene", "probability": float(order_all.mean())},
-        {"claim": "(ii) the liquid level drops (1 + 6 d/D) times faster than the grains, within 5%, "
-                  "in every in-domain scene", "probability": float(ratio_ok.mean())},
-        {"claim": "(iii-a) the flow-rate ratio at the surge grows with D/d (Spearman rank correlation > 0.8)",
-         "probability": float(grows.mean())},
-        {"claim": "(iii-b) the flow-rate ratio is almost 4 (3.5-4.5) at D = 6.3 mm, d = 100 um",
-         "probability": float(almost_four.mean()),
-         "median": float(np.nanmedian(headline))},
-    ]
-
-
-def _increasing(x, y) -> bool:
-    from scipy.stats import spearmanr
-
-    ok = np.isfinite(y)
-    return bool(ok.sum() > 2 and spearmanr(x[ok], y[ok]).statistic > 0.8)
+    t0 = np.median(draws.get(f"t0[{curve.id}]", 0.0))
+    tare = 1e-3 * np.median(draws.get(f"tare[{curve.id}]", 0.0))
+    if curve.measured == "discharged_g":  # a tare on the discharged reading lowers the mass it means
+        tare = -tare
+    return curve.time - t0, mass_as_read(curve, draws) - tare

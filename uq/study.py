@@ -19,7 +19,8 @@ from silo_uq import model
 
 from .curves import Curve, CurveSet
 from .likelihood import Likelihood
-from .priors import PriorSet, correlation_name, noise_name, priors_from_tables
+from . import noise as noise_models
+from .priors import PriorSet, noise_name, priors_from_tables
 
 class StudyError(ValueError):
     """A study that cannot be run as described, with why in one line."""
@@ -59,6 +60,10 @@ class Study:
     sampler : dict
         Settings of the MCMC that change its chain (walkers, start,
         errors_in_variables).
+    physics : bool
+        Whether the study runs the physics (False: a measurement from the
+        data alone, whose priors need only the observation model, so the
+        physics' priors are not asked for).
     """
 
     curves: CurveSet | None
@@ -68,6 +73,7 @@ class Study:
     seed: int = 2018
     workers: int = 2
     sampler: dict = field(default_factory=dict)
+    physics: bool = True
 
     def __post_init__(self):
         if not any(model.registry.has(kind, self.variant) for kind in model.KINDS):
@@ -82,7 +88,8 @@ class Study:
             self.scenes = tuple(dict.fromkeys(self.with_variant(s) for s in self.scenes))
             if not self.scenes:
                 raise StudyError("no scene to report")
-        self.check_priors()
+        if self.physics:
+            self.check_priors()
 
     @property
     def noise(self) -> str:
@@ -115,7 +122,7 @@ class Study:
         if self.curves is not None:
             kinds = {c.scene.kind for c in self.curves}
             names |= {noise_name(k) for k in kinds} | set(self.priors.per_curve)
-            names |= {correlation_name(k) for k in kinds} if self.noise == "ou" else set()
+            names |= {n for k in kinds for n in noise_models.parameter_names(noise_models.get(self.noise), k)}
             names |= {h for prior in self.priors.per_curve.values() for h in prior.hyper.values()}
         return self.priors.subset(names)
 
@@ -174,3 +181,49 @@ class Study:
     def replace(self, **changes) -> Study:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
+
+
+def parse_scenes(text: str, study=None) -> list:
+    """Scenes from text (``--scenes``): ``paper``, a kind, or
+    ``kind:D_mm[:d_um]``, comma-separated (``StudyError`` naming a bad
+    item).  With a ``study``, ``paper`` keeps the kinds its priors cover,
+    and a named scene takes the set-up its kind's curves share."""
+    from .curves import scene_from_columns
+
+    scenes = []
+    for item in filter(None, (s.strip() for s in text.split(","))):
+        kind, *sizes = item.split(":")
+        if kind == "paper" and not sizes:
+            covered = [k for k in model.KINDS if study is None
+                       or all(n in study.priors for n in model.registry.physics(k).PARAMETERS)]
+            scenes += paper_scenes(covered)
+            continue
+        if kind not in model.KINDS:
+            raise StudyError(f"--scenes {item!r}: unknown kind {kind!r}; expected paper or one of "
+                             f"{', '.join(model.KINDS)}")
+        if not sizes:
+            scenes += model.paper_grid(kind)
+            continue
+        expected = 1 if kind == "water" else 2
+        if len(sizes) != expected:
+            form = "water:D_mm" if kind == "water" else f"{kind}:D_mm:d_um"
+            raise StudyError(f"--scenes {item!r}: a {kind} scene is written {form}")
+        try:
+            values = [float(s) for s in sizes]
+            scenes.append(scene_from_columns(kind, values[0], values[1] if len(values) > 1 else None,
+                                             _shared_setup(study, kind)))
+        except ValueError as exc:
+            raise StudyError(f"--scenes {item!r}: {exc}") from None
+    if not scenes:
+        raise StudyError("--scenes names no scene")
+    return scenes
+
+
+def _shared_setup(study, kind) -> dict | None:
+    """The set-up columns shared by every curve of ``kind`` in the study, if one."""
+    from .curves import setup_columns
+
+    if study is None or study.curves is None:
+        return None
+    setups = {tuple(setup_columns(c.scene).items()) for c in study.curves if c.scene.kind == kind}
+    return dict(setups.pop()) if len(setups) == 1 else None

@@ -54,7 +54,8 @@ import numpy as np
 from scipy import optimize, special
 
 from .curves import Curve
-from .priors import PriorSet, correlation_name
+from . import noise as noise_models
+from .priors import PriorSet
 
 #: The measured QoIs (SPEC §8.4) and their units; a curve without a surge (dry, water) has ``t_open`` only.
 QOIS = ("t_open", "t_surge", "q_before", "q_after", "flow_ratio")
@@ -109,14 +110,22 @@ def _log_det(gram):
         return 2 * np.sum(np.log(np.diagonal(factor, axis1=1, axis2=2)) + np.log(scale), axis=1)
 
 
+#: The noise models' own parameters the measurement samples (as their logarithm): the correlation time.
+MEASURED_NOISE_PARAMETERS = ("tcorr",)
+
+
 def check_priors(priors: PriorSet, kinds) -> None:
-    """``ValueError`` if the OU noise model lacks the correlation time of one of ``kinds``."""
-    if priors.noise_model != "ou":
-        return
-    missing = [correlation_name(k) for k in sorted(kinds) if correlation_name(k) not in priors]
+    """``ValueError`` if the noise model cannot serve the measurement (its
+    coefficients are integrated out under Gaussian noise whose own
+    parameters are a correlation time at most) or lacks a parameter of one of ``kinds``."""
+    noise = noise_models.get(priors.noise_model)
+    if not noise.gaussian or set(noise.PARAMETERS) - set(MEASURED_NOISE_PARAMETERS):
+        raise ValueError(f"the surge measurement integrates its coefficients out under Gaussian noise with at most a "
+                         f"correlation time; the noise model {noise.name!r} is not one")
+    missing = [n for k in sorted(kinds) for n in noise_models.parameter_names(noise, k) if n not in priors]
     if missing:
-        raise ValueError(f"the OU noise model needs the correlation time(s) {', '.join(missing)} (in s; "
-                         "priors/gauge.toml has them)")
+        raise ValueError(f"the {noise.name.upper()} noise model needs the correlation time(s) {', '.join(missing)} "
+                         "(in s; priors/gauge.toml has them)")
 
 
 class Changepoints(NamedTuple):
@@ -144,17 +153,17 @@ class SegmentedCurve:
         self.span = float(self.t[-1] - self.t[0])
         self.breaks = curve.scene.kind == "mixture"
         self.open_prior = priors.per_curve.get("t0")
-        tcorr = correlation_name(curve.scene.kind)
-        self.tcorr_prior = priors.free.get(tcorr) if priors.noise_model == "ou" else None
-        self.tcorr_fixed = priors.fixed.get(tcorr) if priors.noise_model == "ou" else None
         check_priors(priors, {curve.scene.kind})
+        self.noise = noise_models.get(priors.noise_model)
+        tcorr = noise_models.parameter_names(self.noise, curve.scene.kind)
+        self.tcorr_prior = priors.free.get(tcorr[0]) if tcorr else None
+        self.tcorr_fixed = priors.fixed.get(tcorr[0]) if tcorr else None
         needed = MIN_POINTS * (2 if self.breaks else 1) + 1
         if self.t.size < needed:
             raise ValueError(f"curve {curve.id!r} has {self.t.size} points; a {curve.scene.kind} curve needs at "
                              f"least {needed} to be measured")
-        if priors.noise_model == "ou" and np.any(np.diff(self.t) == 0):
-            raise ValueError(f"curve {curve.id!r} has two points at one time; the OU noise model cannot describe "
-                             "two readings at one time")
+        self.noise.check(curve)
+        self.gaps = np.concatenate([[np.inf], np.diff(self.t)])
         self.names = tuple(n for n, used in (("t_open", self.open_prior is not None), ("t_break", self.breaks),
                                              ("t_end", True), ("drain_exponent", self.breaks),
                                              ("log_tcorr", self.tcorr_prior is not None)) if used)
@@ -239,12 +248,11 @@ class SegmentedCurve:
         A = np.concatenate([X, np.broadcast_to(self.y, X.shape[:2])[..., None]], axis=-1)
         log_factor = np.zeros(A.shape[0])
         whiten = not np.all(np.isinf(tcorr))
-        if whiten:  # the AR(1) whitening of a unit OU process on the curve's times
+        if whiten:  # the noise model's whitening of a unit process on the curve's times, column by column
             raw = np.matmul(np.swapaxes(X, 1, 2), X)
-            ratio = np.diff(self.t) / tcorr[:, None]
-            rho, root = np.exp(-ratio)[..., None], np.sqrt(-np.expm1(-2 * ratio))[..., None]
-            A = np.concatenate([A[:, :1], (A[:, 1:] - rho * A[:, :-1]) / root], axis=1)
-            log_factor = -np.log(root[..., 0]).sum(axis=1) + 0.5 * _log_det(raw)
+            columns, log_jacobian = self.noise.whiten(np.swapaxes(A, 1, 2), self.gaps, {"tcorr": tcorr[:, None, None]})
+            A = np.swapaxes(columns, 1, 2)
+            log_factor = log_jacobian[:, 0].sum(axis=1) + 0.5 * _log_det(raw)
         gram = np.matmul(np.swapaxes(A, 1, 2), A)
         p = X.shape[-1]
         scale = np.sqrt(np.diagonal(gram, axis1=1, axis2=2))[:, :p]

@@ -1,0 +1,89 @@
+"""calibration.html: the posterior fit of a :class:`~silo_uq.workflow.Calibration`."""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from .. import calibration as plots
+from .. import verdict
+from ..figures import FigureJob
+from ..page import SETUP_CAPTION, page, priors_fact, priors_table, setup_table, synthetic_banner
+
+#: Posterior draws behind the fit bands [draws].
+FIT_DRAWS = 200
+
+
+def figure_jobs(calibration, draws: int = FIT_DRAWS) -> list[FigureJob]:
+    """The shared parameters' traces, pairs and priors, each curve's own
+    parameters as intervals, and every curve against its band as the gauge
+    reads it (its own t0, φ and tare included), with residuals.  The pairs
+    and the mixture fits are a study's headlines."""
+    from silo_uq.uq.priors import noise_name, split_per_curve
+    from silo_uq.uq.propagation import draws_from, mass_bands
+
+    result = calibration.result
+    shared = [j for j, n in enumerate(result.names) if split_per_curve(n) is None]
+    names, samples = tuple(result.names[j] for j in shared), result.samples[:, :, shared]
+    jobs = [FigureJob("Traces", "calibration_trace.png", plots.trace_plot, (names, samples)),
+            FigureJob("Pairs of the physical parameters", "calibration_corner.png", plots.corner_plot,
+                      (names, samples), headline=True),
+            FigureJob("Prior against posterior", "calibration_prior_posterior.png", plots.prior_posterior_plot,
+                      (names, samples, calibration.posterior.priors))]
+    if len(shared) < len(result.names):
+        jobs.append(FigureJob("Each curve's own parameters", "calibration_per_curve.png", plots.per_curve_plot,
+                              (result.names, result.samples)))
+    curves = calibration.curves
+    params = draws_from(calibration.idata, "posterior", draws, seed=0)
+    panels = plots.fit_panels(curves, params)
+    at_data = mass_bands(curves, params, [c.time for c in curves], (0.5,))
+    for kind in dict.fromkeys(c.scene.kind for c in curves):
+        fits, residuals = [], []
+        noise = noise_name(kind)
+        for c, panel, median in zip(curves, panels, at_data):
+            if c.scene.kind != kind:
+                continue
+            fits.append(panel)
+            sigma = float(np.median(params[noise])) if noise in params else np.nan
+            residuals.append((c.id, c.time, 1e3 * (panel[2] - median[0]), sigma))
+        jobs.append(FigureJob(f"Posterior fits, {kind}", f"calibration_fit_{kind}.png", plots.fit_plot, (kind, fits),
+                              headline=kind == "mixture"))
+        jobs.append(FigureJob(f"Residuals, {kind}", f"calibration_residuals_{kind}.png", plots.residual_plot,
+                              (kind, residuals)))
+    return jobs
+
+
+def correlations(result) -> pd.DataFrame:
+    """Posterior correlations of the shared parameters of a chain (each curve's own are in the per-curve figure)."""
+    from silo_uq.uq.priors import split_per_curve
+
+    shared = [j for j, n in enumerate(result.names) if split_per_curve(n) is None]
+    names = [result.names[j] for j in shared]
+    flat = result.samples[:, :, shared].reshape(-1, len(shared))
+    frame = pd.DataFrame(np.corrcoef(flat.T), columns=names)
+    frame.insert(0, "parameter", names)
+    return frame
+
+
+def build(calibration, drawn) -> str:
+    """The page, given the figures ``drawn``."""
+    from silo_uq import __version__
+
+    study, result, likelihood = calibration.study, calibration.result, calibration.posterior.likelihood
+    table = calibration.summary
+    facts = synthetic_banner(study.curves) + [
+        f"silo-uq {__version__} calibrate; data: {study.curves.path} ({len(likelihood.curves)} curves, "
+        f"{likelihood.n_points} points); variant {study.variant}; noise {study.noise}",
+        priors_fact(study.priors_in_use()),
+        f"emcee: {result.samples.shape[1]} walkers, {result.steps} steps (resumed from {result.resumed_from}), "
+        f"burn-in {result.burn}, thin {result.thin}, acceptance {result.acceptance:.2f}, "
+        f"max tau {np.max(result.tau):.1f} steps; {'converged' if result.converged else 'NOT converged'}; "
+        f"{calibration.seconds:.1f} s",
+    ] + [f"left out: {cid}: {why}" for cid, why in likelihood.excluded]
+    return page(
+        "silo-uq posterior fit", facts, [], [(d.caption, d.file) for d in drawn],
+        [("Posterior summary (94% HDI)", table, "a fixed parameter: not sampled, so no ESS or R-hat"),
+         ("Posterior correlations (|r| > 0.5: what the data cannot tell apart)", correlations(result)),
+         ("Priors", priors_table(study.priors_in_use())),
+         (SETUP_CAPTION, setup_table([c.scene for c in likelihood.curves]))],
+        verdict=[verdict.convergence(table, result.converged, result.steps)]
+        + [(False, f"Left out of the fit: {cid}: {why}") for cid, why in likelihood.excluded])

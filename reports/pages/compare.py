@@ -1,0 +1,40 @@
+"""compare.html: which variant of the mixture physics the data prefer, from a
+:class:`~silo_uq.workflow.Comparison`."""
+from __future__ import annotations
+
+from .. import verdict
+from ..compare import ratio_figure
+from ..figures import FigureJob
+from ..page import page, synthetic_banner
+
+
+def figure_jobs(comparison) -> list[FigureJob]:
+    """The measured flow ratio against D/d with each variant's prediction (a study's headline)."""
+    return [FigureJob("Measured flow ratio against D/d, with each variant's prediction (the paper's Fig. 4a)",
+                      "compare.png", ratio_figure,
+                      (comparison.adequacy, comparison.measured, comparison.study.curves.synthetic), headline=True)]
+
+
+def build(comparison, drawn) -> str:
+    """The page, given the figures ``drawn``."""
+    from silo_uq import __version__
+    from silo_uq.uq import compare
+
+    study, runs = comparison.study, comparison.runs
+    facts = synthetic_banner(study.curves) + [
+        f"silo-uq {__version__} compare; data: {study.curves.path} ({len(study.curves)} curves); variants "
+        f"{', '.join(runs.variant)}; noise {study.noise}; {comparison.seconds:.0f} s",
+        "; ".join(f"{r.variant}: {r.steps:,} steps, {'converged' if r.converged else 'NOT converged'}, "
+                  f"{r.seconds:.0f} s" for r in runs.itertuples()),
+        f"verdict per curve: misfit when |z| > {compare.Z_MISFIT:g} for t_surge or the flow ratio (z: difference of "
+        f"the medians over the combined spread of both 95% intervals), or when fewer than "
+        f"{compare.MISFIT_COVERAGE:.0%} of its points lie inside their 95% posterior-predictive band; the flow "
+        "ratios are the mean flow rates 5 s either side of the break, measured and predicted alike",
+    ]
+    return page(
+        "silo-uq: which physics the data prefer", facts, [], [(d.caption, d.file) for d in drawn],
+        [("PSIS-LOO (arviz.compare): higher elpd_loo predicts new points better", comparison.table),
+         ("Adequacy: each curve's measured surge against each variant's prediction",
+          comparison.adequacy[compare.ADEQUACY_COLUMNS],
+          "not defined for this curve (no surge in a dry or water curve, or no measurement)")],
+        verdict=verdict.comparison(comparison.table, comparison.adequacy, runs))

@@ -1,0 +1,33 @@
+"""The stages of a study, one function each, shared by the command line and
+the Python API (SPEC §9.1).
+
+Each ``run_*`` takes a :class:`~silo_uq.uq.study.Study` (and the result it
+builds on) and returns a frozen result object that carries what was
+computed and has ``write(out)``, which writes exactly the files of the
+matching command into the folder ``out``.  A command is: arguments →
+``Study`` → ``run_*`` → ``write(staging)`` → publish; ``silo_uq.calibrate``
+and the other API functions return the same objects.
+
+==================  ======================  ==============================
+function            result                  command
+==================  ======================  ==============================
+``run_sobol``       :class:`Sensitivity`    ``silo-uq sobol``
+``run_calibration`` :class:`Calibration`    ``silo-uq calibrate``
+``run_propagation`` :class:`Propagation`    ``silo-uq propagate``
+``run_surge``       :class:`SurgeMeasurement` ``silo-uq surge``
+``run_comparison``  :class:`Comparison`     ``silo-uq compare``
+``run_study``       :class:`StudyResult`    ``silo-uq study``
+==================  ======================  ==============================
+"""
+from .calibration import Calibration, SamplerOptions, prepare_posterior, run_calibration
+from .comparison import Comparison, check_variants, read_measured, run_comparison
+from .notes import Note
+from .propagation import Propagation, PropagationOptions, run_propagation
+from .sensitivity import Sensitivity, SobolOptions, run_sobol
+from .study import StudyOptions, StudyResult, run_study
+from .surge import SurgeMeasurement, run_surge
+
+__all__ = ["Calibration", "Comparison", "Note", "Propagation", "PropagationOptions", "SamplerOptions", "Sensitivity",
+           "SobolOptions", "StudyOptions", "StudyResult", "SurgeMeasurement", "check_variants", "prepare_posterior",
+           "read_measured", "run_calibration", "run_comparison", "run_propagation", "run_sobol", "run_study",
+           "run_surge"]

@@ -1,0 +1,190 @@
+"""The calibration stage: the MCMC posterior of a study, and its files
+(posterior.nc, summary.csv, the posterior-fit figures and calibration.html)."""
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from silo_uq.uq.study import Study, StudyError
+
+from .notes import Note
+
+
+@dataclass(frozen=True)
+class SamplerOptions:
+    """When the MCMC stops (see :func:`silo_uq.uq.calibration.calibrate`).
+
+    Parameters
+    ----------
+    max_steps : int
+        Step budget of the chain [steps], at least 100.
+    min_ess : float
+        Bulk effective sample size every parameter must reach [draws], > 0.
+
+    The settings that change the chain itself (walkers, start, errors in
+    variables) are the study's (``Study.sampler``).
+    """
+
+    max_steps: int = 20000
+    min_ess: float = 1000.0
+
+    def __post_init__(self):
+        if not self.max_steps >= 100:
+            raise StudyError(f"max_steps (--max-steps) must be at least 100, got {self.max_steps}")
+        if not self.min_ess > 0:
+            raise StudyError(f"min_ess (--min-ess) must be positive, got {self.min_ess}")
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """A calibrated study: what :func:`run_calibration` computed.
+
+    Attributes
+    ----------
+    study : Study
+        What was calibrated.
+    posterior : silo_uq.uq.calibration.Posterior
+        The log-density sampled (its ``likelihood.curves`` are the curves kept).
+    result : silo_uq.uq.calibration.CalibrationResult
+        The chain after burn-in and thinning, with its diagnostics.
+    idata : arviz.InferenceData
+        What ``posterior.nc`` holds (posterior, prior, observed data,
+        pointwise log-likelihood, the study as JSON).
+    seconds : float
+        Wall time of the MCMC and the InferenceData [s].
+    """
+
+    study: Study
+    posterior: object
+    result: object
+    idata: object
+    seconds: float
+
+    @property
+    def converged(self) -> bool:
+        """Whether the chain met its convergence criteria."""
+        return bool(self.result.converged)
+
+    @property
+    def curves(self) -> list:
+        """The curves calibrated against (those inside the model's domain)."""
+        return list(self.posterior.likelihood.curves)
+
+    @property
+    def summary(self) -> pd.DataFrame:
+        """summary.csv: mean, sd, 94% HDI, ESS and R-hat of every parameter (fixed ones with their value)."""
+        from silo_uq.uq import posterior
+
+        return posterior.summary(self.idata)
+
+    def draws(self, n: int = 1000, seed: int = 0) -> pd.DataFrame:
+        """``n`` posterior draws (seeded), one column per parameter (a curve's own as ``t0[<curve>]``)."""
+        from silo_uq.uq.propagation import draws_from
+
+        return pd.DataFrame(draws_from(self.idata, "posterior", n, seed))
+
+    def write(self, out, executor=None) -> list:
+        """posterior.nc, summary.csv, the figures and calibration.html into the
+        folder ``out``; the figures drawn (:class:`~silo_uq.reports.figures.Drawn`)."""
+        from silo_uq.files import atomic_path, write_csv, write_text
+        from silo_uq.reports.figures import draw_figures
+        from silo_uq.reports.pages import calibration as page
+
+        out = Path(out)
+        with atomic_path(out / "posterior.nc") as tmp:
+            self.idata.to_netcdf(str(tmp))
+        write_csv(out / "summary.csv", self.summary)
+        drawn = draw_figures(page.figure_jobs(self), out, self.study.workers, executor)
+        write_text(out / "calibration.html", page.build(self, drawn))
+        return drawn
+
+
+def prepare_posterior(study: Study):
+    """The log-posterior of ``study`` (:class:`silo_uq.uq.calibration.Posterior`),
+    built and checked before anything runs: ``StudyError`` if the curves,
+    priors or sampler settings cannot be calibrated; a curve outside the
+    model's domain is left out with a warning."""
+    from silo_uq.uq.calibration import Posterior
+
+    try:
+        posterior = Posterior(study.likelihood(), study.priors)
+    except StudyError:
+        raise
+    except ValueError as exc:
+        raise StudyError(str(exc)) from None
+    walkers = study.sampler.get("walkers")
+    if walkers is not None and walkers < 2 * len(posterior.names):
+        raise StudyError(f"walkers (--walkers) must be at least twice the {len(posterior.names)} parameters, "
+                         f"got {walkers}")
+    return posterior
+
+
+def run_calibration(study: Study, options: SamplerOptions = SamplerOptions(), *, store=None, posterior=None,
+                    moves=None, executor=None, max_draws: int | None = None, progress: bool = True) -> Calibration:
+    """Sample the posterior of ``study`` and build its InferenceData.
+
+    Parameters
+    ----------
+    study : Study
+        Curves, priors, variant, seed, workers and sampler settings.
+    options : SamplerOptions
+        When the chain stops.
+    store : path, optional
+        HDF5 chain store: an interrupted run of the same study resumes it;
+        a chain of another study (or another move schedule) is set aside
+        with a note and a new chain started.
+    posterior : Posterior, optional
+        The log-posterior, if :func:`prepare_posterior` already built it.
+    moves : list of (emcee.moves.Move, float), optional
+        The move schedule (emcee's ``moves=``); default
+        :func:`silo_uq.uq.sampler.default_moves`.
+    executor : optional
+        Where the pointwise log-likelihood is computed (``uq.executor``).
+    max_draws : int, optional
+        At most this many draws in the InferenceData (thinned further).
+    progress : bool
+        Report the chain's progress on stderr.
+
+    Returns
+    -------
+    Calibration
+    """
+    from silo_uq import __version__
+    from silo_uq.progress import mcmc_progress
+    from silo_uq.uq import posterior as post_io
+    from silo_uq.uq.calibration import calibrate
+    from silo_uq.uq.chainstore import ChainMismatch
+
+    posterior = posterior or prepare_posterior(study)
+    report, close = mcmc_progress(options.max_steps, options.min_ess) if progress else (None, lambda: None)
+
+    def run():
+        return calibrate(posterior, seed=study.seed, walkers=study.sampler.get("walkers"),
+                         max_steps=options.max_steps, start=study.sampler.get("start", "map"),
+                         min_ess=options.min_ess, store=store, identity=study.fingerprint(), progress=report,
+                         workers=study.workers, moves=moves)
+
+    started = time.perf_counter()
+    try:
+        try:
+            result = run()
+        except ChainMismatch as exc:
+            warnings.warn(Note(f"{exc}; starting a new chain".replace("; remove it or write to another --out", "")))
+            Path(store).unlink()
+            result = run()
+    except ValueError as exc:  # a store that is not a chain, or no finite start
+        raise StudyError(str(exc)) from None
+    finally:
+        close()
+    seconds = time.perf_counter() - started
+    attrs = {"data": str(study.curves.path), "synthetic": int(study.curves.synthetic), "priors": str(study.priors.path),
+             "seed": study.seed, "silo_uq_version": __version__, "seconds": seconds}
+    idata = post_io.inference_data(result, posterior, study, attrs=attrs, executor=executor, max_draws=max_draws)
+    if not result.converged:
+        warnings.warn("; ".join(result.notes))
+    return Calibration(study, posterior, result, idata, seconds)
+

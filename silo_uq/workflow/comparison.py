@@ -1,0 +1,199 @@
+"""The comparison of the mixture physics' variants: each calibrated on the
+curves, ranked by PSIS-LOO, and judged curve by curve against the surge
+measured from the data alone (compare.csv, adequacy.csv, runs.csv,
+measured.csv, posterior_<variant>.nc, compare.png, compare.html)."""
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from silo_uq import model
+from silo_uq.uq.study import Study, StudyError
+
+from .calibration import Calibration, SamplerOptions, run_calibration
+
+#: Posterior draws per variant for the predictions and the coverage.
+DRAWS = 400
+#: At most this many draws of each variant calibrated here enter its PSIS-LOO and posterior_<variant>.nc (a
+#: longer chain is thinned further; a study's own variant keeps its posterior.nc whole).  The pointwise
+#: log-likelihood of every draw of a long chain costs minutes and hundreds of MB for an elpd_loo that moves by
+#: far less than its standard error.
+LOO_DRAWS = 4000
+#: Columns of measured.csv that a comparison reads (SPEC §8.4).
+MEASURED_COLUMNS = ("curve", "qoi", "q2.5", "q50", "q97.5")
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """What :func:`run_comparison` computed.
+
+    Attributes
+    ----------
+    study : Study
+    table : DataFrame
+        compare.csv: the variants ranked by PSIS-LOO (arviz.compare).
+    adequacy : DataFrame
+        adequacy.csv: per variant and curve, the measured against the predicted surge, with a verdict.
+    measured : DataFrame
+        measured.csv of the surge measurement used.
+    measured_here : bool
+        Whether the measurement was made here (then it is written too).
+    calibrations : dict
+        variant → :class:`~silo_uq.workflow.Calibration`.
+    own : str or None
+        The variant whose calibration was given (a study's own; its posterior is the study's posterior.nc).
+    seconds : float
+        Wall time [s].
+    """
+
+    study: Study
+    table: pd.DataFrame
+    adequacy: pd.DataFrame
+    measured: pd.DataFrame
+    measured_here: bool
+    calibrations: dict
+    own: str | None
+    seconds: float
+
+    @property
+    def runs(self) -> pd.DataFrame:
+        """runs.csv: each variant's MCMC (steps, converged, seconds)."""
+        return pd.DataFrame([{"variant": v, "steps": c.result.steps, "converged": c.converged, "seconds": c.seconds}
+                             for v, c in self.calibrations.items()])
+
+    @property
+    def preferred(self) -> str:
+        """The variant PSIS-LOO ranks first."""
+        return str(self.table.variant.iloc[0])
+
+    def misfits(self) -> dict:
+        """variant → how many curves it misfits."""
+        return {v: int((rows.verdict == "misfit").sum()) for v, rows in self.adequacy.groupby("variant", sort=False)}
+
+    def write(self, out, executor=None) -> list:
+        """The files of the comparison into the folder ``out``; the figures drawn."""
+        from silo_uq.files import atomic_path, write_csv, write_text
+        from silo_uq.reports.figures import draw_figures
+        from silo_uq.reports.pages import compare as page
+
+        out = Path(out)
+        if self.measured_here:
+            write_csv(out / "measured.csv", self.measured)
+        for variant, calibration in self.calibrations.items():
+            if variant != self.own:
+                with atomic_path(out / f"posterior_{variant}.nc") as tmp:
+                    calibration.idata.to_netcdf(str(tmp))
+        write_csv(out / "compare.csv", self.table)
+        write_csv(out / "adequacy.csv", self.adequacy)
+        write_csv(out / "runs.csv", self.runs)
+        drawn = draw_figures(page.figure_jobs(self), out, 1, executor)
+        write_text(out / "compare.html", page.build(self, drawn))
+        return drawn
+
+
+def check_variants(names) -> tuple[str, ...]:
+    """``names`` as registered variants of the mixture physics ("all": every
+    one); ``StudyError`` for an unknown one or fewer than two."""
+    known = model.registry.variants("mixture")
+    names = known if names == "all" else tuple(dict.fromkeys(names))
+    unknown = [v for v in names if v not in known]
+    if unknown:
+        raise StudyError(f"variants (--variants): unknown variant {unknown[0]!r} of the mixture physics; known: "
+                         f"{', '.join(known)} (or all)")
+    if len(names) < 2:
+        raise StudyError(f"variants (--variants): a comparison needs at least two variants, got "
+                         f"{', '.join(names) or 'none'}")
+    return names
+
+
+def check_comparable(study: Study, variants) -> None:
+    """A comparison needs mixture curves and every variant's priors (checked before anything runs)."""
+    if study.curves is None or not any(c.scene.kind == "mixture" for c in study.curves):
+        where = study.curves.path if study.curves is not None else "the study"
+        raise StudyError(f"{where}: no mixture curve; the variants differ only in the mixture physics")
+    for variant in variants:
+        study.replace(variant=variant).check_priors()
+
+
+def read_measured(path, curves) -> pd.DataFrame:
+    """measured.csv of ``silo-uq surge`` (SPEC §8.4), checked against the curves (``StudyError`` if it does not fit)."""
+    try:
+        frame = pd.read_csv(path, comment="#")
+    except (OSError, ValueError) as exc:
+        raise StudyError(f"--measured {path}: cannot read ({exc})") from None
+    missing = [c for c in MEASURED_COLUMNS if c not in frame.columns]
+    if missing:
+        raise StudyError(f"--measured {path}: not a measured.csv of `silo-uq surge` (no column {missing[0]})")
+    frame["curve"] = frame["curve"].astype(str)
+    absent = [c.id for c in curves if c.scene.kind == "mixture" and c.id not in set(frame.curve)]
+    if absent:
+        raise StudyError(f"--measured {path}: no measurement of curve {absent[0]}; run `silo-uq surge` on this data")
+    return frame
+
+
+def run_comparison(study: Study, variants="all", options: SamplerOptions = SamplerOptions(), *, measured=None,
+                   calibrated: Calibration | None = None, stores=None, executor=None,
+                   progress: bool = True) -> Comparison:
+    """Calibrate each variant of the mixture physics on the study's curves
+    and compare them.
+
+    Parameters
+    ----------
+    study : Study
+        The curves, priors (of every variant's parameters), seed and workers.
+    variants : sequence of str or "all"
+        At least two variants of the mixture physics.
+    options : SamplerOptions
+        When each chain stops.
+    measured : DataFrame, optional
+        measured.csv of the surge measurement (:func:`read_measured`); default: measured here.
+    calibrated : Calibration, optional
+        The study's own calibration, used for its variant instead of a new one.
+    stores : callable, optional
+        ``stores(file name)`` → the path of a variant's chain store (``chain_<variant>.h5``), resumed if it exists.
+    executor : optional
+        Where the surge measurement and the pointwise log-likelihoods run.
+    progress : bool
+        Report progress on stderr.
+
+    Returns
+    -------
+    Comparison
+    """
+    from silo_uq.uq import compare
+    from silo_uq.uq.propagation import draws_from, predictive_coverage
+    from silo_uq.uq import noise as noise_models
+    from silo_uq.uq.priors import noise_name
+
+    from .surge import run_surge
+
+    variants = check_variants(variants)
+    check_comparable(study, variants)
+    started = time.perf_counter()
+    measured_here = measured is None
+    if measured_here:
+        measured = run_surge(study, executor=executor, progress=progress).measured
+    calibrations, rows = {}, []
+    for variant in variants:
+        if progress:
+            print(f"compare: calibrating {variant}", file=sys.stderr, flush=True)
+        if calibrated is not None and variant == calibrated.study.variant:
+            calibration = calibrated
+        else:
+            calibration = run_calibration(study.replace(variant=variant), options, executor=executor,
+                                          store=stores(f"chain_{variant}.h5") if stores else None,
+                                          max_draws=LOO_DRAWS, progress=progress)
+        params = draws_from(calibration.idata, "posterior", DRAWS, seed=study.seed)
+        noise = {noise_name(k): params[noise_name(k)] for k in model.KINDS if noise_name(k) in params}
+        coverage = predictive_coverage(calibration.curves, params, noise, study.seed,
+                                       observation=noise_models.get(study.noise))
+        rows.append(compare.adequacy(variant, calibration.curves, measured, params, coverage,
+                                     compare.pareto_k_by_curve(calibration.idata)))
+        calibrations[variant] = calibration
+    table = compare.loo_table({v: c.idata for v, c in calibrations.items()})
+    return Comparison(study, table, pd.concat(rows, ignore_index=True), measured, measured_here, calibrations,
+                      calibrated.study.variant if calibrated is not None else None, time.perf_counter() - started)

@@ -1,0 +1,107 @@
+"""The whole study: sensitivity, calibration, propagation and (with
+variants) their comparison, summarized in index.html."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from silo_uq.uq.study import Study
+
+from .calibration import Calibration, SamplerOptions, prepare_posterior, run_calibration
+from .comparison import Comparison, check_comparable, check_variants, run_comparison
+from .propagation import Propagation, PropagationOptions, run_propagation
+from .sensitivity import Sensitivity, SobolOptions, run_sobol, sobol_tasks
+
+#: The commands whose files a study replaces when it publishes.
+REPLACES = ("sobol", "calibrate", "propagate", "compare", "surge")
+
+
+@dataclass(frozen=True)
+class StudyOptions:
+    """The options of every stage of a study.
+
+    Parameters
+    ----------
+    sobol : SobolOptions
+    sampler : SamplerOptions
+    propagation : PropagationOptions
+    variants : tuple of str
+        Variants of the mixture physics to compare (none: no comparison).
+    """
+
+    sobol: SobolOptions = field(default_factory=SobolOptions)
+    sampler: SamplerOptions = field(default_factory=SamplerOptions)
+    propagation: PropagationOptions = field(default_factory=PropagationOptions)
+    variants: tuple = ()
+
+
+@dataclass(frozen=True)
+class StudyResult:
+    """What :func:`run_study` computed: each stage's result and the stage times [s]."""
+
+    study: Study
+    sensitivity: Sensitivity
+    calibration: Calibration
+    propagation: Propagation
+    comparison: Comparison | None
+    times: dict
+
+    def write(self, out, executor=None) -> dict:
+        """Every stage's files and index.html into the folder ``out``; the figures drawn, by stage."""
+        from silo_uq.files import write_text
+        from silo_uq.reports.pages import index
+
+        out = Path(out)
+        drawn = {"sensitivity": self.sensitivity.write(out, executor),
+                 "calibration": self.calibration.write(out, executor),
+                 "propagation": self.propagation.write(out, executor)}
+        if self.comparison is not None:
+            drawn["comparison"] = self.comparison.write(out, executor)
+        write_text(out / "index.html", index.build(self, drawn, out))
+        return drawn
+
+
+def run_study(study: Study, options: StudyOptions = StudyOptions(), *, stores=None, executor=None,
+              progress: bool = True) -> StudyResult:
+    """Run every stage of a study; every input is checked before the first stage starts.
+
+    Parameters
+    ----------
+    study : Study
+    options : StudyOptions
+    stores : callable, optional
+        ``stores(file name)`` → the path of a chain store (chain.h5, chain_<variant>.h5), resumed if it exists.
+    executor : optional
+        Where the stages' tasks run (default: ``study.workers`` processes).
+    progress : bool
+        Report progress on stderr.
+
+    Returns
+    -------
+    StudyResult
+    """
+    sobol_tasks(study, options.sobol)
+    posterior = prepare_posterior(study)
+    variants = check_variants(options.variants) if options.variants else ()
+    if variants:
+        check_comparable(study, variants)
+    times = {}
+    started = mark = time.perf_counter()
+    sensitivity = run_sobol(study, options.sobol, executor=executor, progress=progress)
+    times["sensitivity (sobol)"] = time.perf_counter() - mark
+    mark = time.perf_counter()
+    calibration = run_calibration(study, options.sampler, posterior=posterior, executor=executor,
+                                  store=stores("chain.h5") if stores else None, progress=progress)
+    times["calibration (MCMC)"] = time.perf_counter() - mark
+    mark = time.perf_counter()
+    propagation = run_propagation(study, calibration.idata, options.propagation)
+    times["propagation (QoIs, bands, claims)"] = time.perf_counter() - mark
+    comparison = None
+    if variants:
+        mark = time.perf_counter()
+        comparison = run_comparison(study, variants, options.sampler, calibrated=calibration, stores=stores,
+                                    executor=executor, progress=progress)
+        times["comparison of the variants (surge, MCMC of each, LOO)"] = time.perf_counter() - mark
+    times["total"] = time.perf_counter() - started
+    return StudyResult(study, sensitivity, calibration, propagation, comparison, times)
