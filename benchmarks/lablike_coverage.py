@@ -29,8 +29,8 @@ import pandas as pd
 
 from silo_uq import priors as bundled_priors
 from silo_uq.data import make_lablike
-from silo_uq.uq.calibration import Posterior, calibrate
-from silo_uq.uq.convergence import diagnostics
+from silo_uq.uq.sampler import Posterior, calibrate
+from silo_uq.uq.sampler.convergence import diagnostics
 from silo_uq.uq.curves import load_curves
 from silo_uq.uq.executor import open_executor
 from silo_uq.uq.likelihood import Likelihood

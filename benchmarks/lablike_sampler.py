@@ -6,8 +6,8 @@ is not the model's observation process: flat start, tare, OU gauge noise on a
 5 Hz grid, rounding, subsampling; see data/make_lablike.py).  Priors:
 ``priors/gauge.toml`` (OU noise, t0, tare and φ per fill: 79 coordinates).
 
-* ``blocks``: ``uq.calibration.calibrate`` with its defaults (the
-  Metropolis-within-Gibbs moves of uq.moves), 2 workers; time to convergence,
+* ``blocks``: ``uq.sampler.calibrate`` with its defaults (the
+  Metropolis-within-Gibbs moves of uq.sampler.moves), 2 workers; time to convergence,
   R-hat, ESS, and recovery: t0 errors, σ and tcorr against the generator's
   3 g and 2 s, and the share of the truths (physics, noise, φ's population
   and every fill's φ, every curve's t0) inside the 95% intervals.
@@ -39,10 +39,10 @@ from .timing import machine, machine_line
 from silo_uq import priors as bundled_priors
 from .lablike_coverage import PINNED_T0_SD, checks
 from silo_uq.data import make_lablike
-from silo_uq.uq.calibration import Posterior, calibrate, initial_walkers
-from silo_uq.uq.convergence import diagnostics
+from silo_uq.uq.sampler import Posterior, calibrate, initial_walkers
+from silo_uq.uq.sampler.convergence import diagnostics
 from silo_uq.uq.curves import load_curves
-from silo_uq.uq.laplace import map_and_laplace
+from silo_uq.uq.sampler.laplace import map_and_laplace
 from silo_uq.uq.likelihood import Likelihood
 from silo_uq.uq.priors import load_priors, priors_from_tables
 

@@ -1,7 +1,7 @@
 """Effective samples per second of the bundled calibration against the way
 such fits are usually written (issue 5), measured in one run.
 
-* silo-uq: ``uq.calibration.calibrate`` on the bundled (SYNTHETIC) data, with
+* silo-uq: ``uq.sampler.calibrate`` on the bundled (SYNTHETIC) data, with
   its defaults; ESS/s = the smallest bulk ESS over the parameters divided by
   the wall time of the whole calibration (MAP search included).
 * baseline: emcee's default stretch move with a per-walker log-probability
@@ -28,8 +28,8 @@ from scipy.integrate import solve_ivp
 
 from .timing import machine, time_calls
 from silo_uq.model import reference
-from silo_uq.uq.calibration import Posterior, _diagnostics, calibrate, initial_walkers
-from silo_uq.uq.laplace import map_and_laplace
+from silo_uq.uq.sampler import Posterior, _diagnostics, calibrate, initial_walkers
+from silo_uq.uq.sampler.laplace import map_and_laplace
 from silo_uq.uq.curves import bundled_data_path, load_curves
 from silo_uq.uq.likelihood import NOISE_UNIT_KG, Likelihood
 from silo_uq.uq.priors import load_priors

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from silo_uq.data import make_lablike
-from silo_uq.uq.calibration import Posterior, calibrate
+from silo_uq.uq.sampler import Posterior, calibrate
 from silo_uq.uq.curves import Curve
 from silo_uq.uq.executor import run_tasks
 from silo_uq.uq.likelihood import Likelihood

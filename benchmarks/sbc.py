@@ -38,7 +38,7 @@ import numpy as np
 
 from .timing import machine
 from silo_uq import model
-from silo_uq.uq.calibration import Posterior, calibrate
+from silo_uq.uq.sampler import Posterior, calibrate
 from silo_uq.uq.curves import Curve
 from silo_uq.uq.executor import run_tasks
 from silo_uq.uq.likelihood import Likelihood

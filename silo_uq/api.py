@@ -131,7 +131,10 @@ def simulate(scene, params: dict, times) -> pd.DataFrame:
         level_liquid_cm (those of ``silo-uq simulate``'s curve.csv); attrs
         scene, t_surge_s, t_empty_s.  ``ValueError`` outside the model's domain.
     """
-    scene, = _scenes(scene)
+    scenes = _scenes(scene)
+    if len(scenes) != 1:
+        raise ValueError(f"simulate takes one scene; {scene!r} names {len(scenes)} (write kind:D_mm[:d_um])")
+    scene, = scenes
     _check_params(scene, params)
     times = np.asarray(times, dtype=float)
     result = model.simulate(scene, params, times)
@@ -218,7 +221,7 @@ def propagate(fit: Calibration, scenes=None, *, draws: int = 1000, band_draws: i
     return workflow.run_propagation(study, fit.idata, workflow.PropagationOptions(draws, band_draws))
 
 
-def sobol(scenes=None, priors=None, qoi="t_surge", *, variant: str = "paper", seed: int = 2018, n: int = 1024,
+def sobol(scenes=None, priors=None, qoi="t_surge", *, variant: str | None = None, seed: int = 2018, n: int = 1024,
           n_max: int = 2**16, tol: float = 0.02, time_resolved: bool = True, workers: int = 1,
           progress: bool = True) -> Sensitivity:
     """Sobol indices of the QoIs ``qoi`` on each of ``scenes`` (``silo-uq sobol --scenes ... --qoi ...``).
@@ -230,7 +233,8 @@ def sobol(scenes=None, priors=None, qoi="t_surge", *, variant: str = "paper", se
     priors : PriorSet or path, optional
     qoi : str or sequence of str
         QoIs of ``model.QOI_NAMES``.
-    variant : str
+    variant : str, optional
+        Model variant of the physics (default: the scenes' own, if they share one, else "paper").
     seed : int
     n, n_max : int
         Starting and largest base sample N (powers of two).
@@ -247,8 +251,11 @@ def sobol(scenes=None, priors=None, qoi="t_surge", *, variant: str = "paper", se
         ``.indices`` is sobol.csv.
     """
     qois = (qoi,) if isinstance(qoi, str) else tuple(qoi)
-    study = Study(None, _priors(priors), variant=variant, seed=seed, workers=workers,
-                  scenes=None if scenes is None else tuple(_scenes(scenes)))
+    scenes = None if scenes is None else tuple(_scenes(scenes))
+    if variant is None:
+        variants = {s.variant for s in scenes or ()} - {"paper"}
+        variant = variants.pop() if len(variants) == 1 else "paper"
+    study = Study(None, _priors(priors), variant=variant, seed=seed, workers=workers, scenes=scenes)
     options = workflow.SobolOptions(qois=qois, n=n, n_max=n_max, tol=tol, time_resolved=time_resolved,
                                     every_qoi=True)
     return workflow.run_sobol(study, options, progress=progress)

@@ -86,7 +86,7 @@ class Progress:
 
 def mcmc_progress(max_steps: int, min_ess: float, stream=None):
     """(progress, close) of a calibration: ``progress`` takes each
-    :class:`~silo_uq.uq.calibration.Check`; the total shown is the step at
+    :class:`~silo_uq.uq.sampler.Check`; the total shown is the step at
     which the chain is expected to converge."""
     bar = Progress("MCMC", max_steps, "step", stream=stream,
                    start=f"at most {max_steps:,} steps, until R-hat <= 1.01 and bulk ESS >= {min_ess:g} (a search of "

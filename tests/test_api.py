@@ -79,7 +79,7 @@ def test_simulate_gives_grams_and_centimetres_and_the_plots_draw_on_the_ax_given
 
 def test_sobol_of_the_api_is_the_table_of_the_command(tmp_path):
     scene = su.Scene("water", 5e-3)
-    table = su.sobol([scene], qoi="t_empty", n=256, n_max=256)
+    table = su.sobol([scene], qoi="t_empty", n=256, n_max=256, time_resolved=False).indices
     assert list(table.parameter) == ["Cd"] and table.ST.iloc[0] == pytest.approx(1.0)
     command = main_sobol(tmp_path, ["--scenes", "water:5", "--qoi", "t_empty", "--n", "256", "--n-max", "256",
                                     "--no-time-resolved"])

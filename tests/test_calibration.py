@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from silo_uq import model
-from silo_uq.uq.calibration import Posterior, calibrate
-from silo_uq.uq.chainstore import ChainMismatch, ResumableBackend
+from silo_uq.uq.sampler import Posterior, calibrate
+from silo_uq.uq.sampler.chainstore import ChainMismatch, ResumableBackend
 from silo_uq.uq.curves import Curve
 from silo_uq.uq.likelihood import Likelihood
 from silo_uq.uq.priors import load_priors
@@ -210,7 +210,7 @@ def test_each_block_evaluates_its_curves_as_the_whole_likelihood_does():
 
 
 def test_curves_split_into_groups_of_equal_cost_each_kind_shared_out():
-    from silo_uq.uq.calibration import split_curves
+    from silo_uq.uq.sampler import split_curves
 
     posterior = _three_kinds_posterior(curves_per_kind=4)
     curves = posterior.likelihood.curves
@@ -304,7 +304,7 @@ def _stored_fingerprint(path):
     ({"data.csv": "curve,scene,aperture_mm,grain_um,time_s,mass_g\nc,dry,4.3,250,0,nan\nc,dry,4.3,250,1,900\n"},
      "not a finite number"),
     ({"priors.toml": '[phi]\ndist = "uniform"\nlower = 0.7\nupper = 0.6\nsource = "x"\n'}, "lower: 0.7 is not below"),
-    ({"priors.toml": '[noise]\nmodel = "ou"\n'}, "the priors lack the correlation time(s) tcorr_dry"),
+    ({"priors.toml": '[noise]\nmodel = "ou"\n'}, "the priors lack tcorr_dry, tcorr_water, tcorr_mixture, which the ou noise model needs"),
 ])
 def test_bad_data_and_priors_exit_2_and_write_nothing(tmp_path, files, words):
     args = []
@@ -467,7 +467,7 @@ def test_r_hat_compares_four_groups_of_walkers():
     groups' one."""
     import arviz as az
 
-    from silo_uq.uq.convergence import diagnostics, walker_groups
+    from silo_uq.uq.sampler.convergence import diagnostics, walker_groups
     from silo_uq.uq.posterior import summary
 
     walkers, draws = np.meshgrid(np.arange(9), np.arange(3), indexing="ij")

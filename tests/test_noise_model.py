@@ -107,7 +107,7 @@ def test_noise_tables_and_their_errors():
     from silo_uq import priors
 
     lacking = parse_priors(Path(str(priors.path())).read_text() + '[noise]\nmodel = "ou"\n')
-    with pytest.raises(ValueError, match="lack the correlation time"):
+    with pytest.raises(ValueError, match="lack tcorr_dry, tcorr_water, which the ou noise model needs"):
         Likelihood(curves, lacking)
     twice = dataclasses.replace(curves[0], time=np.repeat(curves[0].time[:6], 2), mass=np.repeat(curves[0].mass[:6], 2))
     with pytest.raises(ValueError, match="two points at t ="):
@@ -276,9 +276,9 @@ def test_a_noise_model_registered_from_a_test_file_calibrates(tmp_path):
     """The noise interface: a Student-t model plugs in without touching
     silo-uq, the likelihood is its density (checked against scipy), and the
     fit recovers the generator's C_d."""
-    import silo_uq as su
-    from scipy import stats
+    from pathlib import Path
 
+    import silo_uq as su
     from silo_uq.uq import noise
     from silo_uq.uq.likelihood import Likelihood
     from toy_noise import NU, SCALE, StudentT
@@ -286,7 +286,7 @@ def test_a_noise_model_registered_from_a_test_file_calibrates(tmp_path):
     noise.register(StudentT())
     try:
         priors_file = tmp_path / "t.toml"
-        priors_file.write_text(su.load_priors(None).path.read_text(encoding="utf-8")
+        priors_file.write_text(Path(su.load_priors(None).path).read_text(encoding="utf-8")
                                + '\n[noise]\nmodel = "student_t"\nsource = "a test"\n', encoding="utf-8")
         priors = su.load_priors(priors_file)
         assert priors.noise_model == "student_t"
@@ -296,7 +296,7 @@ def test_a_noise_model_registered_from_a_test_file_calibrates(tmp_path):
         params = {"Cd": np.array([0.9, 0.88]), "sigma_water": np.array([3.0, 5.0])}
         r = water[0].mass - model.simulate(water[0].scene, params, water[0].time).mass  # kg
         sigma = params["sigma_water"][:, None] * 1e-3
-        expected = stats.t.logpdf(r / sigma, NU, scale=SCALE).sum(axis=1) - np.log(sigma).sum(axis=1)
+        expected = stats.t.logpdf(r / sigma, NU, scale=SCALE).sum(axis=1) - r.shape[1] * np.log(sigma[:, 0])
         np.testing.assert_allclose(likelihood(params), expected, rtol=1e-12)
         frame = su.curves_frame(curves)
         fit = su.calibrate(frame[frame.curve == "water-D4.3"], priors, seed=3, max_steps=2000, min_ess=200,

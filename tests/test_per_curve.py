@@ -12,9 +12,9 @@ from scipy import stats
 from silo_uq import model
 from silo_uq import priors
 from silo_uq.data import make_lablike
-from silo_uq.uq.calibration import Posterior
+from silo_uq.uq.sampler import Posterior
 from silo_uq.uq.curves import Curve, parse_curves
-from silo_uq.uq.laplace import laplace_covariance
+from silo_uq.uq.sampler.laplace import laplace_covariance
 from silo_uq.uq.likelihood import Likelihood, simulate_curves
 from silo_uq.uq.priors import PriorsError, load_priors, parse_priors, priors_from_tables
 
@@ -175,7 +175,7 @@ def test_block_laplace_equals_the_dense_hessian():
     post = Posterior(Likelihood(curves, gauge_priors()), gauge_priors())
     k = len(post.names)
     z = post.priors.to_unconstrained(post.priors.ppf(np.full((1, k), 0.5)))[0]
-    from silo_uq.uq.laplace import find_map
+    from silo_uq.uq.sampler.laplace import find_map
 
     z = find_map(post, z, maxiter=300)
     h = np.full(k, 1e-3)
@@ -208,7 +208,7 @@ def test_calibration_recovers_t0_phi_and_noise_of_lablike_curves():
     from importlib.resources import files
 
     from silo_uq.uq import posterior as post_io
-    from silo_uq.uq.calibration import calibrate
+    from silo_uq.uq.sampler import calibrate
 
     text = (files("silo_uq.data") / "lablike_paper.csv").read_text()
     truths = make_lablike.truths(text)
@@ -242,7 +242,7 @@ def test_moves_are_exact_on_a_gaussian_target():
     Gibbs sweep returns log-probabilities equal to the posterior's."""
     import emcee
 
-    from silo_uq.uq.moves import Drag, IndependenceMove
+    from silo_uq.uq.sampler.moves import Drag, IndependenceMove
 
     rng = np.random.default_rng(0)
     A = rng.standard_normal((5, 5))
@@ -278,7 +278,7 @@ def test_a_draw_from_the_prior_is_exact():
     left out the Jacobian would sample n_c's prior shifted by σ²."""
     import emcee
 
-    from silo_uq.uq.moves import PriorDraw
+    from silo_uq.uq.sampler.moves import PriorDraw
 
     tables = load_priors().to_tables()
     prior = priors_from_tables({n: tables[n] for n in ("jet_grains", "dilation")}, "test")
@@ -304,9 +304,9 @@ def test_a_variants_parameter_that_can_stop_acting_is_drawn_from_its_prior():
     """The jet's n_c (viscous_jet's PRIOR_DRAWN) gets a PriorDraw block in
     the Gibbs sweep, over the mixture curves it acts on; the paper's
     physics has none."""
-    from silo_uq.uq.calibration import _moves
-    from silo_uq.uq.laplace import map_and_laplace
-    from silo_uq.uq.moves import GibbsSweep, PriorDraw
+    from silo_uq.uq.sampler import default_moves as _moves
+    from silo_uq.uq.sampler.laplace import map_and_laplace
+    from silo_uq.uq.sampler.moves import GibbsSweep, PriorDraw
 
     rng = np.random.default_rng(5)
     curves = three_curves(rng)
@@ -327,9 +327,9 @@ def test_a_gibbs_sweep_keeps_each_walkers_log_probability_exact():
     """Each walker's log-probability after a sweep equals the posterior's,
     also through the hyperparameter block, whose moves evaluate the priors
     only (the likelihood terms carried over)."""
-    from silo_uq.uq.calibration import _moves, initial_walkers
-    from silo_uq.uq.laplace import map_and_laplace
-    from silo_uq.uq.moves import GibbsSweep
+    from silo_uq.uq.sampler import default_moves as _moves, initial_walkers
+    from silo_uq.uq.sampler.laplace import map_and_laplace
+    from silo_uq.uq.sampler.moves import GibbsSweep
 
     rng = np.random.default_rng(5)
     curves = three_curves(rng)
@@ -379,7 +379,7 @@ def test_per_curve_mixture_of_walk_and_independence_keeps_the_target():
     and variance."""
     from types import SimpleNamespace
 
-    from silo_uq.uq.moves import PerCurveMove
+    from silo_uq.uq.sampler.moves import PerCurveMove
 
     mu, sd = np.array([1.0, -2.0, 0.5]), np.array([0.5, 2.0, 0.1])
 
@@ -406,7 +406,7 @@ def test_an_indefinite_hessian_gives_a_repaired_proposal_scale():
     repair there is no Laplace approximation; with it, the inverse of the
     curvature magnitudes, positive definite, equal to the plain inverse
     where that exists."""
-    from silo_uq.uq.laplace import positive_inverse
+    from silo_uq.uq.sampler.laplace import positive_inverse
 
     rng = np.random.default_rng(3)
     Q = np.linalg.qr(rng.standard_normal((4, 4)))[0]
@@ -425,7 +425,7 @@ def test_a_far_off_gaussian_approximation_is_refitted_from_the_chain(monkeypatch
     and 4× too narrow, the kept chain begins after the last refit and its
     posterior matches a run from the right approximation (two water curves
     opening at their own t0: C_d, σ, tcorr and the t0s)."""
-    from silo_uq.uq import calibration
+    from silo_uq.uq.sampler import run as calibration
 
     rng = np.random.default_rng(5)
     curves = []
@@ -457,7 +457,7 @@ def test_the_timing_drag_is_reversible_with_its_jacobian():
     was in data time."""
     from silo_uq import model
     from silo_uq.uq.likelihood import curve_params
-    from silo_uq.uq.moves import TimingDrag
+    from silo_uq.uq.sampler.moves import TimingDrag
 
     rng = np.random.default_rng(8)
     curves = three_curves(rng)
@@ -516,7 +516,7 @@ def test_the_population_scale_move_is_reversible_with_its_jacobian_and_keeps_the
     quantiles as halfnormal(0.03)'s)."""
     import emcee
 
-    from silo_uq.uq.moves import Drag, PopulationScaleMove
+    from silo_uq.uq.sampler.moves import Drag, PopulationScaleMove
 
     tables = gauge_priors().to_tables()
     ids = list("abcd")
@@ -571,9 +571,10 @@ def test_population_moves_join_the_sweeps_where_the_fills_are_loosely_pinned_and
     with the population moves returns the posterior's log-probabilities."""
     from emcee.state import State
 
-    from silo_uq.uq.calibration import POPULATION_SHARE_PINNED, _moves, initial_walkers, population_share
-    from silo_uq.uq.laplace import map_and_laplace
-    from silo_uq.uq.moves import GibbsSweep, PopulationScaleMove
+    from silo_uq.uq.sampler.schedule import POPULATION_SHARE_PINNED, default_moves as _moves, population_share
+    from silo_uq.uq.sampler import initial_walkers
+    from silo_uq.uq.sampler.laplace import map_and_laplace
+    from silo_uq.uq.sampler.moves import GibbsSweep, PopulationScaleMove
 
     rng = np.random.default_rng(5)
     post = Posterior(Likelihood(three_curves(rng), gauge_priors()), gauge_priors())

@@ -42,7 +42,7 @@ def test_sobol_tables_are_byte_identical_on_a_dask_cluster(tmp_path):
 def test_the_pointwise_log_likelihood_is_the_same_when_the_posterior_is_shipped_once(cluster):
     from test_calibration import TRUTH, synthetic_curves
 
-    from silo_uq.uq.calibration import Posterior
+    from silo_uq.uq.sampler import Posterior
     from silo_uq.uq.likelihood import Likelihood
     from silo_uq.uq.posterior import pointwise_log_likelihood
     from silo_uq.uq.priors import load_priors

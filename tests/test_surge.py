@@ -189,7 +189,7 @@ def test_the_api_measures_like_the_command():
     mixture, _ = _two_regime(seed=4, ratio=2.0)
     dry = Curve(id="dry", scene=model.Scene("dry", 6.3e-3, 250e-6), time=mixture.time, mass=mixture.mass)
     curves = su.read_curves(su.curves_frame([dry]))
-    table = su.measure_surge(curves, bundled_priors.path("gauge.toml"), seed=3)
+    table = su.measure_surge(curves, bundled_priors.path("gauge.toml"), seed=3).measured
     direct = surge.summary_rows(surge.measure(curves.curves[0], GAUGE, seed=3))
     assert list(table.qoi) == ["t_open"] and list(table.q50) == [row["q50"] for row in direct]
 

@@ -160,7 +160,7 @@ def test_sobol_indices_of_a_variant_include_its_extra_parameters():
     import silo_uq as su
 
     table = su.sobol([model.Scene("mixture", 6.3e-3, 100e-6, variant="viscous_jet")], qoi="flow_ratio", n=4096,
-                     n_max=4096, tol=0.2).set_index("parameter")
+                     n_max=4096, tol=0.2, time_resolved=False).indices.set_index("parameter")
     assert set(table.index) == {"phi", "Cd", "beta", "jet_viscosity", "jet_grains"}
     assert table.ST.idxmax() == "jet_viscosity" and table.ST["jet_viscosity"] > 0.2
     assert table.loc[["phi", "beta", "Cd"], "ST"].max() < 0.05

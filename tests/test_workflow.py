@@ -15,7 +15,7 @@ import pytest
 import silo_uq as su
 from silo_uq import model
 from silo_uq.cli import main
-from silo_uq.uq import calibration
+from silo_uq.uq import sampler
 from silo_uq.uq.study import Study
 
 WATER = "water-D4.3"
@@ -87,8 +87,8 @@ def test_a_move_schedule_is_handed_in_as_emcee_takes_it(water_file):
 def test_the_fingerprint_of_a_chain_includes_its_move_schedule(water_file, tmp_path):
     stretch = [(emcee.moves.StretchMove(), 1.0)]
     walk = [(emcee.moves.StretchMove(), 0.5), (emcee.moves.DEMove(), 0.5)]
-    assert calibration.describe_moves(stretch) != calibration.describe_moves(walk)
-    assert calibration.describe_moves(None) != calibration.describe_moves(stretch)
+    assert sampler.describe_moves(stretch) != sampler.describe_moves(walk)
+    assert sampler.describe_moves(None) != sampler.describe_moves(stretch)
     store = tmp_path / "chain.h5"
     curves = su.read_curves(water_file)
     su.calibrate(curves, seed=1, max_steps=100, min_ess=1e6, moves=stretch, store=store, progress=False)
@@ -107,7 +107,8 @@ PARAMS = {"phi": 0.63, "Cd": 0.9, "kozeny": 180.0, "beta": 5.9}
     (lambda: su.simulate(MIXTURE, {**{k: v for k, v in PARAMS.items() if k != "phi"}, "ph": 0.6}, [0.0]),
      "unknown parameter 'ph' for a mixture scene (did you mean 'phi'?)"),
     (lambda: su.simulate(MIXTURE, {k: v for k, v in PARAMS.items() if k != "beta"}, [0.0]), "needs beta"),
-    (lambda: su.simulate("mixture", PARAMS, [0.0]), "a mixture scene is written mixture:D_mm:d_um"),
+    (lambda: su.simulate("mixture", PARAMS, [0.0]), "simulate takes one scene; 'mixture' names 16"),
+    (lambda: su.simulate("mixture:4.3", PARAMS, [0.0]), "a mixture scene is written mixture:D_mm:d_um"),
     (lambda: su.simulate(su.Scene("water", 5e-3), {"Cd": 0.9, "C": 0.58}, [0.0]), "unknown parameter 'C'"),
     (lambda: su.Scene("mixture", 4.3, 250e-6), "4.3 looks like mm, i.e. 0.0043 m"),
     (lambda: su.Scene("mixture", 4.3e-3, 250), "250 looks like µm"),

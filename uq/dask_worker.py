@@ -14,7 +14,7 @@ class WorkerSetup(WorkerPlugin):
     def setup(self, worker):
         from threadpoolctl import threadpool_limits
 
-        import silo_uq.uq.calibration  # noqa: F401  (the physics, the likelihood and the sampler)
+        import silo_uq.uq.sampler  # noqa: F401  (the physics, the likelihood and the sampler)
         import silo_uq.uq.sensitivity  # noqa: F401
 
         global _blas_limit

@@ -55,7 +55,7 @@ def pointwise_log_likelihood(posterior, samples, *, executor=None, blocks: int =
 
 def inference_data(result, posterior, study=None, *, prior_draws: int = 2000, attrs=None,
                    executor=None, max_draws: int | None = None) -> az.InferenceData:
-    """InferenceData of a :class:`~uq.calibration.CalibrationResult`: walkers
+    """InferenceData of a :class:`~uq.sampler.CalibrationResult`: walkers
     as chains, physical units; observed masses [kg] and times [s] per curve;
     the pointwise log-likelihood (group ``log_likelihood``, variable
     ``mass``, dims chain, draw, point: ``arviz.loo`` works on it); and the
@@ -153,13 +153,13 @@ def study_of(idata):
 def summary(idata: az.InferenceData):
     """The ArviZ summary with SPEC §5's columns (94% HDI), R-hat over four
     groups of walkers as the calibration's convergence rule computes it
-    (:func:`~uq.convergence.walker_groups`), then one row per fixed
+    (:func:`~uq.sampler.convergence.walker_groups`), then one row per fixed
     parameter: its value as mean and both HDI bounds, sd 0, and no ESS or
     R-hat (nothing was sampled)."""
     import pandas as pd
     import xarray as xr
 
-    from .convergence import walker_groups
+    from .sampler.convergence import walker_groups
 
     table = az.summary(idata, kind="all", hdi_prob=0.94, round_to="none")
     posterior = idata.posterior

@@ -16,10 +16,10 @@ from .likelihood import curve_initial_mass, simulate_curves
 from .priors import noise_name
 
 BAND_LEVELS = (0.5, 0.9, 0.95)
-#: qoi.csv (SPEC §5), then the set-up of each scene (SPEC §8.1).
-QOI_COLUMNS = ["kind", "aperture_mm", "grain_um", "qoi", "unit", "mean", "sd", "q2.5", "q50", "q97.5",
-               "prior_q2.5", "prior_q97.5", *SETUP]
-_STAT_COLUMNS = QOI_COLUMNS[5:12]
+#: qoi.csv (SPEC §5), the QoI's unit, then the set-up of each scene (SPEC §8.1).
+QOI_COLUMNS = ["kind", "aperture_mm", "grain_um", "qoi", "mean", "sd", "q2.5", "q50", "q97.5",
+               "prior_q2.5", "prior_q97.5", "unit", *SETUP]
+_STAT_COLUMNS = QOI_COLUMNS[4:11]
 
 
 def thinned_draws(samples, names, fixed, n: int, seed: int) -> dict[str, np.ndarray]:
@@ -133,7 +133,7 @@ def qoi_table(scenes, posterior_params, prior_params):
                               "q97.5": np.quantile(x, 0.975)})
             if y.size:
                 stats.update({"prior_q2.5": np.quantile(y, 0.025), "prior_q97.5": np.quantile(y, 0.975)})
-            rows.append({**scene_columns(scene), "qoi": name, "unit": model.QOI_UNITS[name], **stats,
+            rows.append({**scene_columns(scene), "qoi": name, **stats, "unit": model.QOI_UNITS[name],
                          **setup_columns(scene)})
     return pd.DataFrame(rows, columns=QOI_COLUMNS)
 

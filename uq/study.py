@@ -143,7 +143,7 @@ class Study:
                           errors_in_variables=bool(self.sampler.get("errors_in_variables", False)))
 
     def fingerprint(self) -> dict:
-        """What identifies the chain beyond what ``uq.calibration.fingerprint``
+        """What identifies the chain beyond what ``uq.sampler.fingerprint``
         covers (every number and the whole scene of every curve, every prior,
         the seed and the sampler's settings): the variant and the noise model,
         by name.  The scenes to report and the executor change no number of

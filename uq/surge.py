@@ -372,7 +372,7 @@ def measure(curve: Curve, priors: PriorSet, seed: int, *, window: float | None =
     τ has settled, and after burn-in (5τ) and thinning (τ/2) the split R-hat
     (four groups of walkers) is at most ``rhat_max`` and the bulk ESS at
     least ``min_ess`` for every coordinate; or ``max_steps``."""
-    from .convergence import burn_and_thin, diagnostics
+    from .sampler.convergence import burn_and_thin, diagnostics
 
     target = SegmentedCurve(curve, priors)
     rng = np.random.default_rng(seed)

@@ -16,7 +16,7 @@ from .notes import Note
 
 @dataclass(frozen=True)
 class SamplerOptions:
-    """When the MCMC stops (see :func:`silo_uq.uq.calibration.calibrate`).
+    """When the MCMC stops (see :func:`silo_uq.uq.sampler.calibrate`).
 
     Parameters
     ----------
@@ -34,9 +34,9 @@ class SamplerOptions:
 
     def __post_init__(self):
         if not self.max_steps >= 100:
-            raise StudyError(f"max_steps (--max-steps) must be at least 100, got {self.max_steps}")
+            raise StudyError(f"--max-steps must be at least 100, got {self.max_steps}")
         if not self.min_ess > 0:
-            raise StudyError(f"min_ess (--min-ess) must be positive, got {self.min_ess}")
+            raise StudyError(f"--min-ess must be positive, got {self.min_ess}")
 
 
 @dataclass(frozen=True)
@@ -47,9 +47,9 @@ class Calibration:
     ----------
     study : Study
         What was calibrated.
-    posterior : silo_uq.uq.calibration.Posterior
+    posterior : silo_uq.uq.sampler.Posterior
         The log-density sampled (its ``likelihood.curves`` are the curves kept).
-    result : silo_uq.uq.calibration.CalibrationResult
+    result : silo_uq.uq.sampler.CalibrationResult
         The chain after burn-in and thinning, with its diagnostics.
     idata : arviz.InferenceData
         What ``posterior.nc`` holds (posterior, prior, observed data,
@@ -104,11 +104,11 @@ class Calibration:
 
 
 def prepare_posterior(study: Study):
-    """The log-posterior of ``study`` (:class:`silo_uq.uq.calibration.Posterior`),
+    """The log-posterior of ``study`` (:class:`silo_uq.uq.sampler.Posterior`),
     built and checked before anything runs: ``StudyError`` if the curves,
     priors or sampler settings cannot be calibrated; a curve outside the
     model's domain is left out with a warning."""
-    from silo_uq.uq.calibration import Posterior
+    from silo_uq.uq.sampler import Posterior
 
     try:
         posterior = Posterior(study.likelihood(), study.priors)
@@ -118,8 +118,7 @@ def prepare_posterior(study: Study):
         raise StudyError(str(exc)) from None
     walkers = study.sampler.get("walkers")
     if walkers is not None and walkers < 2 * len(posterior.names):
-        raise StudyError(f"walkers (--walkers) must be at least twice the {len(posterior.names)} parameters, "
-                         f"got {walkers}")
+        raise StudyError(f"--walkers must be at least twice the {len(posterior.names)} parameters")
     return posterior
 
 
@@ -156,8 +155,8 @@ def run_calibration(study: Study, options: SamplerOptions = SamplerOptions(), *,
     from silo_uq import __version__
     from silo_uq.progress import mcmc_progress
     from silo_uq.uq import posterior as post_io
-    from silo_uq.uq.calibration import calibrate
-    from silo_uq.uq.chainstore import ChainMismatch
+    from silo_uq.uq.sampler import calibrate
+    from silo_uq.uq.sampler.chainstore import ChainMismatch
 
     posterior = posterior or prepare_posterior(study)
     report, close = mcmc_progress(options.max_steps, options.min_ess) if progress else (None, lambda: None)

@@ -102,11 +102,10 @@ def check_variants(names) -> tuple[str, ...]:
     names = known if names == "all" else tuple(dict.fromkeys(names))
     unknown = [v for v in names if v not in known]
     if unknown:
-        raise StudyError(f"variants (--variants): unknown variant {unknown[0]!r} of the mixture physics; known: "
+        raise StudyError(f"--variants: unknown variant {unknown[0]!r} of the mixture physics; known: "
                          f"{', '.join(known)} (or all)")
     if len(names) < 2:
-        raise StudyError(f"variants (--variants): a comparison needs at least two variants, got "
-                         f"{', '.join(names) or 'none'}")
+        raise StudyError(f"--variants: a comparison needs at least two variants, got {', '.join(names) or 'none'}")
     return names
 
 

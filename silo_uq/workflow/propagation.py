@@ -7,7 +7,6 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from silo_uq import model
@@ -34,7 +33,7 @@ class PropagationOptions:
 
     def __post_init__(self):
         if self.draws < 10 or self.band_draws < 10:
-            raise StudyError("draws and band_draws (--draws, --band-draws) must be at least 10")
+            raise StudyError("--draws and --band-draws must be at least 10")
 
 
 @dataclass(frozen=True)

@@ -51,14 +51,14 @@ class SobolOptions:
     def __post_init__(self):
         unknown = [q for q in self.qois if q not in model.QOI_NAMES]
         if unknown or not self.qois:
-            raise StudyError(f"qoi (--qoi): unknown {', '.join(unknown) or 'empty list'}; "
+            raise StudyError(f"--qoi {','.join(self.qois)!r}: unknown {', '.join(unknown) or 'empty list'}; "
                              f"expected some of {', '.join(model.QOI_NAMES)}")
         if not self.tol >= 0:
-            raise StudyError(f"tol (--tol) must be >= 0, got {self.tol}")
+            raise StudyError(f"--tol must be >= 0, got {self.tol}")
         if self.n > self.n_max:
-            raise StudyError(f"n (--n) {self.n} exceeds n_max (--n-max) {self.n_max}")
+            raise StudyError(f"--n {self.n} exceeds --n-max {self.n_max}")
         if self.times < 2:
-            raise StudyError("times (--times) must be >= 2")
+            raise StudyError("--times must be >= 2")
 
 
 @dataclass(frozen=True)

@@ -78,7 +78,7 @@ class TimingDrag:
     two points, which :meth:`__call__` returns as the log proposal factor."""
 
     def __init__(self, posterior, curves, weights=None):
-        from .priors import per_curve_name
+        from ..priors import per_curve_name
 
         names = list(posterior.names)
         self.priors = posterior.priors
@@ -98,7 +98,7 @@ class TimingDrag:
         """f(θ) [s] of each curve for rows of unconstrained coordinates, (n, curves); NaN outside the domain."""
         from silo_uq import model
 
-        from .likelihood import own_params
+        from ..likelihood import own_params
 
         params = self.priors.as_params(self.priors.from_unconstrained(Z)[0])
         results = model.qoi_many([c.scene for c in self.curves], params,

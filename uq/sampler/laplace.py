@@ -3,7 +3,7 @@ central differences in vectorized batches.
 
 The curves are independent given the shared parameters, so the log-posterior
 is ``shared(z) + Σ_c T_c(z)`` where curve c's term depends on the shared
-coordinates and its own only (:meth:`uq.calibration.Posterior.terms`).  A
+coordinates and its own only (:meth:`uq.sampler.Posterior.terms`).  A
 step along *all* curves' t0 at once therefore gives every curve's derivative
 in t0 from its own term: the gradient costs 2·(shared + families) + 1
 evaluations instead of 2·k + 1, and the Hessian (block-arrow: no coupling
@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import optimize
 
-from .priors import split_per_curve
+from ..priors import split_per_curve
 
 
 def directions(posterior) -> list[np.ndarray]:

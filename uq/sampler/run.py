@@ -1,0 +1,259 @@
+"""The sampling loop: emcee's ensemble sampler run in chunks until the chain
+has converged (τ, R-hat, ESS; :mod:`uq.sampler.convergence`) or the step
+budget is spent, from the maximum a posteriori point and its Laplace
+approximation (:mod:`uq.sampler.laplace`) or from prior draws, with the
+proposals refitted to the chain at a few early steps, stored in a
+resumable HDF5 chain (:mod:`uq.sampler.chainstore`) under a fingerprint of
+everything that determines it, the move schedule included."""
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import emcee
+import numpy as np
+
+from ..curves import curves_digest
+from .chainstore import ResumableBackend
+from .convergence import burn_and_thin, diagnostics
+from .density import Posterior
+from .laplace import map_and_laplace
+from .schedule import default_moves, describe_moves
+
+
+@dataclass(frozen=True)
+class Check:
+    """What one convergence check saw (``calibrate``'s ``progress`` gets one
+    after each): the step, the largest τ [steps], the largest split R-hat
+    and the smallest bulk ESS of the chain kept so far (NaN before there is
+    one), and the step at which the chain is expected to converge, from how
+    τ and the ESS grow (a refit still to come restarts the kept chain)."""
+
+    step: int
+    max_steps: int
+    tau: float
+    rhat: float
+    ess: float
+    expected_steps: int
+    converged: bool
+
+
+
+def _expected_steps(step, segment_start, tau, rhat, ess, walkers, adapt_at, tau_multiple, rhat_max, min_ess,
+                    check_every):
+    """The step at which the chain should meet the criteria of
+    :func:`calibrate`, if τ and the ESS per step stay as they are and
+    R-hat − 1 falls as 1/(kept length)."""
+    length = step - segment_start
+    tau = float(np.max(tau))
+    if not np.isfinite(tau):
+        return step + 2 * check_every
+    burn = min(5 * tau, length / 2)
+    kept = max(length - burn, 1.0)
+    per_step = ess / kept if np.isfinite(ess) and ess > 0 else walkers / tau
+    after_burn = max(min_ess / per_step, kept * (rhat - 1) / (rhat_max - 1) if np.isfinite(rhat) else 0.0)
+    later = [a for a in adapt_at if a > step]
+    if later:  # the kept chain starts again at the last refit
+        return int(max(later) + max(tau_multiple * tau, 5 * tau + after_burn))
+    return int(segment_start + max(tau_multiple * tau, burn + after_burn, length + check_every))
+
+
+
+@dataclass
+class CalibrationResult:
+    """Samples kept after burn-in and thinning, in physical units."""
+
+    names: tuple[str, ...]
+    samples: np.ndarray        # (draws, walkers, k)
+    log_prob: np.ndarray       # (draws, walkers)
+    tau: np.ndarray            # (k,) integrated autocorrelation time [steps]
+    steps: int
+    burn: int
+    thin: int
+    converged: bool
+    acceptance: float
+    resumed_from: int = 0
+    notes: list[str] = field(default_factory=list)
+
+
+
+#: The steps at which the proposals are refitted to the chain (see :func:`calibrate`): once, early, with the
+#: few shared coordinates only; with per-curve ones twice, since the Laplace approximation can be far off where
+#: an optimizer stops at a kink (a slow curve's opening), and a short chain's covariance in tens of dimensions is
+#: itself rough: the second refit starts from a chain that already mixes.
+ADAPT_AT = (100,)
+ADAPT_AT_PER_CURVE = (100, 250)
+
+
+
+def fingerprint(posterior: Posterior, walkers: int, seed: int, start: str) -> dict:
+    """What identifies a run, so a stored chain is only resumed by the same
+    one: every number and the whole scene of every curve, every prior (free
+    and fixed, with all its arguments) and the sampler's settings."""
+    tables = json.dumps(posterior.priors.to_tables(), sort_keys=True)
+    return {"names": list(posterior.names), "walkers": walkers, "seed": seed, "start": start,
+            "data": curves_digest(posterior.likelihood.curves), "priors": hashlib.sha256(tables.encode()).hexdigest(),
+            "errors_in_variables": posterior.likelihood.errors_in_variables}
+
+
+
+def initial_walkers(posterior: Posterior, walkers: int, rng, start: str, z_map=None, cov=None):
+    k = len(posterior.names)
+    if start == "prior":
+        Z, found = np.empty((0, k)), 0
+        for _ in range(100):
+            draws = posterior.priors.to_unconstrained(posterior.priors.sample(rng, 4 * walkers))
+            good = draws[np.isfinite(posterior(draws))]
+            Z = np.vstack([Z, good])
+            found = Z.shape[0]
+            if found >= walkers:
+                return Z[:walkers]
+        raise ValueError(f"only {found} of {walkers} prior draws have a finite posterior")
+    # A small ball for the ensemble moves to spread from; the whole Laplace
+    # approximation for the Gibbs moves of per-curve posteriors, which need no spread.
+    spread = (1.0 if posterior.curve_columns.size else 0.01) * cov if cov is not None else 1e-6 * np.eye(k)
+    Z = rng.multivariate_normal(z_map, spread, size=walkers)
+    bad = ~np.isfinite(posterior(Z))
+    Z[bad] = z_map + 1e-6 * rng.standard_normal((bad.sum(), k))
+    return Z
+
+
+
+def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, max_steps: int = 20000,
+              start: str = "map", check_every: int = 50, tau_multiple: float = 20.0, rhat_max: float = 1.01,
+              min_ess: float = 1000.0, adapt_at=None, store=None, identity: dict | None = None, progress=None,
+              workers: int = 1, moves=None) -> CalibrationResult:
+    """Sample the posterior with emcee until converged (see the module docstring).
+
+    Converged means: the chain is longer than ``tau_multiple`` integrated
+    autocorrelation times and after burn-in (5τ) and thinning (τ/2) every
+    parameter has split R-hat ≤ ``rhat_max`` (ArviZ, over four groups of
+    walkers: :func:`~uq.sampler.convergence.walker_groups`) and bulk ESS ≥
+    ``min_ess`` (ArviZ, walkers as chains).  τ is not asked to settle: its
+    estimate keeps growing slowly with the chain long after R-hat and the
+    ESS are met, which R-hat and the ESS, whose estimators see the
+    between-walker variance, do not need.
+
+    At the steps in ``adapt_at`` (if not yet converged; by default
+    :data:`ADAPT_AT` or, with per-curve coordinates, :data:`ADAPT_AT_PER_CURVE`)
+    the Gaussian approximation behind the proposals is refitted to the
+    second half of the chain since the last refit (mean and covariance,
+    which captures skewed posteriors near a prior bound, and the posterior
+    around a kink of a curve's opening, far better than the Laplace
+    approximation); the chain before the last refit is burn-in, so the kept
+    chain has one fixed kernel.
+
+    Parameters
+    ----------
+    store : path, optional
+        HDF5 chain store: saved every ``check_every`` steps; an existing store
+        of the same run is resumed (no new MAP search), one of another run
+        refused.
+    identity : dict, optional
+        More of what identifies the run (e.g. ``Study.fingerprint()``),
+        added to :func:`fingerprint`.
+    progress : callable, optional
+        ``progress(check)`` after each convergence check, with a :class:`Check`.
+    workers : int
+        Processes that share out the curves, each evaluating its own for every walker (:meth:`Posterior.parallel`).
+    moves : list of (emcee.moves.Move, float), optional
+        The move schedule, as emcee's ``moves=`` (weights need not sum to
+        one); default: :func:`default_moves`, rebuilt at each refit.  The
+        schedule's description (:func:`describe_moves`) is part of the
+        chain's fingerprint, so a stored chain is never resumed under
+        another kernel.
+    """
+    with posterior.parallel(workers):
+        return _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_multiple, rhat_max,
+                          min_ess, adapt_at, store, identity, progress, moves)
+
+
+
+def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_multiple, rhat_max, min_ess,
+               adapt_at, store, identity, progress, moves):
+    k = len(posterior.names)
+    # Gibbs moves need no large ensemble: R-hat wants long chains more than many
+    walkers = walkers or (max(24, 2 * posterior.shared_columns.size) if posterior.curve_columns.size
+                          else max(32, 4 * posterior.shared_columns.size))
+    if start not in ("map", "prior"):
+        raise ValueError(f"start must be 'map' or 'prior', got {start!r}")
+    stamp = fingerprint(posterior, walkers, seed, start) | {"moves": describe_moves(moves)} | (identity or {})
+    rng = np.random.default_rng(seed)
+    if store is not None and Path(store).is_file():
+        backend = ResumableBackend.load(store, stamp)
+        state, resumed = None, backend.iteration  # continue from the stored last sample and random state
+    else:
+        backend, resumed = ResumableBackend(), 0
+        backend.extras = {}
+        z_map = cov = None
+        if start == "map":
+            z_map, cov = map_and_laplace(posterior)
+            if cov is not None:
+                backend.extras = {"laplace_mean": z_map, "laplace_cov": cov}
+        state = initial_walkers(posterior, walkers, rng, start, z_map, cov)
+    def make_sampler():
+        schedule = default_moves(backend.extras, posterior) if moves is None else list(moves)
+        return emcee.EnsembleSampler(walkers, k, posterior, vectorize=True, moves=schedule, backend=backend)
+
+    if adapt_at is None:
+        adapt_at = ADAPT_AT_PER_CURVE if posterior.curve_columns.size else ADAPT_AT
+    sampler = make_sampler()
+    if resumed == 0:
+        sampler.random_state = np.random.RandomState(seed).get_state()
+
+    def start_of_segment():  # the chain kept for analysis begins at the last adaptation
+        return int(backend.extras.get("adapted_at", 0))
+
+    def check():
+        """The convergence check of the chain so far: (τ, converged)."""
+        with np.errstate(invalid="ignore"):  # a coordinate no walker has moved yet: τ is NaN, and shown as such
+            tau = emcee.autocorr.integrated_time(sampler.get_chain()[start_of_segment():], tol=0)
+        length = sampler.iteration - start_of_segment()
+        burn, thin = burn_and_thin(tau, length)
+        rhat, ess = diagnostics(sampler.get_chain(discard=start_of_segment() + burn, thin=thin))
+        converged = bool(np.all(np.isfinite(tau)) and np.all(tau_multiple * tau < length)
+                         and rhat <= rhat_max and ess >= min_ess)
+        if progress:
+            expected = sampler.iteration if converged else min(max_steps, _expected_steps(
+                sampler.iteration, start_of_segment(), tau, rhat, ess, walkers, adapt_at, tau_multiple, rhat_max,
+                min_ess, check_every))
+            progress(Check(sampler.iteration, max_steps, float(np.max(tau)), rhat, ess, expected, converged))
+        return tau, converged
+
+    # Decisions are taken at multiples of check_every only, from the chain so far,
+    # so that a resumed run stops exactly where an uninterrupted one does.
+    tau, converged = np.full(k, np.inf), False
+    if sampler.iteration - start_of_segment() >= check_every:
+        tau, converged = check()
+    while not converged and sampler.iteration < max_steps:
+        chunk = min(check_every - sampler.iteration % check_every, max_steps - sampler.iteration)
+        state = sampler.run_mcmc(state, chunk, progress=False,  # fewer walkers than coordinates is
+                                 skip_initial_state_check=posterior.curve_columns.size > 0)  # fine in blocks
+        if sampler.iteration in adapt_at and start_of_segment() < sampler.iteration:
+            # Refit the Gaussian approximation to the second half of the chain since the last refit;
+            # everything before this point is burn-in.
+            recent = sampler.get_chain()[(start_of_segment() + sampler.iteration) // 2:].reshape(-1, k)
+            backend.extras.update(laplace_mean=recent.mean(axis=0), laplace_cov=np.cov(recent.T),
+                                  adapted_at=sampler.iteration)
+            state, sampler = None, make_sampler()
+        if store is not None:
+            sampler.backend.save(store, stamp)
+        if sampler.iteration - start_of_segment() < check_every:
+            if progress:
+                progress(Check(sampler.iteration, max_steps, np.nan, np.nan, np.nan, min(max_steps, _expected_steps(
+                    sampler.iteration, start_of_segment(), np.inf, np.nan, np.nan, walkers, adapt_at, tau_multiple,
+                    rhat_max, min_ess, check_every)), False))
+            continue
+        tau, converged = check()
+    burn, thin = burn_and_thin(tau, sampler.iteration - start_of_segment())
+    burn += start_of_segment()
+    Z = sampler.get_chain(discard=burn, thin=thin)
+    X = posterior.physical(Z.reshape(-1, k)).reshape(Z.shape)
+    notes = [] if converged else [f"not converged within {max_steps} steps (chain {sampler.iteration} steps, "
+                                  f"{tau_multiple:g} tau = {tau_multiple * np.max(tau):.0f})"]
+    return CalibrationResult(names=posterior.names, samples=X, log_prob=sampler.get_log_prob(discard=burn, thin=thin),
+                             tau=tau, steps=sampler.iteration, burn=burn, thin=thin, converged=converged,
+                             acceptance=float(np.mean(sampler.acceptance_fraction)), resumed_from=resumed,
+                             notes=notes)

@@ -1,0 +1,176 @@
+"""The default move schedule of the sampler: which emcee moves, with which
+weights, for the shape of a posterior (:func:`default_moves`), and how a
+schedule is described in a chain's fingerprint (:func:`describe_moves`).
+
+Without per-curve coordinates it mixes an independence Metropolis proposal
+from a Student-t around the Gaussian approximation (near-Gaussian
+posteriors mix in a few steps) with differential evolution (DE and
+DE-snooker), which keeps the chain honest where the posterior is not
+Gaussian and handles the model's linear trade-offs (C·φ, Kozeny constant
+vs d²).  With per-curve coordinates (t0 and φ of each curve, tens of them)
+it is a Metropolis-within-Gibbs sweep (:class:`~uq.sampler.moves.GibbsSweep`):
+the shared parameters in blocks (each kind's physics, its noise, the
+hyperparameters) from the Gaussian approximation's conditional, carrying
+the per-curve ones along their regression on them, each curve's opening
+time along the physics of its discharge, and every curve's own coordinates
+at once, each curve accepted on its own likelihood; and differential
+evolution of the shared coordinates dragging the curves' along.
+"""
+from __future__ import annotations
+
+import emcee
+import numpy as np
+
+from silo_uq import model
+
+from .density import Posterior
+from .moves import (BlockDEMove, Drag, DraggedWalk, GibbsSweep, IndependenceMove, PerCurveMove, PopulationScaleMove,
+                    PriorDraw, TimingDrag, timing_weights)
+
+
+#: The share of the per-curve moves that are a random walk rather than the independence proposal: the walk
+#: finds its way where a curve's posterior is far from Gaussian (iid noise, a sharp opening), the independence
+#: proposal crosses a near-Gaussian one in a step.
+CURVE_WALK_SHARE = 0.5
+
+
+#: The share of the Gibbs sweeps that also move each population of fills as a whole (its spread with the
+#: fills' φ scaled along, its mean with everything along the regression on it; two whole evaluations), by how
+#: well the data pin each fill's φ (:func:`population_share`): every sweep where they pin it loosely against
+#: the spread (a funnel, whose neck a chain leaves only with these moves), none where they pin it well (then the
+#: scale move is seldom accepted, and the hyperparameters' own block moves φ's mean and spread).
+POPULATION_SHARE_PINNED = 0.0
+
+
+#: A fill's φ is loosely pinned where its conditional sd, given everything else, exceeds this share of the spread.
+LOOSELY_PINNED = 0.5
+
+
+
+def population_share(posterior: Posterior, mean, cov) -> float:
+    """The share of sweeps with the population moves under the Gaussian
+    approximation N(``mean``, ``cov``) (unconstrained coordinates): 1 if in
+    some population the median over its fills of φ's conditional sd given
+    everything else exceeds :data:`LOOSELY_PINNED` times the spread, else
+    :data:`POPULATION_SHARE_PINNED`."""
+    precision = np.linalg.inv(cov)
+    X, log_jacobian = posterior.priors.from_unconstrained_columns(mean[None, :])
+    for spread, _, members in posterior.populations:
+        sd = np.exp(log_jacobian[0, members]) / np.sqrt(np.diag(precision)[members])
+        if np.median(sd) > LOOSELY_PINNED * X[0, spread]:
+            return 1.0
+    return POPULATION_SHARE_PINNED
+
+
+
+def _curve_scales(posterior: Posterior, cov, walk: bool):
+    """The scale factor of proposals of the curves' coordinates,
+    block-diagonal by curve: the Cholesky factor of each curve's conditional
+    covariance given everything else (from the precision matrix of the
+    Gaussian approximation), times 2.38/√q for a random walk (q the curve's
+    coordinates) or 1.2 for an independence proposal; a 0.1 step in each
+    without one."""
+    columns = posterior.curve_columns
+    if cov is None:
+        return 0.1 * np.eye(columns.size)
+    precision = np.linalg.inv(cov)[np.ix_(columns, columns)]
+    scale = np.zeros((columns.size, columns.size))
+    for curve in np.unique(posterior.column_curve):
+        own = np.flatnonzero(posterior.column_curve == curve)
+        factor = 2.38 / np.sqrt(own.size) if walk else 1.2
+        scale[np.ix_(own, own)] = factor * np.linalg.cholesky(np.linalg.inv(precision[np.ix_(own, own)]))
+    return scale
+
+
+
+#: The weights of the default schedule (:func:`default_moves`), by the
+#: posterior's shape: shared coordinates only, before and after a Gaussian
+#: approximation is known (a share of prior draws where the physics may
+#: leave a parameter at its prior), and with per-curve coordinates.
+DEFAULT_WEIGHTS = {
+    "shared, no approximation": {"de": 0.8, "de_snooker": 0.2},
+    "shared": {"independence": 0.5, "de": 0.4, "de_snooker": 0.1, "prior_draw_share": 0.1},
+    "per curve, no approximation": {"block_de": 0.5, "per_curve_walk": 0.5},
+    "per curve": {"gibbs_sweep": 0.9, "block_de": 0.1},
+}
+
+
+
+def default_moves(extras, posterior: Posterior) -> list:
+    """The move mixture: independence proposals (when a proposal is known)
+    and differential evolution; with per-curve coordinates, a
+    :class:`~uq.sampler.moves.GibbsSweep` (every block of shared coordinates, then
+    every curve's own, by independence proposals; 90% of the steps) and
+    differential evolution of the shared coordinates dragging the curves'
+    along (10%); without a Gaussian approximation, that and a random walk of
+    every curve's own (:data:`DEFAULT_WEIGHTS`).  ``benchmarks/lablike_sampler.py``
+    measures the schedule against emcee's stretch move."""
+    if posterior.curve_columns.size == 0:
+        if "laplace_cov" not in extras:
+            w = DEFAULT_WEIGHTS["shared, no approximation"]
+            return [(emcee.moves.DEMove(), w["de"]), (emcee.moves.DESnookerMove(), w["de_snooker"])]
+        w = DEFAULT_WEIGHTS["shared"]
+        independence = IndependenceMove(extras["laplace_mean"], 1.2**2 * extras["laplace_cov"])
+        moves = [(independence, w["independence"]), (emcee.moves.DEMove(), w["de"]),
+                 (emcee.moves.DESnookerMove(), w["de_snooker"])]
+        if posterior.prior_drawn:
+            drawn = PriorDraw(posterior.priors, [j for j, _ in posterior.prior_drawn])
+            share = w["prior_draw_share"]
+            moves = [(move, (1 - share) * weight) for move, weight in moves] + [(drawn, share)]
+        return moves
+    shared, own, cov = posterior.shared_columns, posterior.curve_columns, extras.get("laplace_cov")
+    if cov is None:
+        walk = PerCurveMove(posterior, own, posterior.column_curve, _curve_scales(posterior, cov, walk=True))
+        w = DEFAULT_WEIGHTS["per curve, no approximation"]
+        return [(BlockDEMove(shared), w["block_de"]), (walk, w["per_curve_walk"])]
+    drag = Drag(shared, own, cov)
+    mean, scaled = extras["laplace_mean"], 1.2**2 * cov
+
+    independent = PerCurveMove(posterior, own, posterior.column_curve, _curve_scales(posterior, cov, walk=False),
+                               center=lambda Z: drag.location(mean, Z),
+                               walk=_curve_scales(posterior, cov, walk=True), walk_share=CURVE_WALK_SHARE)
+    weights = timing_weights(posterior, mean, cov)
+    blocks = []
+    for block, curves, hyper in zip(posterior.shared_blocks, posterior.block_curves, posterior.hyper_only):
+        # The hyperparameters move alone: φ of each fill is pinned by its curve's initial mass, so their
+        # regression on the hyperparameters gains little and a move then costs no simulation.
+        if hyper:
+            blocks.append((IndependenceMove(mean, scaled, block=block, given=np.setdiff1d(shared, block)), curves,
+                           hyper))
+            continue
+        # The opening times of the curves whose physics the block moves follow the physics (TimingDrag); the
+        # other per-curve coordinates follow their linear regression.  A block of noise parameters moves
+        # alone: the curves' own coordinates hardly depend on it, and then the move simulates nothing (the
+        # likelihood's SimulationMemo holds the current state's curves).
+        names = {posterior.names[j] for j in block}
+        timing = TimingDrag(posterior, [i for i in curves
+                                        if names & set(posterior.likelihood.curves[i].scene.parameters)], weights)
+        noise = names <= {n for kind in model.KINDS for n in posterior.likelihood.noise_parameters(kind)}
+        carried = [] if noise else np.setdiff1d(own[np.isin(posterior.column_curve, curves)], timing.columns)
+        blocks.append((IndependenceMove(mean, scaled, block=block, given=np.setdiff1d(shared, block),
+                                        drag=drag.restricted(block, carried), timing=timing), curves, hyper))
+    # A parameter the data may leave at its prior is drawn from it as well (its own block of the sweep).
+    blocks += [(PriorDraw(posterior.priors, [j]), curves, False) for j, curves in posterior.prior_drawn]
+    # Each population's spread with its members scaled along (the funnel of few fills, see the move), and its
+    # mean with everything else along the regression on it.
+    population = []
+    every_curve = np.arange(len(posterior.likelihood.curves))
+    for spread, mean_column, members in posterior.populations:
+        physics = np.setdiff1d(shared, [spread, mean_column])
+        scale = PopulationScaleMove(posterior.priors, spread, mean_column, members, drag=Drag(members, physics, cov))
+        population += [(scale, every_curve, False), (DraggedWalk([mean_column], cov), every_curve, False)]
+    timing = TimingDrag(posterior, range(len(posterior.likelihood.curves)), weights)
+    de = BlockDEMove(shared, drag.restricted(shared, np.setdiff1d(own, timing.columns)), timing=timing)
+    sweep = GibbsSweep(posterior, blocks, [independent], population, population_share(posterior, mean, cov))
+    w = DEFAULT_WEIGHTS["per curve"]
+    return [(sweep, w["gibbs_sweep"]), (de, w["block_de"])]
+
+
+
+def describe_moves(moves=None) -> list:
+    """What identifies a move schedule: [qualified class name, weight] of
+    each move of ``moves``, or for the default schedule its function and
+    weights (:data:`DEFAULT_WEIGHTS`)."""
+    if moves is None:
+        return [f"{default_moves.__module__}.{default_moves.__qualname__}", DEFAULT_WEIGHTS]
+    return [[f"{type(move).__module__}.{type(move).__qualname__}", float(weight)] for move, weight in moves]
