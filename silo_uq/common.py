@@ -4,6 +4,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from silo_uq import model
+
 import numpy as np
 
 from silo_uq.uq.curves import bundled_data_path, load_curves
@@ -120,3 +122,31 @@ def sampler_options(args):
     from .workflow import SamplerOptions
 
     return SamplerOptions(max_steps=args.max_steps, min_ess=args.min_ess)
+
+
+def add_setup_arguments(p) -> None:
+    """One option per set-up column of the curve file (SPEC §8.1), same names
+    and units; unset = the paper's set-up."""
+    from silo_uq.uq.curves import SETUP, SETUP_WORDS
+
+    for column, (field, factor, _, _) in SETUP.items():
+        default = getattr(model.Scene("mixture", 1e-3, 1e-4), field) / factor
+        p.add_argument(f"--{column.replace('_', '-')}", dest=column, type=positive_number,
+                       help=f"{field.replace('_', ' ')} [{SETUP_WORDS[column][1]}] (default {default:g}, the paper's)")
+
+
+def setup_from_args(args, kind) -> dict:
+    """The set-up columns given on the command line for a scene of ``kind``
+    (refusing those that do not apply to it)."""
+    from silo_uq.uq.curves import SETUP
+
+    given = {col: getattr(args, col) for col in SETUP if getattr(args, col, None) is not None}
+    for col in given:
+        if SETUP[col][0] not in model.registry.physics(kind).SETUP:
+            raise UsageError(f"--{col.replace('_', '-')} does not apply to a {kind} scene")
+    return given
+
+
+def variant_names(text: str):
+    """The variants of ``--variants``: comma-separated, or ``all``."""
+    return "all" if text.strip() == "all" else tuple(v.strip() for v in text.split(",") if v.strip())

@@ -122,3 +122,71 @@ def read_export(path) -> list[tuple[str, list[float], list[float]]]:
     if not datasets:
         raise WPDError(f"{path}: no datasets")
     return datasets
+
+
+def with_curve(existing: str, columns: dict, times, readings: dict, note: str, *, replace: bool = False,
+               where="the curve file"):
+    """A tidy curve file's text with one curve's points appended.
+
+    Parameters
+    ----------
+    existing : str
+        The file's text ("" for a new file).
+    columns : dict
+        The columns every row of the curve shares (curve, scene,
+        aperture_mm [mm], grain_um [µm], set-up columns), as text.
+    times : list of str
+        Each point's ``time_s`` [s].
+    readings : dict
+        Reading column (``mass_g`` [g] or ``mass_frac``) → each point's value, as text.
+    note : str
+        The ``#`` line of provenance written before the rows.
+    replace : bool
+        Replace the points of a curve of the same id; else such a curve is
+        refused (appending would add its points a second time).
+    where : str or Path
+        How errors name the file.
+
+    Returns
+    -------
+    (str, str)
+        The whole new text, and the new curve alone with its header (to
+        check it against its source first).  The file gains the columns the
+        curve needs, empty on the rows before.
+    """
+    from .curves import REQUIRED, SETUP
+
+    curve = columns["curve"]
+    lines = existing.splitlines()
+    at = next((i for i, ln in enumerate(lines) if ln.strip() and not ln.lstrip().startswith("#")), None)
+    header = [c.strip() for c in lines[at].split(",")] if at is not None else list(REQUIRED)
+    if at is not None:
+        lines = _without_curve(lines, at, header, curve, replace, where)
+    needed = [*readings, *SETUP]
+    widened = header + [c for c in needed if (c in columns or c in readings) and c not in header]
+    if at is not None and widened != header:  # the file gains the columns this curve needs
+        pad = "," * (len(widened) - len(header))
+        lines = [ln if i < at or not ln.strip() or ln.lstrip().startswith("#") else ln + pad
+                 for i, ln in enumerate(lines)]
+        lines[at] = ",".join(widened)
+    rows = [",".join({**columns, "time_s": t, **{c: v[k] for c, v in readings.items()}}.get(c, "") for c in widened)
+            for k, t in enumerate(times)]
+    alone = note + "\n" + ",".join(widened) + "\n" + "\n".join(rows) + "\n"
+    if at is None:  # a new file, or one of comments only
+        return (existing.rstrip("\n") + "\n" + alone if existing.strip() else alone), alone
+    return "\n".join(lines).rstrip("\n") + "\n" + note + "\n" + "\n".join(rows) + "\n", alone
+
+
+def _without_curve(lines, at, header, curve, replace, where):
+    """The file's lines without the rows (and the import note) of ``curve``
+    when ``replace``; ``WPDError`` if the file has the curve otherwise."""
+    column = header.index("curve") if "curve" in header else 0
+    rows = [i for i, ln in enumerate(lines) if i > at and ln.strip() and not ln.lstrip().startswith("#")
+            and next(csv.reader([ln]))[column].strip() == curve]
+    if not rows:
+        return lines
+    if not replace:
+        raise WPDError(f"{where} already has a curve {curve!r} ({len(rows)} points, line {rows[0] + 1}); "
+                       "choose another --curve, or give --replace to replace its points")
+    note = f"# {curve}: imported by silo-uq import-wpd"
+    return [ln for i, ln in enumerate(lines) if i not in set(rows) and not ln.startswith(note)]

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..common import add_sampler_arguments, add_study_arguments, load_study, opened_executor, sampler_options
+from ..common import (add_sampler_arguments, add_study_arguments, load_study, opened_executor, sampler_options,
+                      variant_names)
 from ..files import Staging
 
 
@@ -22,11 +23,6 @@ def add(sub):
                                                  "measure the curves here)")
     add_sampler_arguments(p)
     p.set_defaults(run=_run)
-
-
-def variant_names(text: str):
-    """The variants of ``--variants``: comma-separated, or ``all``."""
-    return "all" if text.strip() == "all" else tuple(v.strip() for v in text.split(",") if v.strip())
 
 
 def _run(args) -> None:

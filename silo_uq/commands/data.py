@@ -1,17 +1,14 @@
 """``silo-uq check-data`` and ``silo-uq import-wpd``: validating and importing digitized curves."""
 from __future__ import annotations
 
-import csv
-
 from pathlib import Path
 
 from silo_uq import model
-from silo_uq.uq.curves import REQUIRED, SETUP, load_curves, parse_curves, setup_columns, setup_difference
-from silo_uq.uq.wpd import read_export
+from silo_uq.uq.curves import load_curves, parse_curves, setup_columns, setup_difference
+from silo_uq.uq.wpd import read_export, with_curve
 
-from ..common import UsageError, positive_number
+from ..common import UsageError, add_setup_arguments, positive_number, setup_from_args
 from ..files import write_text
-from .simulate import add_setup_arguments, setup_from_args
 
 
 def _add_check_data(sub):
@@ -79,57 +76,20 @@ def _run_import_wpd(args) -> None:
                              + ", ".join(repr(n) for n, _, _ in datasets))
         name, xs, ys = matches[0]
     setup = {col: f"{value:g}" for col, value in setup_from_args(args, args.scene).items()}
-    mass_column = "mass_frac" if args.y_unit == "frac" else "mass_g"
     existing = args.to.read_bytes().decode("utf-8-sig") if args.to.exists() else ""
-    lines = existing.splitlines()
-    at = next((i for i, ln in enumerate(lines) if ln.strip() and not ln.lstrip().startswith("#")), None)
-    columns = [c.strip() for c in lines[at].split(",")] if at is not None else list(REQUIRED)
-    if at is not None:
-        lines = _without_curve(lines, at, columns, args)
-        existing = "\n".join(lines) + "\n"
-    widened = columns + [col for col in (mass_column, *SETUP) if (col in setup or col == mass_column)
-                         and col not in columns]
-    if at is not None and widened != columns:  # the file gains the columns this curve needs
-        pad = "," * (len(widened) - len(columns))
-        lines = [ln if i < at or not ln.strip() or ln.lstrip().startswith("#") else ln + pad
-                 for i, ln in enumerate(lines)]
-        lines[at] = ",".join(widened)
-        existing = "\n".join(lines) + "\n"
-    columns = widened
-    grain = "" if args.grain_um is None else f"{args.grain_um:g}"
-    new_rows = []
-    for x, y in zip(xs, ys):
-        row = {"curve": args.curve, "scene": args.scene, "aperture_mm": f"{args.aperture_mm:g}", "grain_um": grain,
-               "time_s": f"{x * _TIME_UNITS[args.x_unit]:.12g}", mass_column: f"{y * _MASS_UNITS[args.y_unit]:.12g}",
-               **setup}
-        new_rows.append(",".join(row.get(c, "") for c in columns))
-    provenance = f"# {args.curve}: imported by silo-uq import-wpd from {args.export.name}, dataset {name!r}"
-    if existing:
-        text = existing.rstrip("\n") + "\n" + provenance + "\n" + "\n".join(new_rows) + "\n"
-    else:
-        text = provenance + "\n" + ",".join(columns) + "\n" + "\n".join(new_rows) + "\n"
+    rows = {"curve": args.curve, "scene": args.scene, "aperture_mm": f"{args.aperture_mm:g}",
+            "grain_um": "" if args.grain_um is None else f"{args.grain_um:g}", **setup}
+    mass_column = "mass_frac" if args.y_unit == "frac" else "mass_g"
+    times = [f"{x * _TIME_UNITS[args.x_unit]:.12g}" for x in xs]
+    values = [f"{y * _MASS_UNITS[args.y_unit]:.12g}" for y in ys]
+    note = f"# {args.curve}: imported by silo-uq import-wpd from {args.export.name}, dataset {name!r}"
+    text, alone = with_curve(existing, rows, times, {mass_column: values}, note, replace=args.replace,
+                             where=args.to)
     # The new curve alone first, so its problems are reported against the export.
-    parse_curves(provenance + "\n" + ",".join(columns) + "\n" + "\n".join(new_rows) + "\n",
-                 f"{args.export} (dataset {name!r} as curve {args.curve!r})")
+    parse_curves(alone, f"{args.export} (dataset {name!r} as curve {args.curve!r})")
     parse_curves(text, args.to)
     write_text(args.to, text)
-    print(f"appended {len(new_rows)} points of {args.export} (dataset {name!r}) as curve {args.curve!r} to {args.to}")
-
-
-def _without_curve(lines, at, columns, args):
-    """The file's lines without the rows (and the import note) of curve
-    ``args.curve`` when ``args.replace``; a curve the file has already is
-    refused otherwise (appending would add its points a second time)."""
-    where = columns.index("curve") if "curve" in columns else 0
-    rows = [i for i, ln in enumerate(lines) if i > at and ln.strip() and not ln.lstrip().startswith("#")
-            and next(csv.reader([ln]))[where].strip() == args.curve]
-    if not rows:
-        return lines
-    if not args.replace:
-        raise UsageError(f"{args.to} already has a curve {args.curve!r} ({len(rows)} points, line {rows[0] + 1}); "
-                         "choose another --curve, or give --replace to replace its points")
-    note = f"# {args.curve}: imported by silo-uq import-wpd"
-    return [ln for i, ln in enumerate(lines) if i not in set(rows) and not ln.startswith(note)]
+    print(f"appended {len(times)} points of {args.export} (dataset {name!r}) as curve {args.curve!r} to {args.to}")
 
 
 def add(sub):

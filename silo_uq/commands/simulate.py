@@ -8,7 +8,7 @@ import numpy as np
 from silo_uq import model
 
 from .. import __version__
-from ..common import UsageError, positive_number
+from ..common import UsageError, add_setup_arguments, positive_number, setup_from_args
 from ..files import atomic_path
 
 
@@ -29,29 +29,6 @@ def add(sub):
     p.add_argument("--out", required=True, type=Path, help="output directory")
     p.add_argument("--plot", action="store_true", help="also write OUT/curve.png")
     p.set_defaults(run=_run_simulate)
-
-
-def add_setup_arguments(p) -> None:
-    """One option per set-up column of the curve file (SPEC §8.1), same names
-    and units; unset = the paper's set-up."""
-    from silo_uq.uq.curves import SETUP, SETUP_WORDS
-
-    for column, (field, factor, _, _) in SETUP.items():
-        default = getattr(model.Scene("mixture", 1e-3, 1e-4), field) / factor
-        p.add_argument(f"--{column.replace('_', '-')}", dest=column, type=positive_number,
-                       help=f"{field.replace('_', ' ')} [{SETUP_WORDS[column][1]}] (default {default:g}, the paper's)")
-
-
-def setup_from_args(args, kind) -> dict:
-    """The set-up columns given on the command line for a scene of ``kind``
-    (refusing those that do not apply to it)."""
-    from silo_uq.uq.curves import SETUP
-
-    given = {col: getattr(args, col) for col in SETUP if getattr(args, col, None) is not None}
-    for col in given:
-        if SETUP[col][0] not in model.registry.physics(kind).SETUP:
-            raise UsageError(f"--{col.replace('_', '-')} does not apply to a {kind} scene")
-    return given
 
 
 def _scene_from_args(args) -> model.Scene:

@@ -4,9 +4,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..common import (add_sampler_arguments, add_study_arguments, load_study, opened_executor, power_of_two,
-                      sampler_options)
+                      sampler_options, variant_names)
 from ..files import Staging
-from .compare import variant_names
 
 
 def add(sub):
