@@ -5,12 +5,13 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 
+from silo_uq import model
+
 from .figures import subplots
 from .sensitivity import PARAM_LABELS
 
-LABELS = PARAM_LABELS | {f"sigma_{k}": f"σ {k} [g]" for k in ("dry", "water", "mixture")} | {
-    f"tcorr_{k}": f"tcorr {k} [s]" for k in ("dry", "water", "mixture")} | {"phi_mu": "φ mean of fills",
-                                                                         "phi_sd": "φ spread of fills"}
+LABELS = PARAM_LABELS | {f"sigma_{k}": f"σ {k} [g]" for k in model.KINDS} | {
+    f"tcorr_{k}": f"tcorr {k} [s]" for k in model.KINDS} | {"phi_mu": "φ mean of fills", "phi_sd": "φ spread of fills"}
 
 
 def trace_plot(names, samples, ax=None):

@@ -147,10 +147,9 @@ def map_and_laplace(posterior, *, rough_iterations: int = 40):
     Laplace covariance there (where a stencil point is not outside), which
     the per-curve coordinates' disparate scales make hundreds of iterations
     shorter (also where the rough point sits at a kink: the repaired
-    curvatures still give the scales; an unwhitened search there took 100 s
-    instead of 15 on a lab-like set).  Forty rough iterations reach the
-    same maximum there as a hundred in 19 s instead of 23 (2 workers): past
-    them the whitened search is the faster way."""
+    curvatures still give the scales).  Forty rough iterations reach the
+    same maximum as a hundred: past them the whitened search is the faster
+    way."""
     k = len(posterior.names)
     medians = posterior.priors.ppf(np.full((1, k), 0.5))
     z_map = find_map(posterior, posterior.priors.to_unconstrained(medians)[0], maxiter=rough_iterations)

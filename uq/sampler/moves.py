@@ -71,7 +71,7 @@ class TimingDrag:
     the end and hide the opening (a fine-grain mixture in correlated noise),
     0 where they pin the opening.  A linear drag cannot follow f where it is
     far from linear in θ (the fine-grain mixtures' t0 against the Kozeny
-    constant on lab-like data, where the chain crawled).
+    constant).
 
     In physical t0 the shift has unit Jacobian; in the sampler's unconstrained
     coordinates it has the ratio of the prior bijection's derivatives at the
@@ -201,7 +201,7 @@ class PopulationScaleMove(emcee.moves.MHMove):
     population mean (held).  With few curves each fill's φ is pinned only
     loosely, and the joint density grows like s^(−n) as s → 0 with every φ
     on μ: a funnel whose neck holds a chain whose moves change s or the φ's
-    one at a time (the full-model SBC's walkers sat there, benchmarks/sbc.py).
+    one at a time.
     Along this move the deviations keep their standardized values, the
     s^(−n) is cancelled by the map's Jacobian, and the neck is left in a step.
 
@@ -250,7 +250,7 @@ class DraggedWalk(emcee.moves.MHMove):
     and symmetric.  It moves a population's mean with its members and the
     physics that the data tie to them (C·φ of a dry curve, its initial mass
     φ + tare), which no move of the mean alone or of the physics alone can
-    where the fills' spread is small (benchmarks/sbc.py, ``--model full``)."""
+    where the fills' spread is small."""
 
     def __init__(self, block, cov):
         cov = np.asarray(cov, dtype=float)
