@@ -132,6 +132,8 @@ def test_the_api_refuses_bad_input_with_one_message_naming_it(call, words):
     (lambda: su.propagate("posterior.nc"), "propagate takes the Calibration"),
     (lambda: su.sobol([4.3e-3]), "a scene must be a Scene or a text"),
     (lambda: su.simulate(MIXTURE, [0.6, 0.9], [0.0]), "params must be a dict"),
+    (lambda: su.study(curves=3), "curves must be a curve file's path"),
+    (lambda: su.measure_surge(su.bundled_data_path(), priors=["paper.toml"]), "priors must be a priors file's path"),
 ])
 def test_the_api_refuses_a_wrong_type_naming_what_it_takes(call, words):
     with pytest.raises(TypeError, match=words):
