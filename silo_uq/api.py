@@ -224,7 +224,7 @@ def propagate(fit: Calibration, scenes=None, *, draws: int = 1000, band_draws: i
 def sobol(scenes=None, priors=None, qoi="t_surge", *, variant: str | None = None, seed: int = 2018, n: int = 1024,
           n_max: int = 2**16, tol: float = 0.02, time_resolved: bool = True, workers: int = 1,
           progress: bool = True) -> Sensitivity:
-    """Sobol indices of the QoIs ``qoi`` on each of ``scenes`` (``silo-uq sobol --scenes ... --qoi ...``).
+    """Sobol indices of the QoIs ``qoi`` on each of ``scenes`` (``silo-uq sobol`` with ``--scenes`` and ``--qoi``).
 
     Parameters
     ----------

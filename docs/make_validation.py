@@ -1,0 +1,147 @@
+"""Write docs/_include/validation.md from the committed benchmark results
+(``benchmarks/results/``): each benchmark's current figures and the command
+that reproduces it.  Run by docs/conf.py at every build, so a rerun of a
+benchmark updates the page and no number on it is typed by hand::
+
+    python docs/make_validation.py
+"""
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+OUT = Path(__file__).resolve().parent / "_include"
+
+#: (title, what it checks, the command, its result files: tables (CSV), figures (PNG), text, summaries (JSON)).
+BENCHMARKS = [
+    ("Speed against error of the forward model",
+     "`model.qoi` on the prior box and on the hard cases against an mpmath reference, and its throughput against "
+     "a `scipy.integrate.solve_ivp` loop at rtol 1e-6 on the same parameter sets (targets: relative error 1e-10 "
+     "at 1000 times the throughput); `simulate` against M0.",
+     "python -m benchmarks.work_precision",
+     {"text": ["work_precision.txt", "work_precision_viscous_jet.txt", "work_precision_dilated_bed.txt"],
+      "figures": ["work_precision.png", "work_precision_viscous_jet.png", "work_precision_dilated_bed.png"]}),
+    ("Coverage of the observation model (noise)",
+     "Recordings of the water curves by a lab-like process (not silo-uq's observation model), calibrated with "
+     "independent and with Ornstein–Uhlenbeck noise: how often the 95% intervals hold the truth, and their width.",
+     "python -m benchmarks.noise_coverage",
+     {"tables": ["noise_coverage.csv"]}),
+    ("Coverage of the full observation model on lab-like data",
+     "Lab-like datasets (a packing fraction per fill, an opening time, a tare and correlated gauge noise, made by "
+     "another process than the model's own): coverage of every family of parameters.",
+     "python -m benchmarks.lablike_coverage --seeds 3",
+     {"json": ["lablike_coverage.json"]}),
+    ("The sampler on the lab-like set",
+     "Time to convergence and ESS per second of the default sampler on the 35 lab-like curves (79 coordinates), "
+     "against emcee's stretch move, and the recovery of the generator's noise.",
+     "python -m benchmarks.lablike_sampler",
+     {"json": ["lablike_sampler.json"]}),
+    ("Simulation-based calibration, the paper's model",
+     "Parameters drawn from the prior, data simulated, the posterior sampled: the ranks of the truths among the "
+     "draws are uniform when the inference is calibrated (chi-square p-values).",
+     "python -m benchmarks.sbc --model paper",
+     {"tables": ["sbc_uniformity.csv"], "figures": ["sbc_ranks.png"], "json": ["sbc.json"]}),
+    ("Simulation-based calibration, the full observation model",
+     "As above, with six-curve datasets under the full observation model (a packing fraction per fill, opening "
+     "times, tares, OU noise).",
+     "python -m benchmarks.sbc --model full",
+     {"tables": ["sbc_full_uniformity.csv"], "figures": ["sbc_full_ranks.png"], "json": ["sbc_full.json"]}),
+    ("Coverage of the surge measurement",
+     "100 mixture curves of each of three processes (the paper's physics recorded as a lab gauge records it, a "
+     "two-regime process with other physics and other noise, and the two-regime curves with the measurement's own "
+     "noise): coverage of the 95% intervals of every measured QoI, and their median width.",
+     "python -m benchmarks.surge_coverage",
+     {"tables": ["surge_coverage.csv"], "json": ["surge_coverage.json"]}),
+    ("The comparison of variants on data none of them made",
+     "`compare` on curves of a slow-jet process that none of the variants contains, and on the paper's own "
+     "physics: the LOO ranking and each curve's adequacy.",
+     "python -m benchmarks.compare_validation",
+     {"tables": ["compare_validation_slow-jet/compare.csv", "compare_validation_paper/compare.csv"],
+      "figures": ["compare_validation_slow-jet/compare.png", "compare_validation_paper/compare.png"]}),
+    ("ESS per second against a plain emcee run",
+     "The calibration of the bundled data against emcee's default stretch move on the same posterior.",
+     "python -m benchmarks.mcmc_ess",
+     {"json": ["mcmc_ess.json"]}),
+    ("What dask costs on one machine",
+     "The same tasks on `processes` and on `dask-local:2`: wall time and the idle cluster's CPU.",
+     "python -m benchmarks.scheduler_overhead",
+     {"json": ["scheduler_overhead.json"]}),
+]
+
+
+def _table(path: Path, limit: int = 30) -> str:
+    with path.open(encoding="utf-8") as f:
+        rows = list(csv.reader(f))
+    head, body = rows[0], rows[1:limit + 1]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines += ["| " + " | ".join(_cell(c) for c in row) + " |" for row in body]
+    if len(rows) - 1 > limit:
+        lines.append(f"\n({len(rows) - 1 - limit} more rows in `{path.relative_to(ROOT)}`)")
+    return "\n".join(lines)
+
+
+def _cell(text: str) -> str:
+    try:
+        value = float(text)
+    except ValueError:
+        return text.replace("|", "\\|")
+    return f"{value:.4g}"
+
+
+def _scalars(data, prefix="") -> list[tuple[str, str]]:
+    """The numbers and words of a summary, flattened (lists of numbers shown whole, longer structures skipped)."""
+    out = []
+    for key, value in data.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            if key != "machine":
+                out += _scalars(value, f"{name}.")
+        elif isinstance(value, (int, float)):
+            out.append((name, f"{value:.4g}" if isinstance(value, float) else f"{value:,}"))
+        elif isinstance(value, str) and len(value) < 80:
+            out.append((name, value))
+    return out
+
+
+def _summary(path: Path, limit: int = 40) -> str:
+    data = json.loads(path.read_text(encoding="utf-8"))
+    pairs = _scalars(data)[:limit]
+    return "\n".join(["| figure | value |", "|---|---|"] + [f"| `{k}` | {v} |" for k, v in pairs])
+
+
+def build() -> Path:
+    """Write the page (and copy its figures beside it); its path."""
+    OUT.mkdir(exist_ok=True)
+    parts = ["<!-- generated by docs/make_validation.py from benchmarks/results; do not edit -->\n"]
+    for title, what, command, files in BENCHMARKS:
+        parts.append(f"## {title}\n\n{what}\n\n```bash\n{command}\n```\n")
+        for name in files.get("tables", []):
+            if (RESULTS / name).is_file():
+                parts.append(f"`{name}`:\n\n{_table(RESULTS / name)}\n")
+        for name in files.get("json", []):
+            if (RESULTS / name).is_file():
+                parts.append(f"`{name}`:\n\n{_summary(RESULTS / name)}\n")
+        for name in files.get("text", []):
+            if (RESULTS / name).is_file():
+                parts.append(f"`{name}`:\n\n```text\n{(RESULTS / name).read_text(encoding='utf-8').rstrip()}\n```\n")
+        for name in files.get("figures", []):
+            if (RESULTS / name).is_file():
+                copy = OUT / name.replace("/", "_")
+                shutil.copyfile(RESULTS / name, copy)
+                parts.append(f"![{name}](_include/{copy.name})\n")
+        missing = [n for kind in files.values() for n in kind if not (RESULTS / n).is_file()]
+        if missing:
+            parts.append(f"Not yet run here: {', '.join(f'`{n}`' for n in missing)}.\n")
+    target = OUT / "validation.md"
+    text = "\n".join(parts)
+    if not target.is_file() or target.read_text(encoding="utf-8") != text:
+        target.write_text(text, encoding="utf-8")
+    return target
+
+
+if __name__ == "__main__":
+    print(build())
