@@ -35,7 +35,7 @@ import emcee
 import numpy as np
 import pandas as pd
 
-from .timing import machine, machine_line
+from silo_uq.timing import machine, machine_line
 from silo_uq import priors as bundled_priors
 from .lablike_coverage import PINNED_T0_SD, checks
 from silo_uq.data import make_lablike

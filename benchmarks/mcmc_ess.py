@@ -26,7 +26,7 @@ import emcee
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .timing import machine, time_calls
+from silo_uq.timing import machine, time_calls
 from silo_uq.model import reference
 from silo_uq.uq.sampler import Posterior, _diagnostics, calibrate, initial_walkers
 from silo_uq.uq.sampler.laplace import map_and_laplace

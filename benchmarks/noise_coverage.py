@@ -39,7 +39,7 @@ model = "ou"
 dist = "lognormal"
 median = 1.0
 sigma = 1.5
-source = "SPEC 8.2: correlation time of a force gauge, weakly informative"
+source = "correlation time of a force gauge, weakly informative"
 [tare]
 per = "curve"
 dist = "normal"

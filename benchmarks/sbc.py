@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .timing import machine
+from silo_uq.timing import machine
 from silo_uq import model
 from silo_uq.uq.sampler import Posterior, calibrate
 from silo_uq.uq.curves import Curve

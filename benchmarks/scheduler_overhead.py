@@ -30,7 +30,7 @@ from silo_uq.uq.executor import open_executor, parcelled
 from silo_uq.uq.priors import load_priors
 
 from . import sbc
-from .timing import machine, machine_line
+from silo_uq.timing import machine, machine_line
 
 
 def sobol(scheduler: str, workers: int, seed: int = 2018) -> dict:

@@ -1,4 +1,4 @@
-"""Coverage of the model-free surge measurements (``silo-uq surge``, SPEC §8.4)
+"""Coverage of the model-free surge measurements (``silo-uq surge``, docs/guide/surge.md)
 on mixture curves from two generating processes that are not the
 measurement's own piecewise model, and one that is:
 
@@ -42,7 +42,7 @@ import numpy as np
 import pandas as pd
 from scipy import special
 
-from .timing import machine
+from silo_uq.timing import machine
 from silo_uq import model, priors as bundled_priors
 from silo_uq.data import make_lablike, make_synthetic
 from silo_uq.uq import surge

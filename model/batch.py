@@ -1,5 +1,5 @@
 """Turning a parameter mapping into a batch, and recording which entries of the
-batch lie outside the model's domain (SPEC §2, "Domain of validity")."""
+batch lie outside the model's domain (docs/physics.md, "Domain of validity")."""
 from __future__ import annotations
 
 import numpy as np

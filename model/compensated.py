@@ -1,5 +1,5 @@
 """Error-free products and differences for the few places where the physics
-subtracts nearly equal numbers (SPEC §2, hard cases).
+subtracts nearly equal numbers (docs/physics.md, hard cases).
 
 ``Ds² − C_d·D²`` (the orifice nearly as wide as the silo) and ``D − k·d`` (a
 nearly clogged dry orifice) lose every digit the two terms share when written

@@ -1,5 +1,5 @@
 """Mixture variant ``dilated_bed``: a looser layer of grains at the bottom of
-the bed (SPEC §8.5).
+the bed (docs/guide/variants.md).
 
 The argument.  The paper measures the packing fraction of the immersed bed,
 φ = 0.635 ± 0.018, only above 5 cm, and writes of the bottom (its Fig. 6):

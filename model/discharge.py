@@ -11,7 +11,7 @@ from .scene import Scene
 from .stack import SceneStack
 
 QOI_NAMES = ("t_surge", "flow_ratio", "t_empty", "q_initial")
-#: The unit of each QoI (SPEC §3; "" for the dimensionless ratio).
+#: The unit of each QoI (docs/api.rst; "" for the dimensionless ratio).
 QOI_UNITS = {"t_surge": "s", "flow_ratio": "", "t_empty": "s", "q_initial": "kg/s"}
 
 

@@ -2,7 +2,7 @@
 
 ``Q_g = C·φρ_s·√g·(D − k·d)^{5/2}`` with the bulk density φρ_s, the classic
 convention under which C ≈ 0.58 (the paper's "material density" is ambiguous;
-SPEC §2 fixes this choice).  The flow does not depend on the bed height, so the
+docs/physics.md fixes this choice).  The flow does not depend on the bed height, so the
 mass falls linearly: ``M(t) = max(M0 − Q_g·t, 0)`` with ``M0 = φρ_s·S1·h_s0``.
 """
 import numpy as np

@@ -1,5 +1,5 @@
 """Grains sedimented in water: Kozeny–Carman + Bernoulli + mass conservation
-(paper eqs. 3–7, SPEC §2).
+(paper eqs. 3–7, docs/physics.md).
 
 The liquid level is tied to the grain level, ``h_l = a + (1 + b)·h_s`` with
 ``b = β·d/D``; Bernoulli across the bed with the Kozeny–Carman pressure drop

@@ -5,7 +5,7 @@ They exist to check the fast path (tests) and to measure its error
 (benchmarks): ``mpmath`` quadrature of t(h_s) in the original variable h_s,
 with the quadratic for v_l solved in extended precision, and ``solve_ivp``
 integrations of the ODEs.  One parameter set at a time: never use them in a
-hot path.  ``mpmath`` is imported lazily (it ships with the ``test`` extra).
+hot path.  ``mpmath`` is imported lazily: only these need it.
 """
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ def _mp_setup(scene, params, dps):
 
 
 def _variant_terms(scene, p, S1, viscosity):
-    """The variants' changes to eq. 6, from their docstrings (SPEC §8.5):
+    """The variants' changes to eq. 6, from their docstrings (docs/guide/variants.md):
     φ at the orifice, φ of the bed above a height ℓ, ℓ, and the jet's extra
     linear term [Pa·s/m] (Sampson's 3η_j·S1/(D/2)³, η_j of the jet)."""
     phi, phi_top, ell, jet = p["phi"], p["phi"], 0 * p["phi"], 0 * p["phi"]

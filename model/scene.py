@@ -1,4 +1,4 @@
-"""The silo set-ups a discharge can be computed for (SPEC §2).
+"""The silo set-ups a discharge can be computed for (docs/physics.md).
 
 A :class:`Scene` is one plain, immutable description of an experiment: what is
 in the silo (``kind``), the orifice and grain diameters and the fill.  All
@@ -37,11 +37,11 @@ class Scene:
     grain : float, optional
         Grain diameter d [m]; required for dry and mixture, refused for water.
     silo_diameter, fill_liquid, fill_grains, rho_grain, rho_liquid, viscosity, g
-        The paper's set-up by default (SPEC §2): 0.044 m, 0.52 m, 0.26 m,
+        The paper's set-up by default (docs/physics.md): 0.044 m, 0.52 m, 0.26 m,
         2660 kg/m³, 1000 kg/m³, 1.0e-3 Pa·s, 9.81 m/s².
     variant : str
         Which registered physics of the kind computes it (``model.registry``);
-        "paper" (SPEC §2) by default.
+        "paper" (docs/physics.md) by default.
 
     Raises
     ------
@@ -101,7 +101,7 @@ class Scene:
 
     @property
     def parameters(self) -> tuple[str, ...]:
-        """Names of the parameters this scene needs (SPEC §2)."""
+        """Names of the parameters this scene needs (docs/physics.md)."""
         return self.physics.PARAMETERS
 
     @property

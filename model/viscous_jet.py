@@ -1,5 +1,5 @@
 """Mixture variant ``viscous_jet``: the effective viscosity of the grain-laden
-jet (SPEC §8.5), the paper's own explanation of Q_l/Q_m ≈ 4 (its Fig. 4a).
+jet (docs/guide/variants.md), the paper's own explanation of Q_l/Q_m ≈ 4 (its Fig. 4a).
 
 The argument.  While grains flow, the filament leaving the orifice is a dense
 suspension, and a dense suspension behaves as a liquid of much higher

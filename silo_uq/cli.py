@@ -1,4 +1,4 @@
-"""The ``silo-uq`` command line (SPEC §5).
+"""The ``silo-uq`` command line: uncertainty quantification of silo discharge.
 
 Every command writes only under its ``--out`` directory, atomically; bad input
 gets one line on stderr and exit code 2, with nothing written.

@@ -48,7 +48,7 @@ def add_study_arguments(p, *, data: bool = True, scenes: bool = True, variant: b
     p.add_argument("--priors", type=Path, help="priors file (default: the bundled priors/paper.toml)")
     if variant:
         p.add_argument("--variant", default="paper",
-                       help="model variant of the physics (default: paper, SPEC section 2; others: section 8.5)")
+                       help="model variant of the physics (default: paper; others: docs/guide/variants.md)")
     if scenes:
         p.add_argument("--scenes", help=SCENES_HELP)
     p.add_argument("--seed", type=int, default=2018, help="seed of every random step (default 2018)")
@@ -58,7 +58,7 @@ def add_study_arguments(p, *, data: bool = True, scenes: bool = True, variant: b
 
 
 def add_scheduler_argument(p) -> None:
-    """``--scheduler`` (SPEC §8.6): where the tasks of a stage run."""
+    """``--scheduler`` (docs/guide/dask.md): where the tasks of a stage run."""
     from silo_uq.uq.executor import SCHEDULERS
 
     p.add_argument("--scheduler", type=scheduler_name, default="processes",
@@ -125,7 +125,7 @@ def sampler_options(args):
 
 
 def add_setup_arguments(p) -> None:
-    """One option per set-up column of the curve file (SPEC §8.1), same names
+    """One option per set-up column of the curve file (docs/guide/curves.md), same names
     and units; unset = the paper's set-up."""
     from silo_uq.uq.curves import SETUP, SETUP_WORDS
 

@@ -1,5 +1,5 @@
 """Writing result files atomically: a file exists under its name only once it
-is complete (SPEC §5)."""
+is complete (docs/commands.md)."""
 from __future__ import annotations
 
 import os

@@ -1,6 +1,6 @@
 """The paper's claims, as probabilities under a set of parameter draws.
 
-The paper (SPEC §1) states three findings about its grid of scenes (the
+The paper (docs/index.md) states three findings about its grid of scenes (the
 apertures and grains of ``model.scene``, its set-up):
 
 (i) the mixture empties faster than dry grains and slower than water;

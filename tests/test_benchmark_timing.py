@@ -5,8 +5,8 @@ import time
 
 import numpy as np
 
-from benchmarks import work_precision
-from benchmarks.timing import machine, machine_line, time_calls
+from silo_uq import work_precision
+from silo_uq.timing import machine, machine_line, time_calls
 
 
 def test_the_warm_up_and_the_slow_repeats_do_not_count():
@@ -22,7 +22,7 @@ def test_the_warm_up_and_the_slow_repeats_do_not_count():
 
 
 def test_the_output_says_which_blas_kernel_ran_and_what_set_it(monkeypatch):
-    from benchmarks.timing import BLAS_ENVIRONMENT
+    from silo_uq.timing import BLAS_ENVIRONMENT
 
     for name in BLAS_ENVIRONMENT:  # a dask LocalCluster's nanny sets some in the process that started it
         monkeypatch.delenv(name, raising=False)

@@ -1,5 +1,5 @@
 """Which variant of the mixture physics the data prefer, and where each one
-fails (SPEC §8.5).
+fails (docs/guide/variants.md).
 
 Two questions with two answers:
 
@@ -37,13 +37,13 @@ Z_MISFIT = 3.0
 #: band, the model does not fit the curve (noise alone rarely gets this low
 #: with tens of points per curve).
 MISFIT_COVERAGE = 0.85
-#: adequacy.csv's columns (SPEC §8.5).
+#: adequacy.csv's columns (docs/guide/variants.md).
 ADEQUACY_COLUMNS = ["variant", "curve", "kind", "aperture_mm", "grain_um", "inside_95%", "pareto_k_max",
                     "t_surge_measured", "t_surge_predicted", "t_surge_z", "flow_ratio_measured",
                     "flow_ratio_predicted", "flow_ratio_z", "verdict"]
-#: Columns adequacy.csv adds after SPEC's: the predicted 95% intervals.
+#: Columns adequacy.csv adds after those: the predicted 95% intervals.
 INTERVAL_COLUMNS = [f"{name}_predicted_{q}" for name in ("t_surge", "flow_ratio") for q in ("q2.5", "q97.5")]
-#: compare.csv's columns (ArviZ's compare table, SPEC §8.5).
+#: compare.csv's columns (ArviZ's compare table, docs/guide/variants.md).
 COMPARE_COLUMNS = ["variant", "rank", "elpd_loo", "p_loo", "elpd_diff", "weight", "se", "dse", "warning"]
 
 

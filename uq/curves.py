@@ -1,4 +1,4 @@
-"""Digitized discharge curves: the tidy CSV of SPEC §4, loaded into one
+"""Digitized discharge curves: the tidy CSV of docs/guide/curves.md, loaded into one
 :class:`Curve` per curve id, each carrying its :class:`model.Scene`.
 
 Units are converted once, here, at the boundary (mm, µm, g, cm → m, kg); bad
@@ -19,13 +19,13 @@ import numpy as np
 
 from silo_uq import model
 
-#: The columns of SPEC §4 (``mass_g`` or another of MASS_COLUMNS).
+#: The columns of docs/guide/curves.md (``mass_g`` or another of MASS_COLUMNS).
 REQUIRED = ("curve", "scene", "aperture_mm", "grain_um", "time_s", "mass_g")
-#: A row gives its mass in exactly one of these (SPEC §8.1): the mass in the
+#: A row gives its mass in exactly one of these (docs/guide/curves.md): the mass in the
 #: silo [g], M/M0 (normalized by the model's own M0), or the mass that has
 #: left the silo [g]; a file may mix them by curve.
 MASS_COLUMNS = ("mass_g", "mass_frac", "discharged_g")
-#: The set-up of each curve (SPEC §8.1): column → (Scene field, factor to SI,
+#: The set-up of each curve (docs/guide/curves.md): column → (Scene field, factor to SI,
 #: plausible range in the column's unit, what a value off by 10³ suggests).
 #: Empty cells take the paper's set-up; cells where the field does not apply
 #: (e.g. fill_liquid_cm of a dry curve) must stay empty.
@@ -75,7 +75,7 @@ class Curve:
     ``level_grains`` [m] are NaN where a point has no level reading, or None
     when the curve has none at all.
 
-    ``measured`` names the column the mass was read in (SPEC §8.1): for
+    ``measured`` names the column the mass was read in (docs/guide/curves.md): for
     ``mass_frac`` (M/M0) and ``discharged_g`` [kg in ``reading``] the
     readings are in ``reading``, and ``mass`` holds them converted with the
     full silo's mass at the paper's nominal parameters (for tables and
@@ -137,7 +137,7 @@ def scene_columns(scene: model.Scene) -> dict:
 
 
 def setup_columns(scene: model.Scene) -> dict:
-    """The set-up columns of ``scene`` in the file's units (SPEC §8.1), None
+    """The set-up columns of ``scene`` in the file's units (docs/guide/curves.md), None
     where the field does not apply to its kind: the inverse of
     :func:`scene_from_columns`, and the set-up columns of every result table."""
     return {col: (round(getattr(scene, field) / factor, 9) if field in scene.physics.SETUP else None)
@@ -518,7 +518,7 @@ def parse_curves(text: str, path="<text>") -> CurveSet:
 
 
 def load_curves(path) -> CurveSet:
-    """Load and validate a tidy CSV of digitized curves (SPEC §4).
+    """Load and validate a tidy CSV of digitized curves (docs/guide/curves.md).
 
     Raises
     ------
@@ -539,7 +539,7 @@ def load_curves(path) -> CurveSet:
 
 def curves_frame(curves) -> "pd.DataFrame":
     """The tidy table of ``curves`` (a :class:`CurveSet` or Curves) in the
-    file's columns and units (SPEC §4 and §8.1): each curve's mass in the
+    file's columns and units (docs/guide/curves.md and docs/guide/curves.md): each curve's mass in the
     column it was measured in, its set-up, and mass_sd_g / time_sd_s where
     given; :func:`silo_uq.api.read_curves` reads it back."""
     import pandas as pd

@@ -1,6 +1,6 @@
 """Where the work runs: one ``concurrent.futures.Executor`` for every stage.
 
-``open_executor(workers, scheduler)`` gives, for ``scheduler`` (SPEC §8.6):
+``open_executor(workers, scheduler)`` gives, for ``scheduler`` (docs/guide/dask.md):
 
 * ``processes`` (the default): a serial executor for one worker (tasks run
   in the caller, at ``submit``) or a pool of ``workers`` forked processes;
@@ -28,7 +28,7 @@ import multiprocessing
 from pathlib import Path
 
 
-#: The values of ``--scheduler`` (SPEC §8.6), for help texts.
+#: The values of ``--scheduler`` (docs/guide/dask.md), for help texts.
 SCHEDULERS = "processes (this machine; default), dask-local:N (a dask LocalCluster of N workers), tcp://host:port"
 
 

@@ -4,7 +4,7 @@ Each curve is simulated at its own times for every parameter set of a batch
 (all curves of a kind in one vectorized call, :func:`model.simulate_many`).
 The mass residuals follow the priors file's noise model (:mod:`uq.noise`:
 independent Gaussian, "iid", the default; an Ornstein–Uhlenbeck process
-along each curve, "ou", correlation exp(−Δt/tcorr_<kind>), SPEC §8.2; or a
+along each curve, "ou", correlation exp(−Δt/tcorr_<kind>), docs/guide/priors.md; or a
 registered one), with standard deviation
 
 * the point's own ``mass_sd`` where the file gives one, else the noise
@@ -15,12 +15,12 @@ registered one), with standard deviation
   as well as in mass).
 
 A curve read as M/M0 (``mass_frac``) or as the mass that has left the silo
-(``discharged_g``, SPEC §8.1) is compared with what was read: each parameter
+(``discharged_g``, docs/guide/curves.md) is compared with what was read: each parameter
 set's own full-silo mass M0 turns its readings y into the mass they mean
 (M0·y, M0 − y), so its residuals are in kg like the others', and the
 density of M/M0 readings carries the Jacobian log M0 per point.
 
-With a per-curve opening time (``t0`` in the priors, SPEC §8.2) the model is
+With a per-curve opening time (``t0`` in the priors, docs/guide/priors.md) the model is
 evaluated at each curve's data time minus its ``t0[<curve id>]``: before the
 opening the silo is full and still.  With a packing fraction per fill (a
 per-curve ``phi``) each curve that has grains uses its own ``phi[<curve id>]``.  A Gaussian per-curve ``tare`` is
@@ -154,7 +154,7 @@ class Likelihood:
         missing = [name for name in needed if name not in priors]
         if missing:
             raise ValueError(f"the priors lack {', '.join(missing)}, which the curves' scenes need")
-        #: What was measured at each point (SI: kg, or M/M0 for ``mass_frac``; SPEC §8.1).
+        #: What was measured at each point (SI: kg, or M/M0 for ``mass_frac``; docs/guide/curves.md).
         self.mass = np.concatenate([c.mass if c.reading is None else c.reading for c in kept])
         known = np.concatenate([c.mass_sd if c.mass_sd is not None else np.full(len(c), np.nan) for c in kept])
         self.known_variance = known**2
@@ -320,7 +320,7 @@ class Likelihood:
         return e, a, log_jacobian - np.log(scale)
 
     def _sequential(self, e, a, log_jacobian):
-        """log p(r_i | r_1..r_{i−1}) of each point along its curve (SPEC §8.3).
+        """log p(r_i | r_1..r_{i−1}) of each point along its curve (docs/guide/priors.md).
 
         With a Gaussian tare T ~ N(μ, s²) per curve, e = a·T + η (η i.i.d.
         N(0, 1)) is a Bayesian linear regression in T along the curve: the

@@ -1,5 +1,5 @@
-"""The posterior on disk: an ArviZ InferenceData (SPEC §5: posterior,
-sample_stats, observed_data, prior; SPEC §8.3: log_likelihood; plus
+"""The posterior on disk: an ArviZ InferenceData (docs/commands.md: posterior,
+sample_stats, observed_data, prior; docs/guide/priors.md: log_likelihood; plus
 constant_data with each curve's times and the study's description) and its
 summary table."""
 from __future__ import annotations
@@ -32,7 +32,7 @@ def _pointwise_block(posterior, block):
 
 
 def pointwise_log_likelihood(posterior, samples, *, executor=None, blocks: int = 8, seed: int = 0):
-    """Log-density of each data point under each sample (SPEC §8.3):
+    """Log-density of each data point under each sample (docs/guide/priors.md):
     samples (draws, walkers, k) in physical units → (walkers, draws, points),
     float32 (ample for PSIS-LOO, half the file), evaluated in ``blocks``
     vectorized blocks on ``executor`` (serial by default).  With a tare per
@@ -90,7 +90,7 @@ def inference_data(result, posterior, study=None, *, prior_draws: int = 2000, at
     log_likelihood = {"mass": ll}
     dims["mass"] = ["point"]
     coords["point"] = posterior.likelihood.point_curve
-    if tare is not None:  # ArviZ names its summary rows tare[<curve id>] (SPEC §8.2)
+    if tare is not None:  # ArviZ names its summary rows tare[<curve id>] (docs/guide/priors.md)
         post["tare"] = tare
         dims["tare"] = [_curve_dim("tare")]
         coords[_curve_dim("tare")] = [c.id for c in curves]
@@ -120,7 +120,7 @@ def _variables(names, values):
     """Posterior variables of the columns of ``values`` (chains, draws, k):
     one (chain, draw) variable per shared parameter and one (chain, draw,
     curve) variable per per-curve family, so that ArviZ names its summary
-    rows ``t0[<curve id>]`` (SPEC §8.2); with their dims and coords."""
+    rows ``t0[<curve id>]`` (docs/guide/priors.md); with their dims and coords."""
     variables, dims, coords, families = {}, {}, {}, {}
     for j, name in enumerate(names):
         split = split_per_curve(name)
@@ -151,7 +151,7 @@ def study_of(idata):
 
 
 def summary(idata: az.InferenceData):
-    """The ArviZ summary with SPEC §5's columns (94% HDI), R-hat over four
+    """The ArviZ summary with docs/commands.md's columns (94% HDI), R-hat over four
     groups of walkers as the calibration's convergence rule computes it
     (:func:`~uq.sampler.convergence.walker_groups`), then one row per fixed
     parameter: its value as mean and both HDI bounds, sd 0, and no ESS or

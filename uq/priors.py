@@ -1,4 +1,4 @@
-"""Priors files (TOML, SPEC §4) and the distribution objects built from them.
+"""Priors files (TOML, docs/guide/curves.md) and the distribution objects built from them.
 
 Each table names a parameter and its distribution::
 
@@ -28,11 +28,11 @@ from silo_uq import model
 
 from . import noise as noise_models
 
-#: Observation models of the likelihood (SPEC §8.2): independent Gaussian
+#: Observation models of the likelihood (docs/guide/priors.md): independent Gaussian
 #: residuals, or an Ornstein–Uhlenbeck process along each curve.
 
 def correlation_name(kind: str) -> str:
-    """The OU noise's correlation time [s] of a scene kind (SPEC §8.2)."""
+    """The OU noise's correlation time [s] of a scene kind (docs/guide/priors.md)."""
     return f"tcorr_{kind}"
 
 
@@ -53,7 +53,7 @@ def known_parameters() -> dict[str, tuple[float, float]]:
     return model.registry.parameter_limits() | noise | per_curve | HYPERPARAMETERS
 
 
-#: Parameters that may have one value per curve (SPEC §8.2, ``per = "curve"``),
+#: Parameters that may have one value per curve (docs/guide/priors.md, ``per = "curve"``),
 #: and the distributions each supports: a Gaussian tare [g] is integrated out of
 #: the likelihood exactly (it is linear), so it adds no dimension to the sampler;
 #: the opening time t0 [s] and the packing fraction of each fill are sampled,
@@ -63,14 +63,14 @@ PER_CURVE = {"tare": ("normal",), "t0": ("uniform", "normal", "truncnorm"), "phi
 ALWAYS_PER_CURVE = ("tare", "t0")
 #: The per-curve parameters integrated out of the likelihood (never sampled).
 INTEGRATED = ("tare",)
-#: Hyperparameters a per-curve prior may name as its mean and sd (SPEC §8.2:
+#: Hyperparameters a per-curve prior may name as its mean and sd (docs/guide/priors.md:
 #: phi per fill ~ truncnorm(phi_mu, phi_sd)), with their physical ranges.
 HYPERPARAMETERS = {"phi_mu": (0.0, 1.0), "phi_sd": (0.0, math.inf)}
 
 
 def per_curve_name(name: str, curve_id: str) -> str:
     """The coordinate of a per-curve parameter for one curve, ArviZ's own
-    naming (SPEC §8.2): ``t0[<curve id>]``."""
+    naming (docs/guide/priors.md): ``t0[<curve id>]``."""
     return f"{name}[{curve_id}]"
 
 
@@ -244,10 +244,10 @@ class PriorSet:
         self.fixed = dict(fixed)
         self.sources = dict(sources)
         self.path = path
-        #: The observation model of the likelihood (the file's [noise] table; SPEC §8.2).
+        #: The observation model of the likelihood (the file's [noise] table; docs/guide/priors.md).
         self.noise_model = noise_model
         #: The file each table came from, where it is not ``path`` (a partial
-        #: file's defaults from ``priors/paper.toml``; SPEC §8.2).
+        #: file's defaults from ``priors/paper.toml``; docs/guide/priors.md).
         self.origins = {k: v for k, v in (origins or {}).items() if v != path}
 
     def origin(self, name: str) -> str:
@@ -537,7 +537,7 @@ def _noise_model(where, table) -> str:
 def load_priors(path=None) -> PriorSet:
     """Load a priors file; the bundled ``priors/paper.toml`` by default.  A
     partial file takes each table it leaves out from ``priors/paper.toml``
-    (SPEC §8.2), and :meth:`PriorSet.origin` says which file each came from;
+    (docs/guide/priors.md), and :meth:`PriorSet.origin` says which file each came from;
     a file's own table of a parameter (``[phi]`` per curve, say) replaces the
     default's whole."""
     from silo_uq import priors

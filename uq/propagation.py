@@ -16,7 +16,7 @@ from .likelihood import curve_initial_mass, simulate_curves
 from .priors import noise_name
 
 BAND_LEVELS = (0.5, 0.9, 0.95)
-#: qoi.csv (SPEC §5), the QoI's unit, then the set-up of each scene (SPEC §8.1).
+#: qoi.csv (docs/commands.md), the QoI's unit, then the set-up of each scene (docs/guide/curves.md).
 QOI_COLUMNS = ["kind", "aperture_mm", "grain_um", "qoi", "mean", "sd", "q2.5", "q50", "q97.5",
                "prior_q2.5", "prior_q97.5", "unit", *SETUP]
 _STAT_COLUMNS = QOI_COLUMNS[4:11]
@@ -51,7 +51,7 @@ def draws_from(idata, group: str, n: int, seed: int) -> dict[str, np.ndarray]:
 
 def with_new_fill(params, priors, seed: int) -> dict[str, np.ndarray]:
     """The draws with the packing fraction of a *new* fill, where φ is one
-    per curve (SPEC §8.2): φ ~ truncnorm(phi_mu, phi_sd) on the per-curve
+    per curve (docs/guide/priors.md): φ ~ truncnorm(phi_mu, phi_sd) on the per-curve
     prior's bounds, one per draw (seeded), so that the QoI of a scene
     include the fill-to-fill spread; the draws as they are otherwise."""
     prior = priors.per_curve.get("phi")
@@ -113,7 +113,7 @@ def band_probabilities(levels=BAND_LEVELS):
 
 
 def qoi_table(scenes, posterior_params, prior_params):
-    """Rows of qoi.csv (SPEC §5): the QoI's unit, posterior mean, sd,
+    """Rows of qoi.csv (docs/commands.md): the QoI's unit, posterior mean, sd,
     2.5/50/97.5% and prior 2.5/97.5% of every QoI a scene defines, over the
     draws inside the domain."""
     import pandas as pd

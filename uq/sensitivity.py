@@ -349,7 +349,7 @@ SOBOL_COLUMNS = ("kind", "aperture_mm", "grain_um", "qoi", "parameter", "S1", "S
 
 
 def indices_table(results: list[SceneSobol]):
-    """The rows of sobol.csv (SPEC §5): one per scene, QoI and active parameter."""
+    """The rows of sobol.csv (docs/commands.md): one per scene, QoI and active parameter."""
     import pandas as pd
 
     rows = []

@@ -51,7 +51,7 @@ class Study:
     priors : PriorSet
     variant : str
         Model variant of the physics (``model.registry``), applied to every
-        scene whose kind has it; "paper" (SPEC §2) by default.
+        scene whose kind has it; "paper" (docs/physics.md) by default.
     scenes : sequence of Scene, optional
         The scenes to report; default: the data's own scenes.
     seed : int

@@ -1,4 +1,4 @@
-"""Measured quantities of interest, from the data alone (SPEC §8.4).
+"""Measured quantities of interest, from the data alone (docs/guide/surge.md).
 
 Each curve is read as a continuous function of time made of pieces that meet
 at changepoints, under the priors file's observation model (independent or
@@ -57,7 +57,7 @@ from .curves import Curve
 from . import noise as noise_models
 from .priors import PriorSet
 
-#: The measured QoIs (SPEC §8.4) and their units; a curve without a surge (dry, water) has ``t_open`` only.
+#: The measured QoIs (docs/guide/surge.md) and their units; a curve without a surge (dry, water) has ``t_open`` only.
 QOIS = ("t_open", "t_surge", "q_before", "q_after", "flow_ratio")
 UNITS = {"t_open": "s", "t_surge": "s", "q_before": "g/s", "q_after": "g/s", "flow_ratio": "-"}
 #: Points each side of a changepoint needs inside the discharge.
@@ -415,7 +415,7 @@ def measure(curve: Curve, priors: PriorSet, seed: int, *, window: float | None =
 
 
 def summary_rows(result: SurgeResult) -> list[dict]:
-    """The rows of measured.csv for one curve (SPEC §8.4's columns, then the
+    """The rows of measured.csv for one curve (docs/guide/surge.md's columns, then the
     unit, whether the chain converged and a note where it did not)."""
     from .curves import scene_columns
 

@@ -21,7 +21,7 @@ def add(sub):
 def _run_bench(args) -> None:
     if args.sets < 1:
         raise UsageError(f"--sets must be at least 1, got {args.sets}")
-    from silo_uq.benchmarks.work_precision import run
+    from silo_uq.work_precision import run
 
     for line in run(args.out, n_sets=args.sets, seed=args.seed, progress=lambda m: print(m, file=sys.stderr)):
         print(line)

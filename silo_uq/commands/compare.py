@@ -1,5 +1,5 @@
 """``silo-uq compare``: which variant of the mixture physics the data prefer,
-and, curve by curve, where each fails (SPEC §8.5)."""
+and, curve by curve, where each fails (docs/guide/variants.md)."""
 from __future__ import annotations
 
 from pathlib import Path

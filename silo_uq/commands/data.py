@@ -13,7 +13,7 @@ from ..files import write_text
 
 def _add_check_data(sub):
     p = sub.add_parser("check-data", help="validate a tidy CSV of digitized curves",
-                       description="Validate a tidy CSV (SPEC section 4) and print one summary row per curve; "
+                       description="Validate a tidy CSV (docs/guide/curves.md) and print one summary row per curve; "
                                    "exit 2 with the first problem found.")
     p.add_argument("file", type=Path, help="the tidy CSV")
     p.add_argument("--seed", type=int, default=0, help="accepted for uniformity; nothing is random here")

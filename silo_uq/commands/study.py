@@ -20,7 +20,7 @@ def add(sub):
     p.add_argument("--sobol-n-max", type=power_of_two, default=2**16, help="cap on the Sobol N (default 65536)")
     p.add_argument("--draws", type=int, default=1000, help="posterior and prior draws propagated (default 1000)")
     p.add_argument("--variants", help="also compare these variants of the mixture physics (comma-separated, or all; "
-                                      "SPEC section 8.5): compare.csv, adequacy.csv, measured.csv, compare.html, and "
+                                      "docs/guide/variants.md): compare.csv, adequacy.csv, measured.csv, compare.html, and "
                                       "index.html opens with the verdict")
     p.set_defaults(run=_run)
 

@@ -1,4 +1,4 @@
-"""``silo-uq surge``: the opening, the surge and the flow rates on each side of it, from the data alone (SPEC §8.4)."""
+"""``silo-uq surge``: the opening, the surge and the flow rates on each side of it, from the data alone (docs/guide/surge.md)."""
 from __future__ import annotations
 
 from pathlib import Path

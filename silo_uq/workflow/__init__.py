@@ -1,5 +1,5 @@
 """The stages of a study, one function each, shared by the command line and
-the Python API (SPEC §9.1).
+the Python API (docs/extending.rst).
 
 Each ``run_*`` takes a :class:`~silo_uq.uq.study.Study` (and the result it
 builds on) and returns a frozen result object that carries what was

@@ -23,7 +23,7 @@ DRAWS = 400
 #: log-likelihood of every draw of a long chain costs minutes and hundreds of MB for an elpd_loo that moves by
 #: far less than its standard error.
 LOO_DRAWS = 4000
-#: Columns of measured.csv that a comparison reads (SPEC §8.4).
+#: Columns of measured.csv that a comparison reads (docs/guide/surge.md).
 MEASURED_COLUMNS = ("curve", "qoi", "q2.5", "q50", "q97.5")
 
 
@@ -119,7 +119,7 @@ def check_comparable(study: Study, variants) -> None:
 
 
 def read_measured(path, curves) -> pd.DataFrame:
-    """measured.csv of ``silo-uq surge`` (SPEC §8.4), checked against the curves (``StudyError`` if it does not fit)."""
+    """measured.csv of ``silo-uq surge`` (docs/guide/surge.md), checked against the curves (``StudyError`` if it does not fit)."""
     try:
         frame = pd.read_csv(path, comment="#")
     except (OSError, ValueError) as exc:
