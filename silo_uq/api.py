@@ -62,6 +62,12 @@ def read_curves(source, name: str = "<DataFrame>") -> CurveSet:
     -------
     CurveSet
         Validated alike: a bad value raises ``DataError`` (a ``ValueError``) naming curve and row.
+
+    Examples
+    --------
+    >>> curves = su.read_curves(su.bundled_data_path())
+    >>> len(curves), curves.synthetic
+    (35, True)
     """
     if isinstance(source, CurveSet):
         return source
@@ -130,6 +136,12 @@ def simulate(scene, params: dict, times) -> pd.DataFrame:
         Columns time_s, mass_g, flow_rate_g_s, level_grains_cm,
         level_liquid_cm (those of ``silo-uq simulate``'s curve.csv); attrs
         scene, t_surge_s, t_empty_s.  ``ValueError`` outside the model's domain.
+
+    Examples
+    --------
+    >>> frame = su.simulate("mixture:4.3:250", {"phi": 0.635, "Cd": 0.9, "kozeny": 180.0, "beta": 5.9}, [0.0, 30.0])
+    >>> print(f"M0 {frame.mass_g[0]:.1f} g, surge at {frame.attrs['t_surge_s']:.1f} s")
+    M0 1207.4 g, surge at 96.6 s
     """
     scenes = _scenes(scene)
     if len(scenes) != 1:
@@ -185,6 +197,13 @@ def calibrate(curves, priors=None, *, variant: str = "paper", seed: int = 2018, 
     Returns
     -------
     Calibration
+
+    Examples
+    --------
+    >>> frame = su.curves_frame(su.read_curves(su.bundled_data_path()))
+    >>> fit = su.calibrate(frame[frame.curve == "water-D4.3"], max_steps=2000, min_ess=200, progress=False)
+    >>> fit.converged, list(fit.summary.parameter)
+    (True, ['Cd', 'sigma_water'])
     """
     sampler = {k: v for k, v in {"walkers": walkers, "start": start,
                                  "errors_in_variables": errors_in_variables}.items() if v}
@@ -211,6 +230,14 @@ def propagate(fit: Calibration, scenes=None, *, draws: int = 1000, band_draws: i
     -------
     Propagation
         ``.qoi`` is qoi.csv (with a ``unit`` column: s, kg/s, or "" for the ratio).
+
+    Examples
+    --------
+    >>> frame = su.curves_frame(su.read_curves(su.bundled_data_path()))
+    >>> fit = su.calibrate(frame[frame.curve == "water-D4.3"], max_steps=2000, min_ess=200, progress=False)
+    >>> table = su.propagate(fit, draws=200, band_draws=50).qoi
+    >>> list(table.qoi), list(table.unit)
+    (['t_empty', 'q_initial'], ['s', 'kg/s'])
     """
     if not isinstance(fit, Calibration):
         raise TypeError(f"propagate takes the Calibration of su.calibrate, not {type(fit).__name__}")
@@ -249,6 +276,12 @@ def sobol(scenes=None, priors=None, qoi="t_surge", *, variant: str | None = None
     -------
     Sensitivity
         ``.indices`` is sobol.csv.
+
+    Examples
+    --------
+    >>> result = su.sobol("water:5", qoi="t_empty", n=256, n_max=256, time_resolved=False, progress=False)
+    >>> result.indices[["parameter", "ST"]].round(2).values.tolist()
+    [['Cd', 1.0]]
     """
     qois = (qoi,) if isinstance(qoi, str) else tuple(qoi)
     scenes = None if scenes is None else tuple(_scenes(scenes))
@@ -281,6 +314,13 @@ def measure_surge(curves, priors=None, *, seed: int = 2018, window: float | None
     -------
     SurgeMeasurement
         ``.measured`` is measured.csv.
+
+    Examples
+    --------
+    >>> frame = su.curves_frame(su.read_curves(su.bundled_data_path()))
+    >>> surge = su.measure_surge(frame[frame.curve == "mixture-D4.3-d250"], progress=False)
+    >>> sorted(surge.measured.qoi)  # doctest: +NORMALIZE_WHITESPACE
+    ['flow_ratio', 'q_after', 'q_before', 't_open', 't_surge']
     """
     study = Study(read_curves(curves), _priors(priors), seed=seed, workers=workers, physics=False)
     return workflow.run_surge(study, window=window, progress=progress)
@@ -307,6 +347,12 @@ def compare(curves, priors=None, variants="all", *, seed: int = 2018, max_steps:
     Returns
     -------
     Comparison
+
+    Examples
+    --------
+    >>> comparison = su.compare(su.bundled_data_path(), variants=["paper", "viscous_jet"])  # doctest: +SKIP
+    >>> comparison.preferred, comparison.misfits()  # doctest: +SKIP
+    >>> comparison.write("out/compare")  # doctest: +SKIP
     """
     study = Study(read_curves(curves), _priors(priors), seed=seed, workers=workers)
     if measured is not None and not isinstance(measured, pd.DataFrame):
@@ -338,6 +384,10 @@ def study(curves=None, priors=None, *, scenes=None, variant: str = "paper", vari
     -------
     StudyResult
         ``.write(out)`` writes every file of the study and index.html.
+
+    Examples
+    --------
+    >>> su.study().write("out/study")  # the bundled data, about a minute on 2 cores  # doctest: +SKIP
     """
     described = Study(read_curves(bundled_data_path() if curves is None else curves), _priors(priors),
                       variant=variant, seed=seed, workers=workers,
@@ -350,7 +400,28 @@ def study(curves=None, priors=None, *, scenes=None, variant: str = "paper", vari
 
 
 def plot_curve(frame: pd.DataFrame, column: str = "mass_g", ax=None):
-    """One column of :func:`simulate`'s frame against t, the surge marked; the Figure."""
+    """One column of :func:`simulate`'s frame against t, the surge marked.
+
+    Parameters
+    ----------
+    frame : DataFrame
+        :func:`simulate`'s frame.
+    column : str
+        The column to draw: ``mass_g`` [g], ``flow_rate_g_s`` [g/s], ``level_grains_cm`` or ``level_liquid_cm`` [cm].
+    ax : matplotlib Axes, optional
+        Where to draw (default: a new figure).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Examples
+    --------
+    >>> frame = su.simulate("water:4.3", {"Cd": 0.9}, [0.0, 10.0, 20.0])
+    >>> fig = su.plot_curve(frame, "flow_rate_g_s")
+    >>> fig.axes[0].get_ylabel()
+    'flow rate Q [g/s]'
+    """
     from silo_uq.reports.curves import draw_curve
 
     return draw_curve(_axes(ax), frame, column).figure
@@ -358,7 +429,30 @@ def plot_curve(frame: pd.DataFrame, column: str = "mass_g", ax=None):
 
 def plot_fit(fit: Calibration, curve: str, ax=None, draws: int = 200):
     """One calibrated curve as the gauge read it, with the posterior median
-    and 95% band of the model (its own t0, φ and tare); the Figure."""
+    and 95% band of the model (its own t0, φ and tare).
+
+    Parameters
+    ----------
+    fit : Calibration
+    curve : str
+        The id of a calibrated curve.
+    ax : matplotlib Axes, optional
+        Where to draw (default: a new figure).
+    draws : int
+        Posterior draws behind the band.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Masses in g against time in s.
+
+    Examples
+    --------
+    >>> frame = su.curves_frame(su.read_curves(su.bundled_data_path()))
+    >>> fit = su.calibrate(frame[frame.curve == "water-D4.3"], max_steps=2000, min_ess=200, progress=False)
+    >>> su.plot_fit(fit, "water-D4.3").axes[0].get_ylabel()
+    'mass in silo M [g]'
+    """
     from silo_uq.reports.calibration import draw_fit, fit_panels
     from silo_uq.uq.propagation import draws_from
 

@@ -88,3 +88,16 @@ def test_no_development_history_where_a_user_reads():
         text = path.read_text(encoding="utf-8")
         assert not re.search(r"\bsessions?\b", text, re.I), path
         assert "SPEC" not in text, path  # the contract lives outside the repository; the docs are the reference
+
+
+def test_the_api_examples_run():
+    import doctest
+
+    import matplotlib
+
+    import silo_uq
+    import silo_uq.api
+
+    matplotlib.use("Agg")
+    result = doctest.testmod(silo_uq.api, extraglobs={"su": silo_uq}, optionflags=doctest.NORMALIZE_WHITESPACE)
+    assert result.failed == 0 and result.attempted >= 20

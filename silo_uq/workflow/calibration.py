@@ -56,6 +56,12 @@ class Calibration:
         pointwise log-likelihood, the study as JSON).
     seconds : float
         Wall time of the MCMC and the InferenceData [s].
+
+    Examples
+    --------
+    >>> fit = su.calibrate(su.bundled_data_path())  # doctest: +SKIP
+    >>> fit.converged, fit.summary.set_index("parameter").loc["phi", "mean"]  # doctest: +SKIP
+    >>> fit.write("out/calibrate")  # posterior.nc, summary.csv, figures, calibration.html  # doctest: +SKIP
     """
 
     study: Study

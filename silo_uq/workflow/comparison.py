@@ -48,6 +48,12 @@ class Comparison:
         The variant whose calibration was given (a study's own; its posterior is the study's posterior.nc).
     seconds : float
         Wall time [s].
+
+    Examples
+    --------
+    >>> comparison = su.compare("data/lablike_paper.csv", "priors/gauge.toml")  # doctest: +SKIP
+    >>> comparison.preferred, comparison.misfits()  # doctest: +SKIP
+    >>> comparison.write("out/compare")  # compare.csv, adequacy.csv, runs.csv, compare.html  # doctest: +SKIP
     """
 
     study: Study

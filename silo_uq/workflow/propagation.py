@@ -57,6 +57,12 @@ class Propagation:
         kind → [(title, bands, data)]: the credible bands of every scene, for the figures.
     seconds : float
         Wall time [s].
+
+    Examples
+    --------
+    >>> prediction = su.propagate(fit, scenes="mixture:8:300")  # doctest: +SKIP
+    >>> prediction.qoi[["qoi", "unit", "q2.5", "q50", "q97.5"]]  # doctest: +SKIP
+    >>> prediction.write("out/propagate")  # qoi.csv, claims.csv, coverage.csv, band figures  # doctest: +SKIP
     """
 
     study: Study

@@ -81,6 +81,12 @@ class Sensitivity:
         sobol_time.csv: the indices of M(t) and Q(t) against time.
     qoi_seconds, seconds : float
         Wall time of the QoIs' indices and of everything [s].
+
+    Examples
+    --------
+    >>> result = su.sobol("mixture:4.3:250", qoi="t_surge")  # doctest: +SKIP
+    >>> result.sentences  # what dominates, in words  # doctest: +SKIP
+    >>> result.write("out/sobol")  # sobol.csv, figures, sensitivity.html  # doctest: +SKIP
     """
 
     study: Study

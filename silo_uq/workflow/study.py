@@ -38,7 +38,25 @@ class StudyOptions:
 
 @dataclass(frozen=True)
 class StudyResult:
-    """What :func:`run_study` computed: each stage's result and the stage times [s]."""
+    """What :func:`run_study` computed: each stage's result and the stage times [s].
+
+    Attributes
+    ----------
+    study : Study
+    sensitivity : Sensitivity
+    calibration : Calibration
+    propagation : Propagation
+    comparison : Comparison or None
+        With variants to compare.
+    times : dict
+        Stage → wall time [s], and ``total``.
+
+    Examples
+    --------
+    >>> result = su.study()  # the bundled SYNTHETIC data  # doctest: +SKIP
+    >>> result.times["total"], result.calibration.converged  # doctest: +SKIP
+    >>> result.write("out/study")  # every stage's files and index.html  # doctest: +SKIP
+    """
 
     study: Study
     sensitivity: Sensitivity

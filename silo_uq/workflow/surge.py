@@ -27,6 +27,12 @@ class SurgeMeasurement:
         curve id → (t [s], M [g]) of the fit at the posterior median, or None.
     seconds : float
         Wall time [s].
+
+    Examples
+    --------
+    >>> surge = su.measure_surge("data/lablike_paper.csv", "priors/gauge.toml")  # doctest: +SKIP
+    >>> surge.measured.query("qoi == 't_surge'")[["curve", "q2.5", "q50", "q97.5"]]  # doctest: +SKIP
+    >>> surge.write("out/surge")  # measured.csv, surge.png  # doctest: +SKIP
     """
 
     study: Study
