@@ -538,10 +538,26 @@ def load_curves(path) -> CurveSet:
 
 
 def curves_frame(curves) -> "pd.DataFrame":
-    """The tidy table of ``curves`` (a :class:`CurveSet` or Curves) in the
-    file's columns and units (docs/guide/curves.md and docs/guide/curves.md): each curve's mass in the
-    column it was measured in, its set-up, and mass_sd_g / time_sd_s where
-    given; :func:`silo_uq.api.read_curves` reads it back."""
+    """The tidy table of curves in the curve file's columns and units (docs/guide/curves.md).
+
+    Parameters
+    ----------
+    curves : CurveSet or sequence of Curve
+
+    Returns
+    -------
+    DataFrame
+        Each curve's mass in the column it was measured in (``mass_g`` [g],
+        ``mass_frac`` or ``discharged_g`` [g]), its set-up, and
+        ``mass_sd_g`` / ``time_sd_s`` where given;
+        :func:`silo_uq.api.read_curves` reads it back.
+
+    Examples
+    --------
+    >>> frame = su.curves_frame(su.read_curves(su.bundled_data_path()))
+    >>> list(frame.columns[:6])
+    ['curve', 'scene', 'aperture_mm', 'grain_um', 'time_s', 'mass_g']
+    """
     import pandas as pd
 
     frames = []
@@ -560,7 +576,13 @@ def curves_frame(curves) -> "pd.DataFrame":
 
 
 def bundled_data_path():
-    """Path of the bundled (synthetic) dataset."""
+    """The path of the bundled SYNTHETIC curve file, ``data/synthetic_paper.csv``.
+
+    Returns
+    -------
+    importlib.resources.abc.Traversable
+        A path-like object (``str()`` of it is the file's path).
+    """
     from importlib.resources import files
 
     return files("silo_uq.data") / "synthetic_paper.csv"

@@ -535,11 +535,30 @@ def _noise_model(where, table) -> str:
 
 
 def load_priors(path=None) -> PriorSet:
-    """Load a priors file; the bundled ``priors/paper.toml`` by default.  A
-    partial file takes each table it leaves out from ``priors/paper.toml``
-    (docs/guide/priors.md), and :meth:`PriorSet.origin` says which file each came from;
-    a file's own table of a parameter (``[phi]`` per curve, say) replaces the
-    default's whole."""
+    """Load a priors file (docs/guide/priors.md).
+
+    A partial file takes each table it leaves out from the bundled
+    ``priors/paper.toml``, and :meth:`PriorSet.origin` says which file each
+    came from; a file's own table of a parameter (``[phi]`` per curve, say)
+    replaces the default's whole.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        The TOML file (default: the bundled ``priors/paper.toml``).
+
+    Returns
+    -------
+    PriorSet
+        ``PriorsError`` (a ``ValueError``) naming the file, the table and the
+        problem for a bad file.
+
+    Examples
+    --------
+    >>> priors = su.load_priors()
+    >>> priors.noise_model, priors.free["phi"].args["mean"]
+    ('iid', 0.635)
+    """
     from silo_uq import priors
 
     default = Path(str(priors.path()))
