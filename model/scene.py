@@ -48,7 +48,16 @@ class Scene:
     ValueError
         For an unknown kind, a non-finite or non-positive dimension, a missing
         or superfluous grain size, an aperture not smaller than the silo, or a
-        mixture whose liquid does not stand above the grains.
+        mixture whose liquid does not stand above the grains; a value that
+        looks like millimetres where metres are expected is named as such.
+
+    Examples
+    --------
+    >>> from silo_uq.model import Scene
+    >>> Scene("mixture", aperture=4.3e-3, grain=250e-6).parameters
+    ('phi', 'Cd', 'kozeny', 'beta')
+    >>> Scene("water", 5e-3, silo_diameter=0.05).parameters
+    ('Cd',)
     """
 
     kind: str

@@ -207,8 +207,8 @@ class Likelihood:
                              f"{self.noise.name!r} is not Gaussian (remove the tare prior or choose iid or ou)")
         present = [k for k in model.KINDS if np.any(kinds == k)]
         #: The noise model's own parameters the curves need (``tcorr_<kind>``, ...), and their points.
-        self.correlation_names = [n for k in present for n in noise_models.parameter_names(self.noise, k)]
-        missing = [n for n in self.correlation_names if n not in priors]
+        self.noise_model_parameters = [n for k in present for n in noise_models.parameter_names(self.noise, k)]
+        missing = [n for n in self.noise_model_parameters if n not in priors]
         if missing:
             raise ValueError(f"the priors lack {', '.join(missing)}, which the {self.noise.name} noise model needs "
                              "(one per scene kind; priors/gauge.toml has the OU model's tcorr_<kind> in s)")
@@ -226,7 +226,7 @@ class Likelihood:
         used = {name for c, own in zip(self.curves, self.own) for name in c.scene.parameters if name not in own}
         per_fill = tuple(coordinate for own in self.own for coordinate in own.values())
         return (tuple(n for n in model.registry.parameter_limits() if n in used) + tuple(self.noise_names)
-                + tuple(self.correlation_names) + self.t0_names + per_fill)
+                + tuple(self.noise_model_parameters) + self.t0_names + per_fill)
 
     def simulate(self, params):
         """:class:`model.SimulationResult` of every kept curve, in order."""
