@@ -69,7 +69,7 @@ def test_import_wpd_carries_the_setup_and_widens_an_older_file(tmp_path):
     [
         ([], "has 2 datasets"),
         (["--dataset", "nope"], "no dataset 'nope'"),
-        (["--dataset", "D=4.3 mm d=250 um", "--y-unit", "kg"], "is the column in mg"),
+        (["--dataset", "D=4.3 mm d=250 um", "--y-unit", "kg"], "give --y-unit mg"),
         (["--dataset", "D=4.3 mm d=250 um", "--curve", "existing"], "already has a curve 'existing'"),
     ],
 )

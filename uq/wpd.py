@@ -16,6 +16,7 @@ import csv
 import io
 import json
 import math
+import re
 from pathlib import Path
 
 
@@ -55,6 +56,12 @@ def _single_dataset(path, rows):
 
 
 def _read_csv(path, text):
+    first = next((ln for ln in text.splitlines() if ln.strip()), "")
+    if ";" in first:
+        comma = any(re.search(r"\d,\d", part) for part in first.split(";"))
+        raise WPDError(f"{path}, line 1: the fields are separated by ';'" + (" and the numbers have decimal commas"
+                       if comma else "") + f" ({first.strip()[:40]!r}); export with ',' between fields and '.' as the "
+                       "decimal point (WebPlotDigitizer's export settings), or convert the file")
     rows = list(csv.reader(io.StringIO(text)))
     single = _single_dataset(path, rows)
     if single is not None:

@@ -20,7 +20,8 @@ def add(sub):
     p.add_argument("--aperture-mm", required=True, type=positive_number, help="orifice diameter D [mm]")
     p.add_argument("--grain-um", type=positive_number, help="grain diameter d [µm] (dry and mixture)")
     for name, value in model.NOMINAL.items():
-        p.add_argument(f"--{name}", type=float, default=value, help=f"parameter {name} (default {value:g})")
+        p.add_argument(f"--{name.replace('_', '-')}", dest=name, type=float, default=value,
+                       help=f"parameter {name} (default {value:g})")
     add_setup_arguments(p)
     p.add_argument("--variant", default="paper", help="model variant of the physics (default: paper)")
     p.add_argument("--points", type=int, default=400, help="number of output times (default 400)")
@@ -79,5 +80,6 @@ def _run_simulate(args) -> None:
         with atomic_path(args.out / "curve.png") as tmp:
             curve_figure(frame, scene.label()).savefig(tmp, dpi=120, format="png")
         written.append(args.out / "curve.png")
-    print(f"{scene.label()}: t_surge = {frame.attrs['t_surge_s']:.4g} s, t_empty = {frame.attrs['t_empty_s']:.4g} s; wrote "
-          + ", ".join(str(w) for w in written))
+    surge = frame.attrs["t_surge_s"]
+    times = (f"t_surge = {surge:.4g} s, " if np.isfinite(surge) else "") + f"t_empty = {frame.attrs['t_empty_s']:.4g} s"
+    print(f"{scene.label()}: {times}; wrote " + ", ".join(str(w) for w in written))

@@ -13,7 +13,7 @@ def add(sub):
                        description="Measure from each curve alone, without the paper's equations, when the orifice "
                                    "opened (t_open) and, for mixtures, when the grains ran out (t_surge, from the "
                                    "opening) and the mean flow rates just before and after (q_before, q_after, "
-                                   "flow_ratio), with 95%% intervals: OUT/measured.csv and OUT/surge.png.")
+                                   "flow_ratio), with 95% intervals: OUT/measured.csv and OUT/surge.png.")
     p.add_argument("--data", type=Path, help="tidy CSV of curves (default: the bundled SYNTHETIC dataset)")
     p.add_argument("--priors", type=Path, help="priors file for the observation model: noise model, t0 and "
                                                "tcorr_<kind> priors (default: the bundled priors/paper.toml)")
