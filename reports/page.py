@@ -18,7 +18,7 @@ def page(title, facts, sentences, images, tables=(), *, verdict=(), links=()):
     """One self-contained report page (HTML; images beside it).
 
     ``verdict``: (ok, text) lines the page opens with (ok False: a warning a
-    reader must see); ``links``: (label, file name or None, note): the other
+    reader must see; None: a plain statement, neither ticked nor a warning); ``links``: (label, file name or None, note): the other
     pages and the tables (None: not written, the note says why); ``facts``:
     lines of what was run (a line starting "SYNTHETIC" is shown as a warning
     box); ``sentences``: the findings in words; ``images``: (caption, file
@@ -33,13 +33,15 @@ def page(title, facts, sentences, images, tables=(), *, verdict=(), links=()):
              ".warn{background:#fff3cd;padding:0.5em;border:1px solid #e0c36a}"
              ".verdict{border:2px solid #888;padding:0.3em 1em;margin:1em 0}.verdict li.bad{color:#8a1c00;"
              "font-weight:bold}.verdict li.bad::marker{content:'⚠ '}.verdict li.good::marker{content:'✓ '}"
+             ".verdict li.plain::marker{content:'• '}"
              ".note{font-size:0.85em;color:#444}</style></head><body>",
              f"<h1>{esc(title)}</h1>"]
     for warn in [f for f in facts if f.startswith("SYNTHETIC")]:
         parts.append(f"<p class='warn'>{esc(warn)}</p>")
     if verdict:
         parts.append("<div class='verdict'><h2>Verdict</h2><ul>" + "".join(
-            f"<li class='{'good' if ok else 'bad'}'>{esc(text)}</li>" for ok, text in verdict) + "</ul></div>")
+            f"<li class='{'plain' if ok is None else 'good' if ok else 'bad'}'>{esc(text)}</li>"
+            for ok, text in verdict) + "</ul></div>")
     if links:
         parts.append("<p>" + " · ".join(
             f"<a href='{esc(name)}'>{esc(label)}</a>" + (f" ({esc(note)})" if note else "") if name

@@ -64,18 +64,20 @@ def claims(table) -> list[tuple[bool, str]]:
     return lines
 
 
-def comparison(table, adequacy, runs, first=None) -> list[tuple[bool, str]]:
+def comparison(table, adequacy, runs, first=None) -> list[tuple[bool | None, str]]:
     """The lines of a comparison of variants: which variant LOO prefers and
-    by how much (``table``: compare.csv), the Pareto-k warnings, the chains
+    by how much (``table``: compare.csv; ok only for a clear preference,
+    an elpd difference above two standard errors, else None: neither a
+    tick nor a warning), the Pareto-k warnings, the chains
     that did not converge (``runs``: runs.csv), and for each variant
     (``first`` first) the curves whose surge it misses (``adequacy``:
     adequacy.csv)."""
     best, second = table.iloc[0], table.iloc[1]
     gap = second.elpd_diff
     clear = gap > 2 * second.dse
-    lines = [(True, f"The data prefer {best.variant}: its PSIS-LOO elpd is {number(gap)} above {second.variant}'s "
-                    f"(se of the difference {number(second.dse)}" + ("" if clear else "; not a clear preference")
-                    + ").")]
+    lines = [(True if clear else None,
+              f"The data prefer {best.variant}: its PSIS-LOO elpd is {number(gap)} above {second.variant}'s "
+              f"(se of the difference {number(second.dse)}" + ("" if clear else "; not a clear preference") + ").")]
     for row in table.itertuples():
         if str(row.warning).lower() == "true":
             lines.append((False, f"PSIS-LOO of {row.variant} is unreliable: "

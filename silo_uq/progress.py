@@ -84,11 +84,12 @@ class Progress:
             self._line(time.perf_counter())
 
 
-def mcmc_progress(max_steps: int, min_ess: float, stream=None):
+def mcmc_progress(max_steps: int, min_ess: float, stream=None, what: str = "MCMC"):
     """(progress, close) of a calibration: ``progress`` takes each
     :class:`~silo_uq.uq.sampler.Check`; the total shown is the step at
-    which the chain is expected to converge."""
-    bar = Progress("MCMC", max_steps, "step", stream=stream,
+    which the chain is expected to converge; ``what`` names the chain on
+    every line (e.g. the variant being sampled)."""
+    bar = Progress(what, max_steps, "step", stream=stream,
                    start=f"at most {max_steps:,} steps, until R-hat <= 1.01 and bulk ESS >= {min_ess:g} (a search of "
                          "the posterior's mode first, if a new chain)")
 

@@ -174,7 +174,7 @@ def test_study_with_variants_opens_with_which_physics_the_data_prefer(small):
     assert not (out / "posterior_paper.nc").exists()  # the study's own posterior is posterior.nc
     html = (out / "index.html").read_text()
     verdict = html[html.index("<div class='verdict'>"):html.index("</div>")]
-    items = re.findall(r"<li class='(good|bad)'>(.*?)</li>", verdict)
+    items = re.findall(r"<li class='(good|bad|plain)'>(.*?)</li>", verdict)
     assert items[0][1].startswith("The data prefer")
     paper_line = next(i for i, (_, text) in enumerate(items) if text.startswith("paper "))
     jet_line = next(i for i, (_, text) in enumerate(items) if text.startswith("viscous_jet "))
@@ -202,3 +202,30 @@ def test_the_slow_jet_process_has_the_papers_rising_ratio():
         assert abs(m[1] - m[2]) < 1e-6 * m[0]
         ratios[d] = ((m[2] - m[3]) / after) / ((m[0] - m[1]) / 5.0)
     assert ratios[100e-6] > 3.3 and ratios[690e-6] < 1.8
+
+
+def test_no_clear_preference_gets_no_tick_and_the_page_shows_it_plain():
+    from silo_uq.reports.page import page
+    from silo_uq.reports.verdict import comparison
+
+    table = pd.DataFrame({"variant": ["viscous_jet", "paper"], "rank": [0, 1], "elpd_loo": [10.0, 9.0],
+                          "elpd_diff": [0.0, 1.0], "dse": [0.0, 1.2], "warning": [False, False]})
+    adequacy = pd.DataFrame({"variant": ["paper", "viscous_jet"], "curve": ["a", "a"], "pareto_k_max": [0.1, 0.1],
+                             "verdict": ["ok", "ok"]})
+    runs = pd.DataFrame({"variant": ["paper", "viscous_jet"], "converged": [True, True], "steps": [10, 10]})
+    first = comparison(table, adequacy, runs)[0]
+    assert first[0] is None and "not a clear preference" in first[1]
+    html = page("t", [], [], [], verdict=[first])
+    assert "<li class='plain'>The data prefer viscous_jet" in html and "li class='good'" not in html
+    assert comparison(table.assign(dse=[0.0, 0.3]), adequacy, runs)[0][0] is True  # 1 > 2 x 0.3: clear
+
+
+def test_compare_says_which_chains_did_not_converge_and_why(small, tmp_path, capsys):
+    assert main(["compare", "--data", str(small / "d.csv"), "--measured", str(small / "measured.csv"),
+                 "--variants", "paper,dilated_bed", "--max-steps", "100", "--min-ess", "1e6", "--workers", "1",
+                 "--out", str(tmp_path / "out")]) == 0
+    captured = capsys.readouterr()
+    assert "NOT converged: paper, dilated_bed (2 of 2 chains)" in captured.out
+    assert "MCMC paper: " in captured.err and "MCMC dilated_bed: " in captured.err  # the progress names the variant
+    assert "not converged within 100 steps: " in captured.err
+    assert "the smallest bulk ESS" in captured.err and "is below 1e+06 (--min-ess)" in captured.err

@@ -40,6 +40,8 @@ def _run(args) -> None:
                                 executor=executor)
         result.write(staging.dir, executor)
     staging.publish()
-    misfits = result.misfits()
+    misfits, unconverged = result.misfits(), result.unconverged
     print(f"compare: LOO prefers {result.preferred}; misfit curves: "
-          + ", ".join(f"{v} {misfits.get(v, 0)}" for v in variants) + f"; open {args.out / 'compare.html'}")
+          + ", ".join(f"{v} {misfits.get(v, 0)}" for v in variants)
+          + (f"; NOT converged: {', '.join(unconverged)} ({len(unconverged)} of {len(variants)} chains)"
+             if unconverged else "; every chain converged") + f"; open {args.out / 'compare.html'}")

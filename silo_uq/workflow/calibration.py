@@ -129,7 +129,8 @@ def prepare_posterior(study: Study):
 
 
 def run_calibration(study: Study, options: SamplerOptions = SamplerOptions(), *, store=None, posterior=None,
-                    moves=None, executor=None, max_draws: int | None = None, progress: bool = True) -> Calibration:
+                    moves=None, executor=None, max_draws: int | None = None, progress: bool = True,
+                    label: str = "MCMC") -> Calibration:
     """Sample the posterior of ``study`` and build its InferenceData.
 
     Parameters
@@ -153,6 +154,8 @@ def run_calibration(study: Study, options: SamplerOptions = SamplerOptions(), *,
         At most this many draws in the InferenceData (thinned further).
     progress : bool
         Report the chain's progress on stderr.
+    label : str
+        How the progress lines name the chain.
 
     Returns
     -------
@@ -165,7 +168,7 @@ def run_calibration(study: Study, options: SamplerOptions = SamplerOptions(), *,
     from silo_uq.uq.sampler.chainstore import ChainMismatch
 
     posterior = posterior or prepare_posterior(study)
-    report, close = mcmc_progress(options.max_steps, options.min_ess) if progress else (None, lambda: None)
+    report, close = mcmc_progress(options.max_steps, options.min_ess, what=label) if progress else (None, lambda: None)
 
     def run():
         return calibrate(posterior, seed=study.seed, walkers=study.sampler.get("walkers"),

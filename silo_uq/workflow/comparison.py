@@ -4,7 +4,6 @@ measured from the data alone (compare.csv, adequacy.csv, runs.csv,
 measured.csv, posterior_<variant>.nc, compare.png, compare.html)."""
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -75,6 +74,11 @@ class Comparison:
     def preferred(self) -> str:
         """The variant PSIS-LOO ranks first."""
         return str(self.table.variant.iloc[0])
+
+    @property
+    def unconverged(self) -> list[str]:
+        """The variants whose chain did not converge."""
+        return [v for v, c in self.calibrations.items() if not c.converged]
 
     def misfits(self) -> dict:
         """variant → how many curves it misfits."""
@@ -184,14 +188,12 @@ def run_comparison(study: Study, variants="all", options: SamplerOptions = Sampl
         measured = run_surge(study, executor=executor, progress=progress).measured
     calibrations, rows = {}, []
     for variant in variants:
-        if progress:
-            print(f"compare: calibrating {variant}", file=sys.stderr, flush=True)
         if calibrated is not None and variant == calibrated.study.variant:
             calibration = calibrated
         else:
             calibration = run_calibration(study.replace(variant=variant), options, executor=executor,
                                           store=stores(f"chain_{variant}.h5") if stores else None,
-                                          max_draws=LOO_DRAWS, progress=progress)
+                                          max_draws=LOO_DRAWS, progress=progress, label=f"MCMC {variant}")
         params = draws_from(calibration.idata, "posterior", DRAWS, seed=study.seed)
         noise = {noise_name(k): params[noise_name(k)] for k in model.KINDS if noise_name(k) in params}
         coverage = predictive_coverage(calibration.curves, params, noise, study.seed,

@@ -207,26 +207,30 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
         return int(backend.extras.get("adapted_at", 0))
 
     def check():
-        """The convergence check of the chain so far: (τ, converged)."""
+        """The convergence check of the chain so far: (τ, converged, what failed)."""
         with np.errstate(invalid="ignore"):  # a coordinate no walker has moved yet: τ is NaN, and shown as such
             tau = emcee.autocorr.integrated_time(sampler.get_chain()[start_of_segment():], tol=0)
         length = sampler.iteration - start_of_segment()
         burn, thin = burn_and_thin(tau, length)
         rhat, ess = diagnostics(sampler.get_chain(discard=start_of_segment() + burn, thin=thin))
-        converged = bool(np.all(np.isfinite(tau)) and np.all(tau_multiple * tau < length)
-                         and rhat <= rhat_max and ess >= min_ess)
+        failed = ([] if np.all(np.isfinite(tau)) and np.all(tau_multiple * tau < length) else
+                  [f"{tau_multiple:g} tau = {tau_multiple * np.max(tau):.0f} steps is longer than the chain's "
+                   f"{length} since its last refit"])
+        failed += [] if rhat <= rhat_max else [f"R-hat {rhat:.3f} is above {rhat_max:g}"]
+        failed += [] if ess >= min_ess else [f"the smallest bulk ESS {ess:.0f} is below {min_ess:g} (--min-ess)"]
+        converged = not failed
         if progress:
             expected = sampler.iteration if converged else min(max_steps, _expected_steps(
                 sampler.iteration, start_of_segment(), tau, rhat, ess, walkers, adapt_at, tau_multiple, rhat_max,
                 min_ess, check_every))
             progress(Check(sampler.iteration, max_steps, float(np.max(tau)), rhat, ess, expected, converged))
-        return tau, converged
+        return tau, converged, failed
 
     # Decisions are taken at multiples of check_every only, from the chain so far,
     # so that a resumed run stops exactly where an uninterrupted one does.
-    tau, converged = np.full(k, np.inf), False
+    tau, converged, failed = np.full(k, np.inf), False, ["the chain is shorter than one check"]
     if sampler.iteration - start_of_segment() >= check_every:
-        tau, converged = check()
+        tau, converged, failed = check()
     while not converged and sampler.iteration < max_steps:
         chunk = min(check_every - sampler.iteration % check_every, max_steps - sampler.iteration)
         state = sampler.run_mcmc(state, chunk, progress=False,  # fewer walkers than coordinates is
@@ -246,13 +250,17 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
                     sampler.iteration, start_of_segment(), np.inf, np.nan, np.nan, walkers, adapt_at, tau_multiple,
                     rhat_max, min_ess, check_every)), False))
             continue
-        tau, converged = check()
-    burn, thin = burn_and_thin(tau, sampler.iteration - start_of_segment())
-    burn += start_of_segment()
+        tau, converged, failed = check()
+    start = start_of_segment()
+    if sampler.iteration == start:  # the budget ended on a refit: keep the whole chain rather than none
+        start = 0
+        with np.errstate(invalid="ignore"):
+            tau = emcee.autocorr.integrated_time(sampler.get_chain(), tol=0)
+    burn, thin = burn_and_thin(tau, sampler.iteration - start)
+    burn += start
     Z = sampler.get_chain(discard=burn, thin=thin)
     X = posterior.physical(Z.reshape(-1, k)).reshape(Z.shape)
-    notes = [] if converged else [f"not converged within {max_steps} steps (chain {sampler.iteration} steps, "
-                                  f"{tau_multiple:g} tau = {tau_multiple * np.max(tau):.0f})"]
+    notes = [] if converged else [f"not converged within {max_steps} steps: " + "; ".join(failed)]
     return CalibrationResult(names=posterior.names, samples=X, log_prob=sampler.get_log_prob(discard=burn, thin=thin),
                              tau=tau, steps=sampler.iteration, burn=burn, thin=thin, converged=converged,
                              acceptance=float(np.mean(sampler.acceptance_fraction)), resumed_from=resumed,
