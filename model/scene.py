@@ -152,7 +152,8 @@ def paper_grid(kind: str, variant: str = registry.DEFAULT_VARIANT) -> list[Scene
 
 
 def _unit_hint(value: float, unit: str, scale: float, limit: float) -> str:
-    """``"; Scene takes SI units (m): ..."`` when ``value`` [m] would fit below ``limit`` [m] read in ``unit``."""
-    if value * scale < limit:
+    """``"; Scene takes SI units (m): ..."`` when ``value`` [m] is a metre or more (no silo's aperture or grain
+    is) and would fit below ``limit`` [m] read in ``unit``."""
+    if value >= 1.0 and value * scale < limit:
         return f"; Scene takes SI units (m): {value:g} looks like {unit}, i.e. {value * scale:g} m"
     return ""

@@ -142,7 +142,10 @@ def _check_not_normalized(args, name, ys):
     low, high = min(ys), max(ys)
     if not (-0.05 <= low and 0.9 <= high <= 1.02):
         return
-    scene = scene_from_columns(args.scene, args.aperture_mm, args.grain_um, setup_from_args(args, args.scene))
+    try:
+        scene = scene_from_columns(args.scene, args.aperture_mm, args.grain_um, setup_from_args(args, args.scene))
+    except ValueError:  # the curve's own check names what is wrong with the scene
+        return
     full = float(model.initial_mass(scene, model.NOMINAL)[0]) * 1e3  # g
     if abs(high * factor - full) > 0.1 * full:
         raise UsageError(f"{args.export} (dataset {name!r}): every value lies between {low:.3g} and {high:.3g}, as "
