@@ -156,30 +156,29 @@ def draw_fit(ax, title, t, m, grid, med, lo, hi):
 
 def fit_plot(kind, panels, ax=None):
     """Data, posterior median and 95% band of what the gauge reads for
-    every curve of a kind (``panels``: :func:`fit_panels`; ``ax``: (⌈panels/4⌉,
-    4) axes).  The Figure."""
-    cols = 4
+    every curve of a kind (``panels``: :func:`fit_panels`; ``ax``: (⌈panels/c⌉,
+    c) axes, c = min(4, panels)).  The Figure."""
+    cols = min(4, len(panels))
     rows = int(np.ceil(len(panels) / cols))
-    fig, axes, new = subplots(ax, rows, cols, figsize=(12, 2.3 * rows + 0.7))
+    fig, axes, new = subplots(ax, rows, cols, figsize=(3.0 * cols + 0.6, 2.3 * rows + 0.9))
     for ax, panel in zip(axes.flat, panels):
         draw_fit(ax, *panel).tick_params(labelsize=7)
     for ax in axes.flat[len(panels):]:
         ax.set_visible(False)
     axes[0, 0].legend(fontsize=6)
     axes[0, 0].set_ylabel("M [g]")
-    if new:
+    if new:  # the constrained layout keeps the title clear of the panels' titles
         fig.suptitle(f"Posterior fits, {kind} curves: M(t) [g] against t [s]")
-        fig.subplots_adjust(left=0.06, right=0.99, top=1 - 0.5 / fig.get_figheight(),
-                            bottom=0.4 / fig.get_figheight(), hspace=0.5, wspace=0.22)
+        fig.set_layout_engine("constrained")
     return fig
 
 
 def residual_plot(kind, panels, ax=None):
     """Data minus posterior median [g] for every curve of a kind, with the
-    fitted noise level as a band (``ax``: (⌈panels/4⌉, 4) axes).  The Figure."""
-    cols = 4
+    fitted noise level as a band (``ax``: (⌈panels/c⌉, c) axes, c = min(4, panels)).  The Figure."""
+    cols = min(4, len(panels))
     rows = int(np.ceil(len(panels) / cols))
-    fig, axes, new = subplots(ax, rows, cols, figsize=(12, 1.8 * rows + 0.7), sharey=True)
+    fig, axes, new = subplots(ax, rows, cols, figsize=(3.0 * cols + 0.6, 1.8 * rows + 0.9), sharey=True)
     for ax, (title, t, residual, sigma) in zip(axes.flat, panels):
         ax.axhspan(-2 * sigma, 2 * sigma, color="0.85", lw=0)
         ax.axhline(0, color="0.5", lw=0.8)
@@ -191,6 +190,5 @@ def residual_plot(kind, panels, ax=None):
     axes[0, 0].set_ylabel("residual [g]")
     if new:
         fig.suptitle(f"Residuals, {kind} curves (grey: +/- 2 sigma of the fitted noise)")
-        fig.subplots_adjust(left=0.06, right=0.99, top=1 - 0.5 / fig.get_figheight(),
-                            bottom=0.4 / fig.get_figheight(), hspace=0.6, wspace=0.1)
+        fig.set_layout_engine("constrained")
     return fig

@@ -10,11 +10,9 @@ def ratio_figure(adequacy, measured, synthetic: bool = False, ax=None):
     break; right: each curve's z for t_surge and the flow ratio, per variant,
     with the band |z| ≤ 3 inside which a curve counts as reproduced
     (``ax``: two axes).  The Figure; None without mixture curves."""
-    from matplotlib.ticker import NullFormatter, ScalarFormatter
-
     from silo_uq.uq.compare import Z_MISFIT
 
-    from .figures import subplots
+    from .figures import ratio_axis, subplots
 
     mixtures = adequacy[adequacy.kind == "mixture"]
     if mixtures.empty:
@@ -49,10 +47,7 @@ def ratio_figure(adequacy, measured, synthetic: bool = False, ax=None):
         right.set_yscale("symlog", linthresh=Z_MISFIT)
     for ax, label in ((left, "Q_l / Q_m (mean flow 5 s either side of the break)"),
                       (right, "z = (measured - predicted) / combined spread")):
-        ax.set_xscale("log")
-        ax.xaxis.set_major_formatter(ScalarFormatter())
-        ax.xaxis.set_minor_formatter(NullFormatter())
-        ax.set_xlabel("D/d")
+        ratio_axis(ax, x)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7)

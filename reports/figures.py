@@ -59,6 +59,20 @@ def subplots(ax, rows: int, cols: int, **figure):
     return axes[0].figure, axes.reshape(rows, cols), False
 
 
+def ratio_axis(ax, values) -> None:
+    """A log axis of D/d whose ticks are the data's own ratios (at most 8, to two digits), written plainly."""
+    from matplotlib.ticker import FixedLocator, FuncFormatter, NullLocator
+
+    ax.set_xscale("log")
+    ratios = np.unique(np.round(np.asarray(values, dtype=float)[np.isfinite(values)], 0))
+    if ratios.size > 8:
+        ratios = ratios[np.linspace(0, ratios.size - 1, 8).round().astype(int)]
+    ax.xaxis.set_major_locator(FixedLocator(ratios))
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:.0f}"))
+    ax.xaxis.set_minor_locator(NullLocator())
+    ax.set_xlabel("D/d")
+
+
 def _draw_one(job_and_folder):
     import matplotlib.pyplot as plt
 

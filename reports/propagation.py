@@ -74,16 +74,16 @@ def band_plot(kind, what, panels, ax=None):
     ``panels``: list of (title, bands dict, data (t, m) or None).  A band of
     a few grams is invisible on a 1 kg curve, so each M(t) panel has a
     second one below it: the bands, the 95% band of a new reading and the
-    data as their difference from the posterior median [g].  ``ax``: (R, 4)
-    axes, R = ⌈panels/4⌉ (twice that for M(t)).  The Figure; None without
+    data as their difference from the posterior median [g].  ``ax``: (R, c)
+    axes, c = min(4, panels), R = ⌈panels/c⌉ (twice that for M(t)).  The Figure; None without
     panels."""
     if not panels:
         return None
-    cols = 4
+    cols = min(4, len(panels))
     rows = int(np.ceil(len(panels) / cols))
     deviations = what == "mass"
     height = (3.4 if deviations else 2.4) * rows + 0.8
-    fig, axes, new = subplots(ax, rows * (2 if deviations else 1), cols, figsize=(12, height),
+    fig, axes, new = subplots(ax, rows * (2 if deviations else 1), cols, figsize=(max(3.0 * cols, 6.0) + 0.6, height),
                               gridspec_kw={"height_ratios": [1.6, 1.0] * rows} if deviations else None)
     label = {"mass": ("t [s]", "M [g]"), "flow_rate": ("t [s]", "Q [g/s]"), "flow_at_level": ("h_s [cm]", "Q [g/s]")}
     for i, (title, bands, data) in enumerate(panels):

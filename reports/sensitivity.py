@@ -105,11 +105,11 @@ def heatmap(part, kind, qoi, setup, ax=None):
 
 def time_plot(part, kind, ax=None):
     """One kind: ST of M(t) (solid) and Q(t) (dashed) against time per scene
-    (``ax``: (⌈scenes/4⌉, 4) axes).  The Figure."""
+    (``ax``: (⌈scenes/c⌉, c) axes, c = min(4, scenes)).  The Figure."""
     scenes = list(_groups(part))
-    cols = 4
+    cols = min(4, len(scenes))
     rows = int(np.ceil(len(scenes) / cols))
-    fig, axes, new = subplots(ax, rows, cols, figsize=(3.0 * cols, 2.3 * rows + 0.8), sharey=True)
+    fig, axes, new = subplots(ax, rows, cols, figsize=(max(3.0 * cols, 6.0), 2.3 * rows + 0.8), sharey=True)
     if new:
         _grid_layout(fig, rows)
     for ax, (_, scene) in zip(axes.flat, scenes):

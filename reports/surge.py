@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .figures import ratio_axis
+
 
 def surge_figure(curves, rows, fits, synthetic: bool = False, ax=None):
     """Each mixture curve of ``curves`` with the fit at the posterior median
@@ -54,8 +56,7 @@ def surge_figure(curves, rows, fits, synthetic: bool = False, ax=None):
                        ms=4, capsize=2, label="measured (median, 95%)")
         panel.axhline(1, color="0.6", lw=0.8)
         panel.set_ylim(0, max(4.5, 1.3 * ratios.q50.max()))  # a ratio of two uncertain rates can have a long tail
-        panel.set_xscale("log")
-        panel.set_xlabel("D/d")
+        ratio_axis(panel, x)
         panel.set_ylabel("Q_l / Q_m (measured)")
         panel.legend(fontsize=7)
     if ax is None:

@@ -59,7 +59,7 @@ from .priors import PriorSet
 
 #: The measured QoIs (docs/guide/surge.md) and their units; a curve without a surge (dry, water) has ``t_open`` only.
 QOIS = ("t_open", "t_surge", "q_before", "q_after", "flow_ratio")
-UNITS = {"t_open": "s", "t_surge": "s", "q_before": "g/s", "q_after": "g/s", "flow_ratio": "-"}
+UNITS = {"t_open": "s", "t_surge": "s", "q_before": "g/s", "q_after": "g/s", "flow_ratio": ""}  # "" for a ratio, as model.QOI_UNITS
 #: Points each side of a changepoint needs inside the discharge.
 MIN_POINTS = 3
 #: Time scale [s] of the stretched time before the break (see :meth:`SegmentedCurve.design`).

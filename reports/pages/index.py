@@ -67,7 +67,8 @@ def build(result, drawn: dict, folder: Path) -> str:
     return page(
         "silo-uq study: surge timing and flow-rate ratio of a silo discharging grains and water", facts, findings,
         images, [("The paper's claims: probability under prior and posterior", claims,
-                  "not evaluated (the row says why)"),
+                  "not evaluated (the row says why)" if claims.posterior_probability.isna().any()
+                  else "the claim is a probability only; (iii-b) also gives the posterior median of the ratio"),
                  ("Posterior summary (94% HDI)", table, "a fixed parameter: not sampled, so no ESS or R-hat"),
                  ("Posterior t_surge [s] and flow_ratio across the scenes", headline,
                   "no posterior draw lies inside the model's domain for this scene (e.g. the liquid reaches the "

@@ -8,6 +8,11 @@ from silo_uq import model
 from .. import propagation as plots
 from ..figures import FigureJob
 
+#: What each band figure shows, in words.
+CAPTIONS = {"mass": "Mass in the silo M(t): posterior bands and the data",
+            "flow_rate": "Flow rate Q(t): posterior bands",
+            "flow_at_level": "Flow rate against the grain level, Q(h_s): posterior bands"}
+
 
 def figure_jobs(propagation) -> list[FigureJob]:
     """The mixture's t_surge and flow_ratio across the grid (headlines), then
@@ -20,6 +25,6 @@ def figure_jobs(propagation) -> list[FigureJob]:
         if not panels:
             continue
         for what in ("mass", "flow_rate") + (("flow_at_level",) if kind == "mixture" else ()):
-            jobs.append(FigureJob(f"Bands of {what}, {kind}", f"bands_{what}_{kind}.png", plots.band_plot,
+            jobs.append(FigureJob(f"{CAPTIONS[what]}, {kind} scenes", f"bands_{what}_{kind}.png", plots.band_plot,
                                   (kind, what, panels), headline=True))
     return jobs
