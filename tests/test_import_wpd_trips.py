@@ -99,3 +99,25 @@ def test_help_and_messages_read_cleanly(tmp_path, capsys):
     assert main(["simulate", "--scene", "mixture", "--aperture-mm", "6.3", "--grain-um", "100", "--variant",
                  "viscous_jet", "--jet-viscosity", "1.5", "--out", str(tmp_path / "j")]) == 0
     assert "t_surge = " in capsys.readouterr().out
+
+
+def test_check_data_and_calibrate_agree_under_the_observation_model(tmp_path, capsys):
+    from pathlib import Path
+
+    from silo_uq import priors as bundled
+
+    data = tmp_path / "rep.csv"
+    data.write_text("curve,scene,aperture_mm,grain_um,time_s,mass_g\nc,water,4.3,,0,786\nc,water,4.3,,0,786\n"
+                    "c,water,4.3,,10,500\nc,water,4.3,,20,250\n", encoding="utf-8")
+    assert main(["check-data", str(data)]) == 0
+    assert "all valid under the iid noise model" in capsys.readouterr().out
+    gauge = Path(str(bundled.path("gauge.toml")))
+    _refused(["check-data", str(data), "--priors", str(gauge)], capsys,
+             "under the ou noise model of")
+    _refused(["calibrate", "--data", str(data), "--priors", str(gauge), "--out", str(tmp_path / "c")], capsys,
+             "two points at t = 0 s")  # the same refusal, from calibrate
+    short = tmp_path / "two.csv"
+    short.write_text("curve,scene,aperture_mm,grain_um,time_s,mass_g\nc,water,4.3,,0,786\nc,water,4.3,,10,500\n",
+                     encoding="utf-8")
+    assert main(["check-data", str(short)]) == 0
+    assert "note: c: 2 points; `silo-uq surge` needs 4 to measure a water curve" in capsys.readouterr().out

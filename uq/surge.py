@@ -114,6 +114,11 @@ def _log_det(gram):
 MEASURED_NOISE_PARAMETERS = ("tcorr",)
 
 
+def points_needed(kind: str) -> int:
+    """How many points a curve of ``kind`` needs to be measured: three for each piece of its discharge, and one more."""
+    return MIN_POINTS * (2 if kind == "mixture" else 1) + 1
+
+
 def check_priors(priors: PriorSet, kinds) -> None:
     """``ValueError`` if the noise model cannot serve the measurement (its
     coefficients are integrated out under Gaussian noise whose own
@@ -158,7 +163,7 @@ class SegmentedCurve:
         tcorr = noise_models.parameter_names(self.noise, curve.scene.kind)
         self.tcorr_prior = priors.free.get(tcorr[0]) if tcorr else None
         self.tcorr_fixed = priors.fixed.get(tcorr[0]) if tcorr else None
-        needed = MIN_POINTS * (2 if self.breaks else 1) + 1
+        needed = points_needed(curve.scene.kind)
         if self.t.size < needed:
             raise ValueError(f"curve {curve.id!r} has {self.t.size} points; a {curve.scene.kind} curve needs at "
                              f"least {needed} to be measured")

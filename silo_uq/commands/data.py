@@ -18,12 +18,27 @@ def _add_check_data(sub):
                        description="Validate a tidy CSV (docs/guide/curves.md) and print one summary row per curve; "
                                    "exit 2 with the first problem found.")
     p.add_argument("file", type=Path, help="the tidy CSV")
+    p.add_argument("--priors", type=Path, help="also check the curves under this priors file's observation model, "
+                                               "as calibrate would (default: the bundled priors/paper.toml)")
     p.add_argument("--seed", type=int, default=0, help="accepted for uniformity; nothing is random here")
     p.set_defaults(run=_run_check_data)
 
 
 def _run_check_data(args) -> None:
+    import warnings
+
+    from silo_uq.uq.priors import load_priors
+    from silo_uq.uq.study import Study, StudyError
+    from silo_uq.uq.surge import points_needed
+
     curves = load_curves(args.file)
+    priors = load_priors(args.priors)
+    try:  # what calibrate checks of the data under the observation model (two readings at one time under OU, ...)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # a curve outside the model's domain is the calibration's to report
+            Study(curves, priors, physics=False).likelihood()
+    except (StudyError, ValueError) as exc:
+        raise UsageError(f"{args.file}: under the {priors.noise_model} noise model of {priors.path}: {exc}") from None
     print(f"{'curve':<22} {'scene':<8} {'D [mm]':>6} {'d [um]':>6} {'points':>6} {'t range [s]':>16} "
           f"{'M range [g]':>17}  set-up")
     for c in curves:
@@ -32,8 +47,13 @@ def _run_check_data(args) -> None:
         print(f"{c.id:<22} {c.scene.kind:<8} {c.scene.aperture * 1e3:>6g} {grain:>6} {len(c):>6} "
               f"{c.time.min():>7.1f} - {c.time.max():<7.1f} {1e3 * c.mass.min():>7.1f} - {1e3 * c.mass.max():<7.1f}"
               f"  {setup}" + ("" if c.reading is None else f"; read as {c.measured} (M at the nominal M0)"))
+    short = [c for c in curves if len(c) < points_needed(c.scene.kind)]
+    for c in short:
+        print(f"note: {c.id}: {len(c)} points; `silo-uq surge` needs {points_needed(c.scene.kind)} to measure a "
+              f"{c.scene.kind} curve (calibrate can use it)")
     note = " (SYNTHETIC data, says its header)" if curves.synthetic else ""
-    print(f"{args.file}: {len(curves)} curves, {sum(len(c) for c in curves)} points, all valid{note}")
+    print(f"{args.file}: {len(curves)} curves, {sum(len(c) for c in curves)} points, all valid under the "
+          f"{priors.noise_model} noise model of {priors.path}{note}")
 
 
 _TIME_UNITS = {"s": 1.0, "min": 60.0, "ms": 1e-3}
