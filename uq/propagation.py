@@ -166,12 +166,13 @@ def curve_bands(scene, params, n_times: int = 150, n_levels: int = 80, seed: int
     return out
 
 
-def predictive_coverage(curves, params, noise, seed: int, levels=BAND_LEVELS, observation=noise_models.IID):
+def predictive_coverage(curves, params, noise=None, seed: int = 0, levels=BAND_LEVELS, observation=noise_models.IID):
     """Share of each curve's data points inside its central posterior-predictive
     bands (model plus the noise model ``observation``'s marginal of the
     draw's σ, or of the point's mass_sd).
 
-    ``noise``: name → (n,) noise draws [g] per kind (``sigma_<kind>``);
+    ``noise``: name → (n,) noise draws [g] per kind (``sigma_<kind>``;
+    default: those of ``params``);
     ``params`` may hold each curve's tare draws [g] (``tare[<curve id>]``),
     added to its model curve, its opening time and its packing fraction
     (``t0[<curve id>]``, ``phi[<curve id>]``, see :func:`~uq.likelihood.simulate_curves`).  The marginal of each point is the same under
@@ -179,6 +180,7 @@ def predictive_coverage(curves, params, noise, seed: int, levels=BAND_LEVELS, ob
     discharged mass is checked in what was read, through each draw's M0."""
     import pandas as pd
 
+    noise = params if noise is None else noise
     rng = np.random.default_rng(seed)
     results = simulate_curves(curves, params)
     rows = []

@@ -118,9 +118,7 @@ def prepare_posterior(study: Study):
 
     try:
         posterior = Posterior(study.likelihood(), study.priors)
-    except StudyError:
-        raise
-    except ValueError as exc:
+    except ValueError as exc:  # the likelihood's refusals (a StudyError among them), as one StudyError
         raise StudyError(str(exc)) from None
     walkers = study.sampler.get("walkers")
     if walkers is not None and walkers < 2 * len(posterior.names):

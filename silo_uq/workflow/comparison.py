@@ -176,7 +176,6 @@ def run_comparison(study: Study, variants="all", options: SamplerOptions = Sampl
     from silo_uq.uq import compare
     from silo_uq.uq.propagation import draws_from, predictive_coverage
     from silo_uq.uq import noise as noise_models
-    from silo_uq.uq.priors import noise_name
 
     from .surge import run_surge
 
@@ -195,8 +194,7 @@ def run_comparison(study: Study, variants="all", options: SamplerOptions = Sampl
                                           store=stores(f"chain_{variant}.h5") if stores else None,
                                           max_draws=LOO_DRAWS, progress=progress, label=f"MCMC {variant}")
         params = draws_from(calibration.idata, "posterior", DRAWS, seed=study.seed)
-        noise = {noise_name(k): params[noise_name(k)] for k in model.KINDS if noise_name(k) in params}
-        coverage = predictive_coverage(calibration.curves, params, noise, study.seed,
+        coverage = predictive_coverage(calibration.curves, params, seed=study.seed,
                                        observation=noise_models.get(study.noise))
         rows.append(compare.adequacy(variant, calibration.curves, measured, params, coverage,
                                      compare.pareto_k_by_curve(calibration.idata)))

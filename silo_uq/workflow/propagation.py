@@ -9,7 +9,6 @@ from pathlib import Path
 
 import pandas as pd
 
-from silo_uq import model
 from silo_uq.uq.study import Study, StudyError
 
 #: Offsets of the seeds of the draws from the study's seed: posterior, prior, and a new fill's φ for each.
@@ -122,7 +121,6 @@ def run_propagation(study: Study, idata, options: PropagationOptions = Propagati
     from silo_uq.uq.curves import setup_difference
     from silo_uq.uq.posterior import calibrated_curves
     from silo_uq.uq import noise as noise_models
-    from silo_uq.uq.priors import noise_name
 
     check_evaluable(study, idata)
     started = time.perf_counter()
@@ -134,9 +132,8 @@ def run_propagation(study: Study, idata, options: PropagationOptions = Propagati
     curves = calibrated_curves(idata, study)
     scenes = list(study.report_scenes)
     qoi = propagation.qoi_table(scenes, post, prior)
-    noise = {noise_name(k): post[noise_name(k)] for k in model.KINDS if noise_name(k) in post}
     observation = noise_models.get(study.noise)
-    coverage = propagation.predictive_coverage(curves, post, noise, seed, observation=observation)
+    coverage = propagation.predictive_coverage(curves, post, seed=seed, observation=observation)
     band_params = {k: v[: options.band_draws] for k, v in post.items()}
     data_by_scene = {c.scene: propagation.model_frame(c, post) for c in curves}
     bands = {}
