@@ -94,7 +94,38 @@ def comparison(table, adequacy, runs, first=None) -> list[tuple[bool | None, str
                                  + ", ".join(bad.curve) + "."))
         else:
             lines.append((True, f"{variant} reproduces the measured surge time and flow ratio of every curve."))
-    return lines
+    return lines + [(None, next_step(table, adequacy, runs))]
+
+
+def next_step(table, adequacy, runs) -> str:
+    """What to do next after a comparison (the last line of its verdict):
+    first make every chain converge, then make LOO's estimate trustworthy,
+    then act on the preference and the misfits."""
+    unconverged = [r.variant for r in runs.itertuples() if not r.converged]
+    if unconverged:
+        return (f"Next: rerun with a larger --max-steps (or a smaller --min-ess, at the cost of noisier intervals): "
+                f"the chains of {', '.join(unconverged)} have not converged, and nothing above can be trusted yet.")
+    misfit = {v: set(rows.curve[rows.verdict == "misfit"]) for v, rows in adequacy.groupby("variant", sort=False)}
+    best, second = table.iloc[0], table.iloc[1]
+    clear = second.elpd_diff > 2 * second.dse
+    unreliable = [r.variant for r in table.itertuples() if str(r.warning).lower() == "true"]
+    if unreliable:
+        return ("Next: collect more points on the curves with high Pareto k (or more curves at their scenes) before "
+                f"acting on the ranking: PSIS-LOO of {', '.join(unreliable)} rests on a few points.")
+    if all(misfit.values()):
+        everywhere = set.intersection(*misfit.values())
+        return ("Next: no variant reproduces every curve" + (f" ({', '.join(sorted(everywhere))} defeats them all)"
+                                                             if everywhere else "")
+                + "; the physics misses something at those scenes: predictions there are not to be trusted.")
+    if not misfit.get("paper", {"?"}) and not (clear and best.variant != "paper"):
+        return ("Next: nothing; the paper's physics suffices here (it reproduces every curve and no variant is "
+                "clearly better).")
+    if clear and not misfit[best.variant]:
+        return (f"Next: use {best.variant} (--variant {best.variant}): it is clearly preferred and reproduces every "
+                "curve.")
+    good = [v for v, curves in misfit.items() if not curves]
+    return (f"Next: collect curves at the scenes where the variants disagree (the misfits above): {', '.join(good)} "
+            "reproduce every curve, but the data do not yet tell them apart.")
 
 
 def _high_pareto_k(rows) -> str:

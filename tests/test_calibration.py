@@ -272,6 +272,8 @@ def test_resume_gives_the_same_chain_as_an_uninterrupted_run(tmp_path):
     assert resumed.steps == whole.steps and resumed.samples.shape == whole.samples.shape
     np.testing.assert_array_equal(resumed.samples, whole.samples)
     assert whole.converged and whole.steps > 150  # it stopped on the criteria, checked after the resumption
+    # the chain's sampling time counts the first part too, not only the resumed one
+    assert resumed.seconds > first.seconds > 0
     with pytest.raises(ChainMismatch, match="another run"):
         calibrate(posterior, max_steps=400, store=tmp_path / "part.h5", **{**options, "seed": 12})
 
@@ -327,6 +329,7 @@ def test_resuming_a_finished_run_adds_nothing(tmp_path):
     first = calibrate(posterior, **options)
     again = calibrate(posterior, **options)
     assert first.converged and again.converged and again.steps == first.steps == again.resumed_from
+    assert again.seconds > 0.5 * first.seconds  # the finished chain keeps its sampling time (to its last save)
     np.testing.assert_array_equal(again.samples, first.samples)
 
 

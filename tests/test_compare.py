@@ -86,7 +86,7 @@ def test_the_verdict_names_the_curves_whose_points_psis_loo_cannot_weigh():
     lines = verdict_lines(table, adequacy, runs)
     assert lines[0] == (True, "The data prefer paper: its PSIS-LOO elpd is 6 above viscous_jet's "
                               "(se of the difference 1).")
-    bad = [text for ok, text in lines if not ok]
+    bad = [text for ok, text in lines if ok is False]
     assert len(bad) == 1 and bad[0].startswith("PSIS-LOO of paper is unreliable: points of 2 of 3 curves")
     assert "(the largest 1.31, b)" in bad[0]
 
@@ -220,12 +220,38 @@ def test_no_clear_preference_gets_no_tick_and_the_page_shows_it_plain():
     assert comparison(table.assign(dse=[0.0, 0.3]), adequacy, runs)[0][0] is True  # 1 > 2 x 0.3: clear
 
 
+def test_the_comparison_verdict_ends_with_what_to_do_next():
+    from silo_uq.reports.verdict import comparison, next_step
+
+    table = pd.DataFrame({"variant": ["viscous_jet", "paper"], "elpd_diff": [0.0, 10.0], "dse": [0.0, 2.0],
+                          "warning": [False, False]})
+    runs = pd.DataFrame({"variant": ["paper", "viscous_jet"], "converged": [True, True], "steps": [10, 10]})
+
+    def adequacy(paper, jet):
+        return pd.DataFrame({"variant": ["paper"] * 2 + ["viscous_jet"] * 2, "curve": ["a", "b"] * 2,
+                             "pareto_k_max": 0.1, "verdict": paper + jet})
+
+    both_fit = adequacy(["ok", "ok"], ["ok", "ok"])
+    assert comparison(table, both_fit, runs)[-1] == (None, next_step(table, both_fit, runs))
+    assert "use viscous_jet (--variant viscous_jet)" in next_step(table, both_fit, runs)
+    unclear = table.assign(dse=[0.0, 8.0])
+    assert "the paper's physics suffices here" in next_step(unclear, both_fit, runs)
+    assert "curves at the scenes where the variants disagree" in next_step(unclear, adequacy(["misfit", "ok"],
+                                                                                             ["ok", "ok"]), runs)
+    assert "(b defeats them all)" in next_step(table, adequacy(["misfit", "misfit"], ["ok", "misfit"]), runs)
+    assert "Pareto k" in next_step(table.assign(warning=[True, False]), both_fit, runs)
+    stuck = runs.assign(converged=[False, True])
+    assert "larger --max-steps" in next_step(table, both_fit, stuck) and "of paper have" in next_step(
+        table, both_fit, stuck)
+
+
 def test_compare_says_which_chains_did_not_converge_and_why(small, tmp_path, capsys):
     assert main(["compare", "--data", str(small / "d.csv"), "--measured", str(small / "measured.csv"),
                  "--variants", "paper,dilated_bed", "--max-steps", "100", "--min-ess", "1e6", "--workers", "1",
                  "--out", str(tmp_path / "out")]) == 0
     captured = capsys.readouterr()
     assert "NOT converged: paper, dilated_bed (2 of 2 chains)" in captured.out
+    assert "compare: Next: rerun with a larger --max-steps" in captured.out
     assert "MCMC paper: " in captured.err and "MCMC dilated_bed: " in captured.err  # the progress names the variant
     assert "not converged within 100 steps: " in captured.err
     assert "the smallest bulk ESS" in captured.err and "is below 1e+06 (--min-ess)" in captured.err

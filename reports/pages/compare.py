@@ -23,9 +23,10 @@ def build(comparison, drawn) -> str:
     study, runs = comparison.study, comparison.runs
     facts = synthetic_banner(study.curves) + [
         f"silo-uq {__version__} compare; data: {study.curves.path} ({len(study.curves)} curves); variants "
-        f"{', '.join(runs.variant)}; noise {study.noise}; {comparison.seconds:.0f} s",
-        "; ".join(f"{r.variant}: {r.steps:,} steps, {'converged' if r.converged else 'NOT converged'}, "
-                  f"{r.seconds:.0f} s" for r in runs.itertuples()),
+        f"{', '.join(runs.variant)}; noise {study.noise}; this run's wall time {comparison.seconds:.0f} s",
+        "each chain's sampling time over every run: " + "; ".join(
+            f"{r.variant}: {r.steps:,} steps, {'converged' if r.converged else 'NOT converged'}, {r.seconds:.0f} s"
+            + (f" (resumed at step {r.resumed_from:,})" if r.resumed_from else "") for r in runs.itertuples()),
         f"verdict per curve: misfit when |z| > {compare.Z_MISFIT:g} for t_surge or the flow ratio (z: difference of "
         f"the medians over the combined spread of both 95% intervals), or when fewer than "
         f"{compare.MISFIT_COVERAGE:.0%} of its points lie inside their 95% posterior-predictive band; the flow "

@@ -45,3 +45,4 @@ def _run(args) -> None:
           + ", ".join(f"{v} {misfits.get(v, 0)}" for v in variants)
           + (f"; NOT converged: {', '.join(unconverged)} ({len(unconverged)} of {len(variants)} chains)"
              if unconverged else "; every chain converged") + f"; open {args.out / 'compare.html'}")
+    print(f"compare: {result.next_step}")

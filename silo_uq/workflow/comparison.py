@@ -66,8 +66,11 @@ class Comparison:
 
     @property
     def runs(self) -> pd.DataFrame:
-        """runs.csv: each variant's MCMC (steps, converged, seconds)."""
-        return pd.DataFrame([{"variant": v, "steps": c.result.steps, "converged": c.converged, "seconds": c.seconds}
+        """runs.csv: each variant's MCMC: its steps, whether it converged, the
+        chain's whole sampling time [s] (over every run that resumed it) and
+        the step this run resumed it from (0: started here)."""
+        return pd.DataFrame([{"variant": v, "steps": c.result.steps, "converged": c.converged,
+                              "seconds": round(c.result.seconds, 1), "resumed_from": c.result.resumed_from}
                              for v, c in self.calibrations.items()])
 
     @property
@@ -79,6 +82,13 @@ class Comparison:
     def unconverged(self) -> list[str]:
         """The variants whose chain did not converge."""
         return [v for v, c in self.calibrations.items() if not c.converged]
+
+    @property
+    def next_step(self) -> str:
+        """What to do next, as the last line of the page's verdict says."""
+        from silo_uq.reports.verdict import next_step
+
+        return next_step(self.table, self.adequacy, self.runs)
 
     def misfits(self) -> dict:
         """variant → how many curves it misfits."""

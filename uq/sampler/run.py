@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -76,6 +77,7 @@ class CalibrationResult:
     acceptance: float
     resumed_from: int = 0
     notes: list[str] = field(default_factory=list)
+    seconds: float = 0.0       # the chain's whole sampling time [s], over every run that resumed it
 
 
 
@@ -173,6 +175,7 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
 
 def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_multiple, rhat_max, min_ess,
                adapt_at, store, identity, progress, moves):
+    began = time.perf_counter()
     k = len(posterior.names)
     # Gibbs moves need no large ensemble: R-hat wants long chains more than many
     walkers = walkers or (max(24, 2 * posterior.shared_columns.size) if posterior.curve_columns.size
@@ -193,6 +196,11 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
             if cov is not None:
                 backend.extras = {"laplace_mean": z_map, "laplace_cov": cov}
         state = initial_walkers(posterior, walkers, rng, start, z_map, cov)
+    earlier = float(backend.extras.get("seconds", 0.0))  # the runs this one resumes
+
+    def seconds():
+        return earlier + time.perf_counter() - began
+
     def make_sampler():
         schedule = default_moves(backend.extras, posterior) if moves is None else list(moves)
         return emcee.EnsembleSampler(walkers, k, posterior, vectorize=True, moves=schedule, backend=backend)
@@ -243,6 +251,7 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
                                   adapted_at=sampler.iteration)
             state, sampler = None, make_sampler()
         if store is not None:
+            backend.extras["seconds"] = np.float64(seconds())
             sampler.backend.save(store, stamp)
         if sampler.iteration - start_of_segment() < check_every:
             if progress:
@@ -264,4 +273,4 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
     return CalibrationResult(names=posterior.names, samples=X, log_prob=sampler.get_log_prob(discard=burn, thin=thin),
                              tau=tau, steps=sampler.iteration, burn=burn, thin=thin, converged=converged,
                              acceptance=float(np.mean(sampler.acceptance_fraction)), resumed_from=resumed,
-                             notes=notes)
+                             notes=notes, seconds=seconds())
