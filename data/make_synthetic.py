@@ -79,7 +79,7 @@ def generate(seed: int = SEED) -> str:
         f"# truth: {truth}",
         f"# noise: Gaussian mass noise sd {MASS_NOISE_G:g} g (truth sigma_dry = sigma_water = sigma_mixture = "
         f"{MASS_NOISE_G:g} g); levels sd {LEVEL_NOISE_CM:g} cm; times on the {SAMPLE_PERIOD_S:g} s grid",
-        "# scenes: dry 16 (D, d), water 4 D, mixture 15 (D = 3.1 mm, d = 690 um is outside the model's domain)",
+        "# scenes: dry 16 (D, d), water 4 D, mixture 15 (D = 3.1 mm, d = 690 µm is outside the model's domain)",
         ",".join(COLUMNS),
     ]
     lines = [",".join(row) for cid, scene in scenes() for row in curve_rows(rng, cid, scene)]

@@ -7,7 +7,7 @@ import numpy as np
 
 from silo_uq import model
 
-from .figures import subplots
+from .figures import subplots, suptitle
 from .sensitivity import PARAM_LABELS
 
 LABELS = PARAM_LABELS | {f"sigma_{k}": f"σ {k} [g]" for k in model.KINDS} | {
@@ -28,6 +28,7 @@ def trace_plot(names, samples, ax=None):
         axes[j, 1].set_xticks([])
         axes[j, 0].tick_params(labelsize=7)
     axes[-1, 0].set_xlabel("kept draw (after burn-in and thinning)")
+    axes[-1, 1].set_xlabel("marginal (count)", fontsize=8)
     axes[0, 0].set_title("Traces of every walker")
     if new:
         fig.subplots_adjust(left=0.09, right=0.99, top=0.96, bottom=0.05, hspace=0.35, wspace=0.02)
@@ -106,7 +107,7 @@ def prior_posterior_plot(names, samples, priors, ax=None):
 
 def per_curve_plot(names, samples, ax=None):
     """Each curve's own parameters (t0, φ per fill): posterior median and
-    94% interval per curve, one panel per parameter (``ax``: one axes each).
+    95% interval per curve, one panel per parameter (``ax``: one axes each).
     The Figure."""
     families = {}
     for j, name in enumerate(names):
@@ -116,7 +117,7 @@ def per_curve_plot(names, samples, ax=None):
     fig, axes, new = subplots(ax, 1, len(families), figsize=(4.2 * len(families) + 1.5,
                                                              0.16 * max(len(m) for m in families.values()) + 1.2))
     for ax, (family, members) in zip(axes[0], families.items()):
-        x = np.array([np.quantile(samples[:, :, j], [0.03, 0.5, 0.97]) for _, j in members])
+        x = np.array([np.quantile(samples[:, :, j], [0.025, 0.5, 0.975]) for _, j in members])
         y = np.arange(len(members))[::-1]
         ax.errorbar(x[:, 1], y, xerr=[x[:, 1] - x[:, 0], x[:, 2] - x[:, 1]], fmt="o", ms=3, color="C0", lw=1)
         ax.set_yticks(y)
@@ -126,7 +127,7 @@ def per_curve_plot(names, samples, ax=None):
         ax.tick_params(axis="x", labelsize=7)
         ax.grid(alpha=0.3, axis="x")
     if new:
-        fig.suptitle("Each curve's own parameters: posterior median and 94% interval")
+        suptitle(fig, "Each curve's own parameters: posterior median and 95% interval")
         fig.tight_layout()
     return fig
 

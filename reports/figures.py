@@ -59,6 +59,17 @@ def subplots(ax, rows: int, cols: int, **figure):
     return axes[0].figure, axes.reshape(rows, cols), False
 
 
+def suptitle(fig, text: str, **kwargs):
+    """``fig.suptitle(text)`` wrapped onto as many lines as the figure's
+    width needs, so a long title (a set-up, a QoI's name) is never clipped
+    at the figure's edges."""
+    import textwrap
+
+    size = kwargs.get("fontsize", 12)
+    per_line = max(20, int(fig.get_figwidth() * 72 / (0.6 * size)))  # a sans-serif character is ~0.6 em wide
+    return fig.suptitle("\n".join(textwrap.fill(line, per_line) for line in text.split("\n")), **kwargs)
+
+
 def ratio_axis(ax, values) -> None:
     """A log axis of D/d whose ticks are the data's own ratios (at most 8, to two digits), written plainly."""
     from matplotlib.ticker import FixedLocator, FuncFormatter, NullLocator

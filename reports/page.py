@@ -3,6 +3,9 @@ from __future__ import annotations
 
 import html
 
+import numpy as np
+import pandas as pd
+
 
 def number(x) -> str:
     """A number as every page writes it, in text and tables alike: 3
@@ -12,6 +15,62 @@ def number(x) -> str:
 
 #: What a page writes in a cell that has no value (and says why beside the table).
 MISSING = "—"
+
+#: Columns of a table that make an interval: (low, high, the columns inside it).  A page writes each
+#: row's interval, and its centre, to the interval's own precision (:func:`interval_cells`).
+INTERVALS = (("q2.5", "q97.5", ("mean", "q50")), ("hdi_3%", "hdi_97%", ("mean",)),
+             ("prior_q2.5", "prior_q97.5", ()), ("own_q2.5", "own_q97.5", ("own_q50",)))
+
+
+def to_precision(x: float, width: float) -> str:
+    """``x`` written to two significant digits of ``width`` (an interval's
+    width, in x's units), so an interval's bounds differ where they differ:
+    460.11 and 460.92, not 460 and 460; :func:`number` without a width."""
+    if not (width > 0 and np.isfinite(width)) or not np.isfinite(x):
+        return number(x)
+    decimals = max(0, 1 - int(np.floor(np.log10(width))))
+    if decimals > 8:
+        return f"{x:.{max(3, int(np.floor(np.log10(abs(x) or 1))) + decimals + 1)}g}"
+    return f"{x:,.{decimals}f}"
+
+
+def interval_cells(frame):
+    """``frame`` with each interval of :data:`INTERVALS` (and what lies
+    inside it) written as text to the row's own interval width."""
+    out, done = frame.copy(), set()
+    for low, high, inside in INTERVALS:
+        if low not in frame or high not in frame:
+            continue
+        width = frame[high] - frame[low]
+        for column in (low, high, *inside):
+            if column in frame and column not in done and pd.api.types.is_float_dtype(frame[column]):
+                out[column] = [None if v != v else to_precision(v, w) for v, w in zip(frame[column], width)]
+                done.add(column)
+    return out
+
+
+def table_html(frame) -> str:
+    """``frame`` as an HTML table: numbers by :func:`number`, intervals to
+    their own precision (:func:`interval_cells`), empty cells as
+    :data:`MISSING`, and the cells of ``frame.attrs["strong"]`` (a boolean
+    frame of the same shape, if given) in bold."""
+    esc = html.escape
+    cells = interval_cells(frame)
+    strong = frame.attrs.get("strong")
+
+    def cell(value, bold):
+        if value is None or (isinstance(value, float) and value != value):
+            text = MISSING
+        elif isinstance(value, (float, np.floating)):
+            text = number(value)
+        else:
+            text = str(value)
+        return f"<td><b>{esc(text)}</b></td>" if bold else f"<td>{esc(text)}</td>"
+
+    head = "".join(f"<th>{esc(str(c))}</th>" for c in frame.columns)
+    rows = ["<tr>" + "".join(cell(v, strong is not None and bool(strong.iat[i, j])) for j, v in enumerate(row))
+            + "</tr>" for i, row in enumerate(cells.itertuples(index=False, name=None))]
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>"
 
 
 def page(title, facts, sentences, images, tables=(), *, verdict=(), links=()):
@@ -23,7 +82,8 @@ def page(title, facts, sentences, images, tables=(), *, verdict=(), links=()):
     lines of what was run (a line starting "SYNTHETIC" is shown as a warning
     box); ``sentences``: the findings in words; ``images``: (caption, file
     name); ``tables``: (caption, DataFrame) or (caption, DataFrame, why a
-    cell shows "—").  Numbers are written with :func:`number`."""
+    cell shows "—").  Numbers are written with :func:`number`, an
+    interval's to its own precision (:func:`interval_cells`)."""
     esc = html.escape
     parts = [f"<!doctype html><html lang='en'><head><meta charset='utf-8'><title>{esc(title)}</title>",
              "<style>body{font-family:sans-serif;max-width:1100px;margin:2em auto;line-height:1.45}"
@@ -53,8 +113,7 @@ def page(title, facts, sentences, images, tables=(), *, verdict=(), links=()):
     for caption, name in images:
         parts.append(f"<h3>{esc(caption)}</h3><img src='{esc(name)}' alt='{esc(caption)}'>")
     for caption, frame, *why in tables:
-        parts.append(f"<h3>{esc(caption)}</h3><div class='wide'>"
-                     + frame.to_html(index=False, na_rep=MISSING, float_format=number) + "</div>")
+        parts.append(f"<h3>{esc(caption)}</h3><div class='wide'>{table_html(frame)}</div>")
         if why and frame.isna().any().any():
             parts.append(f"<p class='note'>{MISSING}: {esc(why[0])}</p>")
     parts.append("</body></html>")

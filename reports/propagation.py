@@ -6,7 +6,7 @@ import numpy as np
 
 from silo_uq.uq.curves import SETUP, setup_difference
 
-from .figures import subplots
+from .figures import subplots, suptitle
 from .sensitivity import QOI_LABELS
 
 BAND_ALPHAS = {0.95: 0.18, 0.9: 0.3, 0.5: 0.5}
@@ -125,7 +125,7 @@ def band_plot(kind, what, panels, ax=None):
                 for r in ((2 * row, 2 * row + 1) if deviations else (row,)):
                     axes[r, col].set_visible(False)
     if new:
-        fig.suptitle(f"Posterior bands of {name} (50/90/95%), {kind} scenes{extra}", fontsize=11)
+        suptitle(fig, f"Posterior bands of {name} (50/90/95%), {kind} scenes{extra}", fontsize=11)
         fig.subplots_adjust(left=0.06, right=0.99, top=1 - (1.0 if deviations else 0.75) / height,
                             bottom=0.5 / height, hspace=0.35 if deviations else 0.55, wspace=0.25)
     return fig

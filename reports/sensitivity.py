@@ -8,7 +8,7 @@ import numpy as np
 
 from silo_uq.uq.curves import SETUP, setup_difference
 
-from .figures import FigureJob, subplots
+from .figures import FigureJob, subplots, suptitle
 from .page import number
 
 PARAM_COLORS = {"phi": "C0", "Cd": "C1", "C": "C2", "k": "C3", "kozeny": "C4", "beta": "C5"}
@@ -25,13 +25,18 @@ def _grid_layout(fig, rows):
                         wspace=0.12, hspace=0.55 * 2.4 / max(rows * 2.4, 2.4) + 0.25)
 
 
-def _scene_name(row):
-    """D and d, and the set-up where it is not the paper's."""
+def _scene_name(row, setup: bool = True):
+    """D and d, and (``setup``) the set-up where it is not the paper's."""
     text = f"D={row.aperture_mm:g} mm"
     if row.grain_um == row.grain_um and row.grain_um is not None:  # not NaN
         text += f", d={row.grain_um:g} µm"
-    other = setup_difference(row.kind, row)
+    other = setup_difference(row.kind, row) if setup else ""
     return text + (f" ({other})" if other else "")
+
+
+def _index(x) -> str:
+    """A Sobol index in prose: :func:`number`, or "below 0.001"."""
+    return "below 0.001" if x < 0.001 else number(x)
 
 
 #: The columns that identify a scene in a table: kind, D, d and the whole set-up.
@@ -90,7 +95,7 @@ def heatmap(part, kind, qoi, setup, ax=None):
             for j in range(len(grains)):
                 text = "out of\ndomain" if np.isnan(grid[i, j]) else f"{grid[i, j]:.2f}"
                 ax.text(j, i, text, ha="center", va="center", fontsize=7,
-                        color="w" if np.isnan(grid[i, j]) or grid[i, j] < 0.6 else "k")
+                        color="0.35" if np.isnan(grid[i, j]) else "w" if grid[i, j] < 0.6 else "k")
         ax.set_xticks(range(len(grains)), [f"{g:g}" for g in grains])
         ax.set_yticks(range(len(apertures)), [f"{a:g}" for a in apertures])
         ax.set_xlabel("grain d [µm]")
@@ -98,8 +103,8 @@ def heatmap(part, kind, qoi, setup, ax=None):
     axes[0, 0].set_ylabel("aperture D [mm]")
     fig.colorbar(image, ax=axes[0, -1], shrink=0.8, label="total index ST")
     if new:
-        fig.suptitle(f"{QOI_LABELS.get(qoi, qoi)} ({kind}{'; ' + setup if setup else ''}): which parameter matters "
-                     "where")
+        suptitle(fig, f"{QOI_LABELS.get(qoi, qoi)} ({kind}{'; ' + setup if setup else ''}): which parameter "
+                      "matters where")
     return fig
 
 
@@ -128,7 +133,7 @@ def time_plot(part, kind, ax=None):
     axes[0, 0].set_ylabel("total index ST")
     axes[0, 0].legend(fontsize=7, ncol=2)
     if new:
-        fig.suptitle(f"Which parameter matters when: ST of M(t) (solid) and Q(t) (dashed), {kind} scenes")
+        suptitle(fig, f"Which parameter matters when: ST of M(t) (solid) and Q(t) (dashed), {kind} scenes")
     return fig
 
 
@@ -154,13 +159,13 @@ def figure_jobs(indices, timed=None) -> list[FigureJob]:
     return jobs
 
 
-def _scene_list(rows):
-    return "; ".join(_scene_name(r) for r in rows.itertuples())
+def _scene_list(rows, setup: bool = True):
+    return "; ".join(_scene_name(r, setup) for r in rows.itertuples())
 
 
 def _range(values) -> str:
-    low, high = number(values.min()), number(values.max())
-    return low if low == high else f"{low}-{high}"
+    low, high = _index(values.min()), _index(values.max())
+    return low if low == high else f"{low} to {high}"
 
 
 def summary_sentences(indices, runs):
@@ -171,18 +176,22 @@ def summary_sentences(indices, runs):
         counts = top.parameter.value_counts()
         leader = counts.index[0]
         lead_rows = top[top.parameter == leader]
-        text = (f"{QOI_LABELS.get(qoi, qoi)} ({kind}): {PARAM_LABELS.get(leader, leader)} dominates in "
+        setups = {setup_difference(kind, row) for row in top.itertuples()}
+        common = setups.pop() if len(setups) == 1 else None  # one set-up for every scene: said once
+        where = f"; set-up: {common}" if common else ""
+        text = (f"{QOI_LABELS.get(qoi, qoi)} ({kind}{where}): {PARAM_LABELS.get(leader, leader)} dominates in "
                 f"{len(lead_rows)} of {len(top)} scenes (ST {_range(lead_rows.ST)})")
         others = top[top.parameter != leader]
         if len(others):
-            text += "; elsewhere " + "; ".join(
-                f"{PARAM_LABELS.get(p, p)} leads at {_scene_list(rows)}" for p, rows in others.groupby("parameter"))
+            text += "; elsewhere " + "; ".join(f"{PARAM_LABELS.get(p, p)} leads at {_scene_list(rows, common is None)}"
+                                               for p, rows in others.groupby("parameter"))
         also = []
         for p, rows in part[part.parameter != leader].groupby("parameter", sort=False):
             if rows.ST.max() >= 0.1:
                 lo, hi = rows.loc[rows.ST.idxmin()], rows.loc[rows.ST.idxmax()]
-                also.append((hi.ST, f"{PARAM_LABELS.get(p, p)} (ST from {number(lo.ST)} at {_scene_name(lo)} "
-                                    f"to {number(hi.ST)} at {_scene_name(hi)})"))
+                also.append((hi.ST, f"{PARAM_LABELS.get(p, p)} (ST from {_index(lo.ST)} at "
+                                    f"{_scene_name(lo, common is None)} to {_index(hi.ST)} at "
+                                    f"{_scene_name(hi, common is None)})"))
         if also:
             text += ". Also important: " + ", ".join(t for _, t in sorted(also, reverse=True))
         interactions = part[(part.ST - part.S1) > 0.05]

@@ -87,7 +87,7 @@ def claims(params, variant: str = "paper") -> list[dict]:
         {"claim": f"(iii-a) the flow-rate ratio at the surge grows with D/d (Spearman rank correlation > "
                   f"{GROWTH_CORRELATION:g})", "probability": float(grows.mean())},
         {"claim": f"(iii-b) the flow-rate ratio is almost 4 ({low:g}-{high:g}) at D = {HEADLINE_SCENE[0] * 1e3:g} mm, "
-                  f"d = {HEADLINE_SCENE[1] * 1e6:g} um", "probability": float(almost_four.mean()),
+                  f"d = {HEADLINE_SCENE[1] * 1e6:g} µm", "probability": float(almost_four.mean()),
          "median": float(np.nanmedian(headline))},
     ]
 

@@ -57,10 +57,10 @@ def cases(rng, n_sets, variant="paper"):
     wide = model.Scene("mixture", 43.9e-3, 250e-6, variant=variant)
     gap = np.logspace(-4, -10, n_sets)
     return [
-        ("normal: mixture D=4.3 mm d=250 um", model.Scene("mixture", 4.3e-3, 250e-6, variant=variant), box),
+        ("normal: mixture D=4.3 mm d=250 µm", model.Scene("mixture", 4.3e-3, 250e-6, variant=variant), box),
         ("a -> 0+ (a = 1e-3 ... 1e-8 m)", thin,
          {**box, "beta": _thin_column_beta(thin, np.logspace(-3, -8, n_sets))}),
-        ("fine grains d = 1 um", model.Scene("mixture", 6.3e-3, 1e-6, variant=variant), box),
+        ("fine grains d = 1 µm", model.Scene("mixture", 6.3e-3, 1e-6, variant=variant), box),
         ("S2 -> S1 (D = 43.9 mm)", wide, {**box, "Cd": (0.044 / 43.9e-3) ** 2 * (1 - gap)}),
     ]
 

@@ -104,8 +104,18 @@ frame.onload = () => {{
   const images = [...frame.contentDocument.images];
   Promise.all(images.map(i => i.complete ? null : new Promise(r => {{ i.onload = i.onerror = r; }}))).then(() => {{
     const broken = images.filter(i => !(i.naturalWidth > 0)).map(i => i.getAttribute("src"));
+    const boxes = [...frame.contentDocument.querySelectorAll("h1, h2, h3, img, table, li, p")]
+      .map(e => [e.tagName + ": " + (e.textContent || e.getAttribute("src") || "").slice(0, 40), e.getBoundingClientRect()]);
+    const overlaps = [];
+    boxes.forEach(([a, p], i) => boxes.slice(i + 1).forEach(([b, q]) => {{
+      const area = Math.max(0, Math.min(p.right, q.right) - Math.max(p.left, q.left))
+                 * Math.max(0, Math.min(p.bottom, q.bottom) - Math.max(p.top, q.top));
+      const nested = (p.top <= q.top && p.bottom >= q.bottom && p.left <= q.left && p.right >= q.right)
+                  || (q.top <= p.top && q.bottom >= p.bottom && q.left <= p.left && q.right >= p.right);
+      if (area > 1 && !nested && (a.startsWith("H") || b.startsWith("H"))) overlaps.push([a, b]);
+    }}));
     document.getElementById("result").textContent = JSON.stringify(
-      {{title: frame.contentDocument.title, images: images.length, broken: broken}});
+      {{title: frame.contentDocument.title, images: images.length, broken: broken, overlaps: overlaps}});
   }});
 }};
 </script></body></html>"""
@@ -113,8 +123,10 @@ frame.onload = () => {{
 
 def chromium_render(folder, page, screenshot):
     """Render ``folder/page`` in headless Chromium: {title, images, broken
-    (the src of every image that did not load), console (the page's console
-    messages)}, and a screenshot of the page at ``screenshot``."""
+    (the src of every image that did not load), overlaps (pairs of a heading
+    and another element whose boxes overlap on the rendered page), console
+    (the page's console messages)}, and a screenshot of the page at
+    ``screenshot``."""
     import json
     import re
     import shutil

@@ -60,3 +60,41 @@ def test_a_ratio_has_one_unit_everywhere():
     from silo_uq.uq import surge
 
     assert surge.UNITS["flow_ratio"] == model.QOI_UNITS["flow_ratio"] == ""
+
+
+def _overlapping_text(fig):
+    """Pairs of the figure's title and another title or tick label whose boxes overlap, and
+    texts that run past the figure's edges."""
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    frame = fig.bbox
+    texts = [t for t in [fig._suptitle] if t is not None and t.get_text()]
+    for ax in fig.axes:
+        if ax.get_visible():
+            texts += [t for t in (ax.title, ax._left_title, ax._right_title) if t.get_text()]
+            low, high = sorted(ax.get_ylim())
+            texts += [t for t in ax.get_yticklabels() if t.get_text() and low <= t.get_position()[1] <= high]
+    boxes = [(t.get_text(), t.get_window_extent(renderer)) for t in texts]
+    clipped = [text for text, box in boxes if box.x0 < frame.x0 - 1 or box.x1 > frame.x1 + 1 or box.y1 > frame.y1 + 1]
+    overlaps = [(a, b) for i, (a, p) in enumerate(boxes) for b, q in boxes[i + 1:] if p.overlaps(q)]
+    return overlaps, clipped
+
+
+def test_a_long_heatmap_title_wraps_and_overlaps_nothing():
+    from silo_uq.reports import sensitivity
+
+    rows = [{"kind": "mixture", "aperture_mm": D, "grain_um": d, "qoi": "flow_ratio", "parameter": "phi", "ST": 0.9,
+             "S1": 0.9} for D in (4.3, 6.3) for d in (100.0, 690.0)]
+    fig = sensitivity.heatmap(pd.DataFrame(rows), "mixture", "flow_ratio",
+                              setup="silo 80 mm, liquid 40 cm, grains 30 cm, rho_s 2500 kg/m3, eta 1.2 mPa s")
+    assert _overlapping_text(fig) == ([], [])
+    assert "\n" in fig._suptitle.get_text()  # wrapped onto two lines rather than clipped
+
+
+def test_the_fit_figures_titles_clear_their_panels():
+    t = np.linspace(0, 100, 30)
+    m = 1.0 - 0.009 * t  # kg
+    panels = [(f"curve {i}", t, m, t, m, m - 0.005, m + 0.005) for i in range(3)]
+    fig = calibration.fit_plot("mixture", panels)
+    overlaps, clipped = _overlapping_text(fig)
+    assert overlaps == [] and clipped == []

@@ -278,6 +278,7 @@ def test_the_pages_render_in_a_browser_with_every_image(small_study, tmp_path):
         result = chromium_render(small_study, name, shot)
         assert result["title"] and result["title"].startswith("silo-uq"), (name, result)
         assert result["images"] >= 3 and result["broken"] == [], (name, result)
+        assert result["overlaps"] == [], (name, result["overlaps"])  # no heading runs into anything
         assert result["console"] == [], (name, result["console"])
         assert shot.is_file() and shot.stat().st_size > 20_000, name
     bare = tmp_path / "bare"  # the same page without its figures: the check sees every one missing
@@ -285,3 +286,6 @@ def test_the_pages_render_in_a_browser_with_every_image(small_study, tmp_path):
     (bare / "index.html").write_bytes((small_study / "index.html").read_bytes())
     missing = chromium_render(bare, "index.html", tmp_path / "bare.png")
     assert missing["broken"] and len(missing["broken"]) == missing["images"]
+    (bare / "overlap.html").write_text("<html><head><title>silo-uq t</title></head><body><p>a long paragraph</p>"
+                                       "<h3 style='margin-top:-1.2em'>a heading pulled onto it</h3></body></html>")
+    assert chromium_render(bare, "overlap.html", tmp_path / "overlap.png")["overlaps"]  # the check sees one

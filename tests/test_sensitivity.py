@@ -132,3 +132,20 @@ def test_parallel_equals_serial(paper_priors):
     parallel = S.run_many(paper_priors, tasks, seed=4, workers=2)
     for a, b in zip(serial, parallel):
         np.testing.assert_array_equal(a.result.ST, b.result.ST)
+
+
+def test_the_findings_say_a_common_set_up_once_and_no_tiny_index_in_e_notation():
+    import pandas as pd
+
+    from silo_uq.reports.sensitivity import summary_sentences
+
+    rows = []
+    for D, d in ((4.3, 100.0), (6.3, 690.0)):
+        scene = {"kind": "mixture", "aperture_mm": D, "grain_um": d, "silo_diameter_mm": 80.0, "qoi": "t_surge"}
+        rows += [{**scene, "parameter": "phi", "S1": 0.6, "ST": 0.6},
+                 {**scene, "parameter": "kozeny", "S1": 0.2, "ST": 0.3 if D == 4.3 else 0.15},
+                 {**scene, "parameter": "Cd", "S1": 0.0, "ST": 7.52e-05 if D == 4.3 else 0.12}]
+    runs = pd.DataFrame(columns=["kind", "qoi", "note", "converged"])
+    (text,) = summary_sentences(pd.DataFrame(rows), runs)
+    assert text.count("silo 80 mm") == 1 and text.startswith("surge time t_surge (mixture; set-up: silo 80 mm)")
+    assert "e-05" not in text and "ST from below 0.001 at D=4.3 mm, d=100 µm to 0.12 at D=6.3 mm, d=690 µm" in text

@@ -194,3 +194,40 @@ def test_the_study_of_the_api_is_one_object_through_every_stage():
     with pytest.raises(AttributeError):
         result.indices = None  # frozen: later stages cannot change what an earlier one computed
     assert model.registry.physics("mixture").PINNED_QOI == "t_surge"
+
+
+def test_the_pages_show_the_95_percent_interval_to_its_own_precision(both_ways):
+    """Every interval on the pages is 95% (the summary's too, not ArviZ's 94% HDI), and
+    each is written to its own width, so its bounds never print as one number."""
+    from silo_uq.reports.page import interval_cells, to_precision
+    from silo_uq.reports.pages.calibration import summary_table
+
+    _, b, fit = both_ways
+    table = summary_table(fit).set_index("parameter")
+    cd = fit.idata.posterior["Cd"].values.ravel()
+    assert table.loc["Cd", "q2.5"] == pytest.approx(np.quantile(cd, 0.025))
+    assert table.loc["Cd", "q97.5"] == pytest.approx(np.quantile(cd, 0.975))
+    assert "hdi_3%" not in table and "hdi_3%" in fit.summary
+    cells = interval_cells(table.reset_index()).set_index("parameter")
+    assert cells.loc["Cd", "q2.5"] != cells.loc["Cd", "q97.5"] != cells.loc["Cd", "mean"]
+    html = (b / "calibration.html").read_text()
+    assert "the 95% interval q2.5 to q97.5" in html and "94% HDI)" not in html.split("summary.csv gives")[0]
+    assert to_precision(460.114, 0.808) == "460.11" and to_precision(269.4, 30.0) == "269"
+    assert to_precision(0.0014487, 3.3e-6) == "0.0014487" and to_precision(4031.2, 900.0) == "4,031"
+
+
+def test_the_correlation_table_puts_strong_pairs_in_bold():
+    import pandas as pd
+
+    from silo_uq.reports.page import table_html
+    from silo_uq.reports.pages.calibration import correlations
+
+    rng = np.random.default_rng(0)
+    a = rng.standard_normal(4000)
+    samples = np.column_stack([a, a + 0.3 * rng.standard_normal(4000), rng.standard_normal(4000)])
+    result = type("Result", (), {"names": ("phi", "kozeny", "Cd"), "samples": samples[:, None, :]})
+    html = table_html(correlations(result))
+    assert html.count("<b>") == 2  # phi-kozeny and kozeny-phi, never the diagonal or Cd
+    assert "<td><b>0.957</b></td>" in html and "<td>1</td>" in html
+    plain = pd.DataFrame({"x": [1.5, np.nan], "n": [3, 4]})
+    assert table_html(plain).count("<b>") == 0 and "<td>—</td>" in table_html(plain)

@@ -30,12 +30,12 @@ MASS_COLUMNS = ("mass_g", "mass_frac", "discharged_g")
 #: Empty cells take the paper's set-up; cells where the field does not apply
 #: (e.g. fill_liquid_cm of a dry curve) must stay empty.
 SETUP = {
-    "silo_diameter_mm": ("silo_diameter", 1e-3, (3.0, 3000.0), ("m", "um")),
-    "fill_liquid_cm": ("fill_liquid", 1e-2, (0.3, 3000.0), ("m", "um")),
-    "fill_grains_cm": ("fill_grains", 1e-2, (0.3, 3000.0), ("m", "um")),
+    "silo_diameter_mm": ("silo_diameter", 1e-3, (3.0, 3000.0), ("m", "µm")),
+    "fill_liquid_cm": ("fill_liquid", 1e-2, (0.3, 3000.0), ("m", "µm")),
+    "fill_grains_cm": ("fill_grains", 1e-2, (0.3, 3000.0), ("m", "µm")),
     "rho_grain_kg_m3": ("rho_grain", 1.0, (50.0, 25000.0), ("g/cm3", "g/m3")),
     "rho_liquid_kg_m3": ("rho_liquid", 1.0, (50.0, 25000.0), ("g/cm3", "g/m3")),
-    "viscosity_mpa_s": ("viscosity", 1e-3, (0.005, 1e7), ("Pa s", "uPa s")),
+    "viscosity_mpa_s": ("viscosity", 1e-3, (0.005, 1e7), ("Pa s", "µPa s")),
 }
 OPTIONAL = ("mass_sd_g", "time_sd_s", "level_liquid_cm", "level_grains_cm") + tuple(SETUP)
 COLUMNS = REQUIRED + MASS_COLUMNS[1:] + OPTIONAL
@@ -348,8 +348,8 @@ def _build_curve(path, curve_id, rows):
     if scene.kind == "dry":  # a dry orifice that cannot flow has no discharge curve
         nominal = model.qoi(scene, model.NOMINAL)
         if not nominal.valid[0]:
-            raise DataError(f"{where}: D = {first['aperture_mm']:g} mm, d = {first['grain_um']:g} um: "
-                            f"{nominal.reason[0]}; are aperture_mm and grain_um in mm and um?")
+            raise DataError(f"{where}: D = {first['aperture_mm']:g} mm, d = {first['grain_um']:g} µm: "
+                            f"{nominal.reason[0]}; are aperture_mm and grain_um in mm and µm?")
     if len(rows) < 2:
         raise DataError(f"{where}: has {len(rows)} point; a curve needs at least 2")
     time = np.array([r["time_s"] for _, r in rows])

@@ -52,6 +52,31 @@ def figure_jobs(calibration, draws: int = FIT_DRAWS) -> list[FigureJob]:
     return jobs
 
 
+#: Above this |r|, two parameters are ones the data hardly tell apart: the page writes it in bold.
+STRONG_CORRELATION = 0.5
+
+#: The caption of the posterior summary on every page.
+SUMMARY_CAPTION = ("Posterior summary: mean, sd and the 95% interval q2.5 to q97.5, as every interval on these pages "
+                   "(summary.csv gives ArviZ's 94% HDI instead)")
+
+
+def summary_table(calibration) -> pd.DataFrame:
+    """summary.csv with its 94% HDI replaced by the 95% equal-tailed
+    interval (q2.5, q97.5) that every other table and band of the pages
+    shows; a fixed parameter's interval is its value."""
+    import arviz as az
+
+    table = calibration.summary
+    quantiles = {"q2.5": lambda x: np.quantile(x, 0.025), "q97.5": lambda x: np.quantile(x, 0.975)}
+    stats = az.summary(calibration.idata, stat_funcs=quantiles, extend=False, round_to="none")
+    interval = stats.reindex(table.parameter)
+    value = table.set_index("parameter")["mean"]  # a fixed parameter's
+    table = table.drop(columns=["hdi_3%", "hdi_97%"])
+    for position, column in ((3, "q2.5"), (4, "q97.5")):
+        table.insert(position, column, interval[column].fillna(value).to_numpy())
+    return table
+
+
 def correlations(result) -> pd.DataFrame:
     """Posterior correlations of the shared parameters of a chain (each curve's own are in the per-curve figure)."""
     from silo_uq.uq.priors import split_per_curve
@@ -59,8 +84,11 @@ def correlations(result) -> pd.DataFrame:
     shared = [j for j, n in enumerate(result.names) if split_per_curve(n) is None]
     names = [result.names[j] for j in shared]
     flat = result.samples[:, :, shared].reshape(-1, len(shared))
-    frame = pd.DataFrame(np.corrcoef(flat.T), columns=names)
+    r = np.corrcoef(flat.T)
+    frame = pd.DataFrame(r, columns=names)
     frame.insert(0, "parameter", names)
+    strong = (np.abs(r) > STRONG_CORRELATION) & ~np.eye(len(names), dtype=bool)
+    frame.attrs["strong"] = pd.DataFrame(np.column_stack([np.zeros(len(names), bool), strong]))
     return frame
 
 
@@ -69,7 +97,7 @@ def build(calibration, drawn) -> str:
     from silo_uq import __version__
 
     study, result, likelihood = calibration.study, calibration.result, calibration.posterior.likelihood
-    table = calibration.summary
+    table = summary_table(calibration)
     facts = synthetic_banner(study.curves) + [
         f"silo-uq {__version__} calibrate; data: {study.curves.path} ({len(likelihood.curves)} curves, "
         f"{likelihood.n_points} points); variant {study.variant}; noise {study.noise}",
@@ -81,8 +109,9 @@ def build(calibration, drawn) -> str:
     ] + [f"left out: {cid}: {why}" for cid, why in likelihood.excluded]
     return page(
         "silo-uq posterior fit", facts, [], [(d.caption, d.file) for d in drawn],
-        [("Posterior summary (94% HDI)", table, "a fixed parameter: not sampled, so no ESS or R-hat"),
-         ("Posterior correlations (|r| > 0.5: what the data cannot tell apart)", correlations(result)),
+        [(SUMMARY_CAPTION, table, "a fixed parameter: not sampled, so no ESS or R-hat"),
+         (f"Posterior correlations (in bold: |r| > {STRONG_CORRELATION:g}, pairs the data hardly tell apart)",
+          correlations(result)),
          ("Priors", priors_table(study.priors_in_use())),
          (SETUP_CAPTION, setup_table([c.scene for c in likelihood.curves]))],
         verdict=[verdict.convergence(table, result.converged, result.steps)]

@@ -5,6 +5,7 @@ from pathlib import Path
 
 from .. import verdict as verdicts
 from ..page import SETUP_CAPTION, number, page, priors_fact, priors_table, setup_table, synthetic_banner
+from .calibration import SUMMARY_CAPTION, summary_table
 
 #: The QoIs whose widening by a new fill's packing fraction the findings name.
 WIDENED_QOIS = ("t_surge", "flow_ratio", "t_empty")
@@ -29,7 +30,7 @@ def build(result, drawn: dict, folder: Path) -> str:
 
     study, calibration, propagation = result.study, result.calibration, result.propagation
     run, curves = calibration.result, study.curves
-    table = calibration.summary
+    table = summary_table(calibration)
     qoi = propagation.qoi
     headline = qoi[(qoi.kind == "mixture") & qoi.qoi.isin(["t_surge", "flow_ratio"])]
     coverage = propagation.coverage
@@ -44,7 +45,9 @@ def build(result, drawn: dict, folder: Path) -> str:
                                        ("silo-uq", "numpy", "scipy", "SALib", "emcee", "arviz", "pandas")),
               f"seed {study.seed} for every stage; MCMC {run.steps} steps x {run.samples.shape[1]} walkers "
               f"(resumed from step {run.resumed_from}), {'converged' if run.converged else 'NOT converged'}",
-              "stage times: " + ", ".join(f"{k} {v:.1f} s" for k, v in result.times.items())]
+              "computing time of each stage (drawing the figures and writing the files come after and are not "
+              "counted, so the command's wall time is longer): " + ", ".join(f"{k} {v:.1f} s"
+                                                                             for k, v in result.times.items())]
     claims = propagation.claims
     verdict = ([verdicts.convergence(table, run.converged, run.steps)] + verdicts.fit(coverage)
                + verdicts.claims(claims))
@@ -69,7 +72,7 @@ def build(result, drawn: dict, folder: Path) -> str:
         images, [("The paper's claims: probability under prior and posterior", claims,
                   "not evaluated (the row says why)" if claims.posterior_probability.isna().any()
                   else "the claim is a probability only; (iii-b) also gives the posterior median of the ratio"),
-                 ("Posterior summary (94% HDI)", table, "a fixed parameter: not sampled, so no ESS or R-hat"),
+                 (SUMMARY_CAPTION, table, "a fixed parameter: not sampled, so no ESS or R-hat"),
                  ("Posterior t_surge [s] and flow_ratio across the scenes", headline,
                   "no posterior draw lies inside the model's domain for this scene (e.g. the liquid reaches the "
                   "grain bed before the grains run out)"),

@@ -39,7 +39,7 @@ def _run_check_data(args) -> None:
             Study(curves, priors, physics=False).likelihood()
     except (StudyError, ValueError) as exc:
         raise UsageError(f"{args.file}: under the {priors.noise_model} noise model of {priors.path}: {exc}") from None
-    print(f"{'curve':<22} {'scene':<8} {'D [mm]':>6} {'d [um]':>6} {'points':>6} {'t range [s]':>16} "
+    print(f"{'curve':<22} {'scene':<8} {'D [mm]':>6} {'d [µm]':>6} {'points':>6} {'t range [s]':>16} "
           f"{'M range [g]':>17}  set-up")
     for c in curves:
         grain = "" if c.scene.grain is None else f"{c.scene.grain * 1e6:g}"

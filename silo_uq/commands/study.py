@@ -1,6 +1,7 @@
 """``silo-uq study``: sobol, calibrate and propagate, summarized in OUT/index.html."""
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 from ..common import (add_sampler_arguments, add_study_arguments, load_study, opened_executor, power_of_two,
@@ -37,8 +38,11 @@ def _run(args) -> None:
     staging = Staging(args.out, "study", replaces=REPLACES)
     with opened_executor(args) as executor:
         result = run_study(study, options, stores=staging.resumable, executor=executor)
+        started = time.perf_counter()
         result.write(staging.dir, executor)
     staging.publish()
     times = result.times
-    print(f"study: {times['total']:.1f} s ({', '.join(f'{k} {v:.1f} s' for k, v in times.items() if k != 'total')});"
-          f" open {Path(args.out) / 'index.html'}")
+    print(f"study: computed in {times['total']:.1f} s ("
+          + ", ".join(f"{k} {v:.1f} s" for k, v in times.items() if k != "total")
+          + f"), figures and files written in {time.perf_counter() - started:.1f} s; "
+            f"open {Path(args.out) / 'index.html'}")
