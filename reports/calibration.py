@@ -39,13 +39,17 @@ def corner_plot(names, samples, ax=None, max_points=3000):
     """Pairwise scatter and marginals of the physical parameters, with the
     posterior correlation in each panel (the trade-offs the data leave);
     ``ax``: (k, k) axes, k the physical parameters.  The Figure."""
-    keep = [j for j, n in enumerate(names) if not n.startswith(("sigma_", "tcorr_"))]
+    from silo_uq import model
+
+    physical = model.registry.parameter_limits()
+    keep = [j for j, n in enumerate(names) if n in physical]
     flat = samples.reshape(-1, samples.shape[2])[:, keep]
     rng = np.random.default_rng(0)
     flat_small = flat[rng.permutation(flat.shape[0])[:max_points]]
-    corr = np.corrcoef(flat.T)
+    corr = np.atleast_2d(np.corrcoef(flat, rowvar=False))  # (k, k), k = 1 too
     k = len(keep)
-    fig, axes, new = subplots(ax, k, k, figsize=(1.7 * k + 0.5, 1.7 * k + 0.5))
+    side = max(4.0, 1.7 * k + 0.5)
+    fig, axes, new = subplots(ax, k, k, figsize=(side, side))
     for a in range(k):
         for b in range(k):
             ax = axes[a, b]
@@ -69,8 +73,8 @@ def corner_plot(names, samples, ax=None, max_points=3000):
             elif b > 0:
                 ax.set_yticklabels([])
     if new:
-        fig.suptitle("Posterior of the physical parameters (r: posterior correlation)")
-        fig.subplots_adjust(left=0.08, right=0.98, top=0.94, bottom=0.07, hspace=0.08, wspace=0.08)
+        suptitle(fig, "Posterior of the physical parameters (r: posterior correlation)")
+        fig.set_layout_engine("constrained", h_pad=0.02, w_pad=0.02, hspace=0.0, wspace=0.0)
     return fig
 
 

@@ -97,12 +97,13 @@ def _draw_one(job_and_folder):
     return Drawn(job.caption, job.file, job.headline)
 
 
-def draw_figures(jobs, folder, workers: int = 1, executor=None) -> list[Drawn]:
+def draw_figures(jobs, folder, workers: int = 1, executor=None, progress=None) -> list[Drawn]:
     """Draw ``jobs`` into ``folder`` on ``executor`` (or ``workers``
-    processes); the figures drawn, in job order (a job with nothing to draw
-    is left out)."""
+    processes), calling ``progress()`` after each; the figures drawn, in
+    job order (a job with nothing to draw is left out)."""
     from silo_uq.uq.executor import run_tasks
 
     Path(folder).mkdir(parents=True, exist_ok=True)
-    drawn = run_tasks(_draw_one, [(job, folder) for job in jobs], workers=workers, executor=executor)
+    drawn = run_tasks(_draw_one, [(job, folder) for job in jobs], workers=workers, executor=executor,
+                      progress=progress)
     return [d for d in drawn if d is not None]

@@ -231,3 +231,27 @@ def test_the_correlation_table_puts_strong_pairs_in_bold():
     assert "<td><b>0.957</b></td>" in html and "<td>1</td>" in html
     plain = pd.DataFrame({"x": [1.5, np.nan], "n": [3, 4]})
     assert table_html(plain).count("<b>") == 0 and "<td>—</td>" in table_html(plain)
+
+
+def test_a_posterior_of_one_free_parameter_calibrates_and_reports(tmp_path):
+    """A water record with its own mass_sd_g and C_d the only free parameter: the
+    proposals' covariance and the pages' correlations are 1 x 1, not 0-d."""
+    scene = su.Scene("water", 9e-3, silo_diameter=0.218, fill_liquid=0.30)
+    t = np.linspace(0.0, 50.0, 21)
+    mass = su.model.simulate(scene, {"Cd": 0.6}, t).mass[0] * 1e3
+    noisy = mass + np.random.default_rng(1).normal(0.0, 20.0, t.size)
+    rows = [f"lab,water,9,,{ti:.2f},{mi:.1f},20,218,30" for ti, mi in zip(t, noisy)]
+    data = tmp_path / "lab.csv"
+    data.write_text("# SYNTHETIC: one-parameter test record\ncurve,scene,aperture_mm,grain_um,time_s,mass_g,mass_sd_g,"
+                    "silo_diameter_mm,fill_liquid_cm\n" + "\n".join(rows) + "\n")
+    priors = tmp_path / "cd.toml"
+    priors.write_text('[Cd]\ndist = "uniform"\nlower = 0.4\nupper = 1.0\nsource = "test"\n')
+    out = tmp_path / "study"
+    assert main(["study", "--data", str(data), "--priors", str(priors), "--max-steps", "2000", "--min-ess", "400",
+                 "--sobol-n-max", "256", "--draws", "100", "--workers", "1", "--out", str(out)]) == 0
+    import pandas as pd
+
+    summary = pd.read_csv(out / "summary.csv").set_index("parameter")
+    assert list(summary.index) == ["Cd"] and summary.loc["Cd", "r_hat"] < 1.01
+    assert abs(summary.loc["Cd", "mean"] - 0.6) < 4 * summary.loc["Cd", "sd"]
+    assert "Posterior correlations" in (out / "calibration.html").read_text()

@@ -298,7 +298,7 @@ class Likelihood:
         residual, variance, valid, reading_jacobian = self._residuals(params)
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             e, a, log_jacobian = self._whitened(residual, variance, params)
-            a = a * self._tare_sign
+            a = None if a is None else a * self._tare_sign
             ll = self._sequential(e, a, log_jacobian + reading_jacobian)
         ok = valid & np.all(np.isfinite(ll), axis=1)
         ll = np.where(ok[:, None], ll, -np.inf)
@@ -307,17 +307,21 @@ class Likelihood:
     def _whitened(self, residual, variance, params):
         """The residuals whitened along each curve by the noise model: ``e``
         (n, N), independent with the model's unit density given the tare;
-        ``a``, how a unit tare enters ``e`` (the whitening is linear); and
-        log|de/dr| per point."""
+        ``a``, how a unit tare enters ``e`` (the whitening is linear; None
+        without a tare); and log|de/dr| per point."""
         scale = np.sqrt(variance)
         n = residual.shape[0]
         values = {}
         for (base, name), points in self._noise_parameter_of_point.items():
             values.setdefault(base, np.empty_like(residual))[:, points] = \
                 np.broadcast_to(np.asarray(params[name], dtype=float), (n,))[:, None]
-        e, log_jacobian = self.noise.whiten(residual / scale, self._gap, values)
-        a, _ = self.noise.whiten(np.broadcast_to(1.0 / scale, residual.shape), self._gap, values)
-        return e, a, log_jacobian - np.log(scale)
+        if self.tare is None:  # no tare to enter e: a is never read
+            e, log_jacobian = self.noise.whiten(residual / scale, self._gap, values)
+            return e, None, log_jacobian - np.log(scale)
+        # the residuals and a unit tare whitened in one call: the noise model's coefficients are computed once
+        both, log_jacobian = self.noise.whiten(np.stack([residual / scale, np.broadcast_to(1.0 / scale, scale.shape)]),
+                                               self._gap, values)
+        return both[0], both[1], log_jacobian[0] - np.log(scale)
 
     def _sequential(self, e, a, log_jacobian):
         """log p(r_i | r_1..r_{i−1}) of each point along its curve (docs/guide/priors.md).

@@ -76,14 +76,17 @@ class OUNoise(IIDNoise):
                              "model (correlation exp(-dt/tcorr)) cannot describe two readings at one time")
 
     def whiten(self, z, gaps, values):
-        ratio = gaps / values["tcorr"]
-        rho = np.exp(-ratio)
-        root = np.sqrt(-np.expm1(-2 * ratio))  # √(1 − ρ²), accurate when Δt ≪ tcorr
+        ratio = np.divide(gaps, values["tcorr"])
+        one_minus_rho2 = np.expm1(-2 * ratio)  # 1 − ρ², accurate when Δt ≪ tcorr
+        np.negative(one_minus_rho2, out=one_minus_rho2)
+        rho = np.exp(np.negative(ratio, out=ratio), out=ratio)
         shape = np.broadcast_shapes(np.shape(z), np.shape(rho))
-        z = np.broadcast_to(z, shape)
-        previous = np.zeros(shape)
-        previous[..., 1:] = z[..., :-1]  # ρ = 0 at a curve's first point cuts the link to the curve before
-        return (z - rho * previous) / root, np.broadcast_to(-np.log(root), shape)
+        e = np.array(np.broadcast_to(z, shape), dtype=float)  # e_i = (z_i − ρ_i z_{i−1}) / √(1 − ρ_i²)
+        e[..., 1:] -= rho[..., 1:] * np.broadcast_to(z, shape)[..., :-1]  # ρ = 0 at a curve's first point
+        e /= np.sqrt(one_minus_rho2)
+        log_jacobian = np.log(one_minus_rho2, out=one_minus_rho2)
+        log_jacobian *= -0.5
+        return e, np.broadcast_to(log_jacobian, shape)
 
 
 IID = IIDNoise()

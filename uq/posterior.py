@@ -31,18 +31,19 @@ def _pointwise_block(posterior, block):
     return (out[0].astype(np.float32), *out[1:]) if like.tare is not None else (out.astype(np.float32),)
 
 
-def pointwise_log_likelihood(posterior, samples, *, executor=None, blocks: int = 8, seed: int = 0):
+def pointwise_log_likelihood(posterior, samples, *, executor=None, blocks: int = 8, seed: int = 0, progress=None):
     """Log-density of each data point under each sample (docs/guide/priors.md):
     samples (draws, walkers, k) in physical units → (walkers, draws, points),
     float32 (ample for PSIS-LOO, half the file), evaluated in ``blocks``
-    vectorized blocks on ``executor`` (serial by default).  With a tare per
+    vectorized blocks on ``executor`` (serial by default; ``progress()``
+    after each block).  With a tare per
     curve, also one tare [g] per sample and curve (walkers, draws, curves),
     drawn (seeded) from its exact conditional given the sample; else None."""
     draws, walkers, k = samples.shape
     flat = np.moveaxis(samples, 1, 0).reshape(-1, k)
     edges = np.linspace(0, flat.shape[0], blocks + 1).astype(int)
     parts = run_tasks(_pointwise_block, [flat[a:b] for a, b in zip(edges[:-1], edges[1:]) if b > a],
-                      executor=executor or SerialExecutor(), shared=posterior)
+                      executor=executor or SerialExecutor(), shared=posterior, progress=progress)
     n = posterior.likelihood.n_points
     ll = np.concatenate([p[0] for p in parts]) if parts else np.empty((0, n), dtype=np.float32)
     ll = ll.reshape(walkers, draws, n)
@@ -54,7 +55,7 @@ def pointwise_log_likelihood(posterior, samples, *, executor=None, blocks: int =
 
 
 def inference_data(result, posterior, study=None, *, prior_draws: int = 2000, attrs=None,
-                   executor=None, max_draws: int | None = None) -> az.InferenceData:
+                   executor=None, max_draws: int | None = None, blocks: int = 8, progress=None) -> az.InferenceData:
     """InferenceData of a :class:`~uq.sampler.CalibrationResult`: walkers
     as chains, physical units; observed masses [kg] and times [s] per curve;
     the pointwise log-likelihood (group ``log_likelihood``, variable
@@ -62,7 +63,9 @@ def inference_data(result, posterior, study=None, *, prior_draws: int = 2000, at
     :class:`~uq.study.Study` as JSON (attribute ``study``; by default the
     study of the likelihood's curves and priors).  With ``max_draws``, every
     walker's draws are thinned further by the smallest stride that keeps at
-    most that many in all (attribute ``thin`` is the whole thinning)."""
+    most that many in all (attribute ``thin`` is the whole thinning).
+    The log-likelihood is computed in ``blocks`` on ``executor``, with
+    ``progress()`` after each (:func:`pointwise_log_likelihood`)."""
     total = result.samples.shape[0] * result.samples.shape[1]
     stride = 1 if max_draws is None else max(1, math.ceil(total / max_draws))
     if stride > 1:
@@ -86,7 +89,8 @@ def inference_data(result, posterior, study=None, *, prior_draws: int = 2000, at
             if values is not None:
                 constant[f"{name}_{c.id}"] = values
                 dims[f"{name}_{c.id}"] = [_point_dim(c.id)]
-    ll, tare = pointwise_log_likelihood(posterior, result.samples, executor=executor, seed=study.seed)
+    ll, tare = pointwise_log_likelihood(posterior, result.samples, executor=executor, seed=study.seed, blocks=blocks,
+                                        progress=progress)
     log_likelihood = {"mass": ll}
     dims["mass"] = ["point"]
     coords["point"] = posterior.likelihood.point_curve
@@ -171,6 +175,21 @@ def summary(idata: az.InferenceData):
     rows = [{"parameter": name, "mean": value, "sd": 0.0, "hdi_3%": value, "hdi_97%": value} for name, value in
             fixed.items()]
     return pd.concat([table, pd.DataFrame(rows, columns=SUMMARY_COLUMNS)], ignore_index=True) if rows else table
+
+
+#: How posterior.nc stores its numbers: deflated after a byte shuffle, which packs the pointwise
+#: log-likelihood of a long record a quarter smaller than deflate alone, in well under half the time.
+STORAGE = {"zlib": True, "complevel": 4, "shuffle": True}
+
+
+def save(idata: az.InferenceData, path) -> None:
+    """Write ``idata`` to ``path`` (netCDF4/HDF5), every numeric variable
+    stored as :data:`STORAGE` says."""
+    for group in idata.groups():
+        for variable in getattr(idata, group).data_vars.values():
+            if variable.dtype.kind in "fiub":
+                variable.encoding.update(STORAGE)
+    idata.to_netcdf(str(path), compress=False)
 
 
 def load(path) -> az.InferenceData:

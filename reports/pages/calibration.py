@@ -84,7 +84,7 @@ def correlations(result) -> pd.DataFrame:
     shared = [j for j, n in enumerate(result.names) if split_per_curve(n) is None]
     names = [result.names[j] for j in shared]
     flat = result.samples[:, :, shared].reshape(-1, len(shared))
-    r = np.corrcoef(flat.T)
+    r = np.atleast_2d(np.corrcoef(flat, rowvar=False))  # (k, k), k = 1 too
     frame = pd.DataFrame(r, columns=names)
     frame.insert(0, "parameter", names)
     strong = (np.abs(r) > STRONG_CORRELATION) & ~np.eye(len(names), dtype=bool)

@@ -33,7 +33,7 @@ def _run(args) -> None:
     with opened_executor(args) as executor:
         fit = run_calibration(study, options, posterior=posterior, store=staging.resumable("chain.h5"),
                               executor=executor)
-        fit.write(staging.dir, executor)
+        fit.write(staging.dir, executor, progress=True)
     staging.publish()
     print(f"calibrate: {fit.result.steps} steps, {'converged' if fit.converged else 'NOT converged'}, "
           f"{fit.seconds:.1f} s; wrote {args.out / 'posterior.nc'}, {args.out / 'summary.csv'} and "

@@ -39,7 +39,7 @@ def _run(args) -> None:
     with opened_executor(args) as executor:
         result = run_study(study, options, stores=staging.resumable, executor=executor)
         started = time.perf_counter()
-        result.write(staging.dir, executor)
+        result.write(staging.dir, executor, progress=True)
     staging.publish()
     times = result.times
     print(f"study: computed in {times['total']:.1f} s ("

@@ -93,20 +93,33 @@ class Calibration:
 
         return pd.DataFrame(draws_from(self.idata, "posterior", n, seed))
 
-    def write(self, out, executor=None) -> list:
+    def write(self, out, executor=None, progress: bool = False) -> list:
         """posterior.nc, summary.csv, the figures and calibration.html into the
-        folder ``out``; the figures drawn (:class:`~silo_uq.reports.figures.Drawn`)."""
+        folder ``out``; the figures drawn (:class:`~silo_uq.reports.figures.Drawn`).
+        With ``progress``, a long record's writing is reported on stderr, file by file."""
         from silo_uq.files import atomic_path, write_csv, write_text
+        from silo_uq.progress import count_progress
         from silo_uq.reports.figures import draw_figures
         from silo_uq.reports.pages import calibration as page
+        from silo_uq.uq import posterior as post_io
 
         out = Path(out)
-        with atomic_path(out / "posterior.nc") as tmp:
-            self.idata.to_netcdf(str(tmp))
-        write_csv(out / "summary.csv", self.summary)
-        drawn = draw_figures(page.figure_jobs(self), out, self.study.workers, executor)
+        jobs = page.figure_jobs(self)
+        shown = progress and self.posterior.likelihood.n_points >= LONG_RECORD_POINTS
+        with count_progress(1 + len(jobs), f"writing posterior.nc and {len(jobs)} figures", "file", shown) as step:
+            with atomic_path(out / "posterior.nc") as tmp:
+                post_io.save(self.idata, tmp)
+            if step:
+                step()
+            write_csv(out / "summary.csv", self.summary)
+            drawn = draw_figures(jobs, out, self.study.workers, executor, progress=step)
         write_text(out / "calibration.html", page.build(self, drawn))
         return drawn
+
+
+#: From this many data points on, a record is long: computing its pointwise log-likelihood and
+#: writing its files take long enough to be reported as they go.
+LONG_RECORD_POINTS = 5000
 
 
 def prepare_posterior(study: Study):
@@ -160,7 +173,7 @@ def run_calibration(study: Study, options: SamplerOptions = SamplerOptions(), *,
     Calibration
     """
     from silo_uq import __version__
-    from silo_uq.progress import mcmc_progress
+    from silo_uq.progress import count_progress, mcmc_progress
     from silo_uq.uq import posterior as post_io
     from silo_uq.uq.sampler import calibrate
     from silo_uq.uq.sampler.chainstore import ChainMismatch
@@ -189,7 +202,12 @@ def run_calibration(study: Study, options: SamplerOptions = SamplerOptions(), *,
     seconds = time.perf_counter() - started
     attrs = {"data": str(study.curves.path), "synthetic": int(study.curves.synthetic), "priors": str(study.priors.path),
              "seed": study.seed, "silo_uq_version": __version__, "seconds": seconds}
-    idata = post_io.inference_data(result, posterior, study, attrs=attrs, executor=executor, max_draws=max_draws)
+    long = progress and posterior.likelihood.n_points >= LONG_RECORD_POINTS
+    blocks = max(8, posterior.likelihood.n_points // 1000) if long else 8  # a long record's progress in steps
+    with count_progress(blocks, f"pointwise log-likelihood of {posterior.likelihood.n_points:,} points", "block",
+                        long) as step:
+        idata = post_io.inference_data(result, posterior, study, attrs=attrs, executor=executor,
+                                       max_draws=max_draws, blocks=blocks, progress=step)
     if not result.converged:
         warnings.warn("; ".join(result.notes))
     return Calibration(study, posterior, result, idata, seconds)

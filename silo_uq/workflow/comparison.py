@@ -99,6 +99,7 @@ class Comparison:
         from silo_uq.files import atomic_path, write_csv, write_text
         from silo_uq.reports.figures import draw_figures
         from silo_uq.reports.pages import compare as page
+        from silo_uq.uq import posterior as post_io
 
         out = Path(out)
         if self.measured_here:
@@ -106,7 +107,7 @@ class Comparison:
         for variant, calibration in self.calibrations.items():
             if variant != self.own:
                 with atomic_path(out / f"posterior_{variant}.nc") as tmp:
-                    calibration.idata.to_netcdf(str(tmp))
+                    post_io.save(calibration.idata, tmp)
         write_csv(out / "compare.csv", self.table)
         write_csv(out / "adequacy.csv", self.adequacy)
         write_csv(out / "runs.csv", self.runs)

@@ -65,14 +65,15 @@ class StudyResult:
     comparison: Comparison | None
     times: dict
 
-    def write(self, out, executor=None) -> dict:
-        """Every stage's files and index.html into the folder ``out``; the figures drawn, by stage."""
+    def write(self, out, executor=None, progress: bool = False) -> dict:
+        """Every stage's files and index.html into the folder ``out``; the figures drawn, by stage
+        (``progress``: a long record's writing reported on stderr)."""
         from silo_uq.files import write_text
         from silo_uq.reports.pages import index
 
         out = Path(out)
         drawn = {"sensitivity": self.sensitivity.write(out, executor),
-                 "calibration": self.calibration.write(out, executor),
+                 "calibration": self.calibration.write(out, executor, progress),
                  "propagation": self.propagation.write(out, executor)}
         if self.comparison is not None:
             drawn["comparison"] = self.comparison.write(out, executor)

@@ -247,7 +247,8 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
             # Refit the Gaussian approximation to the second half of the chain since the last refit;
             # everything before this point is burn-in.
             recent = sampler.get_chain()[(start_of_segment() + sampler.iteration) // 2:].reshape(-1, k)
-            backend.extras.update(laplace_mean=recent.mean(axis=0), laplace_cov=np.cov(recent.T),
+            backend.extras.update(laplace_mean=recent.mean(axis=0),
+                                  laplace_cov=np.atleast_2d(np.cov(recent, rowvar=False)),  # (k, k), k = 1 too
                                   adapted_at=sampler.iteration)
             state, sampler = None, make_sampler()
         if store is not None:
