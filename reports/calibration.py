@@ -11,6 +11,8 @@ from .figures import subplots, suptitle
 from .sensitivity import PARAM_LABELS
 
 LABELS = PARAM_LABELS | {f"sigma_{k}": f"σ {k} [g]" for k in model.KINDS} | {
+    f"sigma_flow_{k}": f"σ Q {k} [g/s]" for k in model.KINDS} | {
+    f"sigma_level_{k}": f"σ level {k} [cm]" for k in model.KINDS} | {
     f"tcorr_{k}": f"tcorr {k} [s]" for k in model.KINDS} | {"phi_mu": "φ mean of fills", "phi_sd": "φ spread of fills"}
 
 
@@ -149,31 +151,56 @@ def fit_panels(curves, params, points: int = 120):
             for c, grid, band in zip(curves, grids, bands)]
 
 
-def draw_fit(ax, title, t, m, grid, med, lo, hi):
-    """One panel of :func:`fit_panels` on ``ax`` (masses in g); the axes."""
-    ax.fill_between(grid, 1e3 * lo, 1e3 * hi, color="C1", alpha=0.35, lw=0, label="95% band")
-    ax.plot(grid, 1e3 * med, color="C1", lw=1, label="posterior median")
-    ax.plot(t, 1e3 * m, ".", ms=3, color="k", label="data")
+#: How each observable is drawn: the factor from SI and the axis label.
+SHOWN = {"mass": (1e3, "M [g]"), "flow_rate": (1e3, "Q [g/s]"), "level_liquid": (1e2, "h_l [cm]"),
+         "level_grains": (1e2, "h_s [cm]")}
+
+
+def observable_panels(curves, params, name, points: int = 120):
+    """(title, t, data [SI], t_grid, median, lo, hi) of each timed curve that
+    observes ``name`` (flow_rate, level_liquid, level_grains): the readings,
+    and the posterior median and 95% band of the model's own (its t0 and φ
+    included) on a grid over the data."""
+    from silo_uq.uq.likelihood import simulate_curves
+
+    chosen = [c for c in curves if name in c.observables and not c.steady]
+    grids = [np.linspace(min(0.0, c.time.min()), 1.05 * c.time.max(), points) for c in chosen]
+    panels = []
+    for c, grid, r in zip(chosen, grids, simulate_curves(chosen, params, grids)):
+        rows, data, _ = c.observed(name)
+        lo, med, hi = np.nanquantile(getattr(r, name), (0.025, 0.5, 0.975), axis=0)
+        panels.append((c.id, c.time[rows], data, grid, med, lo, hi))
+    return panels
+
+
+def draw_fit(ax, title, t, m, grid, med, lo, hi, scale: float = 1e3):
+    """One panel of :func:`fit_panels` on ``ax`` (values times ``scale``: SI to g, g/s or cm); the axes."""
+    ax.fill_between(grid, scale * lo, scale * hi, color="C1", alpha=0.35, lw=0, label="95% band")
+    ax.plot(grid, scale * med, color="C1", lw=1, label="posterior median")
+    ax.plot(t, scale * m, ".", ms=3, color="k", label="data")
     ax.set_title(title, fontsize=8)
     ax.grid(alpha=0.3)
     return ax
 
 
-def fit_plot(kind, panels, ax=None):
-    """Data, posterior median and 95% band of what the gauge reads for
-    every curve of a kind (``panels``: :func:`fit_panels`; ``ax``: (⌈panels/c⌉,
-    c) axes, c = min(4, panels)).  The Figure."""
+def fit_plot(kind, panels, ax=None, observable: str = "mass"):
+    """Data, posterior median and 95% band of what was observed for every
+    curve of a kind (``panels``: :func:`fit_panels` for the mass as the
+    gauge reads it, :func:`observable_panels` for a flow rate or a level;
+    ``ax``: (⌈panels/c⌉, c) axes, c = min(4, panels)).  The Figure."""
+    scale, label = SHOWN[observable]
     cols = min(4, len(panels))
     rows = int(np.ceil(len(panels) / cols))
     fig, axes, new = subplots(ax, rows, cols, figsize=(3.0 * cols + 0.6, 2.3 * rows + 0.9))
     for ax, panel in zip(axes.flat, panels):
-        draw_fit(ax, *panel).tick_params(labelsize=7)
+        draw_fit(ax, *panel, scale=scale).tick_params(labelsize=7)
     for ax in axes.flat[len(panels):]:
         ax.set_visible(False)
     axes[0, 0].legend(fontsize=6)
-    axes[0, 0].set_ylabel("M [g]")
+    axes[0, 0].set_ylabel(label)
     if new:  # the constrained layout keeps the title clear of the panels' titles
-        fig.suptitle(f"Posterior fits, {kind} curves: M(t) [g] against t [s]")
+        symbol = label.split(" ")[0]
+        suptitle(fig, f"Posterior fits, {kind} curves: {symbol}(t) {label.split(' ')[1]} against t [s]")
         fig.set_layout_engine("constrained")
     return fig
 

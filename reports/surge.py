@@ -14,7 +14,7 @@ def surge_figure(curves, rows, fits, synthetic: bool = False, ax=None):
     paper's Fig. 4a); ``rows``: measured.csv.  ``ax``: one axes per mixture
     curve and one for the ratio, in that order.  The Figure; None without
     mixture curves."""
-    mixtures = [c for c in curves if c.scene.kind == "mixture"]
+    mixtures = [c for c in curves if c.scene.kind == "mixture" and c.mass is not None]
     if not mixtures:
         return None
     cols = min(4, len(mixtures))

@@ -18,6 +18,9 @@ from .page import number
 #: tens of points per curve, noise alone rarely takes the share this low.
 MISFIT_COVERAGE = 0.85
 
+#: How the verdict names the observations other than the mass.
+OBSERVABLE_WORDS = {"flow_rate": "flow-rate", "level_liquid": "liquid-level", "level_grains": "grain-level"}
+
 
 def convergence(summary, converged: bool, steps: int) -> tuple[bool, str]:
     """The chain's line: converged or not, with the worst R-hat and ESS of
@@ -36,16 +39,18 @@ def fit(coverage) -> list[tuple[bool, str]]:
     posterior-predictive band (``coverage``: coverage.csv), a warning below
     :data:`MISFIT_COVERAGE`."""
     lines, good = [], []
-    for kind, rows in coverage.groupby("kind", sort=False):
+    observable = coverage["observable"] if "observable" in coverage else "mass"
+    for (kind, seen), rows in coverage.assign(observable=observable).groupby(["kind", "observable"], sort=False):
         share = float(np.average(rows["inside_95%"], weights=rows.points))
         worst = rows.loc[rows["inside_95%"].idxmin()]
+        what = kind if seen == "mass" else f"{kind} {OBSERVABLE_WORDS.get(seen, seen)}"
         if share < MISFIT_COVERAGE:
-            lines.append((False, f"The model does not fit the {kind} curves: only {share:.0%} of their "
+            lines.append((False, f"The model does not fit the {what} curves: only {share:.0%} of their "
                                  f"{int(rows.points.sum())} points lie inside the 95% posterior-predictive band "
                                  f"(worst: {worst.curve}, {worst['inside_95%']:.0%}). Its intervals for {kind} "
                                  "scenes are too narrow to trust; see the residuals in calibration.html."))
         else:
-            good.append(f"{kind} {share:.0%}")
+            good.append(f"{what} {share:.0%}")
     if good:
         lines.insert(0, (True, "The model fits the data: the 95% posterior-predictive band holds "
                                + ", ".join(good) + " of the points."))

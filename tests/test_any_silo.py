@@ -124,7 +124,7 @@ def test_arviz_loo_works_on_the_posterior_file(other_silo):
 
     _, _, out = other_silo
     idata = post_io.load(out / "posterior.nc")
-    ll = idata.log_likelihood["mass"]
+    ll = idata.log_likelihood["obs"]
     assert ll.dims == ("chain", "draw", "point") and ll.shape[2] == 6 * 30
     assert ll.shape[:2] == idata.posterior["phi"].shape
     # The pointwise values sum to the likelihood the sampler used.

@@ -93,7 +93,7 @@ def test_inference_data_thins_to_at_most_max_draws(recovery):
     assert thin.posterior.sizes["draw"] * walkers <= cap and thin.attrs["thin"] == 4 * result.thin
     for name in ("Cd", "kozeny"):
         np.testing.assert_array_equal(thin.posterior[name].values, whole.posterior[name].values[:, ::4])
-    np.testing.assert_array_equal(thin.log_likelihood["mass"].values, whole.log_likelihood["mass"].values[:, ::4])
+    np.testing.assert_array_equal(thin.log_likelihood["obs"].values, whole.log_likelihood["obs"].values[:, ::4])
     untouched = post_io.inference_data(result, posterior, prior_draws=10, max_draws=draws * walkers)
     assert untouched.posterior.sizes["draw"] == draws
 

@@ -130,7 +130,7 @@ def test_package_data_found_from_any_directory(tmp_path):
     code = "from silo_uq.uq.curves import bundled_data_path; from silo_uq.uq.priors import load_priors; " \
            "print(bundled_data_path().is_file(), len(load_priors().names))"
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path)
-    assert proc.stdout.split() == ["True", "13"], proc.stderr  # the paper's 9 and the variants' 4
+    assert proc.stdout.split() == ["True", "19"], proc.stderr  # the paper's 9, the variants' 4, the flow and level σ 6
 
 
 def test_wheel_ships_priors_and_data(tmp_path):

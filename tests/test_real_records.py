@@ -60,7 +60,7 @@ def test_a_long_record_reports_its_log_likelihood_and_files_as_they_go(tmp_path,
     from silo_uq.uq import posterior as post_io
 
     idata = post_io.load(out / "posterior.nc")
-    assert idata.log_likelihood["mass"].sizes["point"] == 6000
+    assert idata.log_likelihood["obs"].sizes["point"] == 6000
     cd = pd.read_csv(out / "summary.csv").set_index("parameter").loc["Cd"]
     assert cd["hdi_3%"] - 0.01 <= 0.62 <= cd["hdi_97%"] + 0.01
-    assert post_io.STORAGE["shuffle"] and idata.log_likelihood["mass"].encoding.get("shuffle")
+    assert post_io.STORAGE["shuffle"] and idata.log_likelihood["obs"].encoding.get("shuffle")

@@ -105,7 +105,7 @@ def adequacy(variant, curves, measured, params, coverage, pareto_k, window: floa
     import pandas as pd
 
     value = measured.set_index(["curve", "qoi"])
-    inside = coverage.set_index("curve")["inside_95%"]
+    inside = coverage.groupby("curve")["inside_95%"].min()  # a curve fits when each of its observables does
     rows = []
     for c in curves:
         row = {"variant": variant, "curve": c.id, **scene_columns(c.scene), "inside_95%": inside.get(c.id, np.nan),

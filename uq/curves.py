@@ -37,7 +37,10 @@ SETUP = {
     "rho_liquid_kg_m3": ("rho_liquid", 1.0, (50.0, 25000.0), ("g/cm3", "g/m3")),
     "viscosity_mpa_s": ("viscosity", 1e-3, (0.005, 1e7), ("Pa s", "µPa s")),
 }
-OPTIONAL = ("mass_sd_g", "time_sd_s", "level_liquid_cm", "level_grains_cm") + tuple(SETUP)
+OPTIONAL = ("mass_sd_g", "time_sd_s", "flow_rate_g_s", "flow_rate_sd_g_s", "level_liquid_cm", "level_grains_cm",
+            "level_sd_cm") + tuple(SETUP)
+#: A row observes at least one of these: its mass (in one of MASS_COLUMNS), the flow rate, a level.
+OBSERVED_COLUMNS = MASS_COLUMNS + ("flow_rate_g_s", "level_liquid_cm", "level_grains_cm")
 COLUMNS = REQUIRED + MASS_COLUMNS[1:] + OPTIONAL
 _NUMERIC = ("aperture_mm", "grain_um", "time_s") + MASS_COLUMNS + OPTIONAL
 #: Each mass column's factor to SI (kg, or M/M0 itself) and the unit its values are quoted in.
@@ -70,10 +73,14 @@ class Curve:
 
     ``time`` [s] (data time; a digitizing jitter may put the first points a
     little below 0) and ``mass`` [kg] (noise may put the last ones a little
-    below 0) are 1-D; ``mass_sd`` [kg] and ``time_sd``
-    [s] are per-point uncertainties or None; ``level_liquid`` and
-    ``level_grains`` [m] are NaN where a point has no level reading, or None
-    when the curve has none at all.
+    below 0) are 1-D; ``mass`` is None for a curve without a mass (levels
+    from video, flow rates); ``mass_sd`` [kg] and ``time_sd``
+    [s] are per-point uncertainties or None; ``flow_rate`` [kg/s] and
+    ``level_liquid``, ``level_grains`` [m] are NaN where a point has no such
+    reading, or None when the curve has none at all, with their own
+    standard deviations ``flow_rate_sd`` [kg/s] and ``level_sd`` [m] (NaN
+    where a row gives none).  A ``steady`` curve is a dry flow-rate table:
+    rows of Q without a time (Beverloo's form), its ``time`` all zero.
 
     ``measured`` names the column the mass was read in (docs/guide/curves.md): for
     ``mass_frac`` (M/M0) and ``discharged_g`` [kg in ``reading``] the
@@ -86,17 +93,41 @@ class Curve:
     id: str
     scene: model.Scene
     time: np.ndarray
-    mass: np.ndarray
+    mass: np.ndarray | None
     mass_sd: np.ndarray | None = None
     time_sd: np.ndarray | None = None
     level_liquid: np.ndarray | None = None
     level_grains: np.ndarray | None = None
     lines: tuple[int, int] = (0, 0)
-    measured: str = "mass_g"
+    measured: str | None = "mass_g"
     reading: np.ndarray | None = None
+    flow_rate: np.ndarray | None = None
+    flow_rate_sd: np.ndarray | None = None
+    level_sd: np.ndarray | None = None
+    steady: bool = False
 
     def __len__(self):
         return self.time.size
+
+    @property
+    def observables(self) -> tuple[str, ...]:
+        """What the curve observes, by :data:`~uq.observables.OBSERVABLES` name (``("mass", "level_liquid")``)."""
+        return tuple(name for name in ("mass", "flow_rate", "level_liquid", "level_grains")
+                     if getattr(self, name) is not None)
+
+    def observed(self, name: str):
+        """(rows, values [SI], own sd [SI], NaN where none) of observable
+        ``name``: the rows that read it, what they read and their own
+        standard deviation (the mass as read: M/M0 or the discharged mass
+        for such curves)."""
+        if name == "mass":
+            rows = np.arange(len(self))
+            sd = self.mass_sd if self.mass_sd is not None else np.full(len(self), np.nan)
+            return rows, (self.mass if self.reading is None else self.reading), sd
+        values = getattr(self, name)
+        rows = np.flatnonzero(np.isfinite(values))
+        own = self.flow_rate_sd if name == "flow_rate" else self.level_sd
+        return rows, values[rows], (own[rows] if own is not None else np.full(rows.size, np.nan))
 
 
 @dataclass(frozen=True, eq=False)
@@ -190,8 +221,9 @@ def curves_digest(curves) -> str:
     digest = hashlib.sha256()
     for c in curves:
         digest.update(json.dumps([c.id, dataclasses.asdict(c.scene)], sort_keys=True).encode())
-        digest.update(c.measured.encode())
-        for array in (c.time, c.mass, c.reading, c.mass_sd, c.time_sd, c.level_liquid, c.level_grains):
+        digest.update(str(c.measured).encode())
+        for array in (c.time, c.mass, c.reading, c.mass_sd, c.time_sd, c.level_liquid, c.level_grains, c.flow_rate,
+                      c.flow_rate_sd, c.level_sd):
             digest.update(b"-" if array is None else np.ascontiguousarray(array, dtype=float).tobytes())
     return digest.hexdigest()
 
@@ -234,10 +266,10 @@ def _check_header(path, lineno, names):
             hint = difflib.get_close_matches(name, COLUMNS, n=1, cutoff=0.5)
             advice = f" (did you mean {hint[0]!r}?)" if hint else ""
             raise DataError(f"{path}, line {lineno}, column {name!r}: unknown column{advice}; "
-                            f"expected {', '.join(REQUIRED)} (or {' or '.join(MASS_COLUMNS[1:])} for mass_g) "
-                            f"[+ {', '.join(OPTIONAL)}]")
+                            f"expected {', '.join(REQUIRED)} (or {' or '.join(MASS_COLUMNS[1:])} for mass_g, or "
+                            f"no mass with flow_rate_g_s or a level) [+ {', '.join(OPTIONAL)}]")
     missing = [c for c in REQUIRED if c not in seen and c != "mass_g"]
-    if not seen & set(MASS_COLUMNS):
+    if not seen & set(OBSERVED_COLUMNS):
         missing.append("mass_g" if not missing else "mass_g (or mass_frac, discharged_g)")
     if missing:
         raise DataError(f"{path}, line {lineno}: missing column(s) {', '.join(missing)}")
@@ -292,23 +324,36 @@ def _check_row(path, lineno, row):
     if row["scene"] not in model.KINDS:
         raise DataError(f"{path}, line {lineno}, column scene: unknown scene {row['scene']!r}; "
                         f"expected one of {', '.join(model.KINDS)}")
-    for column in ("aperture_mm", "time_s"):
-        if row[column] is None:
-            raise DataError(f"{path}, line {lineno}, column {column}: empty")
+    if row["aperture_mm"] is None:
+        raise DataError(f"{path}, line {lineno}, column aperture_mm: empty")
+    steady = row["scene"] == "dry" and row.get("flow_rate_g_s") is not None
+    if row["time_s"] is None and not steady:
+        raise DataError(f"{path}, line {lineno}, column time_s: empty" + (
+            " (only a dry row of flow_rate_g_s, a steady flow rate, has no time)" if "flow_rate_g_s" in row else ""))
     given = [column for column in MASS_COLUMNS if row.get(column) is not None]
     present = [column for column in MASS_COLUMNS if column in row]
-    if not given:
-        raise DataError(f"{path}, line {lineno}, column {present[0] if len(present) == 1 else ' / '.join(present)}: "
-                        "empty" + ("" if len(present) == 1 else " (give the mass in one of them)"))
+    others = [column for column in OBSERVED_COLUMNS[len(MASS_COLUMNS):] if row.get(column) is not None]
+    if not given and not others:
+        if present and not [c for c in OBSERVED_COLUMNS[len(MASS_COLUMNS):] if c in row]:
+            raise DataError(f"{path}, line {lineno}, column "
+                            f"{present[0] if len(present) == 1 else ' / '.join(present)}: "
+                            "empty" + ("" if len(present) == 1 else " (give the mass in one of them)"))
+        raise DataError(f"{path}, line {lineno}: observes nothing (give a mass, flow_rate_g_s, level_liquid_cm or "
+                        "level_grains_cm)")
     if len(given) > 1:
         raise DataError(f"{path}, line {lineno}: gives the mass twice ({' and '.join(given)}); give it in one column")
     for column in SETUP:
         if row.get(column) is not None:
             _check_setup(path, lineno, row["scene"], column, row[column])
-    for column in ("level_liquid_cm", "level_grains_cm"):  # mass and time: see _check_signs
+    for column in ("level_liquid_cm", "level_grains_cm", "flow_rate_g_s"):  # mass and time: see _check_signs
         if row.get(column) is not None and row[column] < 0:
-            raise DataError(f"{path}, line {lineno}, column {column}: {row[column]:g} is negative")
-    for column in ("aperture_mm", "grain_um", "mass_sd_g", "time_sd_s"):
+            raise DataError(f"{path}, line {lineno}, column {column}: {row[column]:g} is negative"
+                            + ("; Q = -dM/dt is positive while the silo empties" if column == "flow_rate_g_s" else ""))
+    for column, kind, what in (("level_liquid_cm", "dry", "a dry silo has no liquid"),
+                               ("level_grains_cm", "water", "a water silo has no grains")):
+        if row["scene"] == kind and row.get(column) is not None:
+            raise DataError(f"{path}, line {lineno}, column {column}: {what} (leave it empty)")
+    for column in ("aperture_mm", "grain_um", "mass_sd_g", "time_sd_s", "flow_rate_sd_g_s", "level_sd_cm"):
         if row.get(column) is not None and row[column] <= 0:
             raise DataError(f"{path}, line {lineno}, column {column}: {row[column]:g} must be positive")
     if row["scene"] == "water" and row["grain_um"] is not None:
@@ -350,31 +395,65 @@ def _build_curve(path, curve_id, rows):
         if not nominal.valid[0]:
             raise DataError(f"{where}: D = {first['aperture_mm']:g} mm, d = {first['grain_um']:g} µm: "
                             f"{nominal.reason[0]}; are aperture_mm and grain_um in mm and µm?")
-    if len(rows) < 2:
+    timed = [r["time_s"] is not None for _, r in rows]
+    if any(timed) and not all(timed):
+        lineno = rows[timed.index(False)][0]
+        raise DataError(f"{path}, line {lineno}, column time_s: empty, but other rows of curve {curve_id!r} have a "
+                        "time; a steady flow-rate table has no time in any row")
+    steady = not any(timed)
+    if steady and any(r.get(c) is not None for _, r in rows for c in OBSERVED_COLUMNS if c != "flow_rate_g_s"):
+        raise DataError(f"{where}: a steady flow-rate row (no time_s) observes flow_rate_g_s only")
+    if len(rows) < 2 and not steady:
         raise DataError(f"{where}: has {len(rows)} point; a curve needs at least 2")
-    time = np.array([r["time_s"] for _, r in rows])
-    if np.all(time == time[0]):
+    time = np.zeros(len(rows)) if steady else np.array([r["time_s"] for _, r in rows])
+    if not steady and np.all(time == time[0]):
         raise DataError(f"{where}: all {time.size} points have the same time {time[0]:g} s")
+    order = np.argsort(time, kind="stable")
+    line_of = np.array([n for n, _ in rows])[order]
     measured = _mass_column(path, curve_id, rows)
     full = nominal_initial_mass(scene)
-    order = np.argsort(time, kind="stable")
-    reading = (np.array([r[measured] for _, r in rows]) * _MASS_UNITS[measured][0])[order]
-    mass_sd = _column(path, curve_id, rows, "mass_sd_g", 1e-3, True)
-    line_of = np.array([n for n, _ in rows])[order]
-    _check_signs(path, curve_id, measured, line_of, time[order], reading, None if mass_sd is None else mass_sd[order],
-                 full)
-    _check_direction(where, measured, reading, full)
-    _check_time_unit(where, scene, time)
-    _check_size(where, measured, scene, reading, full)
+    mass = reading = mass_sd = None
+    if measured is not None:
+        reading = (np.array([r[measured] for _, r in rows]) * _MASS_UNITS[measured][0])[order]
+        mass_sd = _column(path, curve_id, rows, "mass_sd_g", 1e-3, True)
+        mass_sd = None if mass_sd is None else mass_sd[order]
+        _check_signs(path, curve_id, measured, line_of, time[order], reading, mass_sd, full)
+        _check_direction(where, measured, reading, full)
+        _check_size(where, measured, scene, reading, full)
+        mass = to_mass(measured, reading, full)
+    if not steady:
+        _check_time_unit(where, scene, time)
     optional = {
-        "mass_sd": mass_sd,
         "time_sd": _column(path, curve_id, rows, "time_sd_s", 1.0, True),
         "level_liquid": _column(path, curve_id, rows, "level_liquid_cm", 1e-2, False),
         "level_grains": _column(path, curve_id, rows, "level_grains_cm", 1e-2, False),
+        "flow_rate": _column(path, curve_id, rows, "flow_rate_g_s", 1e-3, False),
+        "flow_rate_sd": _column(path, curve_id, rows, "flow_rate_sd_g_s", 1e-3, False),
+        "level_sd": _column(path, curve_id, rows, "level_sd_cm", 1e-2, False),
     }
     optional = {k: (None if v is None else v[order]) for k, v in optional.items()}
-    return Curve(id=curve_id, scene=scene, time=time[order], mass=to_mass(measured, reading, full), lines=lines,
-                 measured=measured, reading=None if measured == "mass_g" else reading, **optional)
+    _check_levels(where, scene, line_of, optional["level_liquid"], optional["level_grains"])
+    return Curve(id=curve_id, scene=scene, time=time[order], mass=mass, mass_sd=mass_sd, lines=lines,
+                 measured=measured, reading=None if measured in (None, "mass_g") else reading, steady=steady,
+                 **optional)
+
+
+#: A level may read this much above the fill before it is refused (a meniscus, a reading error) [m].
+_LEVEL_MARGIN = 0.02
+
+
+def _check_levels(where, scene, line_of, level_liquid, level_grains):
+    """No level reads above the silo's fill of its kind (with a margin for the reading)."""
+    for values, fill, column in ((level_liquid, scene.fill_liquid, "level_liquid_cm"),
+                                 (level_grains, scene.fill_grains, "level_grains_cm")):
+        if values is None or fill is None:
+            continue
+        above = np.flatnonzero(values > fill * 1.05 + _LEVEL_MARGIN)
+        if above.size:
+            i = above[0]
+            raise DataError(f"{where}, line {line_of[i]}, column {column}: {values[i] * 1e2:g} cm is above the fill of "
+                            f"{fill * 1e2:g} cm (set-up: {scene.setup_label()}); levels are heights above the orifice "
+                            "plane, in cm")
 
 
 def to_mass(measured: str, reading, initial_mass):
@@ -396,9 +475,16 @@ def to_reading(measured: str, mass, initial_mass):
     return mass
 
 
-def _mass_column(path, curve_id, rows) -> str:
-    """The one mass column every row of a curve uses."""
-    used = [next(c for c in MASS_COLUMNS if r.get(c) is not None) for _, r in rows]
+def _mass_column(path, curve_id, rows) -> str | None:
+    """The one mass column every row of a curve uses (None: the curve has no mass)."""
+    used = [next((c for c in MASS_COLUMNS if r.get(c) is not None), None) for _, r in rows]
+    if all(column is None for column in used):
+        return None
+    if None in used:
+        lineno = rows[used.index(None)][0]
+        column = next(c for c in used if c is not None)
+        raise DataError(f"{path}, line {lineno}, column {column}: empty, but other points of curve {curve_id!r} have "
+                        "it (give the mass for every point or for none)")
     for (lineno, _), column in zip(rows, used):
         if column != used[0]:
             raise DataError(f"{path}, line {lineno}, column {column}: curve {curve_id!r} gives its mass in {used[0]} "

@@ -40,7 +40,8 @@ from silo_uq import model
 
 from .curves import to_mass
 from . import noise as noise_models
-from .priors import PriorSet, noise_name, per_curve_name
+from .observables import OBSERVABLES
+from .priors import PriorSet, per_curve_name
 
 NOISE_UNIT_KG = 1e-3  # noise parameters are given in grams
 
@@ -154,70 +155,95 @@ class Likelihood:
         missing = [name for name in needed if name not in priors]
         if missing:
             raise ValueError(f"the priors lack {', '.join(missing)}, which the curves' scenes need")
-        #: What was measured at each point (SI: kg, or M/M0 for ``mass_frac``; docs/guide/curves.md).
-        self.mass = np.concatenate([c.mass if c.reading is None else c.reading for c in kept])
-        known = np.concatenate([c.mass_sd if c.mass_sd is not None else np.full(len(c), np.nan) for c in kept])
-        self.known_variance = known**2
-        kinds = np.concatenate([[c.scene.kind] * len(c) for c in kept])
-        self.noise_names = [noise_name(k) for k in model.KINDS if np.any((kinds == k) & np.isnan(known))]
+        #: Per curve, (observable name, the rows of the curve that read it), in the order of the observations.
+        self._gather = [[(name, c.observed(name)[0]) for name in c.observables] for c in kept]
+        blocks = [(i, c, name, *c.observed(name)) for i, c in enumerate(kept) for name in c.observables]
+        #: What each observation read (SI: kg, or M/M0 for ``mass_frac``; kg/s; m; docs/guide/curves.md).
+        self.observed = np.concatenate([values for *_, values, _ in blocks])
+        self.known_variance = np.concatenate([sd for *_, sd in blocks]) ** 2
+        #: For each observation, the id of its curve and its observable (the ``point`` axis of the
+        #: pointwise log-likelihood and its ``observable`` coordinate).
+        self.point_curve = np.concatenate([[c.id] * rows.size for _, c, _, rows, _, _ in blocks])
+        self.point_observable = np.concatenate([[name] * rows.size for _, _, name, rows, _, _ in blocks])
+        kinds = np.concatenate([[c.scene.kind] * rows.size for _, c, _, rows, _, _ in blocks])
+        own_sd = np.isfinite(self.known_variance)
+        is_mass = self.point_observable == "mass"
+        self._is_mass = is_mass
+        #: Each σ the observations without their own sd need (``sigma_<kind>``, ``sigma_flow_<kind>``, ...), with
+        #: its observations and its factor to SI.
+        self._noise_of_point = {}
+        for o in OBSERVABLES:
+            for k in model.KINDS:
+                points = (self.point_observable == o.name) & (kinds == k) & ~own_sd
+                if points.any():  # both levels share one σ (one camera)
+                    earlier = self._noise_of_point.get(o.noise_name(k), (False, o.to_si))[0]
+                    self._noise_of_point[o.noise_name(k)] = (points | earlier, o.to_si)
+        self.noise_names = list(self._noise_of_point)
         missing = [n for n in self.noise_names if n not in priors]
         if missing:
-            raise ValueError(f"the priors lack the noise parameter(s) {', '.join(missing)} "
-                             "(points without mass_sd_g need one per scene kind)")
-        self._noise_of_point = {noise_name(k): (kinds == k) & np.isnan(known) for k in model.KINDS
-                                if noise_name(k) in self.noise_names}
-        #: The observation model (:mod:`uq.noise`) and the priors-file names of its own parameters.
+            raise ValueError(f"the priors lack the noise parameter(s) {', '.join(missing)} (observations without "
+                             "their own sd column need one per observable and scene kind)")
+        #: The observation model of the masses (:mod:`uq.noise`) and the priors-file names of its own parameters;
+        #: flow rates and levels are independent Gaussian readings.
         self.noise = noise_models.get(priors.noise_model)
-        self._gap = np.concatenate([np.concatenate([[np.inf], np.diff(c.time)]) for c in kept])
-        self._setup_noise(kept, kinds, priors)
+        gaps = [np.concatenate([[np.inf], np.diff(c.time[rows])]) if name == "mass" else np.full(rows.size, np.inf)
+                for _, c, name, rows, _, _ in blocks]
+        self._gap = np.concatenate(gaps)
+        self._setup_noise(kept, kinds, is_mass, priors)
         #: The Gaussian prior of each curve's tare [kg] (mean, sd), integrated out; None without one.
         tare = priors.per_curve.get("tare")
         self.tare = None if tare is None else (tare.args["mean"] * NOISE_UNIT_KG, tare.args["sd"] * NOISE_UNIT_KG)
-        #: The coordinate of each curve's opening time, ``t0[<curve id>]``; () without a t0 prior.
-        self.t0_names = tuple(per_curve_name("t0", c.id) for c in kept) if "t0" in priors.per_curve else ()
+        #: The coordinate of each timed curve's opening time, ``t0[<curve id>]``; () without a t0 prior
+        #: (a steady flow-rate table has no opening).
+        self._t0 = ({i: per_curve_name("t0", c.id) for i, c in enumerate(kept) if not c.steady}
+                    if "t0" in priors.per_curve else {})
+        self.t0_names = tuple(self._t0.values())
         #: Per curve, its own physical parameters (name → coordinate, e.g. phi → ``phi[<curve id>]``).
         self.own = [{name: per_curve_name(name, c.id) for name in c.scene.parameters if name in priors.per_curve}
                     for c in kept]
         # per curve, the coordinates its model reads (the memo's key)
-        self._inputs = [[own.get(name, name) for name in c.scene.parameters] + list(self.t0_names[i:i + 1])
+        self._inputs = [[own.get(name, name) for name in c.scene.parameters] + ([self._t0[i]] if i in self._t0 else [])
                         for i, (c, own) in enumerate(zip(kept, self.own))]
-        lengths = np.array([len(c) for c in kept])
-        self._starts = np.cumsum(lengths) - lengths  # first point of each curve
-        self._curve_start = np.repeat(self._starts, lengths)  # first point of each point's curve
-        time_sd = np.concatenate([c.time_sd if c.time_sd is not None else np.zeros(len(c)) for c in kept])
+        lengths = np.array([sum(rows.size for _, rows in gather) for gather in self._gather])
+        self._starts = np.cumsum(lengths) - lengths  # first observation of each curve
+        self._curve_start = np.repeat(self._starts, lengths)  # first observation of each observation's curve
+        time_sd = np.concatenate([c.time_sd[rows] if name == "mass" and c.time_sd is not None else np.zeros(rows.size)
+                                  for _, c, name, rows, _, _ in blocks])
         self.time_variance = time_sd**2 if errors_in_variables else None
-        self.n_points = self.mass.size
-        #: For each data point, the id of its curve (the ``point`` axis of the pointwise log-likelihood).
-        self.point_curve = np.concatenate([[c.id] * len(c) for c in kept])
-        #: The curves read as M/M0 or as discharged mass, with their points: compared through each
-        #: parameter set's own full-silo mass M0.
+        self.n_points = self.observed.size
+        #: The curves read as M/M0 or as discharged mass, with their mass observations (each curve's first):
+        #: compared through each parameter set's own full-silo mass M0.
         self._converted = [(i, slice(start, start + len(c))) for i, (c, start) in enumerate(zip(kept, self._starts))
-                           if c.measured != "mass_g"]
-        #: How a tare on the reading enters the mass residual: −1 where the discharged mass was read.
-        self._tare_sign = np.concatenate([np.full(len(c), -1.0 if c.measured == "discharged_g" else 1.0)
-                                          for c in kept])
+                           if c.measured not in (None, "mass_g")]
+        #: How a tare on the reading enters an observation: +1 on a mass, −1 where the discharged mass was read,
+        #: 0 on a flow rate or a level.
+        self._tare_sign = np.concatenate([np.full(rows.size, 0.0 if name != "mass" else
+                                                  -1.0 if c.measured == "discharged_g" else 1.0)
+                                          for _, c, name, rows, _, _ in blocks])
 
-    def _setup_noise(self, kept, kinds, priors):
-        """Check that the noise model describes every curve and that the
-        priors hold its parameters; per parameter, the points it applies to."""
+    def _setup_noise(self, kept, kinds, is_mass, priors):
+        """Check that the noise model describes every curve's masses and that
+        the priors hold its parameters; per parameter, the masses it applies to."""
         for c in kept:
-            self.noise.check(c)
+            if c.mass is not None:
+                self.noise.check(c)
         if "tare" in priors.per_curve and not self.noise.gaussian:
             raise ValueError(f"the tare is integrated out under Gaussian noise only; the noise model "
                              f"{self.noise.name!r} is not Gaussian (remove the tare prior or choose iid or ou)")
-        present = [k for k in model.KINDS if np.any(kinds == k)]
-        #: The noise model's own parameters the curves need (``tcorr_<kind>``, ...), and their points.
+        present = [k for k in model.KINDS if np.any(is_mass & (kinds == k))]
+        #: The noise model's own parameters the masses need (``tcorr_<kind>``, ...), and their observations.
         self.noise_model_parameters = [n for k in present for n in noise_models.parameter_names(self.noise, k)]
         missing = [n for n in self.noise_model_parameters if n not in priors]
         if missing:
             raise ValueError(f"the priors lack {', '.join(missing)}, which the {self.noise.name} noise model needs "
                              "(one per scene kind; priors/gauge.toml has the OU model's tcorr_<kind> in s)")
-        self._noise_parameter_of_point = {(base, f"{base}_{k}"): kinds == k for k in present
+        self._noise_parameter_of_point = {(base, f"{base}_{k}"): is_mass & (kinds == k) for k in present
                                           for base in self.noise.PARAMETERS}
 
     def noise_parameters(self, kind: str) -> tuple[str, ...]:
-        """The noise parameters of the curves of ``kind``: σ and the noise model's own (``tcorr_<kind>``, ...)."""
-        return (noise_name(kind),) + noise_models.parameter_names(self.noise, kind)
+        """The noise parameters of the curves of ``kind``: each observable's σ and the noise model's own
+        (``tcorr_<kind>``, ...)."""
+        return tuple(o.noise_name(kind) for o in OBSERVABLES) + noise_models.parameter_names(self.noise, kind)
 
     @property
     def parameters(self) -> tuple[str, ...]:
@@ -239,15 +265,28 @@ class Likelihood:
         return [[row.tobytes() for row in np.column_stack([columns[name] for name in names])]
                 for names in self._inputs]
 
+    def _predicted(self, i, result):
+        """Curve ``i``'s observations as the model predicts them from its
+        simulation ``result`` (n, its observations), and its flow rate at its
+        masses (0 at the others: the time error enters the masses only)."""
+        gather = self._gather[i]
+        predicted = np.concatenate([getattr(result, name)[:, rows] for name, rows in gather], axis=1)
+        if self.time_variance is None:
+            return predicted, None
+        flow = np.concatenate([result.flow_rate[:, rows] if name == "mass" else np.zeros((result.valid.size, rows.size))
+                               for name, rows in gather], axis=1)
+        return predicted, flow
+
     def _model(self, params, n):
-        """The model's mass [kg] and flow rate [kg/s] at every point,
-        (n, n_points) (flow None unless ``time_variance`` needs it), and
-        which rows are inside the domain (n,); through ``memo`` if set."""
+        """The model's prediction of every observation, (n, n_points), its
+        flow rate [kg/s] at the masses (None unless ``time_variance`` needs
+        it), and which rows are inside the domain (n,); through ``memo`` if set."""
         flows = self.time_variance is not None
         if self.memo is None:
             results = self.simulate(params)
-            return (np.concatenate([r.mass for r in results], axis=1),
-                    np.concatenate([r.flow_rate for r in results], axis=1) if flows else None,
+            parts = [self._predicted(i, r) for i, r in enumerate(results)]
+            return (np.concatenate([p[0] for p in parts], axis=1),
+                    np.concatenate([p[1] for p in parts], axis=1) if flows else None,
                     np.all([r.valid for r in results], axis=0))
         keys = self._model_inputs(params, n)
         found = [[self.memo.get(c.id, key) for key in curve_keys] for c, curve_keys in zip(self.curves, keys)]
@@ -256,14 +295,14 @@ class Likelihood:
         missing = np.flatnonzero([any(f[row] is None for f in found) for row in range(n)])
         if missing.size:
             subset = {name: v[missing] if np.ndim(v) else v for name, v in params.items()}
-            for c, curve_keys, f, r in zip(self.curves, keys, found, self.simulate(subset)):
-                mass, flow = r.mass.copy(), r.flow_rate.copy() if flows else None  # one block per curve
+            for i, (c, curve_keys, f, r) in enumerate(zip(self.curves, keys, found, self.simulate(subset))):
+                predicted, flow = self._predicted(i, r)  # one block per curve
                 for j, row in enumerate(missing):
-                    f[row] = (mass[j], flow[j] if flows else None, bool(r.valid[j]))
+                    f[row] = (predicted[j], flow[j] if flows else None, bool(r.valid[j]))
                     self.memo.put(c.id, curve_keys[row], f[row])
-        mass = np.concatenate([np.stack([entry[0] for entry in f]) for f in found], axis=1)
+        predicted = np.concatenate([np.stack([entry[0] for entry in f]) for f in found], axis=1)
         flow = np.concatenate([np.stack([entry[1] for entry in f]) for f in found], axis=1) if flows else None
-        return mass, flow, np.array([[entry[2] for entry in f] for f in found]).all(axis=0)
+        return predicted, flow, np.array([[entry[2] for entry in f] for f in found]).all(axis=0)
 
     def _residuals(self, params):
         """Data minus model [kg] and each point's noise variance [kg²], both
@@ -272,18 +311,18 @@ class Likelihood:
         readings y are M0·y − M, in kg; 0 for the others)."""
         n = max((np.size(v) for v in params.values()), default=1)
         mass, flow, valid = self._model(params, n)
-        data = np.broadcast_to(self.mass, mass.shape)
+        data = np.broadcast_to(self.observed, mass.shape)
         log_jacobian = 0.0
         if self._converted:
             data, log_jacobian = data.copy(), np.zeros(mass.shape)
             for i, points in self._converted:
                 measured, m0 = self.curves[i].measured, curve_initial_mass(self.curves[i], params)
-                data[:, points] = to_mass(measured, self.mass[points], m0[:, None])
+                data[:, points] = to_mass(measured, self.observed[points], m0[:, None])
                 if measured == "mass_frac":
                     log_jacobian[:, points] = np.log(m0)[:, None]
         variance = np.broadcast_to(self.known_variance, mass.shape).copy()
-        for name, points in self._noise_of_point.items():
-            sigma = np.broadcast_to(np.asarray(params[name], dtype=float), (n,)) * NOISE_UNIT_KG
+        for name, (points, to_si) in self._noise_of_point.items():
+            sigma = np.broadcast_to(np.asarray(params[name], dtype=float), (n,)) * to_si
             variance[:, points] = (sigma**2)[:, None]
         if self.time_variance is not None:
             variance = variance + flow**2 * self.time_variance
@@ -313,7 +352,7 @@ class Likelihood:
         n = residual.shape[0]
         values = {}
         for (base, name), points in self._noise_parameter_of_point.items():
-            values.setdefault(base, np.empty_like(residual))[:, points] = \
+            values.setdefault(base, np.ones_like(residual))[:, points] = \
                 np.broadcast_to(np.asarray(params[name], dtype=float), (n,))[:, None]
         if self.tare is None:  # no tare to enter e: a is never read
             e, log_jacobian = self.noise.whiten(residual / scale, self._gap, values)

@@ -19,6 +19,9 @@ with warnings.catch_warnings():  # ArviZ 0.2x announces its 1.0 refactor on impo
     import arviz as az
 
 SUMMARY_COLUMNS = ["parameter", "mean", "sd", "hdi_3%", "hdi_97%", "ess_bulk", "ess_tail", "r_hat"]
+#: The one variable of the group log_likelihood: each observation's log-density (dims chain, draw,
+#: point; coordinates ``point``, its curve, and ``observable``: mass, flow_rate, level_liquid, level_grains).
+LOG_LIKELIHOOD = "obs"
 
 
 def _point_dim(curve_id):
@@ -59,7 +62,8 @@ def inference_data(result, posterior, study=None, *, prior_draws: int = 2000, at
     """InferenceData of a :class:`~uq.sampler.CalibrationResult`: walkers
     as chains, physical units; observed masses [kg] and times [s] per curve;
     the pointwise log-likelihood (group ``log_likelihood``, variable
-    ``mass``, dims chain, draw, point: ``arviz.loo`` works on it); and the
+    :data:`LOG_LIKELIHOOD`, dims chain, draw, point, one entry per
+    observation: ``arviz.loo`` works on it); and the
     :class:`~uq.study.Study` as JSON (attribute ``study``; by default the
     study of the likelihood's curves and priors).  With ``max_draws``, every
     walker's draws are thinned further by the smallest stride that keeps at
@@ -81,9 +85,12 @@ def inference_data(result, posterior, study=None, *, prior_draws: int = 2000, at
     draws = posterior.priors.sample(np.random.default_rng(study.seed), prior_draws)
     post, dims, coords = _variables(result.names, samples)
     prior = _variables(posterior.names, draws[None])[0]
-    observed = {f"mass_{c.id}": c.mass if c.reading is None else c.reading for c in curves}  # what was read
+    observed = {f"{name}_{c.id}": np.where(np.isfinite(getattr(c, name)), getattr(c, name), np.nan)
+                if name != "mass" else (c.mass if c.reading is None else c.reading)  # what was read
+                for c in curves for name in c.observables}
     constant = {f"time_{c.id}": c.time for c in curves}
-    dims |= {f"mass_{c.id}": [_point_dim(c.id)] for c in curves} | {f"time_{c.id}": [_point_dim(c.id)] for c in curves}
+    dims |= {f"{name}_{c.id}": [_point_dim(c.id)] for c in curves for name in c.observables}
+    dims |= {f"time_{c.id}": [_point_dim(c.id)] for c in curves}
     for c in curves:
         for name, values in (("mass_sd", c.mass_sd), ("time_sd", c.time_sd)):
             if values is not None:
@@ -91,8 +98,8 @@ def inference_data(result, posterior, study=None, *, prior_draws: int = 2000, at
                 dims[f"{name}_{c.id}"] = [_point_dim(c.id)]
     ll, tare = pointwise_log_likelihood(posterior, result.samples, executor=executor, seed=study.seed, blocks=blocks,
                                         progress=progress)
-    log_likelihood = {"mass": ll}
-    dims["mass"] = ["point"]
+    log_likelihood = {LOG_LIKELIHOOD: ll}
+    dims[LOG_LIKELIHOOD] = ["point"]
     coords["point"] = posterior.likelihood.point_curve
     if tare is not None:  # ArviZ names its summary rows tare[<curve id>] (docs/guide/priors.md)
         post["tare"] = tare
@@ -109,9 +116,11 @@ def inference_data(result, posterior, study=None, *, prior_draws: int = 2000, at
     } | (attrs or {})
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
-        return az.from_dict(posterior=post, sample_stats={"lp": result.log_prob.T}, prior=prior,
-                            observed_data=observed, constant_data=constant, log_likelihood=log_likelihood,
-                            coords=coords, dims=dims, attrs=meta)
+        idata = az.from_dict(posterior=post, sample_stats={"lp": result.log_prob.T}, prior=prior,
+                             observed_data=observed, constant_data=constant, log_likelihood=log_likelihood,
+                             coords=coords, dims=dims, attrs=meta)
+    idata.log_likelihood.coords["observable"] = ("point", posterior.likelihood.point_observable)
+    return idata
 
 
 def _curve_dim(name):

@@ -45,8 +45,11 @@ def noise_name(kind: str) -> str:
 def known_parameters() -> dict[str, tuple[float, float]]:
     """Every parameter a priors file may name, with its open physical range:
     the registered physics' parameters (``model.registry``), then the noise
-    (σ of each kind and every registered noise model's own parameters)."""
-    noise = {noise_name(kind): (0.0, math.inf) for kind in model.KINDS} | {
+    (σ of each observable and kind, and every registered noise model's own
+    parameters)."""
+    from .observables import OBSERVABLES
+
+    noise = {o.noise_name(kind): (0.0, math.inf) for kind in model.KINDS for o in OBSERVABLES} | {
         name: (0.0, math.inf) for kind in model.KINDS for m in noise_models.names()
         for name in noise_models.parameter_names(noise_models.get(m), kind)}
     per_curve = {name: (-math.inf, math.inf) for name in ALWAYS_PER_CURVE}

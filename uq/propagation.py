@@ -13,6 +13,7 @@ from silo_uq import model
 from .curves import SETUP, scene_columns, setup_columns, to_reading
 from . import noise as noise_models
 from .likelihood import curve_initial_mass, simulate_curves
+from .observables import OTHERS
 from .priors import noise_name
 
 BAND_LEVELS = (0.5, 0.9, 0.95)
@@ -167,9 +168,11 @@ def curve_bands(scene, params, n_times: int = 150, n_levels: int = 80, seed: int
 
 
 def predictive_coverage(curves, params, noise=None, seed: int = 0, levels=BAND_LEVELS, observation=noise_models.IID):
-    """Share of each curve's data points inside its central posterior-predictive
-    bands (model plus the noise model ``observation``'s marginal of the
-    draw's σ, or of the point's mass_sd).
+    """Share of each curve's observations inside their central posterior-predictive
+    bands, one row per curve and observable (model plus the noise model
+    ``observation``'s marginal of the draw's σ, or of the point's mass_sd,
+    for the masses; an independent Gaussian of the draw's σ of the
+    observable, or of the row's own sd, for flow rates and levels).
 
     ``noise``: name → (n,) noise draws [g] per kind (``sigma_<kind>``;
     default: those of ``params``);
@@ -186,23 +189,31 @@ def predictive_coverage(curves, params, noise=None, seed: int = 0, levels=BAND_L
     rows = []
     for c, r in zip(curves, results):
         keep = r.valid
-        if c.mass_sd is not None:
-            sd = np.broadcast_to(c.mass_sd, r.mass.shape)
-        else:
-            sd = np.broadcast_to(noise[noise_name(c.scene.kind)][:, None] * 1e-3, r.mass.shape)
-        tare = np.asarray(params.get(f"tare[{c.id}]", 0.0)) * 1e-3
-        offset = np.reshape(tare, (-1, 1)) + observation.draws(rng, r.mass.shape) * sd  # on the reading, in kg
-        full = curve_initial_mass(c, params)[:, None]
-        if c.measured == "mass_frac":  # the reading is (M + offset)/M0
-            predictive = (r.mass + offset) / full
-        else:
-            predictive = to_reading(c.measured, r.mass, full) + offset
-        data = c.mass if c.reading is None else c.reading
-        row = {**scene_columns(c.scene), "curve": c.id, "points": len(c)}
-        for level in levels:
-            lo, hi = np.quantile(predictive[keep], [(1 - level) / 2, (1 + level) / 2], axis=0)
-            row[f"inside_{round(100 * level)}%"] = float(np.mean((data >= lo) & (data <= hi)))
-        rows.append(row | setup_columns(c.scene))
+        for name in c.observables:
+            index, data, own_sd = c.observed(name)
+            if name == "mass":
+                if c.mass_sd is not None:
+                    sd = np.broadcast_to(c.mass_sd, r.mass.shape)
+                else:
+                    sd = np.broadcast_to(noise[noise_name(c.scene.kind)][:, None] * 1e-3, r.mass.shape)
+                tare = np.asarray(params.get(f"tare[{c.id}]", 0.0)) * 1e-3
+                offset = np.reshape(tare, (-1, 1)) + observation.draws(rng, r.mass.shape) * sd  # on the reading, kg
+                full = curve_initial_mass(c, params)[:, None]
+                if c.measured == "mass_frac":  # the reading is (M + offset)/M0
+                    predictive = (r.mass + offset) / full
+                else:
+                    predictive = to_reading(c.measured, r.mass, full) + offset
+            else:  # an independent Gaussian reading of the model's flow rate or level
+                o = OTHERS[name]
+                sigma = np.asarray(noise.get(o.noise_name(c.scene.kind), np.nan), dtype=float).reshape(-1, 1) * o.to_si
+                sd = np.where(np.isfinite(own_sd), own_sd, sigma)
+                predicted = getattr(r, name)[:, index]
+                predictive = predicted + rng.standard_normal(predicted.shape) * sd
+            row = {**scene_columns(c.scene), "curve": c.id, "observable": name, "points": int(np.size(data))}
+            for level in levels:
+                lo, hi = np.quantile(predictive[keep], [(1 - level) / 2, (1 + level) / 2], axis=0)
+                row[f"inside_{round(100 * level)}%"] = float(np.mean((data >= lo) & (data <= hi)))
+            rows.append(row | setup_columns(c.scene))
     return pd.DataFrame(rows)
 
 

@@ -15,8 +15,9 @@ FIT_DRAWS = 200
 
 def figure_jobs(calibration, draws: int = FIT_DRAWS) -> list[FigureJob]:
     """The shared parameters' traces, pairs and priors, each curve's own
-    parameters as intervals, and every curve against its band as the gauge
-    reads it (its own t0, φ and tare included), with residuals.  The pairs
+    parameters as intervals, every curve against its band as the gauge
+    reads it (its own t0, φ and tare included), with residuals, and each
+    flow rate and level against the model's band.  The pairs
     and the mixture fits are a study's headlines."""
     from silo_uq.uq.priors import noise_name, split_per_curve
     from silo_uq.uq.propagation import draws_from, mass_bands
@@ -32,7 +33,8 @@ def figure_jobs(calibration, draws: int = FIT_DRAWS) -> list[FigureJob]:
     if len(shared) < len(result.names):
         jobs.append(FigureJob("Each curve's own parameters", "calibration_per_curve.png", plots.per_curve_plot,
                               (result.names, result.samples)))
-    curves = calibration.curves
+    everything = calibration.curves
+    curves = [c for c in everything if c.mass is not None]
     params = draws_from(calibration.idata, "posterior", draws, seed=0)
     panels = plots.fit_panels(curves, params)
     at_data = mass_bands(curves, params, [c.time for c in curves], (0.5,))
@@ -49,6 +51,12 @@ def figure_jobs(calibration, draws: int = FIT_DRAWS) -> list[FigureJob]:
                               headline=kind == "mixture"))
         jobs.append(FigureJob(f"Residuals, {kind}", f"calibration_residuals_{kind}.png", plots.residual_plot,
                               (kind, residuals)))
+    for kind in dict.fromkeys(c.scene.kind for c in everything):
+        for name, words in verdict.OBSERVABLE_WORDS.items():
+            shown = plots.observable_panels([c for c in everything if c.scene.kind == kind], params, name)
+            if shown:
+                jobs.append(FigureJob(f"Posterior fits, {kind}: the {words.replace('-', ' ')}",
+                                      f"calibration_fit_{kind}_{name}.png", plots.fit_plot, (kind, shown, None, name)))
     return jobs
 
 

@@ -34,7 +34,8 @@ def build(result, drawn: dict, folder: Path) -> str:
     qoi = propagation.qoi
     headline = qoi[(qoi.kind == "mixture") & qoi.qoi.isin(["t_surge", "flow_ratio"])]
     coverage = propagation.coverage
-    mean_coverage = coverage.groupby("kind")[[c for c in coverage if c.startswith("inside")]].mean()
+    mean_coverage = coverage.groupby(["kind", "observable"], sort=False)[
+        [c for c in coverage if c.startswith("inside")]].mean()
     which_scenes = "as asked" if study.scenes else "the data's own"
     facts = synthetic_banner(curves)
     facts += [f"data: {curves.path}: {len(curves)} curves, {sum(len(c) for c in curves)} points"]
@@ -76,7 +77,7 @@ def build(result, drawn: dict, folder: Path) -> str:
                  ("Posterior t_surge [s] and flow_ratio across the scenes", headline,
                   "no posterior draw lies inside the model's domain for this scene (e.g. the liquid reaches the "
                   "grain bed before the grains run out)"),
-                 ("Posterior-predictive coverage (share of data points inside each band), mean per kind",
+                 ("Posterior-predictive coverage (share of data points inside each band), mean per kind and observable",
                   mean_coverage.reset_index()),
                  *([("QoIs of each calibrated fill: 95% interval at its own φ and at a new fill's", fills)]
                    if not fills.empty else []),

@@ -40,14 +40,17 @@ def _run_check_data(args) -> None:
     except (StudyError, ValueError) as exc:
         raise UsageError(f"{args.file}: under the {priors.noise_model} noise model of {priors.path}: {exc}") from None
     print(f"{'curve':<22} {'scene':<8} {'D [mm]':>6} {'d [µm]':>6} {'points':>6} {'t range [s]':>16} "
-          f"{'M range [g]':>17}  set-up")
+          f"{'M range [g]':>17}  observes; set-up")
     for c in curves:
         grain = "" if c.scene.grain is None else f"{c.scene.grain * 1e6:g}"
         setup = setup_difference(c.scene.kind, setup_columns(c.scene)) or "the paper's"
-        print(f"{c.id:<22} {c.scene.kind:<8} {c.scene.aperture * 1e3:>6g} {grain:>6} {len(c):>6} "
-              f"{c.time.min():>7.1f} - {c.time.max():<7.1f} {1e3 * c.mass.min():>7.1f} - {1e3 * c.mass.max():<7.1f}"
-              f"  {setup}" + ("" if c.reading is None else f"; read as {c.measured} (M at the nominal M0)"))
-    short = [c for c in curves if len(c) < points_needed(c.scene.kind)]
+        times = "steady (no time)" if c.steady else f"{c.time.min():>7.1f} - {c.time.max():<7.1f}"
+        masses = (f"{1e3 * c.mass.min():>7.1f} - {1e3 * c.mass.max():<7.1f}" if c.mass is not None else "—")
+        observes = ", ".join(f"{name} ({c.observed(name)[0].size})" for name in c.observables)
+        print(f"{c.id:<22} {c.scene.kind:<8} {c.scene.aperture * 1e3:>6g} {grain:>6} {len(c):>6} {times:>16} "
+              f"{masses:>17}  {observes}; {setup}"
+              + ("" if c.reading is None else f"; read as {c.measured} (M at the nominal M0)"))
+    short = [c for c in curves if c.mass is not None and len(c) < points_needed(c.scene.kind)]
     for c in short:
         print(f"note: {c.id}: {len(c)} points; `silo-uq surge` needs {points_needed(c.scene.kind)} to measure a "
               f"{c.scene.kind} curve (calibrate can use it)")

@@ -87,8 +87,11 @@ def run_surge(study: Study, *, window: float | None = None, executor=None, progr
         surge.check_priors(study.priors, {c.scene.kind for c in curves})
     except ValueError as exc:
         raise StudyError(f"{study.priors.path}: {exc}") from None
+    weighed = [c for c in curves if c.mass is not None]  # the break is measured on a mass record
+    if not weighed:
+        raise StudyError(f"{curves.path}: no curve has a mass; the surge is measured on M(t)")
     started = time.perf_counter()
-    with count_progress(len(curves), "surge", "curve", shown=progress) as step:
-        measured, fits = surge.measure_all(curves, study.priors, study.seed, window=window, workers=study.workers,
+    with count_progress(len(weighed), "surge", "curve", shown=progress) as step:
+        measured, fits = surge.measure_all(weighed, study.priors, study.seed, window=window, workers=study.workers,
                                            executor=executor, progress=step)
     return SurgeMeasurement(study, measured, fits, time.perf_counter() - started)
