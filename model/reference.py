@@ -168,3 +168,31 @@ def mixture_curve_ivp(scene, params, t, rtol: float = 1e-12, method: str = "DOP8
                            [a], method=method, rtol=rtol, atol=1e-14, dense_output=True)
         mass[after] = rho_l * s1 * np.maximum(second.sol(t[after])[0], 0.0)
     return mass, t_surge
+
+
+def mixture_levels_ivp(scene, params, t, rtol: float = 1e-10):
+    """h_s(t), h_l(t) [m] of one mixture parameter set by ``solve_ivp`` on the
+    raw eq. 6 (before the surge; h_s is 0 after it, h_l is not computed there)."""
+    from scipy.integrate import solve_ivp
+
+    grains, b, a, _ = _mixture_ode(scene, params)
+    t = np.asarray(t, dtype=float)
+    solution = solve_ivp(grains, (0.0, max(t.max(), 1e-9)), [scene.fill_grains], method="DOP853", rtol=rtol,
+                         atol=1e-14, dense_output=True)
+    h_s = np.maximum(solution.sol(t)[0], 0.0)
+    return h_s, a + (1 + b) * h_s
+
+
+def beverloo_flow(scene, params):
+    """Beverloo's Q [kg/s] in closed form, with the bulk density φρ_s (SPEC's eq. 1)."""
+    return (params["C"] * params["phi"] * scene.rho_grain * np.sqrt(scene.g)
+            * (scene.aperture - params["k"] * scene.grain) ** 2.5)
+
+
+def torricelli_flow(scene, params, t):
+    """Q(t) = −dM/dt [kg/s] of a water silo in closed form: M = ρS1(√h0 − κt)², κ = ½S2√(2g/(S1² − S2²))."""
+    s1 = np.pi * scene.silo_diameter**2 / 4
+    s2 = params["Cd"] * np.pi * scene.aperture**2 / 4
+    kappa = 0.5 * s2 * np.sqrt(2 * scene.g / (s1**2 - s2**2))
+    root = np.maximum(np.sqrt(scene.fill_liquid) - kappa * np.asarray(t, dtype=float), 0.0)
+    return 2 * scene.rho_liquid * s1 * kappa * root

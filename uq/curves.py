@@ -634,8 +634,8 @@ def curves_frame(curves) -> "pd.DataFrame":
     -------
     DataFrame
         Each curve's mass in the column it was measured in (``mass_g`` [g],
-        ``mass_frac`` or ``discharged_g`` [g]), its set-up, and
-        ``mass_sd_g`` / ``time_sd_s`` where given;
+        ``mass_frac`` or ``discharged_g`` [g]), its flow rates and levels,
+        its set-up, and the sd columns where given;
         :func:`silo_uq.api.read_curves` reads it back.
 
     Examples
@@ -648,14 +648,16 @@ def curves_frame(curves) -> "pd.DataFrame":
 
     frames = []
     for c in curves:
-        factor = _MASS_UNITS[c.measured][0]
         columns = {"curve": c.id, "scene": c.scene.kind, "aperture_mm": scene_columns(c.scene)["aperture_mm"],
-                   "grain_um": scene_columns(c.scene)["grain_um"], "time_s": c.time,
-                   c.measured: (c.mass if c.reading is None else c.reading) / factor}
-        if c.mass_sd is not None:
-            columns["mass_sd_g"] = 1e3 * c.mass_sd
-        if c.time_sd is not None:
-            columns["time_sd_s"] = c.time_sd
+                   "grain_um": scene_columns(c.scene)["grain_um"], "time_s": np.nan if c.steady else c.time}
+        if c.mass is not None:
+            columns[c.measured] = (c.mass if c.reading is None else c.reading) / _MASS_UNITS[c.measured][0]
+        for name, column, factor in (("mass_sd", "mass_sd_g", 1e3), ("time_sd", "time_sd_s", 1.0),
+                                     ("flow_rate", "flow_rate_g_s", 1e3), ("flow_rate_sd", "flow_rate_sd_g_s", 1e3),
+                                     ("level_liquid", "level_liquid_cm", 1e2), ("level_grains", "level_grains_cm", 1e2),
+                                     ("level_sd", "level_sd_cm", 1e2)):
+            if getattr(c, name) is not None:
+                columns[column] = factor * getattr(c, name)
         frames.append(pd.DataFrame(columns | setup_columns(c.scene)))
     frame = pd.concat(frames, ignore_index=True)
     return frame[[name for name in COLUMNS if name in frame and frame[name].notna().any()]]
