@@ -184,7 +184,7 @@ def mixture_levels_ivp(scene, params, t, rtol: float = 1e-10):
 
 
 def beverloo_flow(scene, params):
-    """Beverloo's Q [kg/s] in closed form, with the bulk density φρ_s (SPEC's eq. 1)."""
+    """Beverloo's Q [kg/s] in closed form, with the bulk density φρ_s (the paper's eq. 1)."""
     return (params["C"] * params["phi"] * scene.rho_grain * np.sqrt(scene.g)
             * (scene.aperture - params["k"] * scene.grain) ** 2.5)
 
