@@ -159,23 +159,31 @@ SHOWN = {"mass": (1e3, "M [g]"), "flow_rate": (1e3, "Q [g/s]"), "level_liquid": 
 def observable_panels(curves, params, name, points: int = 120):
     """(title, t, data [SI], t_grid, median, lo, hi) of each timed curve that
     observes ``name`` (flow_rate, level_liquid, level_grains): the readings,
-    and the posterior median and 95% band of the model's own (its t0 and φ
-    included) on a grid over the data."""
+    the posterior median of the model's own (its t0 and φ included) and the
+    95% posterior-predictive band of a new reading (model and the
+    observable's noise) on a grid over the data."""
     from silo_uq.uq.likelihood import simulate_curves
+    from silo_uq.uq.observables import OTHERS
 
     chosen = [c for c in curves if name in c.observables and not c.steady]
     grids = [np.linspace(min(0.0, c.time.min()), 1.05 * c.time.max(), points) for c in chosen]
+    rng = np.random.default_rng(0)
     panels = []
     for c, grid, r in zip(chosen, grids, simulate_curves(chosen, params, grids)):
-        rows, data, _ = c.observed(name)
-        lo, med, hi = np.nanquantile(getattr(r, name), (0.025, 0.5, 0.975), axis=0)
+        rows, data, own_sd = c.observed(name)
+        sigma = params.get(OTHERS[name].noise_name(c.scene.kind))
+        sd = (np.reshape(sigma, (-1, 1)) * OTHERS[name].to_si if sigma is not None else np.nanmedian(own_sd))
+        reading = getattr(r, name) + rng.standard_normal(getattr(r, name).shape) * sd  # a new reading
+        med = np.nanquantile(getattr(r, name), 0.5, axis=0)
+        lo, hi = np.nanquantile(reading, (0.025, 0.975), axis=0)
         panels.append((c.id, c.time[rows], data, grid, med, lo, hi))
     return panels
 
 
-def draw_fit(ax, title, t, m, grid, med, lo, hi, scale: float = 1e3):
-    """One panel of :func:`fit_panels` on ``ax`` (values times ``scale``: SI to g, g/s or cm); the axes."""
-    ax.fill_between(grid, scale * lo, scale * hi, color="C1", alpha=0.35, lw=0, label="95% band")
+def draw_fit(ax, title, t, m, grid, med, lo, hi, scale: float = 1e3, band: str = "95% band"):
+    """One panel of :func:`fit_panels` on ``ax`` (values times ``scale``: SI to g, g/s or cm; ``band``
+    names the band in the legend); the axes."""
+    ax.fill_between(grid, scale * lo, scale * hi, color="C1", alpha=0.35, lw=0, label=band)
     ax.plot(grid, scale * med, color="C1", lw=1, label="posterior median")
     ax.plot(t, scale * m, ".", ms=3, color="k", label="data")
     ax.set_title(title, fontsize=8)
@@ -193,7 +201,8 @@ def fit_plot(kind, panels, ax=None, observable: str = "mass"):
     rows = int(np.ceil(len(panels) / cols))
     fig, axes, new = subplots(ax, rows, cols, figsize=(3.0 * cols + 0.6, 2.3 * rows + 0.9))
     for ax, panel in zip(axes.flat, panels):
-        draw_fit(ax, *panel, scale=scale).tick_params(labelsize=7)
+        draw_fit(ax, *panel, scale=scale,
+                 band="95% band" if observable == "mass" else "95% of a new reading").tick_params(labelsize=7)
     for ax in axes.flat[len(panels):]:
         ax.set_visible(False)
     axes[0, 0].legend(fontsize=6)
