@@ -180,6 +180,25 @@ def observable_panels(curves, params, name, points: int = 120):
     return panels
 
 
+def observable_residuals(curves, params, name):
+    """(title, t, reading minus the posterior median, σ) of each timed curve
+    that observes ``name``, in the units :data:`SHOWN` draws it in (σ: the
+    median of the observable's noise draws, or of the rows' own sd)."""
+    from silo_uq.uq.likelihood import simulate_curves
+    from silo_uq.uq.observables import OTHERS
+
+    scale = SHOWN[name][0]
+    chosen = [c for c in curves if name in c.observables and not c.steady]
+    times = [c.time[c.observed(name)[0]] for c in chosen]
+    out = []
+    for c, t, r in zip(chosen, times, simulate_curves(chosen, params, times)):
+        _, data, own_sd = c.observed(name)
+        sigma = params.get(OTHERS[name].noise_name(c.scene.kind))
+        sd = float(np.median(sigma)) * OTHERS[name].to_si if sigma is not None else float(np.nanmedian(own_sd))
+        out.append((c.id, t, scale * (data - np.nanmedian(getattr(r, name), axis=0)), scale * sd))
+    return out
+
+
 def draw_fit(ax, title, t, m, grid, med, lo, hi, scale: float = 1e3, band: str = "95% band"):
     """One panel of :func:`fit_panels` on ``ax`` (values times ``scale``: SI to g, g/s or cm; ``band``
     names the band in the legend); the axes."""
@@ -214,9 +233,10 @@ def fit_plot(kind, panels, ax=None, observable: str = "mass"):
     return fig
 
 
-def residual_plot(kind, panels, ax=None):
-    """Data minus posterior median [g] for every curve of a kind, with the
-    fitted noise level as a band (``ax``: (⌈panels/c⌉, c) axes, c = min(4, panels)).  The Figure."""
+def residual_plot(kind, panels, ax=None, observable: str = "mass"):
+    """Data minus posterior median for every curve of a kind (in g for the
+    mass, else in :data:`SHOWN`'s unit of ``observable``), with the fitted
+    noise level as a band (``ax``: (⌈panels/c⌉, c) axes, c = min(4, panels)).  The Figure."""
     cols = min(4, len(panels))
     rows = int(np.ceil(len(panels) / cols))
     fig, axes, new = subplots(ax, rows, cols, figsize=(3.0 * cols + 0.6, 1.8 * rows + 0.9), sharey=True)
@@ -228,8 +248,9 @@ def residual_plot(kind, panels, ax=None):
         ax.tick_params(labelsize=7)
     for ax in axes.flat[len(panels):]:
         ax.set_visible(False)
-    axes[0, 0].set_ylabel("residual [g]")
+    symbol, unit = SHOWN[observable][1].split(" ")
+    axes[0, 0].set_ylabel(f"residual {unit}")
     if new:
-        fig.suptitle(f"Residuals, {kind} curves (grey: +/- 2 sigma of the fitted noise)")
+        suptitle(fig, f"Residuals of {symbol}, {kind} curves (grey: +/- 2 sigma of the fitted noise)")
         fig.set_layout_engine("constrained")
     return fig

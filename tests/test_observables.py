@@ -140,7 +140,8 @@ def test_check_data_lists_each_curves_observables(video, capsys):
 def test_the_calibration_page_draws_each_observables_fit(video, tmp_path):
     fit = su.calibrate(video, max_steps=300, min_ess=20, workers=1, progress=False)
     drawn = [d.file for d in fit.write(tmp_path)]
-    assert {"calibration_fit_mixture_level_liquid.png", "calibration_fit_mixture_level_grains.png"} <= set(drawn)
+    assert {"calibration_fit_mixture_level_liquid.png", "calibration_fit_mixture_level_grains.png",
+            "calibration_residuals_mixture_level_liquid.png", "calibration_residuals_mixture_level_grains.png"} <= set(drawn)
     assert "calibration_fit_mixture.png" not in drawn  # no mass, no mass fit
     html = (tmp_path / "calibration.html").read_text()
     assert "Posterior fits, mixture: the liquid level" in html and "calibration_fit_mixture_level_grains.png" in html

@@ -55,8 +55,12 @@ def figure_jobs(calibration, draws: int = FIT_DRAWS) -> list[FigureJob]:
         for name, words in verdict.OBSERVABLE_WORDS.items():
             shown = plots.observable_panels([c for c in everything if c.scene.kind == kind], params, name)
             if shown:
-                jobs.append(FigureJob(f"Posterior fits, {kind}: the {words.replace('-', ' ')}",
-                                      f"calibration_fit_{kind}_{name}.png", plots.fit_plot, (kind, shown, None, name)))
+                what = words.replace("-", " ")
+                jobs.append(FigureJob(f"Posterior fits, {kind}: the {what}", f"calibration_fit_{kind}_{name}.png",
+                                      plots.fit_plot, (kind, shown, None, name)))
+                residuals = plots.observable_residuals([c for c in everything if c.scene.kind == kind], params, name)
+                jobs.append(FigureJob(f"Residuals, {kind}: the {what}", f"calibration_residuals_{kind}_{name}.png",
+                                      plots.residual_plot, (kind, residuals, None, name)))
     return jobs
 
 
