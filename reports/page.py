@@ -120,6 +120,17 @@ def page(title, facts, sentences, images, tables=(), *, verdict=(), links=()):
     return "\n".join(parts)
 
 
+def observations_fact(curves) -> str:
+    """How many observations of each kind ``curves`` hold, in words: ``1,224 masses, 409 liquid levels``."""
+    words = {"mass": "masses", "flow_rate": "flow rates", "level_liquid": "liquid levels",
+             "level_grains": "grain levels"}
+    counts = {}
+    for c in curves:
+        for name in c.observables:
+            counts[name] = counts.get(name, 0) + c.observed(name)[0].size
+    return ", ".join(f"{n:,} {words[name]}" for name, n in counts.items())
+
+
 def setup_table(scenes, *, listed: int = 8):
     """One row per distinct set-up of ``scenes`` (the fields each kind reads,
     in the file's units; "—" where a field does not apply) with the scenes

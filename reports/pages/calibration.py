@@ -7,7 +7,8 @@ import pandas as pd
 from .. import calibration as plots
 from .. import verdict
 from ..figures import FigureJob
-from ..page import SETUP_CAPTION, page, priors_fact, priors_table, setup_table, synthetic_banner
+from ..page import (SETUP_CAPTION, observations_fact, page, priors_fact, priors_table, setup_table,
+                    synthetic_banner)
 
 #: Posterior draws behind the fit bands [draws].
 FIT_DRAWS = 200
@@ -112,7 +113,8 @@ def build(calibration, drawn) -> str:
     table = summary_table(calibration)
     facts = synthetic_banner(study.curves) + [
         f"silo-uq {__version__} calibrate; data: {study.curves.path} ({len(likelihood.curves)} curves, "
-        f"{likelihood.n_points} points); variant {study.variant}; noise {study.noise}",
+        f"{observations_fact(likelihood.curves)}); variant {study.variant}; noise {study.noise} (of the masses; "
+        "flow rates and levels are independent readings)",
         priors_fact(study.priors_in_use()),
         f"emcee: {result.samples.shape[1]} walkers, {result.steps} steps (resumed from {result.resumed_from}), "
         f"burn-in {result.burn}, thin {result.thin}, acceptance {result.acceptance:.2f}, "

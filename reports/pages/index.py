@@ -4,7 +4,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from .. import verdict as verdicts
-from ..page import SETUP_CAPTION, number, page, priors_fact, priors_table, setup_table, synthetic_banner
+from ..page import (SETUP_CAPTION, number, observations_fact, page, priors_fact, priors_table, setup_table,
+                    synthetic_banner)
 from .calibration import SUMMARY_CAPTION, summary_table
 
 #: The QoIs whose widening by a new fill's packing fraction the findings name.
@@ -38,7 +39,7 @@ def build(result, drawn: dict, folder: Path) -> str:
         [c for c in coverage if c.startswith("inside")]].mean()
     which_scenes = "as asked" if study.scenes else "the data's own"
     facts = synthetic_banner(curves)
-    facts += [f"data: {curves.path}: {len(curves)} curves, {sum(len(c) for c in curves)} points"]
+    facts += [f"data: {curves.path}: {len(curves)} curves; {observations_fact(curves)}"]
     facts += [f"data header: {line.lstrip('# ')}" for line in curves.comments[:6]]
     facts += [f"{priors_fact(study.priors_in_use())}; model variant: {study.variant}; noise model: {study.noise}",
               f"scenes reported: {len(study.report_scenes)} ({which_scenes}); their set-up is in the table at the end",
