@@ -5,9 +5,12 @@ without the levels, on SYNTHETIC data made by the independent references of
 forms), never by the model code.  Writes
 ``benchmarks/results/observables_recovery.csv``: per dataset and parameter,
 the truth, the posterior mean, sd, 95% interval and whether it holds the
-truth::
+truth; with ``--seeds N``, ``observables_coverage.csv``: how often the 95%
+intervals hold the truth over N datasets of each kind, and their median
+width::
 
     python -m benchmarks.observables_recovery
+    python -m benchmarks.observables_recovery --seeds 5
 """
 from __future__ import annotations
 
@@ -80,25 +83,38 @@ def datasets(folder, seed: int):
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=1, help="the first dataset's seed")
+    parser.add_argument("--seeds", type=int, default=1, help="datasets per kind; above 1, also the coverage table")
     args = parser.parse_args(argv)
     rows = []
     with tempfile.TemporaryDirectory() as folder, warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        for name, (path, parameters) in datasets(folder, args.seed).items():
-            started = time.perf_counter()
-            fit = su.calibrate(path, max_steps=8000, min_ess=400, workers=1, seed=args.seed, progress=False)
-            draws = fit.draws(4000)
-            for p in parameters:
-                low, high = np.quantile(draws[p], [0.025, 0.975])
-                rows.append({"dataset": name, "parameter": p, "truth": TRUTH[p], "mean": draws[p].mean(),
-                             "sd": draws[p].std(), "q2.5": low, "q97.5": high, "holds": bool(low <= TRUTH[p] <= high),
-                             "converged": fit.converged, "seconds": round(time.perf_counter() - started, 1)})
-            print(f"{name}: {time.perf_counter() - started:.0f} s, converged {fit.converged}", flush=True)
+        for seed in range(args.seed, args.seed + args.seeds):
+            for name, (path, parameters) in datasets(folder, seed).items():
+                if args.seeds > 1 and name.startswith("masses"):
+                    continue  # the bundled curves are one dataset: their widths, not a coverage
+                started = time.perf_counter()
+                fit = su.calibrate(path, max_steps=8000, min_ess=400, workers=1, seed=seed, progress=False)
+                draws = fit.draws(4000)
+                for p in parameters:
+                    low, high = np.quantile(draws[p], [0.025, 0.975])
+                    rows.append({"dataset": name, "seed": seed, "parameter": p, "truth": TRUTH[p],
+                                 "mean": draws[p].mean(), "sd": draws[p].std(), "q2.5": low, "q97.5": high,
+                                 "holds": bool(low <= TRUTH[p] <= high), "converged": fit.converged,
+                                 "seconds": round(time.perf_counter() - started, 1)})
+                print(f"seed {seed}, {name}: {time.perf_counter() - started:.0f} s, converged {fit.converged}",
+                      flush=True)
     table = pd.DataFrame(rows)
     RESULTS.mkdir(exist_ok=True)
-    table.to_csv(RESULTS / "observables_recovery.csv", index=False, float_format="%.6g")
-    print(table.to_string(index=False))
+    if args.seeds == 1:
+        table.to_csv(RESULTS / "observables_recovery.csv", index=False, float_format="%.6g")
+        print(table.to_string(index=False))
+        return
+    coverage = (table.assign(width=table["q97.5"] - table["q2.5"]).groupby(["dataset", "parameter"], sort=False)
+                .agg(datasets=("holds", "size"), coverage=("holds", "mean"), median_width=("width", "median"),
+                     converged=("converged", "mean")).reset_index())
+    coverage.to_csv(RESULTS / "observables_coverage.csv", index=False, float_format="%.4g")
+    print(coverage.to_string(index=False))
 
 
 if __name__ == "__main__":

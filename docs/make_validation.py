@@ -29,9 +29,10 @@ BENCHMARKS = [
      "Each kind of observation alone (video levels of two mixture curves, a flow-meter record of a water silo, a dry "
      "table of Beverloo's Q at 4 apertures x 3 grain sizes against one dry M(t) curve), made by the independent "
      "references of `silo_uq.model.reference`, and the masses of two bundled mixture curves with and without their "
-     "levels: the posterior mean, sd and 95% interval of each parameter against the truth.",
-     "python -m benchmarks.observables_recovery",
-     {"tables": ["observables_recovery.csv"]}),
+     "levels: the posterior mean, sd and 95% interval of each parameter against the truth; over 5 datasets of "
+     "each kind, how often the 95% intervals hold the truth and their median width.",
+     "python -m benchmarks.observables_recovery; python -m benchmarks.observables_recovery --seeds 5",
+     {"tables": ["observables_recovery.csv", "observables_coverage.csv"]}),
     ("Coverage of the observation model (noise)",
      "Recordings of the water curves by a lab-like process (not silo-uq's observation model), calibrated with "
      "independent and with Ornstein–Uhlenbeck noise: how often the 95% intervals hold the truth, and their width.",
