@@ -168,7 +168,6 @@ class Likelihood:
         kinds = np.concatenate([[c.scene.kind] * rows.size for _, c, _, rows, _, _ in blocks])
         own_sd = np.isfinite(self.known_variance)
         is_mass = self.point_observable == "mass"
-        self._is_mass = is_mass
         #: Each σ the observations without their own sd need (``sigma_<kind>``, ``sigma_flow_<kind>``, ...), with
         #: its observations and its factor to SI.
         self._noise_of_point = {}
