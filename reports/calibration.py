@@ -171,8 +171,7 @@ def observable_panels(curves, params, name, points: int = 120):
     panels = []
     for c, grid, r in zip(chosen, grids, simulate_curves(chosen, params, grids)):
         rows, data, own_sd = c.observed(name)
-        sigma = params.get(OTHERS[name].noise_name(c.scene.kind))
-        sd = (np.reshape(sigma, (-1, 1)) * OTHERS[name].to_si if sigma is not None else np.nanmedian(own_sd))
+        sd = OTHERS[name].noise_sd(c.scene.kind, params, np.nanmedian(own_sd) if own_sd.size else np.nan)
         reading = getattr(r, name) + rng.standard_normal(getattr(r, name).shape) * sd  # a new reading
         med = np.nanquantile(getattr(r, name), 0.5, axis=0)
         lo, hi = np.nanquantile(reading, (0.025, 0.975), axis=0)
@@ -193,8 +192,7 @@ def observable_residuals(curves, params, name):
     out = []
     for c, t, r in zip(chosen, times, simulate_curves(chosen, params, times)):
         _, data, own_sd = c.observed(name)
-        sigma = params.get(OTHERS[name].noise_name(c.scene.kind))
-        sd = float(np.median(sigma)) * OTHERS[name].to_si if sigma is not None else float(np.nanmedian(own_sd))
+        sd = float(np.nanmedian(OTHERS[name].noise_sd(c.scene.kind, params, own_sd)))
         out.append((c.id, t, scale * (data - np.nanmedian(getattr(r, name), axis=0)), scale * sd))
     return out
 

@@ -19,6 +19,8 @@ import numpy as np
 
 from silo_uq import model
 
+from .observables import OBSERVABLES
+
 #: The columns of docs/guide/curves.md (``mass_g`` or another of MASS_COLUMNS).
 REQUIRED = ("curve", "scene", "aperture_mm", "grain_um", "time_s", "mass_g")
 #: A row gives its mass in exactly one of these (docs/guide/curves.md): the mass in the
@@ -112,8 +114,7 @@ class Curve:
     @property
     def observables(self) -> tuple[str, ...]:
         """What the curve observes, by :data:`~uq.observables.OBSERVABLES` name (``("mass", "level_liquid")``)."""
-        return tuple(name for name in ("mass", "flow_rate", "level_liquid", "level_grains")
-                     if getattr(self, name) is not None)
+        return tuple(o.name for o in OBSERVABLES if getattr(self, o.name) is not None)
 
     def observed(self, name: str):
         """(rows, values [SI], own sd [SI], NaN where none) of observable

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 
 @dataclass(frozen=True)
 class Observable:
@@ -44,6 +46,15 @@ class Observable:
     def noise_name(self, kind: str) -> str:
         """The priors-file name of this observable's σ for scenes of ``kind`` (``sigma_flow_mixture``)."""
         return f"{self.noise_prefix}{kind}"
+
+    def noise_sd(self, kind: str, params, own_sd):
+        """The standard deviation [SI] of each reading, as the likelihood
+        takes it: the row's own ``own_sd`` where finite, else each draw's σ
+        of ``kind`` in ``params`` (name → (n,) array, in ``unit``), (n, rows);
+        NaN where neither is known."""
+        sigma = params.get(self.noise_name(kind))
+        drawn = np.nan if sigma is None else np.reshape(np.asarray(sigma, dtype=float), (-1, 1)) * self.to_si
+        return np.where(np.isfinite(own_sd), own_sd, drawn)
 
 
 MASS = Observable("mass", "mass_g", "mass_sd_g", "g", 1e-3, "sigma_")

@@ -205,8 +205,7 @@ def predictive_coverage(curves, params, noise=None, seed: int = 0, levels=BAND_L
                     predictive = to_reading(c.measured, r.mass, full) + offset
             else:  # an independent Gaussian reading of the model's flow rate or level
                 o = OTHERS[name]
-                sigma = np.asarray(noise.get(o.noise_name(c.scene.kind), np.nan), dtype=float).reshape(-1, 1) * o.to_si
-                sd = np.where(np.isfinite(own_sd), own_sd, sigma)
+                sd = o.noise_sd(c.scene.kind, noise, own_sd)
                 predicted = getattr(r, name)[:, index]
                 predictive = predicted + rng.standard_normal(predicted.shape) * sd
             row = {**scene_columns(c.scene), "curve": c.id, "observable": name, "points": int(np.size(data))}
