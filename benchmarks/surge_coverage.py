@@ -57,12 +57,12 @@ TRANSITION_S = 0.3
 
 
 def windowed(mass, t_surge, t_empty, window):
-    """The truth of q_before, q_after [g/s] and flow_ratio from a mass function ``mass(t)`` [g]
+    """The truth of q_before, q_after [g/s] and flow_ratio_window from a mass function ``mass(t)`` [g]
     (t since the opening), over the windows the measurement uses."""
     before, after = min(window, t_surge), min(window, (t_empty - t_surge) / 2)
     m = mass(np.array([t_surge - before, t_surge, t_surge + after]))
     q_before, q_after = (m[0] - m[1]) / before, (m[1] - m[2]) / after
-    return {"q_before": q_before, "q_after": q_after, "flow_ratio": q_after / q_before}
+    return {"q_before": q_before, "q_after": q_after, "flow_ratio_window": q_after / q_before}
 
 
 def lablike_curve(index: int):

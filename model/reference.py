@@ -189,10 +189,21 @@ def beverloo_flow(scene, params):
             * (scene.aperture - params["k"] * scene.grain) ** 2.5)
 
 
-def torricelli_flow(scene, params, t):
-    """Q(t) = −dM/dt [kg/s] of a water silo in closed form: M = ρS1(√h0 − κt)², κ = ½S2√(2g/(S1² − S2²))."""
+def _torricelli(scene, params, t):
+    """S1 [m²], κ = ½S2√(2g/(S1² − S2²)) [m^½/s] and √h(t) [m^½] of a water silo (0 once empty)."""
     s1 = np.pi * scene.silo_diameter**2 / 4
     s2 = params["Cd"] * np.pi * scene.aperture**2 / 4
     kappa = 0.5 * s2 * np.sqrt(2 * scene.g / (s1**2 - s2**2))
-    root = np.maximum(np.sqrt(scene.fill_liquid) - kappa * np.asarray(t, dtype=float), 0.0)
+    return s1, kappa, np.maximum(np.sqrt(scene.fill_liquid) - kappa * np.asarray(t, dtype=float), 0.0)
+
+
+def torricelli_mass(scene, params, t):
+    """M(t) [kg] of a water silo in closed form: M = ρS1(√h0 − κt)² until empty."""
+    s1, _, root = _torricelli(scene, params, t)
+    return scene.rho_liquid * s1 * root**2
+
+
+def torricelli_flow(scene, params, t):
+    """Q(t) = −dM/dt [kg/s] of a water silo in closed form (:func:`torricelli_mass`)."""
+    s1, kappa, root = _torricelli(scene, params, t)
     return 2 * scene.rho_liquid * s1 * kappa * root

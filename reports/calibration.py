@@ -171,7 +171,7 @@ def observable_panels(curves, params, name, points: int = 120):
     panels = []
     for c, grid, r in zip(chosen, grids, simulate_curves(chosen, params, grids)):
         rows, data, own_sd = c.observed(name)
-        sd = OTHERS[name].noise_sd(c.scene.kind, params, np.nanmedian(own_sd) if own_sd.size else np.nan)
+        sd = OTHERS[name].noise_sd(c.scene.kind, params, np.nanmedian(own_sd) if np.isfinite(own_sd).any() else np.nan)
         reading = getattr(r, name) + rng.standard_normal(getattr(r, name).shape) * sd  # a new reading
         med = np.nanquantile(getattr(r, name), 0.5, axis=0)
         lo, hi = np.nanquantile(reading, (0.025, 0.975), axis=0)

@@ -21,7 +21,7 @@ def ratio_figure(adequacy, measured, synthetic: bool = False, ax=None):
     left, right = axes[0]
     variants = list(dict.fromkeys(mixtures.variant))
     spread = np.exp(0.05 * (np.arange(len(variants) + 1) - len(variants) / 2))  # side by side on a log axis
-    ratio = measured[measured.qoi == "flow_ratio"].set_index("curve")
+    ratio = measured[measured.qoi == "flow_ratio_window"].set_index("curve")
     first = mixtures[mixtures.variant == variants[0]]
     x = (first.aperture_mm / (first.grain_um * 1e-3)).to_numpy()
     m = ratio.reindex(first.curve)

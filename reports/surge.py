@@ -49,7 +49,7 @@ def surge_figure(curves, rows, fits, synthetic: bool = False, ax=None):
         if i // cols == panel_rows - 2:
             panel.set_xlabel("data time [s]", fontsize=8)
     panel = axes[-1]
-    ratios = rows[rows.qoi == "flow_ratio"].dropna(subset=["q50"])
+    ratios = rows[rows.qoi == "flow_ratio_window"].dropna(subset=["q50"])
     if len(ratios):
         x = ratios.aperture_mm / (ratios.grain_um * 1e-3)
         panel.errorbar(x, ratios.q50, yerr=[ratios.q50 - ratios["q2.5"], ratios["q97.5"] - ratios.q50], fmt="o",

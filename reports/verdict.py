@@ -57,6 +57,23 @@ def fit(coverage) -> list[tuple[bool, str]]:
     return lines
 
 
+def measured(table) -> list[tuple[bool, str]]:
+    """The measured QoIs' line (``table``: measured_fit.csv): a warning naming each one the model does not
+    reproduce (outside its 95% posterior-predictive interval, or |z| above 3), else one line that it does."""
+    if table is None or table.empty:
+        return []
+    bad = table[table.verdict != "ok"]
+    if bad.empty:
+        return [(True, f"The model reproduces the {len(table)} measured QoIs: each lies inside its 95% "
+                       "posterior-predictive interval (measured_fit.csv).")]
+    missed = "; ".join(f"{row.label} {row.qoi} {number(row.measured)}" + (
+        " (no posterior draw inside the model's domain)" if row.verdict == "outside" else
+        f" against {number(row.predicted_q50)} predicted (z {row.z:+.1f})") for row in bad.itertuples())
+    return [(False, f"The model does not reproduce {len(bad)} of the {len(table)} measured QoIs: {missed}. The "
+                    "posterior is a compromise between them and the curves; trust neither until the physics "
+                    "reproduces both (measured_fit.csv, docs/guide/measured.md).")]
+
+
 def claims(table) -> list[tuple[bool, str]]:
     """The paper's claims the posterior rules out (probability < 0.05), each a warning, and those it supports."""
     rows = table[table.posterior_probability.notna()]

@@ -34,6 +34,7 @@ import pandas as pd
 from silo_uq import model
 from silo_uq.model import Scene
 from silo_uq.uq.curves import CurveSet, bundled_data_path, curves_frame, load_curves, parse_curves
+from silo_uq.uq.measured import MeasuredQois, read_measured
 from silo_uq.uq.priors import PriorSet, load_priors
 from silo_uq.uq.study import Study, parse_scenes
 
@@ -42,8 +43,8 @@ from .workflow import (Calibration, Comparison, Propagation, SamplerOptions, Sen
                        SurgeMeasurement)
 
 __all__ = ["Calibration", "Comparison", "Propagation", "Scene", "Sensitivity", "StudyResult", "SurgeMeasurement",
-           "bundled_data_path", "calibrate", "compare", "curves_frame", "load_priors", "measure_surge", "plot_curve",
-           "plot_fit", "propagate", "read_curves", "simulate", "sobol", "study"]
+           "MeasuredQois", "bundled_data_path", "calibrate", "compare", "curves_frame", "load_priors", "measure_surge",
+           "plot_curve", "plot_fit", "propagate", "read_curves", "read_measured", "simulate", "sobol", "study"]
 
 
 def read_curves(source, name: str = "<DataFrame>") -> CurveSet:
@@ -77,6 +78,13 @@ def read_curves(source, name: str = "<DataFrame>") -> CurveSet:
         return load_curves(source)
     raise TypeError(f"curves must be a curve file's path, a DataFrame of its columns or a CurveSet, "
                     f"not {type(source).__name__}")
+
+
+def _measured(measured, curves) -> MeasuredQois | None:
+    """``measured`` as MeasuredQois (None stays None)."""
+    if measured is None or isinstance(measured, MeasuredQois):
+        return measured
+    return read_measured(measured, curves)
 
 
 def _priors(priors) -> PriorSet:
@@ -161,7 +169,7 @@ def simulate(scene, params: dict, times) -> pd.DataFrame:
 
 def calibrate(curves, priors=None, *, variant: str = "paper", seed: int = 2018, max_steps: int = 20000,
               min_ess: float = 1000.0, walkers: int | None = None, start: str = "map",
-              errors_in_variables: bool = False, moves=None, store=None, workers: int = 1,
+              errors_in_variables: bool = False, moves=None, store=None, measured=None, workers: int = 1,
               progress: bool = True) -> Calibration:
     """Sample the posterior of the curves (``silo-uq calibrate``).
 
@@ -189,6 +197,8 @@ def calibrate(curves, priors=None, *, variant: str = "paper", seed: int = 2018, 
         The move schedule, as emcee's ``moves=`` (default: silo-uq's own).
     store : path, optional
         HDF5 chain store, resumed if it holds a chain of the same study and schedule.
+    measured : MeasuredQois, DataFrame or path, optional
+        Measured QoIs observed beside the curves (``--measured``, :func:`read_measured`).
     workers : int
         Processes that share out the curves.
     progress : bool
@@ -207,7 +217,9 @@ def calibrate(curves, priors=None, *, variant: str = "paper", seed: int = 2018, 
     """
     sampler = {k: v for k, v in {"walkers": walkers, "start": start,
                                  "errors_in_variables": errors_in_variables}.items() if v}
-    study = Study(read_curves(curves), _priors(priors), variant=variant, seed=seed, workers=workers, sampler=sampler)
+    curves = read_curves(curves)
+    study = Study(curves, _priors(priors), variant=variant, seed=seed, workers=workers, sampler=sampler,
+                  measured=_measured(measured, curves))
     return workflow.run_calibration(study, SamplerOptions(max_steps, min_ess), store=store, moves=moves,
                                     progress=progress)
 
@@ -297,7 +309,7 @@ def sobol(scenes=None, priors=None, qoi="t_surge", *, variant: str | None = None
 def measure_surge(curves, priors=None, *, seed: int = 2018, window: float | None = None, workers: int = 1,
                   progress: bool = True) -> SurgeMeasurement:
     """Each curve's t_open and, for mixtures, t_surge, q_before, q_after [g/s]
-    and flow_ratio, from the data alone (``silo-uq surge``).
+    and flow_ratio_window (their ratio), from the data alone (``silo-uq surge``).
 
     Parameters
     ----------
@@ -320,14 +332,14 @@ def measure_surge(curves, priors=None, *, seed: int = 2018, window: float | None
     >>> frame = su.curves_frame(su.read_curves(su.bundled_data_path()))
     >>> surge = su.measure_surge(frame[frame.curve == "mixture-D4.3-d250"], progress=False)
     >>> sorted(surge.measured.qoi)  # doctest: +NORMALIZE_WHITESPACE
-    ['flow_ratio', 'q_after', 'q_before', 't_open', 't_surge']
+    ['flow_ratio_window', 'q_after', 'q_before', 't_open', 't_surge']
     """
     study = Study(read_curves(curves), _priors(priors), seed=seed, workers=workers, physics=False)
     return workflow.run_surge(study, window=window, progress=progress)
 
 
 def compare(curves, priors=None, variants="all", *, seed: int = 2018, max_steps: int = 20000,
-            min_ess: float = 1000.0, measured=None, workers: int = 1, progress: bool = True) -> Comparison:
+            min_ess: float = 1000.0, measured=None, surge=None, workers: int = 1, progress: bool = True) -> Comparison:
     """Calibrate each variant of the mixture physics and compare them (``silo-uq compare``).
 
     Parameters
@@ -339,8 +351,10 @@ def compare(curves, priors=None, variants="all", *, seed: int = 2018, max_steps:
     seed : int
     max_steps, min_ess
         When each chain stops.
-    measured : DataFrame or path, optional
-        measured.csv of the surge measurement (default: measured here).
+    measured : MeasuredQois, DataFrame or path, optional
+        Measured QoIs observed beside the curves by every variant (:func:`read_measured`).
+    surge : DataFrame or path, optional
+        measured.csv of the surge measurement of the curves themselves (default: measured here).
     workers : int
     progress : bool
 
@@ -354,16 +368,17 @@ def compare(curves, priors=None, variants="all", *, seed: int = 2018, max_steps:
     >>> comparison.preferred, comparison.misfits()  # doctest: +SKIP
     >>> comparison.write("out/compare")  # doctest: +SKIP
     """
-    study = Study(read_curves(curves), _priors(priors), seed=seed, workers=workers)
-    if measured is not None and not isinstance(measured, pd.DataFrame):
-        measured = workflow.read_measured(measured, study.curves)
-    return workflow.run_comparison(study, variants, SamplerOptions(max_steps, min_ess), measured=measured,
+    curves = read_curves(curves)
+    study = Study(curves, _priors(priors), seed=seed, workers=workers, measured=_measured(measured, curves))
+    if surge is not None and not isinstance(surge, pd.DataFrame):
+        surge = workflow.read_surge(surge, study.curves)
+    return workflow.run_comparison(study, variants, SamplerOptions(max_steps, min_ess), surge=surge,
                                    progress=progress)
 
 
 def study(curves=None, priors=None, *, scenes=None, variant: str = "paper", variants=(), seed: int = 2018,
           max_steps: int = 20000, min_ess: float = 1000.0, draws: int = 1000, sobol_n_max: int = 2**16,
-          workers: int = 1, progress: bool = True) -> StudyResult:
+          measured=None, workers: int = 1, progress: bool = True) -> StudyResult:
     """The whole study (``silo-uq study``): Sobol, calibration, propagation and, with ``variants``, their comparison.
 
     Parameters
@@ -379,6 +394,8 @@ def study(curves=None, priors=None, *, scenes=None, variant: str = "paper", vari
         Variants to compare (none: no comparison).
     seed, max_steps, min_ess, draws, sobol_n_max, workers, progress
         As the command's options.
+    measured : MeasuredQois, DataFrame or path, optional
+        Measured QoIs observed beside the curves (:func:`read_measured`).
 
     Returns
     -------
@@ -389,9 +406,9 @@ def study(curves=None, priors=None, *, scenes=None, variant: str = "paper", vari
     --------
     >>> su.study().write("out/study")  # the bundled data, about a minute on 2 cores  # doctest: +SKIP
     """
-    described = Study(read_curves(bundled_data_path() if curves is None else curves), _priors(priors),
-                      variant=variant, seed=seed, workers=workers,
-                      scenes=None if scenes is None else tuple(_scenes(scenes)))
+    curves = read_curves(bundled_data_path() if curves is None else curves)
+    described = Study(curves, _priors(priors), variant=variant, seed=seed, workers=workers,
+                      scenes=None if scenes is None else tuple(_scenes(scenes)), measured=_measured(measured, curves))
     options = workflow.StudyOptions(
         sobol=workflow.SobolOptions(n=min(1024, sobol_n_max), n_max=sobol_n_max, every_qoi=scenes is not None),
         sampler=SamplerOptions(max_steps, min_ess), propagation=workflow.PropagationOptions(draws=draws),

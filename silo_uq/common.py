@@ -100,15 +100,24 @@ def load_study(args, *, need_data: bool = True, sampler=None, physics: bool = Tr
     """The :class:`~uq.study.Study` the arguments describe, validated before
     anything is written (bad input raises and is reported with exit 2);
     ``physics`` False for a measurement from the data alone."""
+    from silo_uq.uq.measured import read_measured
     from silo_uq.uq.study import Study, parse_scenes
 
     curves = load_curves(args.data or bundled_data_path()) if need_data or getattr(args, "data", None) else None
+    measured = read_measured(args.measured, curves) if getattr(args, "measured", None) else None
     study = Study(curves, load_priors(args.priors), variant=getattr(args, "variant", "paper"), seed=args.seed,
-                  workers=args.workers,
-                  sampler=sampler or {}, physics=physics)
+                  workers=args.workers, sampler=sampler or {}, physics=physics, measured=measured)
     if getattr(args, "scenes", None):
         study = study.replace(scenes=tuple(parse_scenes(args.scenes, study)))
     return study
+
+
+def add_measured_argument(p) -> None:
+    """``--measured FILE``: measured QoIs observed beside the curves (docs/guide/measured.md)."""
+    p.add_argument("--measured", type=Path,
+                   help="measured QoIs (measured.csv's form: kind, aperture_mm, grain_um, qoi, mean, sd; e.g. a "
+                        "digitized Fig. 4a) calibrated against beside the curves; a row of a curve in --data is "
+                        "refused (docs/guide/measured.md)")
 
 
 def add_sampler_arguments(p) -> None:

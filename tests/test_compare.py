@@ -9,10 +9,12 @@ import pytest
 
 from silo_uq import model
 from silo_uq.cli import main
-from silo_uq.uq import compare
+from silo_uq.uq import compare, measured
 from silo_uq.uq.curves import Curve
 
 from conftest import NOMINAL
+
+WINDOWED = ("t_surge", "flow_ratio_window")
 
 
 def test_the_windowed_ratio_tends_to_the_flow_ratio_qoi():
@@ -22,18 +24,18 @@ def test_the_windowed_ratio_tends_to_the_flow_ratio_qoi():
     gives a larger ratio."""
     scene = model.Scene("mixture", 4.3e-3, 250e-6)
     qoi = model.qoi(scene, NOMINAL)
-    narrow = compare.windowed_surge(scene, NOMINAL, window=1e-4)
+    narrow = measured.model_qois(scene, NOMINAL, WINDOWED, window=1e-4)
     assert narrow["t_surge"][0] == qoi["t_surge"][0]
-    assert narrow["flow_ratio"][0] == pytest.approx(qoi["flow_ratio"][0], rel=1e-3)
+    assert narrow["flow_ratio_window"][0] == pytest.approx(qoi["flow_ratio"][0], rel=1e-3)
     fine = model.Scene("mixture", 6.3e-3, 100e-6)
-    assert compare.windowed_surge(fine, NOMINAL)["flow_ratio"][0] > 1.2 * model.qoi(fine, NOMINAL)["flow_ratio"][0]
-    outside = compare.windowed_surge(model.Scene("mixture", 3.1e-3, 690e-6), NOMINAL)  # a <= 0
-    assert np.isnan(outside["t_surge"][0]) and np.isnan(outside["flow_ratio"][0])
+    assert measured.model_qois(fine, NOMINAL, WINDOWED)["flow_ratio_window"][0] > 1.2 * model.qoi(fine, NOMINAL)["flow_ratio"][0]
+    outside = measured.model_qois(model.Scene("mixture", 3.1e-3, 690e-6), NOMINAL, WINDOWED)  # a <= 0
+    assert np.isnan(outside["t_surge"][0]) and np.isnan(outside["flow_ratio_window"][0])
 
 
 def _measured(curve, t_surge, ratio, rel=0.05):
     return pd.DataFrame([{"curve": curve, "qoi": q, "q2.5": v * (1 - 2 * rel), "q50": v, "q97.5": v * (1 + 2 * rel)}
-                         for q, v in (("t_surge", t_surge), ("flow_ratio", ratio))])
+                         for q, v in (("t_surge", t_surge), ("flow_ratio_window", ratio))])
 
 
 def test_adequacy_flags_a_curve_whose_surge_the_model_misses():
@@ -41,16 +43,16 @@ def test_adequacy_flags_a_curve_whose_surge_the_model_misses():
     curve = Curve(id="m", scene=scene, time=np.linspace(0, 100, 5), mass=np.ones(5))
     rng = np.random.default_rng(1)
     params = {k: v * (1 + 0.003 * rng.standard_normal(300)) for k, v in NOMINAL.items()}
-    truth = compare.windowed_surge(scene, NOMINAL)
-    t, r = truth["t_surge"][0], truth["flow_ratio"][0]
+    truth = measured.model_qois(scene, NOMINAL, WINDOWED)
+    t, r = truth["t_surge"][0], truth["flow_ratio_window"][0]
     good = pd.DataFrame([{"curve": "m", "inside_95%": 0.95}])
     pk = {"m": 0.2}
-    for measured, coverage, verdict in [(_measured("m", t, r), good, "ok"),
+    for rows, coverage, verdict in [(_measured("m", t, r), good, "ok"),
                                         (_measured("m", t, 3 * r), good, "misfit"),  # the paper's Q_l/Q_m ~ 4
                                         (_measured("m", 1.5 * t, r), good, "misfit"),
                                         (_measured("m", t, r), good.assign(**{"inside_95%": 0.5}), "misfit")]:
-        row = compare.adequacy("paper", [curve], measured, params, coverage, pk).iloc[0]
-        assert row.verdict == verdict, (measured, row)
+        row = compare.adequacy("paper", [curve], rows, params, coverage, pk).iloc[0]
+        assert row.verdict == verdict, (rows, row)
     row = compare.adequacy("paper", [curve], _measured("m", t, 3 * r), params, good, pk).iloc[0]
     assert row.flow_ratio_z > compare.Z_MISFIT and abs(row.t_surge_z) < 1 and row.pareto_k_max == 0.2
     assert list(row.index[:len(compare.ADEQUACY_COLUMNS)]) == compare.ADEQUACY_COLUMNS
@@ -101,13 +103,14 @@ def small(tmp_path_factory):
     (root / "d.csv").write_text("\n".join(keep) + "\n")
     rows = _measured("mixture-D4.3-d250", 95.0, 1.6, rel=0.1).assign(kind="mixture")
     rows.to_csv(root / "measured.csv", index=False)
+    (root / "fig4a.csv").write_text("kind,aperture_mm,grain_um,qoi,mean,sd\nmixture,6.3,480,flow_ratio,1.7,0.05\n")
     return root
 
 
 def _compare(small, out, *extra):
-    return main(["compare", "--data", str(small / "d.csv"), "--measured", str(small / "measured.csv"),
-                 "--variants", "paper,dilated_bed", "--max-steps", "300", "--min-ess", "50", "--workers", "1",
-                 *extra, "--out", str(out)])
+    return main(["compare", "--data", str(small / "d.csv"), "--surge-measured", str(small / "measured.csv"),
+                 "--measured", str(small / "fig4a.csv"), "--variants", "paper,dilated_bed", "--max-steps", "300",
+                 "--min-ess", "50", "--workers", "1", *extra, "--out", str(out)])
 
 
 @pytest.fixture(scope="module")
@@ -134,7 +137,10 @@ def test_compare_writes_the_loo_table_the_adequacy_and_the_page(compared):
     assert runs.converged.dtype == bool
     from silo_uq.uq import posterior as post_io
 
-    assert post_io.study_of(post_io.load(out / "posterior_dilated_bed.nc")).variant == "dilated_bed"
+    idata = post_io.load(out / "posterior_dilated_bed.nc")
+    study = post_io.study_of(idata)
+    assert study.variant == "dilated_bed" and study.measured.rows[0].scene.variant == "dilated_bed"
+    assert idata.log_likelihood.observable.values[-1] == "flow_ratio"  # the measured QoI, an observation of each
 
 
 def test_compare_tables_are_byte_identical_on_a_dask_cluster(small, compared, tmp_path):
@@ -148,7 +154,7 @@ def test_compare_tables_are_byte_identical_on_a_dask_cluster(small, compared, tm
 @pytest.mark.parametrize("extra, words", [
     (["--variants", "paper"], "at least two variants"),
     (["--variants", "paper,honey"], "unknown variant 'honey'"),
-    (["--variants", "all", "--measured", "MISSING_CURVE"], "no measurement of curve mixture-D4.3-d250"),
+    (["--variants", "all", "--surge-measured", "MISSING_CURVE"], "no measurement of curve mixture-D4.3-d250"),
 ])
 def test_bad_compare_input_exits_2_and_writes_nothing(small, tmp_path, capsys, extra, words):
     if "MISSING_CURVE" in extra:
@@ -246,7 +252,7 @@ def test_the_comparison_verdict_ends_with_what_to_do_next():
 
 
 def test_compare_says_which_chains_did_not_converge_and_why(small, tmp_path, capsys):
-    assert main(["compare", "--data", str(small / "d.csv"), "--measured", str(small / "measured.csv"),
+    assert main(["compare", "--data", str(small / "d.csv"), "--surge-measured", str(small / "measured.csv"),
                  "--variants", "paper,dilated_bed", "--max-steps", "100", "--min-ess", "1e6", "--workers", "1",
                  "--out", str(tmp_path / "out")]) == 0
     captured = capsys.readouterr()

@@ -100,12 +100,13 @@ def test_the_api_examples_run():
 
     import silo_uq.model.scene
     import silo_uq.uq.curves
+    import silo_uq.uq.measured
     import silo_uq.uq.priors
     import silo_uq.workflow
 
     matplotlib.use("Agg")
     failed = attempted = 0
-    for module in (silo_uq.api, silo_uq.model.scene, silo_uq.uq.priors, silo_uq.uq.curves, *(getattr(silo_uq.workflow, name) for name in
+    for module in (silo_uq.api, silo_uq.model.scene, silo_uq.uq.priors, silo_uq.uq.curves, silo_uq.uq.measured, *(getattr(silo_uq.workflow, name) for name in
                    ("calibration", "propagation", "sensitivity", "surge", "comparison", "study"))):
         result = doctest.testmod(module, extraglobs={"su": silo_uq}, optionflags=doctest.NORMALIZE_WHITESPACE)
         failed, attempted = failed + result.failed, attempted + result.attempted

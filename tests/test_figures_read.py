@@ -59,7 +59,7 @@ def test_a_ratio_has_one_unit_everywhere():
     from silo_uq import model
     from silo_uq.uq import surge
 
-    assert surge.UNITS["flow_ratio"] == model.QOI_UNITS["flow_ratio"] == ""
+    assert surge.UNITS["flow_ratio_window"] == model.QOI_UNITS["flow_ratio"] == ""
 
 
 def _overlapping_text(fig):

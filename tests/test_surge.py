@@ -37,7 +37,7 @@ def _two_regime(seed=0, sigma=1.0, tcorr=1.0, t_open=2.0, t_surge=60.0, q_before
     late_w = window_after
     drop_after = q_after * late_w - 0.5 * q_after * late_w**2 / tau
     truth = {"t_open": t_open, "t_surge": t_surge, "q_before": q_before, "q_after": drop_after / window_after,
-             "flow_ratio": drop_after / window_after / q_before, "t_empty": t_empty}
+             "flow_ratio_window": drop_after / window_after / q_before, "t_empty": t_empty}
     return Curve(id=f"two-regime-{seed}", scene=SCENE, time=t, mass=1e-3 * (mass + e + 2.0)), truth
 
 
@@ -133,7 +133,7 @@ def test_a_curve_of_another_process_is_measured_within_its_intervals(seed):
         assert lo <= truth[name] <= hi, (name, lo, truth[name], hi)
     lo, hi = np.quantile(result.draws["t_surge"], [0.025, 0.975])
     assert hi - lo < 5.0
-    lo, hi = np.quantile(result.draws["flow_ratio"], [0.025, 0.975])
+    lo, hi = np.quantile(result.draws["flow_ratio_window"], [0.025, 0.975])
     assert hi - lo < 1.0
 
 

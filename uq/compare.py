@@ -11,8 +11,9 @@ Two questions with two answers:
   model's t_surge and flow ratio against the model-free measurement of
   ``silo-uq surge`` (measured.csv).  The model's ratio is measured the way
   the data's is, as the mean flow rates over :data:`uq.surge.WINDOW` s
-  either side of the break (the instantaneous Q_l/Q_m of the flow_ratio QoI
-  is a spike no digitized curve resolves).  ``z`` is the difference of the
+  either side of the break (``flow_ratio_window``; the instantaneous Q_l/Q_m
+  of the flow_ratio QoI is a spike no digitized curve resolves), and
+  adequacy.csv's ``flow_ratio_*`` columns are that windowed ratio.  ``z`` is the difference of the
   medians over the combined spread of both 95% intervals (each read as
   ±1.96 sd), and a curve is a misfit when |z| > :data:`Z_MISFIT` for either
   quantity, or when fewer than :data:`MISFIT_COVERAGE` of its points lie in
@@ -28,6 +29,7 @@ from silo_uq import model
 
 from .curves import scene_columns
 from .likelihood import curve_params
+from .measured import model_qois
 from .surge import WINDOW
 
 #: |z| above which a curve's measured t_surge or flow ratio is not reproduced:
@@ -52,21 +54,6 @@ def _arviz():
         warnings.simplefilter("ignore", FutureWarning)
         import arviz as az
     return az
-
-
-def windowed_surge(scene, params, window: float = WINDOW) -> dict[str, np.ndarray]:
-    """The model's t_surge [s] and its flow ratio as ``silo-uq surge``
-    measures it: mean flow over ``window`` s before the break (or the whole
-    mixture phase if shorter) and after it (or half the drain), (n,) each;
-    NaN outside the model's domain."""
-    q = model.qoi(scene, params)
-    t_surge, t_empty = q["t_surge"], q["t_empty"]
-    ok = q.valid & np.isfinite(t_surge) & np.isfinite(t_empty)
-    t_surge, t_empty = np.where(ok, t_surge, 1.0), np.where(ok, t_empty, 2.0)
-    before, after = np.minimum(window, t_surge), np.minimum(window, (t_empty - t_surge) / 2)
-    mass = model.simulate(scene, params, np.column_stack([t_surge - before, t_surge, t_surge + after])).mass
-    ratio = ((mass[:, 1] - mass[:, 2]) / after) / ((mass[:, 0] - mass[:, 1]) / before)
-    return {"t_surge": np.where(ok, t_surge, np.nan), "flow_ratio": np.where(ok, ratio, np.nan)}
 
 
 def loo_table(posteriors: dict) -> "pd.DataFrame":
@@ -112,13 +99,13 @@ def adequacy(variant, curves, measured, params, coverage, pareto_k, window: floa
                "pareto_k_max": pareto_k.get(c.id, np.nan)}
         misfit = not row["inside_95%"] >= MISFIT_COVERAGE
         if c.scene.kind == "mixture":
-            predicted = windowed_surge(c.scene, curve_params(c, params), window)
-            for name in ("t_surge", "flow_ratio"):
-                draws = predicted[name][np.isfinite(predicted[name])]
+            predicted = model_qois(c.scene, curve_params(c, params), ("t_surge", "flow_ratio_window"), window)
+            for name, measured_name in (("t_surge", "t_surge"), ("flow_ratio", "flow_ratio_window")):
+                draws = predicted[measured_name][np.isfinite(predicted[measured_name])]
                 p_lo, p50, p_hi = np.quantile(draws, [0.025, 0.5, 0.975]) if draws.size else (np.nan,) * 3
                 z = m50 = np.nan
-                if (c.id, name) in value.index:
-                    lo, m50, hi = value.loc[(c.id, name), ["q2.5", "q50", "q97.5"]]
+                if (c.id, measured_name) in value.index:
+                    lo, m50, hi = value.loc[(c.id, measured_name), ["q2.5", "q50", "q97.5"]]
                     z = (m50 - p50) / np.hypot(_spread(lo, hi), _spread(p_lo, p_hi))
                     misfit |= bool(abs(z) > Z_MISFIT)
                 misfit |= not draws.size  # no posterior draw inside the model's domain for this scene

@@ -136,7 +136,7 @@ class Likelihood:
 
     memo: SimulationMemo | None = None
 
-    def __init__(self, curves, priors: PriorSet, *, errors_in_variables: bool = False):
+    def __init__(self, curves, priors: PriorSet, *, errors_in_variables: bool = False, measured=None):
         self.priors = priors
         self.errors_in_variables = errors_in_variables
         self.excluded: list[tuple[str, str]] = []
@@ -151,7 +151,8 @@ class Likelihood:
         if not kept:
             raise ValueError("no curve left to calibrate against (every scene is outside the model's domain)")
         self.curves = kept
-        needed = sorted({name for c in kept for name in c.scene.parameters})
+        self._setup_measured(measured, priors)
+        needed = sorted({name for c in kept for name in c.scene.parameters} | self.measured_parameters)
         missing = [name for name in needed if name not in priors]
         if missing:
             raise ValueError(f"the priors lack {', '.join(missing)}, which the curves' scenes need")
@@ -209,7 +210,12 @@ class Likelihood:
         time_sd = np.concatenate([c.time_sd[rows] if name == "mass" and c.time_sd is not None else np.zeros(rows.size)
                                   for _, c, name, rows, _, _ in blocks])
         self.time_variance = time_sd**2 if errors_in_variables else None
-        self.n_points = self.observed.size
+        self.n_curve_points = self.observed.size
+        if self.measured is not None:
+            self.point_curve = np.concatenate([self.point_curve, [r.label for r in self.measured]])
+            self.point_observable = np.concatenate([self.point_observable, [r.qoi for r in self.measured]])
+        #: Observations in all: the curves' points, then the measured QoIs.
+        self.n_points = self.point_curve.size
         #: The curves read as M/M0 or as discharged mass, with their mass observations (each curve's first):
         #: compared through each parameter set's own full-silo mass M0.
         self._converted = [(i, slice(start, start + len(c))) for i, (c, start) in enumerate(zip(kept, self._starts))
@@ -219,6 +225,53 @@ class Likelihood:
         self._tare_sign = np.concatenate([np.full(rows.size, 0.0 if name != "mass" else
                                                   -1.0 if c.measured == "discharged_g" else 1.0)
                                           for _, c, name, rows, _, _ in blocks])
+
+    def _setup_measured(self, measured, priors):
+        """Keep the measured QoIs (:class:`~uq.measured.MeasuredQois`) whose
+        scene lies inside the model's domain for some prior draw, and find
+        the coordinate of their packing fraction: the shared ``phi``, or with
+        a packing fraction per fill the population's mean (a measured scene
+        is a fill of its own, taken at the average fill)."""
+        import dataclasses
+
+        #: The measured QoIs observed beside the curves (None without any).
+        self.measured = None
+        self._measured_phi = "phi"
+        self.measured_parameters: set = set()
+        if measured is None or not len(measured):
+            return
+        kept = []
+        for row in measured:
+            reason = priors.outside_reason(row.scene)
+            if reason:
+                self.excluded.append((row.label, reason))
+                warnings.warn(f"measured {row.qoi} of {row.label!r} left out: {reason}", stacklevel=3)
+            else:
+                kept.append(row)
+        if not kept:
+            return
+        self.measured = dataclasses.replace(measured, rows=tuple(kept))
+        names = {name for row in kept for name in row.scene.parameters}
+        fill = priors.per_curve.get("phi")
+        if "phi" in names and fill is not None:
+            self._measured_phi = fill.hyper["mean"] if "mean" in fill.hyper else float(fill.args["mean"])
+            names = (names - {"phi"}) | ({self._measured_phi} if isinstance(self._measured_phi, str) else set())
+        #: The parameters the measured QoIs read.
+        self.measured_parameters = names
+
+    def measured_params(self, params):
+        """``params`` with the packing fraction of the measured scenes as ``phi``."""
+        if self._measured_phi == "phi" or not any("phi" in r.scene.parameters for r in self.measured):
+            return params
+        phi = self._measured_phi
+        return params | {"phi": params[phi] if isinstance(phi, str) else phi}
+
+    def measured_pointwise(self, params) -> np.ndarray:
+        """Log-density of each measured QoI, (n, rows); (n, 0) without any."""
+        if self.measured is None:
+            n = max((np.size(v) for v in params.values()), default=1)
+            return np.zeros((n, 0))
+        return self.measured.pointwise(self.measured_params(params))
 
     def _setup_noise(self, kept, kinds, is_mass, priors):
         """Check that the noise model describes every curve's masses and that
@@ -249,6 +302,7 @@ class Likelihood:
         """Every parameter the likelihood depends on (physical, in the
         registry's order, then noise, then each curve's t0)."""
         used = {name for c, own in zip(self.curves, self.own) for name in c.scene.parameters if name not in own}
+        used |= self.measured_parameters
         per_fill = tuple(coordinate for own in self.own for coordinate in own.values())
         return (tuple(n for n in model.registry.parameter_limits() if n in used) + tuple(self.noise_names)
                 + tuple(self.noise_model_parameters) + self.t0_names + per_fill)
@@ -328,11 +382,21 @@ class Likelihood:
         return data - mass, variance, valid, log_jacobian
 
     def pointwise(self, params, *, with_tare: bool = False):
-        """Log-density of each data point given the earlier points of its
-        curve (n, n_points) for a batch of parameter sets (name → (n,)
-        array); −inf where a set is outside the domain of any curve.  With
+        """Log-density of each observation (n, n_points) for a batch of
+        parameter sets (name → (n,) array): each curve's points given the
+        earlier points of its curve, then the measured QoIs; −inf where a
+        set is outside the domain of any curve or measured scene.  With
         ``with_tare``, also the mean and sd [g] of each curve's tare given
         the parameters, (n, curves) each (see :meth:`tare_posterior`)."""
+        out = self._curves_pointwise(params, with_tare=with_tare)
+        ll = out[0] if with_tare else out
+        if self.measured is not None:
+            ll = np.concatenate([ll, self.measured_pointwise(params)], axis=1)
+            ll = np.where(np.all(np.isfinite(ll), axis=1, keepdims=True), ll, -np.inf)
+        return (ll, *out[1:]) if with_tare else ll
+
+    def _curves_pointwise(self, params, *, with_tare: bool = False):
+        """The curves' part of :meth:`pointwise` (n, n_curve_points), with the tares' as there."""
         residual, variance, valid, reading_jacobian = self._residuals(params)
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             e, a, log_jacobian = self._whitened(residual, variance, params)
@@ -387,15 +451,16 @@ class Likelihood:
         return self.pointwise(params).sum(axis=1)
 
     def per_curve(self, params) -> np.ndarray:
-        """Log-likelihood of each kept curve, (n, curves): the curves are
-        independent given the parameters, so these sum to :meth:`__call__`."""
-        return np.add.reduceat(self.pointwise(params), self._starts, axis=1)
+        """Log-likelihood of each kept curve, (n, curves): the curves and the
+        measured QoIs are independent given the parameters, so these and
+        :meth:`measured_pointwise` sum to :meth:`__call__`."""
+        return np.add.reduceat(self._curves_pointwise(params), self._starts, axis=1)
 
     def tare_posterior(self, params):
         """Mean and sd [g] of each curve's tare given the other parameters,
         each (n, curves): the exact Gaussian conditional, from which the tare
         of every posterior draw is drawn for the report."""
-        return self.pointwise(params, with_tare=True)[1:]
+        return self._curves_pointwise(params, with_tare=True)[1:]
 
     def _tare_given(self, e, a):
         if self.tare is None:

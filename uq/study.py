@@ -19,6 +19,7 @@ from silo_uq import model
 
 from .curves import Curve, CurveSet
 from .likelihood import Likelihood
+from .measured import MeasuredQois
 from . import noise as noise_models
 from .priors import PriorSet, noise_name, priors_from_tables
 
@@ -64,6 +65,9 @@ class Study:
         Whether the study runs the physics (False: a measurement from the
         data alone, whose priors need only the observation model, so the
         physics' priors are not asked for).
+    measured : MeasuredQois, optional
+        Measured QoIs observed beside the curves (``--measured``,
+        :func:`uq.measured.read_measured`; docs/guide/measured.md).
     """
 
     curves: CurveSet | None
@@ -74,6 +78,7 @@ class Study:
     workers: int = 2
     sampler: dict = field(default_factory=dict)
     physics: bool = True
+    measured: MeasuredQois | None = None
 
     def __post_init__(self):
         if not any(model.registry.has(kind, self.variant) for kind in model.KINDS):
@@ -84,6 +89,13 @@ class Study:
         if self.curves is not None:
             self.curves = dataclasses.replace(self.curves, curves=tuple(
                 dataclasses.replace(c, scene=self.with_variant(c.scene)) for c in self.curves))
+        if self.measured is not None:
+            ids = {c.id for c in self.curves or ()}
+            twice = next((r for r in self.measured if r.curve and r.curve in ids), None)
+            if twice is not None:
+                raise StudyError(f"{self.measured.path}, line {twice.line}: curve {twice.curve!r} is also in the "
+                                 "curves (the same data twice)")
+            self.measured = self.measured.with_scenes(self.with_variant)
         if self.scenes is not None:
             self.scenes = tuple(dict.fromkeys(self.with_variant(s) for s in self.scenes))
             if not self.scenes:
@@ -105,7 +117,8 @@ class Study:
     def check_priors(self) -> None:
         """Every parameter the curves and the reported scenes need has a prior."""
         missing = {}
-        for scene in [c.scene for c in self.curves or ()] + list(self.scenes or ()):
+        for scene in ([c.scene for c in self.curves or ()] + list(self.scenes or ())
+                      + [r.scene for r in self.measured or ()]):
             for name in scene.parameters:
                 if name not in self.priors:
                     missing.setdefault(name, scene.label())
@@ -140,15 +153,17 @@ class Study:
         if self.curves is None:
             raise StudyError("the study has no curves to calibrate against")
         return Likelihood(self.curves.curves, self.priors,
-                          errors_in_variables=bool(self.sampler.get("errors_in_variables", False)))
+                          errors_in_variables=bool(self.sampler.get("errors_in_variables", False)),
+                          measured=self.measured)
 
     def fingerprint(self) -> dict:
         """What identifies the chain beyond what ``uq.sampler.fingerprint``
         covers (every number and the whole scene of every curve, every prior,
         the seed and the sampler's settings): the variant and the noise model,
-        by name.  The scenes to report and the executor change no number of
+        by name, and every measured QoI.  The scenes to report and the executor change no number of
         the chain, so a stored chain survives a change of either."""
-        return {"variant": self.variant, "noise": self.noise}
+        measured = None if self.measured is None else [r.to_record() for r in self.measured]
+        return {"variant": self.variant, "noise": self.noise} | ({"measured": measured} if measured else {})
 
     def to_json(self) -> str:
         """The description as JSON; the curves' arrays are not included (they
@@ -161,7 +176,8 @@ class Study:
                        "origins": self.priors.origins},
             "variant": self.variant, "noise": self.noise,
             "scenes": None if self.scenes is None else [scene_to_dict(s) for s in self.scenes],
-            "seed": self.seed, "workers": self.workers, "sampler": self.sampler}, sort_keys=True)
+            "seed": self.seed, "workers": self.workers, "sampler": self.sampler,
+            "measured": None if self.measured is None else self.measured.to_records()}, sort_keys=True)
 
     @classmethod
     def from_json(cls, text: str, arrays=None) -> Study:
@@ -175,8 +191,9 @@ class Study:
                                   **arrays(c["id"])) for c in d["curves"]["curves"])
             curves = CurveSet(path=d["curves"]["path"], curves=rebuilt, comments=tuple(d["curves"]["comments"]))
         scenes = None if d["scenes"] is None else tuple(scene_from_dict(s) for s in d["scenes"])
+        measured = None if d.get("measured") is None else MeasuredQois.from_records(d["measured"])
         return cls(curves=curves, priors=priors, variant=d["variant"], scenes=scenes,
-                   seed=d["seed"], workers=d["workers"], sampler=d["sampler"])
+                   seed=d["seed"], workers=d["workers"], sampler=d["sampler"], measured=measured)
 
     def replace(self, **changes) -> Study:
         """A copy with some fields changed (validated again)."""

@@ -58,8 +58,10 @@ from . import noise as noise_models
 from .priors import PriorSet
 
 #: The measured QoIs (docs/guide/surge.md) and their units; a curve without a surge (dry, water) has ``t_open`` only.
-QOIS = ("t_open", "t_surge", "q_before", "q_after", "flow_ratio")
-UNITS = {"t_open": "s", "t_surge": "s", "q_before": "g/s", "q_after": "g/s", "flow_ratio": ""}  # "" for a ratio, as model.QOI_UNITS
+QOIS = ("t_open", "t_surge", "q_before", "q_after", "flow_ratio_window")
+UNITS = {"t_open": "s", "t_surge": "s", "q_before": "g/s", "q_after": "g/s", "flow_ratio_window": ""}  # "" for a ratio
+#: The QoIs that are means over the windows either side of the break (their rows give the window, ``window_s``).
+WINDOWED = ("q_before", "q_after", "flow_ratio_window")
 #: Points each side of a changepoint needs inside the discharge.
 MIN_POINTS = 3
 #: Time scale [s] of the stretched time before the break (see :meth:`SegmentedCurve.design`).
@@ -321,7 +323,7 @@ class SegmentedCurve:
         mass = np.einsum("mkp,mp->mk", self.design(cp, times), beta)
         q_before, q_after = (mass[:, 0] - mass[:, 1]) / before, (mass[:, 1] - mass[:, 2]) / after
         return out | {"t_surge": t_break - t_open, "q_before": q_before, "q_after": q_after,
-                      "flow_ratio": q_after / q_before}
+                      "flow_ratio_window": q_after / q_before}
 
     def candidates(self, rng, size):
         """``size`` rows of θ spread over the data (a start for the search)."""
@@ -419,9 +421,10 @@ def measure(curve: Curve, priors: PriorSet, seed: int, *, window: float | None =
                        fit_time, fit_mass)
 
 
-def summary_rows(result: SurgeResult) -> list[dict]:
+def summary_rows(result: SurgeResult, window: float | None = None) -> list[dict]:
     """The rows of measured.csv for one curve (docs/guide/surge.md's columns, then the
-    unit, whether the chain converged and a note where it did not)."""
+    unit, the window [s] of a windowed QoI, the curve's set-up, whether the
+    chain converged and a note where it did not)."""
     from .curves import scene_columns
 
     note = "" if result.converged else (f"not converged: R-hat {result.rhat:.3f}, tau {result.tau:.0f} steps in "
@@ -434,18 +437,27 @@ def summary_rows(result: SurgeResult) -> list[dict]:
         q = np.quantile(x, [0.025, 0.5, 0.975])
         rows.append({"curve": result.curve.id, **scene_columns(result.curve.scene), "qoi": name,
                      "mean": float(np.mean(x)), "sd": float(np.std(x, ddof=1)), "q2.5": q[0], "q50": q[1],
-                     "q97.5": q[2], "unit": UNITS[name], "converged": result.converged, "note": note})
+                     "q97.5": q[2], **_details(result.curve, name, window), "converged": result.converged,
+                     "note": note})
     return rows
 
 
-def invalid_rows(curve: Curve, why: str) -> list[dict]:
+def _details(curve: Curve, name: str, window: float | None) -> dict:
+    """A measured.csv row's unit, window [s] (windowed QoIs only) and set-up columns."""
+    from .curves import setup_columns
+
+    return {"unit": UNITS[name], "window_s": (WINDOW if window is None else window) if name in WINDOWED else None,
+            **setup_columns(curve.scene)}
+
+
+def invalid_rows(curve: Curve, why: str, window: float | None = None) -> list[dict]:
     """measured.csv rows of a curve that could not be measured: NaN, and why."""
     from .curves import scene_columns
 
     names = QOIS if curve.scene.kind == "mixture" else QOIS[:1]
     return [{"curve": curve.id, **scene_columns(curve.scene), "qoi": name, "mean": np.nan, "sd": np.nan,
-             "q2.5": np.nan, "q50": np.nan, "q97.5": np.nan, "unit": UNITS[name], "converged": False, "note": why}
-            for name in names]
+             "q2.5": np.nan, "q50": np.nan, "q97.5": np.nan, **_details(curve, name, window), "converged": False,
+             "note": why} for name in names]
 
 
 def _measure_task(task):
@@ -454,8 +466,8 @@ def _measure_task(task):
     try:
         result = measure(curve, priors, seed, window=window)
     except ValueError as exc:  # this curve cannot be measured: its rows say why, the others go on
-        return invalid_rows(curve, str(exc)), None
-    return summary_rows(result), (result.fit_time, result.fit_mass)
+        return invalid_rows(curve, str(exc), window), None
+    return summary_rows(result, window), (result.fit_time, result.fit_mass)
 
 
 def measure_all(curves, priors: PriorSet, seed: int, *, window: float | None = None, workers: int = 1,

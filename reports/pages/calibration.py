@@ -105,8 +105,8 @@ def correlations(result) -> pd.DataFrame:
     return frame
 
 
-def build(calibration, drawn) -> str:
-    """The page, given the figures ``drawn``."""
+def build(calibration, drawn, measured_fit=None) -> str:
+    """The page, given the figures ``drawn`` (and measured_fit.csv with measured QoIs)."""
     from silo_uq import __version__
 
     study, result, likelihood = calibration.study, calibration.result, calibration.posterior.likelihood
@@ -121,12 +121,34 @@ def build(calibration, drawn) -> str:
         f"max tau {np.max(result.tau):.1f} steps; {'converged' if result.converged else 'NOT converged'}; "
         f"{calibration.seconds:.1f} s",
     ] + [f"left out: {cid}: {why}" for cid, why in likelihood.excluded]
+    if likelihood.measured is not None:
+        facts.insert(2, f"measured QoIs: {likelihood.measured.path}: {len(likelihood.measured)} observed beside the "
+                        "curves" + "".join(f"; not used: {why}" for why in likelihood.measured.left_out))
+    tables = [] if measured_fit is None else [(MEASURED_CAPTION, measured_fit_table(measured_fit),
+                                               "no posterior draw inside the model's domain for this scene")]
     return page(
         "silo-uq posterior fit", facts, [], [(d.caption, d.file) for d in drawn],
-        [(SUMMARY_CAPTION, table, "a fixed parameter: not sampled, so no ESS or R-hat"),
-         (f"Posterior correlations (in bold: |r| > {STRONG_CORRELATION:g}, pairs the data hardly tell apart)",
+        [(SUMMARY_CAPTION, table, "a fixed parameter: not sampled, so no ESS or R-hat")] + tables +
+        [(f"Posterior correlations (in bold: |r| > {STRONG_CORRELATION:g}, pairs the data hardly tell apart)",
           correlations(result)),
          ("Priors", priors_table(study.priors_in_use())),
          (SETUP_CAPTION, setup_table([c.scene for c in likelihood.curves]))],
-        verdict=[verdict.convergence(table, result.converged, result.steps)]
+        verdict=[verdict.convergence(table, result.converged, result.steps)] + verdict.measured(measured_fit)
         + [(False, f"Left out of the fit: {cid}: {why}") for cid, why in likelihood.excluded])
+
+
+#: The caption of the measured QoIs' table.
+MEASURED_CAPTION = ("Measured QoIs (--measured) against the posterior: the measurement and its sd, the model's "
+                    "median and 95% interval (q2.5–q97.5), z (the difference over the combined sd) and the "
+                    "verdict (in bold: not reproduced)")
+
+
+def measured_fit_table(fit):
+    """measured_fit.csv as the page shows it, the rows the model does not reproduce in bold."""
+    windows = [f" ({w:g} s windows)" if isinstance(w, float) and w == w else "" for w in fit.window_s]
+    frame = pd.DataFrame({"QoI": fit.qoi + windows, "where": fit.label, "unit": fit.unit.replace("", "–"),
+                          "measured": fit.measured, "sd": fit.measured_sd, "q2.5": fit["predicted_q2.5"],
+                          "q50": fit.predicted_q50, "q97.5": fit["predicted_q97.5"], "z": fit.z,
+                          "verdict": fit.verdict})
+    frame.attrs["strong"] = pd.DataFrame({c: frame["verdict"] != "ok" for c in frame.columns})
+    return frame

@@ -41,6 +41,8 @@ def build(result, drawn: dict, folder: Path) -> str:
     facts = synthetic_banner(curves)
     facts += [f"data: {curves.path}: {len(curves)} curves; {observations_fact(curves)}"]
     facts += [f"data header: {line.lstrip('# ')}" for line in curves.comments[:6]]
+    if study.measured is not None:
+        facts.append(f"measured QoIs: {study.measured.path}: {len(study.measured)} observed beside the curves")
     facts += [f"{priors_fact(study.priors_in_use())}; model variant: {study.variant}; noise model: {study.noise}",
               f"scenes reported: {len(study.report_scenes)} ({which_scenes}); their set-up is in the table at the end",
               "versions: " + ", ".join(f"{name} {version(name)}" for name in
@@ -52,7 +54,7 @@ def build(result, drawn: dict, folder: Path) -> str:
                                                                              for k, v in result.times.items())]
     claims = propagation.claims
     verdict = ([verdicts.convergence(table, run.converged, run.steps)] + verdicts.fit(coverage)
-               + verdicts.claims(claims))
+               + verdicts.measured(calibration.measured_fit) + verdicts.claims(claims))
     comparison = result.comparison
     if comparison is not None:  # which physics the data prefer, and where the study's own variant misses, first
         verdict = verdicts.comparison(comparison.table, comparison.adequacy, comparison.runs,

@@ -1,7 +1,8 @@
 """``silo-uq calibrate``: the MCMC posterior and the posterior-fit report."""
 from __future__ import annotations
 
-from ..common import UsageError, add_sampler_arguments, add_study_arguments, load_study, opened_executor, sampler_options
+from ..common import (UsageError, add_measured_argument, add_sampler_arguments, add_study_arguments, load_study,
+                      opened_executor, sampler_options)
 from ..files import Staging
 
 
@@ -13,6 +14,7 @@ def add(sub):
                                    "An interrupted run resumes its chain (OUT/.staging-calibrate/chain.h5).")
     add_study_arguments(p, scenes=False)
     add_sampler_arguments(p)
+    add_measured_argument(p)
     p.add_argument("--walkers", type=int, help="walkers (default max(32, 4 x parameters))")
     p.add_argument("--start", choices=("map", "prior"), default="map", help="start at the MAP (default) or the prior")
     p.add_argument("--errors-in-variables", action="store_true",

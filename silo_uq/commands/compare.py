@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..common import (add_sampler_arguments, add_study_arguments, load_study, opened_executor, sampler_options,
-                      variant_names)
+from ..common import (add_measured_argument, add_sampler_arguments, add_study_arguments, load_study, opened_executor,
+                      sampler_options, variant_names)
 from ..files import Staging
 
 
@@ -15,28 +15,29 @@ def add(sub):
                        description="Calibrate each variant on the curves, rank them by PSIS-LOO (OUT/compare.csv), "
                                    "and judge each curve's measured surge time and flow ratio against each "
                                    "variant's prediction (OUT/adequacy.csv, OUT/compare.html). The measurements "
-                                   "are those of `silo-uq surge` (run here unless --measured gives them).")
+                                   "are those of `silo-uq surge` (run here unless --surge-measured gives them).")
     add_study_arguments(p, scenes=False, variant=False)
     p.add_argument("--variants", default="all", help="comma-separated variants of the mixture physics, or all "
                                                      "(default: all registered)")
-    p.add_argument("--measured", type=Path, help="measured.csv of `silo-uq surge` on the same data (default: "
-                                                 "measure the curves here)")
+    p.add_argument("--surge-measured", type=Path, help="measured.csv of `silo-uq surge` on the same data (default: "
+                                                       "measure the curves here)")
+    add_measured_argument(p)
     add_sampler_arguments(p)
     p.set_defaults(run=_run)
 
 
 def _run(args) -> None:
-    from ..workflow import check_variants, read_measured, run_comparison
+    from ..workflow import check_variants, read_surge, run_comparison
     from ..workflow.comparison import check_comparable
 
     variants = check_variants(variant_names(args.variants))
     options = sampler_options(args)
     study = load_study(args)
     check_comparable(study, variants)
-    measured = read_measured(args.measured, study.curves) if args.measured else None
+    surge = read_surge(args.surge_measured, study.curves) if args.surge_measured else None
     staging = Staging(args.out, "compare")
     with opened_executor(args) as executor:
-        result = run_comparison(study, variants, options, measured=measured, stores=staging.resumable,
+        result = run_comparison(study, variants, options, surge=surge, stores=staging.resumable,
                                 executor=executor)
         result.write(staging.dir, executor)
     staging.publish()

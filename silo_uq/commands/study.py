@@ -4,8 +4,8 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from ..common import (add_sampler_arguments, add_study_arguments, load_study, opened_executor, power_of_two,
-                      sampler_options, variant_names)
+from ..common import (add_measured_argument, add_sampler_arguments, add_study_arguments, load_study, opened_executor,
+                      power_of_two, sampler_options, variant_names)
 from ..files import Staging
 
 
@@ -18,6 +18,7 @@ def add(sub):
                                    "one is complete.")
     add_study_arguments(p)
     add_sampler_arguments(p)
+    add_measured_argument(p)
     p.add_argument("--sobol-n-max", type=power_of_two, default=2**16, help="cap on the Sobol N (default 65536)")
     p.add_argument("--draws", type=int, default=1000, help="posterior and prior draws propagated (default 1000)")
     p.add_argument("--variants", help="also compare these variants of the mixture physics (comma-separated, or all; "

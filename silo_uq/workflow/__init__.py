@@ -20,7 +20,7 @@ function            result                  command
 ==================  ======================  ==============================
 """
 from .calibration import Calibration, SamplerOptions, prepare_posterior, run_calibration
-from .comparison import Comparison, check_variants, read_measured, run_comparison
+from .comparison import Comparison, check_variants, read_surge, run_comparison
 from .notes import Note
 from .propagation import Propagation, PropagationOptions, run_propagation
 from .sensitivity import Sensitivity, SobolOptions, run_sobol
@@ -29,5 +29,5 @@ from .surge import SurgeMeasurement, run_surge
 
 __all__ = ["Calibration", "Comparison", "Note", "Propagation", "PropagationOptions", "SamplerOptions", "Sensitivity",
            "SobolOptions", "StudyOptions", "StudyResult", "SurgeMeasurement", "check_variants", "prepare_posterior",
-           "read_measured", "run_calibration", "run_comparison", "run_propagation", "run_sobol", "run_study",
+           "read_surge", "run_calibration", "run_comparison", "run_propagation", "run_sobol", "run_study",
            "run_surge"]

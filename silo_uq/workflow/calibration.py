@@ -87,6 +87,20 @@ class Calibration:
 
         return posterior.summary(self.idata)
 
+    @property
+    def measured_fit(self) -> pd.DataFrame | None:
+        """measured_fit.csv: each measured QoI (``--measured``) against the
+        model's posterior (:func:`silo_uq.uq.measured.fit_table`); None without any."""
+        from silo_uq.uq.measured import fit_table
+        from silo_uq.uq.propagation import draws_from
+
+        likelihood = self.posterior.likelihood
+        if likelihood.measured is None:
+            return None
+        params = draws_from(self.idata, "posterior", MEASURED_FIT_DRAWS, self.study.seed)
+        predicted = likelihood.measured.predict(likelihood.measured_params(params))
+        return fit_table(likelihood.measured, predicted, self.study.seed)
+
     def draws(self, n: int = 1000, seed: int = 0) -> pd.DataFrame:
         """``n`` posterior draws (seeded), one column per parameter (a curve's own as ``t0[<curve>]``)."""
         from silo_uq.uq.propagation import draws_from
@@ -94,8 +108,8 @@ class Calibration:
         return pd.DataFrame(draws_from(self.idata, "posterior", n, seed))
 
     def write(self, out, executor=None, progress: bool = False) -> list:
-        """posterior.nc, summary.csv, the figures and calibration.html into the
-        folder ``out``; the figures drawn (:class:`~silo_uq.reports.figures.Drawn`).
+        """posterior.nc, summary.csv (and measured_fit.csv with measured QoIs), the figures and calibration.html
+        into the folder ``out``; the figures drawn (:class:`~silo_uq.reports.figures.Drawn`).
         With ``progress``, a long record's writing is reported on stderr, file by file."""
         from silo_uq.files import atomic_path, write_csv, write_text
         from silo_uq.progress import count_progress
@@ -112,10 +126,16 @@ class Calibration:
             if step:
                 step()
             write_csv(out / "summary.csv", self.summary)
+            measured_fit = self.measured_fit
+            if measured_fit is not None:
+                write_csv(out / "measured_fit.csv", measured_fit)
             drawn = draw_figures(jobs, out, self.study.workers, executor, progress=step)
-        write_text(out / "calibration.html", page.build(self, drawn))
+        write_text(out / "calibration.html", page.build(self, drawn, measured_fit))
         return drawn
 
+
+#: Posterior draws that give each measured QoI's predicted interval (measured_fit.csv).
+MEASURED_FIT_DRAWS = 2000
 
 #: From this many data points on, a record is long: computing its pointwise log-likelihood and
 #: writing its files take long enough to be reported as they go.

@@ -139,23 +139,23 @@ def check_comparable(study: Study, variants) -> None:
         study.replace(variant=variant).check_priors()
 
 
-def read_measured(path, curves) -> pd.DataFrame:
+def read_surge(path, curves) -> pd.DataFrame:
     """measured.csv of ``silo-uq surge`` (docs/guide/surge.md), checked against the curves (``StudyError`` if it does not fit)."""
     try:
         frame = pd.read_csv(path, comment="#")
     except (OSError, ValueError) as exc:
-        raise StudyError(f"--measured {path}: cannot read ({exc})") from None
+        raise StudyError(f"--surge-measured {path}: cannot read ({exc})") from None
     missing = [c for c in MEASURED_COLUMNS if c not in frame.columns]
     if missing:
-        raise StudyError(f"--measured {path}: not a measured.csv of `silo-uq surge` (no column {missing[0]})")
+        raise StudyError(f"--surge-measured {path}: not a measured.csv of `silo-uq surge` (no column {missing[0]})")
     frame["curve"] = frame["curve"].astype(str)
     absent = [c.id for c in curves if c.scene.kind == "mixture" and c.id not in set(frame.curve)]
     if absent:
-        raise StudyError(f"--measured {path}: no measurement of curve {absent[0]}; run `silo-uq surge` on this data")
+        raise StudyError(f"--surge-measured {path}: no measurement of curve {absent[0]}; run `silo-uq surge` on this data")
     return frame
 
 
-def run_comparison(study: Study, variants="all", options: SamplerOptions = SamplerOptions(), *, measured=None,
+def run_comparison(study: Study, variants="all", options: SamplerOptions = SamplerOptions(), *, surge=None,
                    calibrated: Calibration | None = None, stores=None, executor=None,
                    progress: bool = True) -> Comparison:
     """Calibrate each variant of the mixture physics on the study's curves
@@ -169,8 +169,8 @@ def run_comparison(study: Study, variants="all", options: SamplerOptions = Sampl
         At least two variants of the mixture physics.
     options : SamplerOptions
         When each chain stops.
-    measured : DataFrame, optional
-        measured.csv of the surge measurement (:func:`read_measured`); default: measured here.
+    surge : DataFrame, optional
+        measured.csv of the surge measurement of the curves (:func:`read_surge`); default: measured here.
     calibrated : Calibration, optional
         The study's own calibration, used for its variant instead of a new one.
     stores : callable, optional
@@ -193,7 +193,7 @@ def run_comparison(study: Study, variants="all", options: SamplerOptions = Sampl
     variants = check_variants(variants)
     check_comparable(study, variants)
     started = time.perf_counter()
-    measured_here = measured is None
+    measured_here, measured = surge is None, surge
     if measured_here:
         measured = run_surge(study, executor=executor, progress=progress).measured
     calibrations, rows = {}, []

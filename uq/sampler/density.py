@@ -39,8 +39,10 @@ class Posterior:
         self.shared_blocks = _shared_blocks(self.names, self.shared_columns, likelihood, hyper)
         #: Per block, the curves whose terms it changes (their physics, noise or own priors use it).
         self.block_curves = [self._touched(block) for block in self.shared_blocks]
-        #: Per block, whether it holds hyperparameters only: moved alone, it changes prior terms only.
-        self.hyper_only = [all(self.names[j] in hyper for j in block) for block in self.shared_blocks]
+        #: Per block, whether it holds hyperparameters only that no measured QoI reads: moved alone, it changes
+        #: prior terms only.
+        self.hyper_only = [all(self.names[j] in hyper and self.names[j] not in likelihood.measured_parameters
+                               for j in block) for block in self.shared_blocks]
         #: Per hierarchical prior with a free spread: (the spread's column, the mean's column, the members'
         #: columns), for :class:`~uq.sampler.moves.PopulationScaleMove`.
         self.populations = self._populations()
@@ -111,7 +113,8 @@ class Posterior:
 
     def terms(self, Z, curves=None):
         """The log-posterior split as (shared (n,), per curve (n, curves)):
-        the shared coordinates' log prior and log-Jacobian, and for each curve
+        the shared coordinates' log prior and log-Jacobian with the measured
+        QoIs' log-likelihood (they read shared parameters only), and for each curve
         its log-likelihood plus its own coordinates' terms (a hierarchical
         prior's given the row's hyperparameters); −inf outside the support or
         the model's domain (a row outside it for any curve is −inf for every
@@ -119,7 +122,7 @@ class Posterior:
         curves only, the others not evaluated."""
         Z = np.atleast_2d(Z)
         selected = np.arange(len(self.likelihood.curves)) if curves is None else np.asarray(curves, dtype=int)
-        if self._split is None:
+        if self._split is None or not selected.size:
             return self._local_terms(Z, self._key(selected))
         groups, workers = self._split
         shares = [np.isin(selected, group) for group in groups]
@@ -152,8 +155,16 @@ class Posterior:
         return X, np.where(np.isfinite(shared), shared, -np.inf), per_curve.T
 
     def _local_terms(self, Z, key=None):
+        """:meth:`terms` evaluated in this process, the measured QoIs' log-likelihood in the shared term."""
         X, shared, per_curve = self._prior_terms(Z)
         likelihood = self.likelihood
+        if likelihood.measured is not None:
+            fine = np.isfinite(shared)
+            if fine.any():
+                shared[fine] += likelihood.measured_pointwise(self.priors.as_params(X[fine])).sum(axis=1)
+            shared = np.where(np.isfinite(shared), shared, -np.inf)
+        if key == ():
+            return shared, per_curve[:, []]
         if key is not None:
             if key not in self._partial:
                 self._partial[key] = Likelihood([likelihood.curves[i] for i in key], likelihood.priors,
@@ -175,8 +186,10 @@ class Posterior:
 def _shared_blocks(names, shared, likelihood, hyper):
     curves = likelihood.curves
     groups = []
-    for kind in dict.fromkeys(c.scene.kind for c in curves):
-        physics = {n for c in curves if c.scene.kind == kind for n in c.scene.parameters}
+    measured = likelihood.measured.rows if likelihood.measured is not None else ()
+    for kind in dict.fromkeys([c.scene.kind for c in curves] + [r.scene.kind for r in measured]):
+        physics = {n for s in [c.scene for c in curves] + [r.scene for r in measured] if s.kind == kind
+                   for n in s.parameters}
         groups.append([j for j in shared if names[j] in physics])
         groups.append([j for j in shared if names[j] in likelihood.noise_parameters(kind)])
     groups.append([j for j in shared if names[j] in hyper])

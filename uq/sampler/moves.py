@@ -433,7 +433,9 @@ class GibbsSweep(emcee.moves.Move):
             trial, factor = move.get_proposal(Z, model.random)
             if prior_only:  # the likelihood is unchanged: only the prior terms move
                 shared_trial, own_trial = self.posterior.prior_terms(trial, curves)
-                touched = per_curve[:, curves] + own_trial - self.posterior.prior_terms(Z, curves)[1]
+                shared_now, own_now = self.posterior.prior_terms(Z, curves)
+                shared_trial = shared + (shared_trial - shared_now)  # the measured QoIs' share stays
+                touched = per_curve[:, curves] + own_trial - own_now
             else:
                 shared_trial, touched = self.posterior.terms(trial, curves)
             change = shared_trial - shared + touched.sum(axis=1) - per_curve[:, curves].sum(axis=1)
