@@ -1,6 +1,6 @@
 """Recovery per observable: each kind of observation alone (video levels,
-a flow-meter record, a dry table of Beverloo's Q) and the masses with and
-without the levels, on SYNTHETIC data made by the independent references of
+a flow-meter record, a dry table of Beverloo's Q, measured QoIs at scenes
+without a curve) and the masses with and without the levels, on SYNTHETIC data made by the independent references of
 ``silo_uq.model.reference`` (the reference ODE by ``solve_ivp``, closed
 forms), never by the model code.  Writes
 ``benchmarks/results/observables_recovery.csv``: per dataset and parameter,
@@ -67,6 +67,15 @@ def datasets(folder, seed: int):
     masses = Path(folder) / "masses.csv"
     masses.write_text(HEADER + frame.to_csv(index=False))
     physics = ("phi", "Cd", "kozeny", "beta")
+    t = np.linspace(0.0, 120.0, 60)
+    water = [f"water,water,4.3,,{ti:g},{mi:.2f}" for ti, mi in
+             zip(t, 1e3 * reference.torricelli_mass(model.Scene("water", 4.3e-3), TRUTH, t) + rng.normal(0, 2.0, t.size))]
+    measured = []
+    for D, d in ((5.4, 480.0), (6.3, 690.0), (4.3, 480.0)):  # scenes with no curve: a digitized Fig. 4a
+        scene = model.Scene("mixture", D * 1e-3, d * 1e-6)
+        ratio, t_surge = reference.mixture_flow_ratio(scene, TRUTH), reference.mixture_t_surge_ivp(scene, TRUTH, 1e-10)
+        measured += [f"mixture,{D},{d:g},flow_ratio,{ratio * (1 + 0.01 * rng.standard_normal()):.5f},{0.01 * ratio:.5f}",
+                     f"mixture,{D},{d:g},t_surge,{t_surge * (1 + 0.02 * rng.standard_normal()):.3f},{0.02 * t_surge:.3f}"]
     return {
         "levels alone (2 mixture curves, video)": (_file(folder, "levels.csv", "curve,scene,aperture_mm,grain_um,"
                                                            "time_s,level_liquid_cm,level_grains_cm", levels), physics),
@@ -78,6 +87,9 @@ def datasets(folder, seed: int):
                                                  "flow_rate_g_s", meter), ("Cd",)),
         "masses (bundled mixture curves D4.3-d250, D6.3-d100)": (masses, physics),
         "masses and levels (the same curves)": (both, physics),
+        "measured QoIs (flow ratio 1%, t_surge 2% at 3 scenes without a curve) and one water curve": (
+            _file(folder, "water.csv", "curve,scene,aperture_mm,grain_um,time_s,mass_g", water), physics,
+            _file(folder, "measured.csv", "kind,aperture_mm,grain_um,qoi,mean,sd", measured)),
     }
 
 
@@ -90,11 +102,12 @@ def main(argv=None) -> None:
     with tempfile.TemporaryDirectory() as folder, warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for seed in range(args.seed, args.seed + args.seeds):
-            for name, (path, parameters) in datasets(folder, seed).items():
+            for name, (path, parameters, *measured) in datasets(folder, seed).items():
                 if args.seeds > 1 and name.startswith("masses"):
                     continue  # the bundled curves are one dataset: their widths, not a coverage
                 started = time.perf_counter()
-                fit = su.calibrate(path, max_steps=8000, min_ess=400, workers=1, seed=seed, progress=False)
+                fit = su.calibrate(path, max_steps=8000, min_ess=400, workers=1, seed=seed, progress=False,
+                                   measured=measured[0] if measured else None)
                 draws = fit.draws(4000)
                 for p in parameters:
                     low, high = np.quantile(draws[p], [0.025, 0.975])

@@ -207,3 +207,16 @@ def torricelli_flow(scene, params, t):
     """Q(t) = −dM/dt [kg/s] of a water silo in closed form (:func:`torricelli_mass`)."""
     s1, kappa, root = _torricelli(scene, params, t)
     return 2 * scene.rho_liquid * s1 * kappa * root
+
+def mixture_flow_ratio(scene, params):
+    """Q_l(t_surge⁺)/Q_m(t_surge⁻) of a mixture in closed form: as h_s → 0 the bed's resistance
+    vanishes, so both sides are Bernoulli flows from the liquid column a (which cancels), the
+    suspension through ε·S2 before the surge and water through S2 after it."""
+    s1 = np.pi * scene.silo_diameter**2 / 4
+    s2 = params["Cd"] * np.pi * scene.aperture**2 / 4
+    phi = params["phi"]
+    eps, b = 1 - phi, params["beta"] * scene.grain / scene.aperture
+    q_liquid = scene.rho_liquid * s1 * np.sqrt(2 * scene.g / ((s1 / s2) ** 2 - 1))
+    v_liquid = np.sqrt(2 * scene.g / ((s1 / (eps * s2)) ** 2 - 1))
+    q_mixture = s1 * v_liquid / (1 + b) * ((scene.rho_grain - scene.rho_liquid) * phi + scene.rho_liquid * (1 + b))
+    return q_liquid / q_mixture

@@ -1,8 +1,7 @@
 """Measured QoIs as data (``--measured``): a digitized Fig. 4a or a surge
-measurement observed beside the curves.  The measured values come from an
-independent closed form of the instantaneous flow ratio (written out below
-from the paper's equations, not from the model code), and the water curve
-from Torricelli's closed form in ``model.reference``."""
+measurement observed beside the curves.  The measured values come from
+independent closed forms in ``model.reference`` (the instantaneous flow
+ratio, Torricelli's water curve), never from the model code under test."""
 import numpy as np
 import pandas as pd
 import pytest
@@ -17,21 +16,13 @@ from silo_uq.uq import measured as measured_qois
 from silo_uq.uq.curves import DataError
 from silo_uq.uq.study import Study
 
-RHO_S, RHO_L, G, SILO = 2660.0, 1000.0, 9.81, 0.044
 #: Mixture scenes (D [m], d [m]) with no curve, where the flow ratio is "measured".
 SCENES = ((5.4e-3, 480e-6), (6.3e-3, 690e-6), (4.3e-3, 480e-6))
 
 
 def instantaneous_ratio(D, d, Cd, phi, beta):
-    """Q_l(t_surge+)/Q_m(t_surge-) in closed form: at h_s → 0 the bed's
-    resistance vanishes, so both sides are Bernoulli flows from the column a
-    (which cancels): the suspension through ε·S2 before, water through S2 after."""
-    S1, S2 = np.pi * SILO**2 / 4, Cd * np.pi * D**2 / 4
-    eps, b = 1 - phi, beta * d / D
-    q_liquid = RHO_L * S1 * np.sqrt(2 * G / ((S1 / S2) ** 2 - 1))
-    v_liquid = np.sqrt(2 * G / ((S1 / (eps * S2)) ** 2 - 1))
-    q_mixture = S1 * v_liquid / (1 + b) * ((RHO_S - RHO_L) * phi + RHO_L * (1 + b))
-    return q_liquid / q_mixture
+    """The closed form of the flow ratio (``model.reference.mixture_flow_ratio``)."""
+    return reference.mixture_flow_ratio(model.Scene("mixture", D, d), {"Cd": Cd, "phi": phi, "beta": beta})
 
 
 def test_the_closed_form_ratio_is_the_models_flow_ratio():

@@ -55,7 +55,7 @@ class Calibration:
         What ``posterior.nc`` holds (posterior, prior, observed data,
         pointwise log-likelihood, the study as JSON).
     seconds : float
-        Wall time of the MCMC and the InferenceData [s].
+        Wall time of the MCMC [s] (the InferenceData's pointwise log-likelihood comes after).
 
     Examples
     --------
