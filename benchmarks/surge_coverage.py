@@ -74,7 +74,7 @@ def lablike_curve(index: int):
     p = make_lablike.TRUTH | {"phi": truth["phi"]}
     q = model.qoi(scene, p)
     t_surge, t_empty = float(q["t_surge"][0]), float(q["t_empty"][0])
-    values = {"t_open": truth["t0"], "t_surge": t_surge}
+    values = {"t_open": truth["t0"], "t_surge": t_surge, "flow_ratio": float(q["flow_ratio"][0])}
     values |= windowed(lambda t: 1e3 * model.simulate(scene, p, t).mass[0], t_surge, t_empty, surge.WINDOW)
     time_s = np.array([float(r[4]) for r in rows])
     mass = 1e-3 * np.array([float(r[5]) for r in rows])
@@ -127,7 +127,7 @@ def two_regime_curve(index: int, own_noise: bool = False):
     keep = rng.random(n) < min(1.0, 100 / n)
     keep[0] = True
     scene = model.Scene("mixture", 6.3e-3, 100e-6)  # a label only: the measurement reads no physics
-    truth = {"t_open": t0, "t_surge": t_surge} | windowed(mass, t_surge, t_empty, surge.WINDOW)
+    truth = {"t_open": t0, "t_surge": t_surge, "flow_ratio": ratio} | windowed(mass, t_surge, t_empty, surge.WINDOW)
     name = "own-noise" if own_noise else "two-regime"
     return Curve(id=f"{name}-{index}", scene=scene, time=record[keep], mass=1e-3 * reading[keep]), truth
 

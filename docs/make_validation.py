@@ -29,10 +29,17 @@ BENCHMARKS = [
      "Each kind of observation alone (video levels of two mixture curves, a flow-meter record of a water silo, a dry "
      "table of Beverloo's Q at 4 apertures x 3 grain sizes against one dry M(t) curve), made by the independent "
      "references of `silo_uq.model.reference`, and the masses of two bundled mixture curves with and without their "
-     "levels: the posterior mean, sd and 95% interval of each parameter against the truth; over 5 datasets of "
+     "levels, and measured QoIs (flow ratios and surge times at three scenes without a curve, beside one water "
+     "curve): the posterior mean, sd and 95% interval of each parameter against the truth; over 5 datasets of "
      "each kind, how often the 95% intervals hold the truth and their median width.",
      "python -m benchmarks.observables_recovery; python -m benchmarks.observables_recovery --seeds 5",
      {"tables": ["observables_recovery.csv", "observables_coverage.csv"]}),
+    ("A long sensor record",
+     "A SYNTHETIC 12,000-reading water record (12 Hz for 1,000 s, OU noise) calibrated under OU noise: the "
+     "time of the MCMC, of the pointwise log-likelihood, and of writing its files (posterior.nc, the figures, "
+     "the page), and the size of posterior.nc.",
+     "python -m benchmarks.long_record",
+     {"json": ["long_record.json"]}),
     ("Coverage of the observation model (noise)",
      "Recordings of the water curves by a lab-like process (not silo-uq's observation model), calibrated with "
      "independent and with Ornstein–Uhlenbeck noise: how often the 95% intervals hold the truth, and their width.",
@@ -70,6 +77,14 @@ BENCHMARKS = [
      "python -m benchmarks.compare_validation",
      {"tables": ["compare_validation_slow-jet/compare.csv", "compare_validation_paper/compare.csv"],
       "figures": ["compare_validation_slow-jet/compare.png", "compare_validation_paper/compare.png"]}),
+    ("Predictions at held-out scenes",
+     "Leave one scene out on SYNTHETIC data of three processes (the paper's physics, which a variant contains; a "
+     "slow jet and a resistant bed, which none does), made by the independent references: `compare` on the other "
+     "scenes, then each method of `predict` at the held-out one. How often the 95% intervals of t_surge and of "
+     "both flow ratios hold the process's truth, and their median width relative to the truth, for interpolation "
+     "and extrapolation in D/d apart.",
+     "python -m benchmarks.prediction_validation --folds 5",
+     {"tables": ["prediction_validation_summary.csv"], "json": ["prediction_validation.json"]}),
     ("ESS per second against a plain emcee run",
      "The calibration of the bundled data against emcee's default stretch move on the same posterior.",
      "python -m benchmarks.mcmc_ess",

@@ -39,12 +39,12 @@ from silo_uq.uq.priors import PriorSet, load_priors
 from silo_uq.uq.study import Study, parse_scenes
 
 from . import workflow
-from .workflow import (Calibration, Comparison, Propagation, SamplerOptions, Sensitivity, StudyResult,
+from .workflow import (Calibration, Comparison, Prediction, Propagation, SamplerOptions, Sensitivity, StudyResult,
                        SurgeMeasurement)
 
-__all__ = ["Calibration", "Comparison", "Propagation", "Scene", "Sensitivity", "StudyResult", "SurgeMeasurement",
+__all__ = ["Calibration", "Comparison", "Prediction", "Propagation", "Scene", "Sensitivity", "StudyResult", "SurgeMeasurement",
            "MeasuredQois", "bundled_data_path", "calibrate", "compare", "curves_frame", "load_priors", "measure_surge",
-           "plot_curve", "plot_fit", "propagate", "read_curves", "read_measured", "simulate", "sobol", "study"]
+           "plot_curve", "plot_fit", "predict", "propagate", "read_curves", "read_measured", "simulate", "sobol", "study"]
 
 
 def read_curves(source, name: str = "<DataFrame>") -> CurveSet:
@@ -72,8 +72,10 @@ def read_curves(source, name: str = "<DataFrame>") -> CurveSet:
     """
     if isinstance(source, CurveSet):
         return source
-    if isinstance(source, pd.DataFrame):
-        return parse_curves(source.to_csv(index=False), name)
+    if isinstance(source, pd.DataFrame):  # its comment lines (curves_frame's attrs) stay its provenance
+        comments = "".join(f"{line if line.startswith('#') else '# ' + line}\n"
+                           for line in source.attrs.get("comments", ()))
+        return parse_curves(comments + source.to_csv(index=False), name)
     if isinstance(source, (str, Path)):
         return load_curves(source)
     raise TypeError(f"curves must be a curve file's path, a DataFrame of its columns or a CurveSet, "
@@ -309,7 +311,7 @@ def sobol(scenes=None, priors=None, qoi="t_surge", *, variant: str | None = None
 def measure_surge(curves, priors=None, *, seed: int = 2018, window: float | None = None, workers: int = 1,
                   progress: bool = True) -> SurgeMeasurement:
     """Each curve's t_open and, for mixtures, t_surge, q_before, q_after [g/s]
-    and flow_ratio_window (their ratio), from the data alone (``silo-uq surge``).
+    with flow_ratio_window (their ratio) and the instantaneous flow_ratio, from the data alone (``silo-uq surge``).
 
     Parameters
     ----------
@@ -332,7 +334,7 @@ def measure_surge(curves, priors=None, *, seed: int = 2018, window: float | None
     >>> frame = su.curves_frame(su.read_curves(su.bundled_data_path()))
     >>> surge = su.measure_surge(frame[frame.curve == "mixture-D4.3-d250"], progress=False)
     >>> sorted(surge.measured.qoi)  # doctest: +NORMALIZE_WHITESPACE
-    ['flow_ratio_window', 'q_after', 'q_before', 't_open', 't_surge']
+    ['flow_ratio', 'flow_ratio_window', 'q_after', 'q_before', 't_open', 't_surge']
     """
     study = Study(read_curves(curves), _priors(priors), seed=seed, workers=workers, physics=False)
     return workflow.run_surge(study, window=window, progress=progress)
@@ -374,6 +376,38 @@ def compare(curves, priors=None, variants="all", *, seed: int = 2018, max_steps:
         surge = workflow.read_surge(surge, study.curves)
     return workflow.run_comparison(study, variants, SamplerOptions(max_steps, min_ess), surge=surge,
                                    progress=progress)
+
+
+def predict(comparison, scenes, method: str | None = None, *, draws: int = 2000) -> Prediction:
+    """The QoIs at scenes nobody measured, from a comparison of variants (``silo-uq predict``).
+
+    Parameters
+    ----------
+    comparison : Comparison, str or Path
+        :func:`compare`'s result, or the folder of ``silo-uq compare`` (or ``study --variants``).
+    scenes : Scene, str or sequence
+        Where to predict (``"mixture:8:300"``, a Scene in SI units, or a list of them).
+    method : {"model", "stacked", "discrepancy"}, optional
+        Default: the one the validation supports (docs/guide/predict.md).
+    draws : int
+        Posterior draws behind each prediction.
+
+    Returns
+    -------
+    Prediction
+        ``.table`` is prediction.csv; ``.write(out)`` writes prediction.csv, prediction.png and prediction.html.
+
+    Examples
+    --------
+    >>> prediction = su.predict("out/compare", "mixture:8:300")  # doctest: +SKIP
+    >>> prediction.table[["qoi", "method", "q2.5", "q50", "q97.5"]]  # doctest: +SKIP
+    """
+    if isinstance(comparison, (str, Path)):
+        comparison = workflow.read_comparison(comparison)
+    if isinstance(scenes, str):
+        scenes = parse_scenes(scenes, comparison.study)
+    return workflow.run_prediction(comparison.study, comparison, tuple(_scenes(scenes)),
+                                   method or workflow.prediction.DEFAULT_METHOD, draws=draws)
 
 
 def study(curves=None, priors=None, *, scenes=None, variant: str = "paper", variants=(), seed: int = 2018,

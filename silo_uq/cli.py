@@ -14,7 +14,7 @@ from silo_uq.uq.study import StudyError
 from silo_uq.uq.wpd import WPDError
 
 from . import __version__
-from .commands import bench, calibrate, compare, data, propagate, simulate, sobol, study, surge
+from .commands import bench, calibrate, compare, data, predict, propagate, simulate, sobol, study, surge
 from .common import UsageError
 from .files import OutError, check_out
 
@@ -28,7 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="silo-uq", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"silo-uq {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    for command in (simulate, bench, data, sobol, calibrate, propagate, study, surge, compare):
+    for command in (simulate, bench, data, sobol, calibrate, propagate, study, surge, compare, predict):
         command.add(sub)
     return parser
 

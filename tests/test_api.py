@@ -93,3 +93,14 @@ def main_sobol(tmp_path, args):
 
     assert main(["sobol", *args, "--workers", "1", "--out", str(tmp_path / "s")]) == 0
     return pd.read_csv(tmp_path / "s" / "sobol.csv")
+
+
+def test_a_frame_of_synthetic_curves_keeps_its_label():
+    """curves_frame carries the file's comment lines, so a subset of the bundled SYNTHETIC curves read back
+    through read_curves is still labelled synthetic on every page."""
+    frame = su.curves_frame(su.read_curves(su.bundled_data_path()))
+    subset = su.read_curves(frame[frame.curve == "water-D4.3"])
+    assert subset.synthetic and len(subset) == 1
+    bare = frame[frame.curve == "water-D4.3"].copy()
+    bare.attrs = {}
+    assert not su.read_curves(bare).synthetic  # a frame without comments says nothing of itself

@@ -57,6 +57,7 @@ def test_adequacy_flags_a_curve_whose_surge_the_model_misses():
     assert row.flow_ratio_z > compare.Z_MISFIT and abs(row.t_surge_z) < 1 and row.pareto_k_max == 0.2
     assert list(row.index[:len(compare.ADEQUACY_COLUMNS)]) == compare.ADEQUACY_COLUMNS
     assert row["flow_ratio_predicted_q2.5"] < row.flow_ratio_predicted < row["flow_ratio_predicted_q97.5"]
+    assert row.flow_ratio_window_s == 5.0  # the flow_ratio_* columns are flow_ratio_window, over 5-s windows
 
 
 def test_loo_ranks_the_variant_that_predicts_the_points_best():
@@ -175,9 +176,13 @@ def test_study_with_variants_opens_with_which_physics_the_data_prefer(small):
     assert main(["study", "--data", str(small / "d.csv"), "--variants", "paper,viscous_jet", "--sobol-n-max", "512",
                  "--max-steps", "300", "--min-ess", "50", "--draws", "100", "--workers", "2", "--out", str(out)]) == 0
     for name in ("compare.csv", "adequacy.csv", "measured.csv", "compare.html", "posterior_viscous_jet.nc",
-                 "posterior.nc", "index.html"):
+                 "posterior.nc", "index.html", "prediction.csv", "prediction.html", "prediction.png"):
         assert (out / name).is_file(), name
     assert not (out / "posterior_paper.nc").exists()  # the study's own posterior is posterior.nc
+    prediction = pd.read_csv(out / "prediction.csv")
+    assert set(prediction.method) == {"discrepancy"} and set(prediction.aperture_mm) == {4.3}  # the report scenes'
+    assert main(["predict", "--from", str(out), "--scenes", "mixture:5:300", "--method", "model",
+                 "--out", str(small / "predicted")]) == 0  # a study's folder serves predict too
     html = (out / "index.html").read_text()
     verdict = html[html.index("<div class='verdict'>"):html.index("</div>")]
     items = re.findall(r"<li class='(good|bad|plain)'>(.*?)</li>", verdict)
@@ -185,7 +190,10 @@ def test_study_with_variants_opens_with_which_physics_the_data_prefer(small):
     paper_line = next(i for i, (_, text) in enumerate(items) if text.startswith("paper "))
     jet_line = next(i for i, (_, text) in enumerate(items) if text.startswith("viscous_jet "))
     assert paper_line < jet_line
-    assert "<a href='compare.html'>" in html
+    assert any(text.startswith("Method: discrepancy") for _, text in items)
+    assert any("The QoIs, bands and claims below are the study&#x27;s own variant&#x27;s (paper)" in text
+               for _, text in items)
+    assert "<a href='compare.html'>" in html and "<a href='prediction.html'>" in html and "prediction.png" in html
 
 
 def test_the_slow_jet_process_has_the_papers_rising_ratio():

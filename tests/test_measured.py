@@ -213,10 +213,10 @@ def test_calibrate_with_measured_writes_the_fit_and_the_study_carries_them(small
     keeps the measured QoIs (its study, and one log-likelihood entry each)."""
     rows = _ratios(0.635).assign(curve=["fig4a-1", "", ""])
     rows.to_csv(tmp_path / "m.csv", index=False)
-    args = ["--data", str(small / "d.csv"), "--measured", str(tmp_path / "m.csv"), "--max-steps", "1500",
-            "--min-ess", "100", "--workers", "1"]
+    args = ["--data", str(small / "d.csv"), "--measured", str(tmp_path / "m.csv"), "--max-steps", "400",
+            "--min-ess", "50", "--workers", "1"]
     assert main(["calibrate", *args, "--out", str(tmp_path / "cli")]) == 0
-    fit = su.calibrate(small / "d.csv", measured=tmp_path / "m.csv", max_steps=1500, min_ess=100, progress=False)
+    fit = su.calibrate(small / "d.csv", measured=tmp_path / "m.csv", max_steps=400, min_ess=50, progress=False)
     fit.write(tmp_path / "api")
     assert (tmp_path / "cli" / "measured_fit.csv").read_bytes() == (tmp_path / "api" / "measured_fit.csv").read_bytes()
     from silo_uq.uq import posterior as post_io

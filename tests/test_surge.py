@@ -37,7 +37,8 @@ def _two_regime(seed=0, sigma=1.0, tcorr=1.0, t_open=2.0, t_surge=60.0, q_before
     late_w = window_after
     drop_after = q_after * late_w - 0.5 * q_after * late_w**2 / tau
     truth = {"t_open": t_open, "t_surge": t_surge, "q_before": q_before, "q_after": drop_after / window_after,
-             "flow_ratio_window": drop_after / window_after / q_before, "t_empty": t_empty}
+             "flow_ratio_window": drop_after / window_after / q_before, "flow_ratio": q_after / q_before,
+             "t_empty": t_empty}
     return Curve(id=f"two-regime-{seed}", scene=SCENE, time=t, mass=1e-3 * (mass + e + 2.0)), truth
 
 

@@ -43,8 +43,10 @@ MISFIT_COVERAGE = 0.85
 ADEQUACY_COLUMNS = ["variant", "curve", "kind", "aperture_mm", "grain_um", "inside_95%", "pareto_k_max",
                     "t_surge_measured", "t_surge_predicted", "t_surge_z", "flow_ratio_measured",
                     "flow_ratio_predicted", "flow_ratio_z", "verdict"]
-#: Columns adequacy.csv adds after those: the predicted 95% intervals.
-INTERVAL_COLUMNS = [f"{name}_predicted_{q}" for name in ("t_surge", "flow_ratio") for q in ("q2.5", "q97.5")]
+#: Columns adequacy.csv adds after those: the predicted 95% intervals, and the window [s] of the flow ratio
+#: (its ``flow_ratio_*`` columns are ``flow_ratio_window``, the mean flows over the windows either side of the break).
+INTERVAL_COLUMNS = [f"{name}_predicted_{q}" for name in ("t_surge", "flow_ratio") for q in ("q2.5", "q97.5")] + [
+    "flow_ratio_window_s"]
 #: compare.csv's columns (ArviZ's compare table, docs/guide/variants.md).
 COMPARE_COLUMNS = ["variant", "rank", "elpd_loo", "p_loo", "elpd_diff", "weight", "se", "dse", "warning"]
 
@@ -110,7 +112,7 @@ def adequacy(variant, curves, measured, params, coverage, pareto_k, window: floa
                     misfit |= bool(abs(z) > Z_MISFIT)
                 misfit |= not draws.size  # no posterior draw inside the model's domain for this scene
                 row |= {f"{name}_measured": m50, f"{name}_predicted": p50, f"{name}_z": z,
-                        f"{name}_predicted_q2.5": p_lo, f"{name}_predicted_q97.5": p_hi}
+                        f"{name}_predicted_q2.5": p_lo, f"{name}_predicted_q97.5": p_hi, "flow_ratio_window_s": window}
         rows.append(row | {"verdict": "misfit" if misfit else "ok"})
     return pd.DataFrame(rows).reindex(columns=ADEQUACY_COLUMNS + INTERVAL_COLUMNS)
 

@@ -636,7 +636,9 @@ def curves_frame(curves) -> "pd.DataFrame":
     DataFrame
         Each curve's mass in the column it was measured in (``mass_g`` [g],
         ``mass_frac`` or ``discharged_g`` [g]), its flow rates and levels,
-        its set-up, and the sd columns where given;
+        its set-up, and the sd columns where given; ``attrs["comments"]``
+        holds the file's comment lines (its provenance: a SYNTHETIC label
+        travels with the frame and its subsets);
         :func:`silo_uq.api.read_curves` reads it back.
 
     Examples
@@ -661,7 +663,9 @@ def curves_frame(curves) -> "pd.DataFrame":
                 columns[column] = factor * getattr(c, name)
         frames.append(pd.DataFrame(columns | setup_columns(c.scene)))
     frame = pd.concat(frames, ignore_index=True)
-    return frame[[name for name in COLUMNS if name in frame and frame[name].notna().any()]]
+    frame = frame[[name for name in COLUMNS if name in frame and frame[name].notna().any()]]
+    frame.attrs["comments"] = list(getattr(curves, "comments", ()))  # the provenance: a SYNTHETIC label stays
+    return frame
 
 
 def bundled_data_path():

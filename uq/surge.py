@@ -58,8 +58,9 @@ from . import noise as noise_models
 from .priors import PriorSet
 
 #: The measured QoIs (docs/guide/surge.md) and their units; a curve without a surge (dry, water) has ``t_open`` only.
-QOIS = ("t_open", "t_surge", "q_before", "q_after", "flow_ratio_window")
-UNITS = {"t_open": "s", "t_surge": "s", "q_before": "g/s", "q_after": "g/s", "flow_ratio_window": ""}  # "" for a ratio
+QOIS = ("t_open", "t_surge", "q_before", "q_after", "flow_ratio_window", "flow_ratio")
+UNITS = {"t_open": "s", "t_surge": "s", "q_before": "g/s", "q_after": "g/s", "flow_ratio_window": "",
+         "flow_ratio": ""}  # "" for a ratio
 #: The QoIs that are means over the windows either side of the break (their rows give the window, ``window_s``).
 WINDOWED = ("q_before", "q_after", "flow_ratio_window")
 #: Points each side of a changepoint needs inside the discharge.
@@ -234,15 +235,21 @@ class SegmentedCurve:
         power = (cp.exponent + 1)[:, None]
         return np.stack([np.ones_like(s), s, s**2, x, x**2, left**power - r**power], axis=-1)
 
-    def jump(self, cp: Changepoints):
-        """(m, p): the weights of the coefficients in the jump of dM/dt [g/s]
-        at the break, after minus before."""
+    def slopes(self, cp: Changepoints):
+        """(before, after), each (m, p): the weights of the coefficients in
+        dM/dt [g/s] just before and just after the break."""
         s_break = (cp.t_break - cp.t_open) / self.span
         left = (cp.t_end - cp.t_break) / self.span
         zero, one = np.zeros_like(s_break), np.ones_like(s_break)
-        before = [zero, one / self.span, 2 * s_break / self.span, -one / NEAR_BREAK_S, zero]
-        after = (cp.exponent + 1) * left**cp.exponent / self.span
-        return np.column_stack([-b for b in before] + [after])
+        before = np.column_stack([zero, one / self.span, 2 * s_break / self.span, -one / NEAR_BREAK_S, zero, zero])
+        after = np.column_stack([zero] * 5 + [(cp.exponent + 1) * left**cp.exponent / self.span])
+        return before, after
+
+    def jump(self, cp: Changepoints):
+        """(m, p): the weights of the coefficients in the jump of dM/dt [g/s]
+        at the break, after minus before."""
+        before, after = self.slopes(cp)
+        return after - before
 
     def fit(self, cp: Changepoints):
         """Generalized least squares at each row of θ: (β̂ (m, p), L (m, p, p)
@@ -322,8 +329,9 @@ class SegmentedCurve:
         times = np.column_stack([t_break - before, t_break, t_break + after])
         mass = np.einsum("mkp,mp->mk", self.design(cp, times), beta)
         q_before, q_after = (mass[:, 0] - mass[:, 1]) / before, (mass[:, 1] - mass[:, 2]) / after
+        slope_before, slope_after = (np.sum(w * beta, axis=1) for w in self.slopes(cp))
         return out | {"t_surge": t_break - t_open, "q_before": q_before, "q_after": q_after,
-                      "flow_ratio_window": q_after / q_before}
+                      "flow_ratio_window": q_after / q_before, "flow_ratio": slope_after / slope_before}
 
     def candidates(self, rng, size):
         """``size`` rows of θ spread over the data (a start for the search)."""

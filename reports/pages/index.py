@@ -15,7 +15,7 @@ WIDENED_QOIS = ("t_surge", "flow_ratio", "t_empty")
 def links(folder: Path) -> list:
     """(label, file, note) of the pages and every table of a study's folder, for the top of index.html."""
     pages = [("sensitivity.html", "Sobol indices"), ("calibration.html", "posterior fit"),
-             ("compare.html", "model variants compared")]
+             ("compare.html", "model variants compared"), ("prediction.html", "predictions by the validated method")]
     found = [(name, name, what) if (folder / name).is_file() else
              (name, None, "not written: run the study with --variants to compare variants of the physics")
              for name, what in pages]
@@ -57,8 +57,13 @@ def build(result, drawn: dict, folder: Path) -> str:
                + verdicts.measured(calibration.measured_fit) + verdicts.claims(claims))
     comparison = result.comparison
     if comparison is not None:  # which physics the data prefer, and where the study's own variant misses, first
-        verdict = verdicts.comparison(comparison.table, comparison.adequacy, comparison.runs,
-                                      first=study.variant) + verdict
+        from .prediction import verdict as prediction_lines
+
+        own = (None, f"The QoIs, bands and claims below are the study's own variant's ({study.variant}); "
+                     f"prediction.html and prediction.csv give the report scenes by the {result.prediction.method} "
+                     "method, the one the validation supports.")
+        verdict = (verdicts.comparison(comparison.table, comparison.adequacy, comparison.runs, first=study.variant)
+                   + prediction_lines(result.prediction) + [own] + verdict)
     findings = result.sensitivity.sentences + [
         f"{row.claim}: probability {number(row.prior_probability)} under the prior, "
         f"{number(row.posterior_probability)} under the posterior" for row in claims.itertuples()

@@ -16,18 +16,20 @@ function            result                  command
 ``run_propagation`` :class:`Propagation`    ``silo-uq propagate``
 ``run_surge``       :class:`SurgeMeasurement` ``silo-uq surge``
 ``run_comparison``  :class:`Comparison`     ``silo-uq compare``
+``run_prediction``  :class:`Prediction`     ``silo-uq predict``
 ``run_study``       :class:`StudyResult`    ``silo-uq study``
 ==================  ======================  ==============================
 """
 from .calibration import Calibration, SamplerOptions, prepare_posterior, run_calibration
 from .comparison import Comparison, check_variants, read_surge, run_comparison
 from .notes import Note
+from .prediction import ComparisonFiles, Prediction, read_comparison, run_prediction
 from .propagation import Propagation, PropagationOptions, run_propagation
 from .sensitivity import Sensitivity, SobolOptions, run_sobol
 from .study import StudyOptions, StudyResult, run_study
 from .surge import SurgeMeasurement, run_surge
 
-__all__ = ["Calibration", "Comparison", "Note", "Propagation", "PropagationOptions", "SamplerOptions", "Sensitivity",
-           "SobolOptions", "StudyOptions", "StudyResult", "SurgeMeasurement", "check_variants", "prepare_posterior",
-           "read_surge", "run_calibration", "run_comparison", "run_propagation", "run_sobol", "run_study",
-           "run_surge"]
+__all__ = ["Calibration", "Comparison", "ComparisonFiles", "Note", "Prediction", "Propagation", "PropagationOptions",
+           "SamplerOptions", "Sensitivity", "SobolOptions", "StudyOptions", "StudyResult", "SurgeMeasurement",
+           "check_variants", "prepare_posterior", "read_comparison", "read_surge", "run_calibration", "run_comparison",
+           "run_prediction", "run_propagation", "run_sobol", "run_study", "run_surge"]

@@ -74,6 +74,11 @@ class Comparison:
                              for v, c in self.calibrations.items()])
 
     @property
+    def posteriors(self) -> dict:
+        """variant → its posterior (arviz.InferenceData)."""
+        return {v: c.idata for v, c in self.calibrations.items()}
+
+    @property
     def preferred(self) -> str:
         """The variant PSIS-LOO ranks first."""
         return str(self.table.variant.iloc[0])

@@ -10,11 +10,12 @@ from silo_uq.uq.study import Study
 
 from .calibration import Calibration, SamplerOptions, prepare_posterior, run_calibration
 from .comparison import Comparison, check_comparable, check_variants, run_comparison
+from .prediction import DEFAULT_METHOD, Prediction, run_prediction
 from .propagation import Propagation, PropagationOptions, run_propagation
 from .sensitivity import Sensitivity, SobolOptions, run_sobol, sobol_tasks
 
 #: The commands whose files a study replaces when it publishes.
-REPLACES = ("sobol", "calibrate", "propagate", "compare", "surge")
+REPLACES = ("sobol", "calibrate", "propagate", "compare", "surge", "predict")
 
 
 @dataclass(frozen=True)
@@ -48,6 +49,8 @@ class StudyResult:
     propagation : Propagation
     comparison : Comparison or None
         With variants to compare.
+    prediction : Prediction or None
+        With variants: the report scenes' QoIs by the default method of ``predict``.
     times : dict
         Stage → wall time [s], and ``total``.
 
@@ -63,6 +66,7 @@ class StudyResult:
     calibration: Calibration
     propagation: Propagation
     comparison: Comparison | None
+    prediction: Prediction | None
     times: dict
 
     def write(self, out, executor=None, progress: bool = False) -> dict:
@@ -77,6 +81,7 @@ class StudyResult:
                  "propagation": self.propagation.write(out, executor)}
         if self.comparison is not None:
             drawn["comparison"] = self.comparison.write(out, executor)
+            drawn["prediction"] = self.prediction.write(out)
         write_text(out / "index.html", index.build(self, drawn, out))
         return drawn
 
@@ -116,11 +121,12 @@ def run_study(study: Study, options: StudyOptions = StudyOptions(), *, stores=No
     mark = time.perf_counter()
     propagation = run_propagation(study, calibration.idata, options.propagation)
     times["propagation (QoIs, bands, claims)"] = time.perf_counter() - mark
-    comparison = None
+    comparison = prediction = None
     if variants:
         mark = time.perf_counter()
         comparison = run_comparison(study, variants, options.sampler, calibrated=calibration, stores=stores,
                                     executor=executor, progress=progress)
-        times["comparison of the variants (surge, MCMC of each, LOO)"] = time.perf_counter() - mark
+        prediction = run_prediction(study, comparison, study.report_scenes, DEFAULT_METHOD)
+        times["comparison of the variants (surge, MCMC of each, LOO) and prediction"] = time.perf_counter() - mark
     times["total"] = time.perf_counter() - started
-    return StudyResult(study, sensitivity, calibration, propagation, comparison, times)
+    return StudyResult(study, sensitivity, calibration, propagation, comparison, prediction, times)

@@ -1,0 +1,259 @@
+"""Predictions of the QoIs at scenes nobody measured (docs/guide/predict.md).
+
+Three methods, from a comparison of variants (``silo-uq compare``):
+
+* ``model``: the preferred variant's posterior (LOO's first), with a new
+  fill's packing fraction.
+* ``stacked``: the variants' posteriors mixed by their LOO stacking weights
+  (compare.csv's ``weight``, ``arviz.compare(method="stacking")``).
+* ``discrepancy``: the preferred variant's prediction corrected by a
+  discrepancy learned from the measured scenes (Kennedy–O'Hagan at the level
+  of the QoIs).  For a QoI q measured on curves i (``silo-uq surge``, with
+  its 95% interval: t_surge and both flow ratios) the relative discrepancy
+
+      y_i = log q_measured,i − log q_model,i
+
+  is a Gaussian process in x = log(D/d): a linear mean μ + s·(x − x̄),
+  μ ~ N(0, 0.5²) and s ~ N(0, 0.3²) integrated out (a discrepancy that grows
+  with D/d, as a physics that misses a D/d-dependent effect gives, is then
+  carried into an extrapolation, with the slope's uncertainty), a
+  squared-exponential kernel σ_f² exp(−(x − x')²/2ℓ²),
+  and a scene-to-scene scatter τ (what differs between fills at one D/d),
+  plus each point's own variance (the measured and the model's spread, each
+  read off its 95% interval).  The hyperparameters (σ_f, ℓ, τ) are
+  integrated over their posterior on a grid, with weakly informative priors
+  (σ_f ~ HalfNormal(0.3), τ ~ HalfNormal(0.1), ℓ ~ LogNormal(log(span/2),
+  0.75)), so the discrepancy's uncertainty grows away from the measured
+  scenes: an extrapolation in D/d is wider than an interpolation.  The
+  prediction of q at a new scene is q_model · exp(δ), δ drawn from the
+  process given the measurements and a hyperparameter draw, for every model
+  draw.  Whether there is a discrepancy at all is itself uncertain: against
+  the alternative δ ≡ 0 (the measurements are the model's within their own
+  uncertainty; prior probability ½) the marginal likelihoods decide, and δ
+  is 0 with the posterior probability of that alternative, so where the
+  model is right its intervals stay as narrow as the data allow.
+
+Where a QoI has fewer than :data:`MIN_SCENES` measured scenes (or none:
+``t_empty``, ``q_initial``) the ``discrepancy`` method gives the model's
+prediction and says so.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: The methods, in the order the docs give them.
+METHODS = ("model", "stacked", "discrepancy")
+#: Fewest measured scenes a discrepancy is learned from.
+MIN_SCENES = 3
+#: Posterior draws that give the model's interval at each measured curve.
+LEARN_DRAWS = 1000
+#: The grid of each hyperparameter's logarithm: points per axis.
+GRID = 24
+#: The prior scales: σ_f's and τ's half-normal scales (relative discrepancy), ℓ's log-sd.
+SIGMA_SCALE, SCATTER_SCALE, LENGTH_LOG_SD = 0.3, 0.1, 0.75
+#: The prior probability that a QoI has no discrepancy: the measured values are the model's within their own
+#: uncertainty.  The data decide between the two (Bayes' factor), so where the model is right its intervals stay.
+PRIOR_NONE = 0.5
+#: The sd of the discrepancy's constant mean μ (a factor e^±1 at 2 sd), and of its slope in log(D/d) (per unit:
+#: a factor e^0.3 per e-fold of D/d at one sd), both integrated out.
+MEAN_SD, SLOPE_SD = 0.5, 0.3
+_Z95 = 1.959964
+
+
+@dataclass(frozen=True)
+class Discrepancy:
+    """A learned relative discrepancy δ(x) of one QoI, x = log(D/d).
+
+    Attributes
+    ----------
+    x : ndarray
+        log(D/d) of the measured scenes, (m,).
+    y : ndarray
+        log(measured) − log(model) there, (m,).
+    variance : ndarray
+        Each point's own variance (measured and model spread), (m,).
+    hyper : ndarray
+        Draws of (σ_f, ℓ, τ) from their posterior, (h, 3).
+    none : float
+        The posterior probability that there is no discrepancy (the measurements are the model's within
+        their own uncertainty), from the prior :data:`PRIOR_NONE`.
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    variance: np.ndarray
+    hyper: np.ndarray
+    none: float = 0.0
+
+    @property
+    def center(self) -> float:
+        """x̄, the centre of the linear mean: the measured scenes' mean log(D/d)."""
+        return float(self.x.mean())
+
+    @property
+    def span(self) -> tuple[float, float]:
+        """The range of log(D/d) measured: inside it a prediction interpolates."""
+        return float(self.x.min()), float(self.x.max())
+
+    def draw(self, x_new: float, n: int, rng) -> np.ndarray:
+        """``n`` draws of δ at ``x_new``: 0 with the probability :attr:`none`, else from the process given a
+        hyperparameter draw, a new fill's scatter τ included."""
+        pick = rng.integers(self.hyper.shape[0], size=n)
+        mean, var = self.conditional(x_new, self.hyper[pick])
+        delta = mean + np.sqrt(var) * rng.standard_normal(n)
+        return np.where(rng.random(n) < self.none, 0.0, delta)
+
+    def conditional(self, x_new: float, hyper):
+        """Mean and variance of δ at ``x_new`` (with τ²) given the points, for each row of ``hyper`` (h, 3)."""
+        sigma, length, tau = np.asarray(hyper, dtype=float).T
+        K = _covariance(self.x, self.x, sigma, length, self.center) + np.eye(self.x.size)[None] * (
+            self.variance[None, :] + tau[:, None] ** 2)[:, None, :]
+        k_new = _covariance(self.x, np.array([x_new]), sigma, length, self.center)[..., 0]
+        solved = np.linalg.solve(K, np.stack([np.broadcast_to(self.y, k_new.shape), k_new], axis=-1))
+        mean = np.einsum("hm,hm->h", k_new, solved[..., 0])
+        shrink = np.einsum("hm,hm->h", k_new, solved[..., 1])
+        prior = _covariance(np.array([x_new]), np.array([x_new]), sigma, length, self.center)[:, 0, 0]
+        return mean, np.maximum(prior + tau**2 - shrink, 1e-12)
+
+
+def _covariance(a, b, sigma, length, center):
+    """The discrepancy's covariance between points ``a`` (m,) and ``b`` (m',) for a batch of hyperparameters,
+    (h, m, m'): σ_f² exp(−Δx²/2ℓ²) + σ_μ² + σ_s² (a − x̄)(b − x̄)."""
+    distance = (a[:, None] - b[None, :])[None]
+    return (sigma[:, None, None] ** 2 * np.exp(-0.5 * (distance / length[:, None, None]) ** 2) + MEAN_SD**2
+            + SLOPE_SD**2 * ((a[:, None] - center) * (b[None, :] - center))[None])
+
+
+def _log_prior(log_sigma, log_length, log_tau, length_median):
+    """log p of the hyperparameters in their logarithms (the Jacobian of the log included)."""
+    sigma, tau = np.exp(log_sigma), np.exp(log_tau)
+    return (log_sigma - 0.5 * (sigma / SIGMA_SCALE) ** 2 + log_tau - 0.5 * (tau / SCATTER_SCALE) ** 2
+            - 0.5 * ((log_length - np.log(length_median)) / LENGTH_LOG_SD) ** 2)
+
+
+def fit_discrepancy(x, y, variance, seed: int = 0, draws: int = 4000, grid: int = GRID) -> Discrepancy:
+    """The discrepancy of one QoI from its measured scenes (see the module docstring).
+
+    Parameters
+    ----------
+    x : array
+        log(D/d) of each measured scene [–], (m,), m ≥ :data:`MIN_SCENES`.
+    y : array
+        log(measured) − log(model) there [–], (m,).
+    variance : array
+        Each point's own variance [–], (m,).
+    seed : int
+        Seeds the hyperparameter draws.
+    draws : int
+        Hyperparameter draws kept.
+    grid : int
+        Grid points per hyperparameter (the posterior is evaluated on grid³ points).
+
+    Returns
+    -------
+    Discrepancy
+    """
+    x, y, variance = (np.asarray(a, dtype=float) for a in (x, y, variance))
+    if x.size < MIN_SCENES:
+        raise ValueError(f"a discrepancy needs at least {MIN_SCENES} measured scenes, got {x.size}")
+    length_median = max((x.max() - x.min()) / 2, 0.1)
+    axes = (np.linspace(np.log(0.005), np.log(1.5), grid),
+            np.linspace(np.log(length_median) - 3 * LENGTH_LOG_SD, np.log(length_median) + 3 * LENGTH_LOG_SD, grid),
+            np.linspace(np.log(0.002), np.log(0.5), grid))
+    log_sigma, log_length, log_tau = (a.ravel() for a in np.meshgrid(*axes, indexing="ij"))
+    K = _covariance(x, x, np.exp(log_sigma), np.exp(log_length), x.mean()) + np.eye(x.size)[None] * (
+        variance[None, :] + np.exp(2 * log_tau)[:, None])[:, None, :]
+    _, log_det = np.linalg.slogdet(K)
+    quadratic = np.einsum("m,hm->h", y, np.linalg.solve(K, np.broadcast_to(y, (K.shape[0], y.size))[..., None])[..., 0])
+    log_prior = _log_prior(log_sigma, log_length, log_tau, length_median)
+    log_prior -= np.logaddexp.reduce(log_prior)  # the prior on the grid, normalized
+    log_post = -0.5 * (quadratic + log_det + x.size * np.log(2 * np.pi)) + log_prior
+    evidence = np.logaddexp.reduce(log_post)
+    null = -0.5 * np.sum(y**2 / variance + np.log(2 * np.pi * variance))
+    none = 1.0 / (1.0 + np.exp(evidence - null) * (1 - PRIOR_NONE) / PRIOR_NONE)
+    weight = np.exp(log_post - log_post.max())
+    rng = np.random.default_rng(seed)
+    pick = rng.choice(weight.size, size=draws, p=weight / weight.sum())
+    step = np.array([a[1] - a[0] for a in axes])
+    logs = np.column_stack([log_sigma[pick], log_length[pick], log_tau[pick]])
+    logs = logs + (rng.random(logs.shape) - 0.5) * step  # spread over each grid cell
+    return Discrepancy(x, y, variance, np.exp(logs), float(none))
+
+
+def log_spread(low, high):
+    """The sd of a positive quantity's logarithm read off its 95% interval [–]."""
+    return (np.log(high) - np.log(low)) / (2 * _Z95)
+
+
+def stacked_counts(weights, n: int) -> np.ndarray:
+    """How many of ``n`` draws each variant gives to a mixture with ``weights`` (largest remainders)."""
+    weights = np.clip(np.asarray(weights, dtype=float), 0, None)
+    share = weights / weights.sum() * n
+    counts = np.floor(share).astype(int)
+    counts[np.argsort(counts - share)[: n - counts.sum()]] += 1
+    return counts
+
+
+#: The QoIs predicted (their units are :data:`uq.measured.UNITS`'); dry and water scenes have the last two only.
+QOIS = ("t_surge", "flow_ratio", "flow_ratio_window", "t_empty", "q_initial")
+#: The measured QoIs a discrepancy is learned for (those ``silo-uq surge`` measures on a mixture curve).
+LEARNED = ("t_surge", "flow_ratio_window", "flow_ratio")
+#: prediction.csv's columns after the scene's: the fixed ones, then what the rows also say.
+COLUMNS = ["qoi", "method", "mean", "sd", "q2.5", "q50", "q97.5", "unit", "window_s", "source", "extrapolates",
+           "note"]
+
+
+def scene_qois(scene, params, window: float) -> dict[str, np.ndarray]:
+    """The QoIs :data:`QOIS` a scene defines, for a batch of parameter sets, in prediction.csv's units
+    (NaN outside the domain)."""
+    from .measured import UNITS, model_qois
+
+    names = QOIS if scene.kind == "mixture" else QOIS[3:]
+    values = model_qois(scene, params, names, window)
+    return {name: values[name] / UNITS[name][1] for name in names}
+
+
+def learn(curves, measured, params, variant: str, window: float, seed: int = 0) -> dict[str, Discrepancy]:
+    """The discrepancy of each QoI of :data:`LEARNED` (qoi → :class:`Discrepancy`) between the measured values of
+    the mixture ``curves`` (``measured``: measured.csv, its converged rows) and the model's posterior there
+    (``params``: draws with each curve's own parameters, the variant ``variant``); a QoI with fewer than
+    :data:`MIN_SCENES` usable curves has none."""
+    from .likelihood import curve_params
+    from .measured import model_qois
+
+    mixtures = [c for c in curves if c.scene.kind == "mixture"]
+    predicted = [model_qois(c.scene.with_variant(variant), curve_params(c, params), LEARNED, window)
+                 for c in mixtures]
+    found = {}
+    for j, qoi in enumerate(LEARNED):
+        rows = measured[(measured.qoi == qoi) & measured["q2.5"].notna()]
+        if "converged" in rows:
+            rows = rows[rows.converged.astype(str).str.lower().isin(["true", "1"])]
+        rows = rows.set_index("curve")
+        x, y, variance = [], [], []
+        for c, values in zip(mixtures, predicted):
+            draws = values[qoi][np.isfinite(values[qoi])]
+            if c.id not in rows.index or draws.size < 10:
+                continue
+            low, mid, high = rows.loc[c.id, ["q2.5", "q50", "q97.5"]].to_numpy(dtype=float)
+            p_low, p_mid, p_high = np.quantile(draws, [0.025, 0.5, 0.975])
+            if min(low, p_low) <= 0:
+                continue
+            x.append(np.log(c.scene.aperture / c.scene.grain))
+            y.append(np.log(mid) - np.log(p_mid))
+            variance.append(log_spread(low, high) ** 2 + log_spread(p_low, p_high) ** 2)
+        if len(x) >= MIN_SCENES:
+            found[qoi] = fit_discrepancy(x, y, variance, seed=seed + j)
+    return found
+
+
+def summary(values) -> dict:
+    """mean, sd, q2.5, q50, q97.5 of the finite ``values`` (NaN where none is)."""
+    x = values[np.isfinite(values)]
+    if not x.size:
+        return dict.fromkeys(("mean", "sd", "q2.5", "q50", "q97.5"), np.nan)
+    low, mid, high = np.quantile(x, [0.025, 0.5, 0.975])
+    return {"mean": float(x.mean()), "sd": float(x.std(ddof=1)) if x.size > 1 else 0.0, "q2.5": low, "q50": mid,
+            "q97.5": high}
