@@ -25,16 +25,11 @@ import warnings
 
 import numpy as np
 
-from silo_uq import model
-
 from .curves import scene_columns
 from .likelihood import curve_params
-from .measured import model_qois
+from .measured import Z_MISFIT, model_qois
 from .surge import WINDOW
 
-#: |z| above which a curve's measured t_surge or flow ratio is not reproduced:
-#: 3 leaves ~0.3% false alarms per quantity and curve where the model is right.
-Z_MISFIT = 3.0
 #: Below this share of a curve's points inside their 95% posterior-predictive
 #: band, the model does not fit the curve (noise alone rarely gets this low
 #: with tens of points per curve).

@@ -28,7 +28,7 @@ import numpy as np
 
 from silo_uq import model
 
-from .curves import SETUP, DataError, scene_columns, scene_from_columns, setup_columns
+from .curves import SETUP, DataError, scene_columns, scene_from_columns
 
 #: QoI → (unit in the file, factor to SI): what a row may observe.
 UNITS = {"t_surge": ("s", 1.0), "flow_ratio": ("", 1.0), "flow_ratio_window": ("", 1.0),
@@ -141,11 +141,6 @@ class MeasuredQois:
         return iter(self.rows)
 
     @property
-    def scenes(self) -> tuple:
-        """The distinct scenes observed, in order."""
-        return tuple(dict.fromkeys(r.scene for r in self.rows))
-
-    @property
     def values(self) -> np.ndarray:
         """Each row's mean [SI], (rows,)."""
         return np.array([r.mean for r in self.rows])
@@ -181,14 +176,6 @@ class MeasuredQois:
         z = (self.values - predicted) / self.sds
         ll = -0.5 * z**2 - np.log(self.sds) - 0.5 * _LOG_2PI
         return np.where(np.isfinite(ll), ll, -np.inf)
-
-    def frame(self):
-        """The rows as a table in the file's units: label, curve, scene columns, qoi, mean, sd, unit, window_s."""
-        import pandas as pd
-
-        return pd.DataFrame([{"label": r.label, "curve": r.curve, **scene_columns(r.scene), "qoi": r.qoi,
-                              "mean": r.mean / r.unit[1], "sd": r.sd / r.unit[1], "unit": r.unit[0],
-                              "window_s": r.window} | setup_columns(r.scene) for r in self.rows])
 
     def to_records(self) -> dict:
         return {"path": self.path, "rows": [r.to_record() for r in self.rows], "left_out": list(self.left_out)}
@@ -343,7 +330,8 @@ def _data_lines(path) -> list[int]:
 
 
 
-#: |z| above which a measured QoI is not reproduced (as ``uq.compare.Z_MISFIT``).
+#: |z| above which a measured QoI is not reproduced (and, in ``uq.compare``, a curve's measured surge): 3 leaves
+#: ~0.3% false alarms per quantity where the model is right.
 Z_MISFIT = 3.0
 #: measured_fit.csv's columns (docs/guide/measured.md).
 FIT_COLUMNS = ["label", "curve", "kind", "aperture_mm", "grain_um", "qoi", "unit", "window_s", "measured",

@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 import warnings
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import pandas as pd
@@ -87,7 +88,7 @@ class Calibration:
 
         return posterior.summary(self.idata)
 
-    @property
+    @cached_property
     def measured_fit(self) -> pd.DataFrame | None:
         """measured_fit.csv: each measured QoI (``--measured``) against the
         model's posterior (:func:`silo_uq.uq.measured.fit_table`); None without any."""
