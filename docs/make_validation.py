@@ -85,6 +85,13 @@ BENCHMARKS = [
      "and extrapolation in D/d apart.",
      "python -m benchmarks.prediction_validation --folds 5",
      {"tables": ["prediction_validation_summary.csv"], "json": ["prediction_validation.json"]}),
+    ("What the cross-validation of a comparison costs",
+     "Every variant calibrated once on the bundled SYNTHETIC data, then the K-fold refits by scene behind "
+     "compare.csv's elpd on `processes` and on `dask-local:2` and `:4` (2 workers each otherwise): wall time, its "
+     "ratio to the comparison's own, and whether every scheduler gives the same numbers. The refit estimate's "
+     "agreement with brute-force leave-one-out is a test (`tests/test_crossval.py`).",
+     "python -m benchmarks.crossval_cost",
+     {"json": ["crossval_cost.json"]}),
     ("ESS per second against a plain emcee run",
      "The calibration of the bundled data against emcee's default stretch move on the same posterior.",
      "python -m benchmarks.mcmc_ess",

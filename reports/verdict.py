@@ -86,27 +86,33 @@ def claims(table) -> list[tuple[bool, str]]:
     return lines
 
 
-def comparison(table, adequacy, runs, first=None) -> list[tuple[bool | None, str]]:
-    """The lines of a comparison of variants: which variant LOO prefers and
-    by how much (``table``: compare.csv; ok only for a clear preference,
-    an elpd difference above two standard errors, else None: neither a
-    tick nor a warning), the Pareto-k warnings, the chains
-    that did not converge (``runs``: runs.csv), and for each variant
-    (``first`` first) the curves whose surge it misses (``adequacy``:
-    adequacy.csv)."""
+def _estimate(table) -> str:
+    """How compare.csv's elpd was estimated (its ``estimate`` column; pointwise PSIS-LOO for a table without)."""
+    return str(table["estimate"].iloc[0]) if "estimate" in table else "PSIS-LOO"
+
+
+def comparison(table, adequacy, runs, first=None, by_curve=None) -> list[tuple[bool | None, str]]:
+    """The lines of a comparison of variants: which variant the data prefer
+    and by how much (``table``: compare.csv; ok only for a clear
+    preference, an elpd difference above two standard errors, else None:
+    neither a tick nor a warning), the estimates that cannot be trusted
+    (``by_curve``: elpd_by_curve.csv), the chains that did not converge
+    (``runs``: runs.csv), and for each variant (``first`` first) the curves
+    whose surge it misses (``adequacy``: adequacy.csv)."""
     best, second = table.iloc[0], table.iloc[1]
     gap = second.elpd_diff
     clear = gap > 2 * second.dse
     lines = [(True if clear else None,
-              f"The data prefer {best.variant}: its PSIS-LOO elpd is {number(gap)} above {second.variant}'s "
-              f"(se of the difference {number(second.dse)}" + ("" if clear else "; not a clear preference") + ").")]
+              f"The data prefer {best.variant}: its elpd ({_estimate(table)}) is {number(gap)} above "
+              f"{second.variant}'s (se of the difference {number(second.dse)}"
+              + ("" if clear else "; not a clear preference") + ").")]
     for row in table.itertuples():
         if str(row.warning).lower() == "true":
-            lines.append((False, f"PSIS-LOO of {row.variant} is unreliable: "
-                                 + _high_pareto_k(adequacy[adequacy.variant == row.variant]) + "."))
+            lines.append((False, f"The {_estimate(table)} of {row.variant} is unreliable: "
+                                 + _unreliable(row, adequacy, by_curve) + "."))
     for run in runs.itertuples():
         if not run.converged:
-            lines.append((False, f"The MCMC of {run.variant} did NOT converge in {run.steps:,} steps: its LOO and "
+            lines.append((False, f"The MCMC of {run.variant} did NOT converge in {run.steps:,} steps: its elpd and "
                                  "predictions are unreliable."))
     order = sorted(dict.fromkeys(adequacy.variant), key=lambda v: v != first)
     for variant, rows in ((v, adequacy[adequacy.variant == v]) for v in order):
@@ -119,10 +125,38 @@ def comparison(table, adequacy, runs, first=None) -> list[tuple[bool | None, str
     return lines + [(None, next_step(table, adequacy, runs))]
 
 
+def _unreliable(row, adequacy, by_curve) -> str:
+    """Why one variant's elpd estimate warns: its refits that did not converge, and the curves whose estimate has
+    Pareto k > 0.7 (elpd_by_curve.csv; pointwise, adequacy.csv's, for a table of pointwise PSIS-LOO)."""
+    reasons = []
+    refits = getattr(row, "refits", 0)
+    if refits and row.refits_converged < refits:
+        reasons.append(f"{refits - row.refits_converged} of its {refits} refits did not converge")
+    if by_curve is not None:
+        high = _high_k(by_curve[by_curve.variant == row.variant].rename(columns={"pareto_k": "k"}), "curves",
+                       "the held-out densities of those rest on a few draws" if refits else
+                       "leaving one of them out moves the posterior more than the draws can weigh")
+    else:
+        high = _high_k(adequacy[adequacy.variant == row.variant].rename(columns={"pareto_k_max": "k"}),
+                       "curves hold points that", "leaving one of them out moves the posterior more than the "
+                                                  "draws can weigh")
+    return "; ".join(reasons + ([high] if high else [])) or "its estimate warns"
+
+
+def _high_k(rows, whose: str, why: str) -> str:
+    """Which of ``rows`` (curve, k) have Pareto k above 0.7, and the largest; "" if none."""
+    high = rows[rows.k > 0.7].sort_values("k", ascending=False)
+    if not len(high):
+        return ""
+    top = high.iloc[0]
+    return (f"{len(high)} of {len(rows)} {whose} have Pareto k > 0.7 (the largest {top.k:.2f}, {top.curve}); "
+            f"{why}")
+
+
 def next_step(table, adequacy, runs) -> str:
     """What to do next after a comparison (the last line of its verdict):
-    first make every chain converge, then make LOO's estimate trustworthy,
-    then act on the preference and the misfits."""
+    first make every chain converge, then make the elpd estimate
+    trustworthy, then act on the preference and the misfits."""
     unconverged = [r.variant for r in runs.itertuples() if not r.converged]
     if unconverged:
         return (f"Next: rerun with a larger --max-steps (or a smaller --min-ess, at the cost of noisier intervals): "
@@ -132,8 +166,14 @@ def next_step(table, adequacy, runs) -> str:
     clear = second.elpd_diff > 2 * second.dse
     unreliable = [r.variant for r in table.itertuples() if str(r.warning).lower() == "true"]
     if unreliable:
-        return ("Next: collect more points on the curves with high Pareto k (or more curves at their scenes) before "
-                f"acting on the ranking: PSIS-LOO of {', '.join(unreliable)} rests on a few points.")
+        estimate = _estimate(table)
+        if estimate.lower().startswith("psis"):
+            fix = "rerun with --folds 5, which refits each variant without each fold of scenes (Pareto k above 0.7)"
+        elif any(getattr(r, "refits", 0) and r.refits_converged < r.refits for r in table.itertuples()):
+            fix = "rerun with a larger --max-steps, so that every refit converges"
+        else:
+            fix = "collect more curves at the scenes of the curves with high Pareto k (their own parameters are poorly predicted)"
+        return f"Next: {fix} before acting on the ranking: the {estimate} of {', '.join(unreliable)} is unreliable."
     if all(misfit.values()):
         everywhere = set.intersection(*misfit.values())
         return ("Next: no variant reproduces every curve" + (f" ({', '.join(sorted(everywhere))} defeats them all)"
@@ -148,14 +188,3 @@ def next_step(table, adequacy, runs) -> str:
     good = [v for v, curves in misfit.items() if not curves]
     return (f"Next: collect curves at the scenes where the variants disagree (the misfits above): {', '.join(good)} "
             "reproduce every curve, but the data do not yet tell them apart.")
-
-
-def _high_pareto_k(rows) -> str:
-    """Which curves of one variant's adequacy rows hold points whose Pareto
-    k exceeds 0.7, and the largest."""
-    high = rows[rows.pareto_k_max > 0.7].sort_values("pareto_k_max", ascending=False)
-    if not len(high):  # ArviZ's threshold is below 0.7 for fewer than ~2,200 draws
-        return "some points have Pareto k above ArviZ's threshold for this many draws"
-    top = high.iloc[0]
-    return (f"points of {len(high)} of {len(rows)} curves have Pareto k > 0.7 (the largest {top.pareto_k_max:.2f}, "
-            f"{top.curve}); leaving one of them out moves the posterior more than the draws can weigh")

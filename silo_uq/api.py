@@ -39,6 +39,7 @@ from silo_uq.uq.priors import PriorSet, load_priors
 from silo_uq.uq.study import Study, parse_scenes
 
 from . import workflow
+from .common import check_folds
 from .workflow import (Calibration, Comparison, Prediction, Propagation, SamplerOptions, Sensitivity, StudyResult,
                        SurgeMeasurement)
 
@@ -341,7 +342,8 @@ def measure_surge(curves, priors=None, *, seed: int = 2018, window: float | None
 
 
 def compare(curves, priors=None, variants="all", *, seed: int = 2018, max_steps: int = 20000,
-            min_ess: float = 1000.0, measured=None, surge=None, workers: int = 1, progress: bool = True) -> Comparison:
+            min_ess: float = 1000.0, measured=None, surge=None, folds: int = workflow.FOLDS, workers: int = 1,
+            progress: bool = True) -> Comparison:
     """Calibrate each variant of the mixture physics and compare them (``silo-uq compare``).
 
     Parameters
@@ -357,6 +359,8 @@ def compare(curves, priors=None, variants="all", *, seed: int = 2018, max_steps:
         Measured QoIs observed beside the curves by every variant (:func:`read_measured`).
     surge : DataFrame or path, optional
         measured.csv of the surge measurement of the curves themselves (default: measured here).
+    folds : int
+        Folds of scenes refitted where PSIS-LOO by curve is unreliable (0: never refit; docs/guide/variants.md).
     workers : int
     progress : bool
 
@@ -375,7 +379,7 @@ def compare(curves, priors=None, variants="all", *, seed: int = 2018, max_steps:
     if surge is not None and not isinstance(surge, pd.DataFrame):
         surge = workflow.read_surge(surge, study.curves)
     return workflow.run_comparison(study, variants, SamplerOptions(max_steps, min_ess), surge=surge,
-                                   progress=progress)
+                                   folds=check_folds(folds), progress=progress)
 
 
 def predict(comparison, scenes, method: str | None = None, *, draws: int = 2000) -> Prediction:
@@ -412,7 +416,7 @@ def predict(comparison, scenes, method: str | None = None, *, draws: int = 2000)
 
 def study(curves=None, priors=None, *, scenes=None, variant: str = "paper", variants=(), seed: int = 2018,
           max_steps: int = 20000, min_ess: float = 1000.0, draws: int = 1000, sobol_n_max: int = 2**16,
-          measured=None, workers: int = 1, progress: bool = True) -> StudyResult:
+          measured=None, folds: int = workflow.FOLDS, workers: int = 1, progress: bool = True) -> StudyResult:
     """The whole study (``silo-uq study``): Sobol, calibration, propagation and, with ``variants``, their comparison.
 
     Parameters
@@ -426,7 +430,7 @@ def study(curves=None, priors=None, *, scenes=None, variant: str = "paper", vari
         The study's variant of the physics.
     variants : sequence of str or "all"
         Variants to compare (none: no comparison).
-    seed, max_steps, min_ess, draws, sobol_n_max, workers, progress
+    seed, max_steps, min_ess, draws, sobol_n_max, folds, workers, progress
         As the command's options.
     measured : MeasuredQois, DataFrame or path, optional
         Measured QoIs observed beside the curves (:func:`read_measured`).
@@ -446,7 +450,7 @@ def study(curves=None, priors=None, *, scenes=None, variant: str = "paper", vari
     options = workflow.StudyOptions(
         sobol=workflow.SobolOptions(n=min(1024, sobol_n_max), n_max=sobol_n_max, every_qoi=scenes is not None),
         sampler=SamplerOptions(max_steps, min_ess), propagation=workflow.PropagationOptions(draws=draws),
-        variants=tuple(variants) if variants != "all" else "all")
+        variants=tuple(variants) if variants != "all" else "all", folds=check_folds(folds))
     return workflow.run_study(described, options, progress=progress)
 
 

@@ -126,6 +126,24 @@ def add_sampler_arguments(p) -> None:
     p.add_argument("--min-ess", type=float, default=1000.0, help="bulk ESS every parameter must reach (default 1000)")
 
 
+def add_folds_argument(p) -> None:
+    """``--folds``: the cross-validation of a comparison (docs/guide/variants.md)."""
+    from .workflow.crossval import FOLDS
+
+    p.add_argument("--folds", type=int, default=FOLDS,
+                   help=f"folds of scenes refitted where PSIS-LOO by curve is unreliable (default {FOLDS}; at least "
+                        "the scenes: leave one scene out; 0: never refit)")
+
+
+def check_folds(folds: int) -> int:
+    """``folds`` if it is a count of folds (``StudyError`` otherwise)."""
+    from silo_uq.uq.study import StudyError
+
+    if folds < 0:
+        raise StudyError(f"--folds must be 0 or more, got {folds}")
+    return folds
+
+
 def sampler_options(args):
     """The :class:`~silo_uq.workflow.SamplerOptions` of the arguments."""
     from .workflow import SamplerOptions

@@ -78,20 +78,27 @@ def test_loo_ranks_the_variant_that_predicts_the_points_best():
     assert set(compare.pareto_k_by_curve(sets["near"])) == {"a", "b"}
 
 
-def test_the_verdict_names_the_curves_whose_points_psis_loo_cannot_weigh():
-    from silo_uq.reports.verdict import comparison as verdict_lines
+def test_the_verdict_names_the_estimate_and_the_curves_it_cannot_weigh():
+    from silo_uq.reports.verdict import comparison as verdict_lines, next_step
 
     table = pd.DataFrame({"variant": ["paper", "viscous_jet"], "rank": [0, 1], "elpd_loo": [10.0, 4.0],
-                          "elpd_diff": [0.0, 6.0], "dse": [0.0, 1.0], "warning": [True, False]})
+                          "elpd_diff": [0.0, 6.0], "dse": [0.0, 1.0], "warning": [True, False],
+                          "estimate": ["psis-loo by curve"] * 2, "refits": [0, 0], "refits_converged": [0, 0]})
     adequacy = pd.DataFrame({"variant": ["paper"] * 3 + ["viscous_jet"] * 3, "curve": ["a", "b", "c"] * 2,
                              "pareto_k_max": [0.75, 1.31, 0.2, 0.3, 0.4, 0.5], "verdict": ["ok"] * 6})
+    by_curve = adequacy.rename(columns={"pareto_k_max": "pareto_k"})[["variant", "curve", "pareto_k"]]
     runs = pd.DataFrame({"variant": ["paper", "viscous_jet"], "converged": [True, True], "steps": [10, 10]})
-    lines = verdict_lines(table, adequacy, runs)
-    assert lines[0] == (True, "The data prefer paper: its PSIS-LOO elpd is 6 above viscous_jet's "
+    lines = verdict_lines(table, adequacy, runs, by_curve=by_curve)
+    assert lines[0] == (True, "The data prefer paper: its elpd (psis-loo by curve) is 6 above viscous_jet's "
                               "(se of the difference 1).")
     bad = [text for ok, text in lines if ok is False]
-    assert len(bad) == 1 and bad[0].startswith("PSIS-LOO of paper is unreliable: points of 2 of 3 curves")
+    assert len(bad) == 1 and bad[0].startswith("The psis-loo by curve of paper is unreliable: 2 of 3 curves")
     assert "(the largest 1.31, b)" in bad[0]
+    assert "--folds 5" in next_step(table, adequacy, runs)
+    kfold = table.assign(estimate="5-fold by scene", refits=[5, 5], refits_converged=[3, 5])
+    bad = [text for ok, text in verdict_lines(kfold, adequacy, runs, by_curve=by_curve) if ok is False]
+    assert bad[0].startswith("The 5-fold by scene of paper is unreliable: 2 of its 5 refits did not converge; 2 of 3")
+    assert "larger --max-steps, so that every refit converges" in next_step(kfold, adequacy, runs)
 
 
 @pytest.fixture(scope="module")
@@ -123,7 +130,8 @@ def compared(small):
 def test_compare_writes_the_loo_table_the_adequacy_and_the_page(compared):
     out = compared
     table = pd.read_csv(out / "compare.csv")
-    assert list(table.columns) == compare.COMPARE_COLUMNS and set(table.variant) == {"paper", "dilated_bed"}
+    assert list(table.columns) == compare.COMPARE_COLUMNS + compare.ESTIMATE_COLUMNS
+    assert set(table.variant) == {"paper", "dilated_bed"}
     adequacy = pd.read_csv(out / "adequacy.csv")
     assert list(adequacy.columns[:len(compare.ADEQUACY_COLUMNS)]) == compare.ADEQUACY_COLUMNS
     assert len(adequacy) == 4 and set(adequacy.verdict) <= {"ok", "misfit"}
@@ -142,6 +150,12 @@ def test_compare_writes_the_loo_table_the_adequacy_and_the_page(compared):
     study = post_io.study_of(idata)
     assert study.variant == "dilated_bed" and study.measured.rows[0].scene.variant == "dilated_bed"
     assert idata.log_likelihood.observable.values[-1] == "flow_ratio"  # the measured QoI, an observation of each
+    by_curve = pd.read_csv(out / "elpd_by_curve.csv")  # which estimate each elpd came from, curve by curve
+    assert len(by_curve) == 4 and set(by_curve.curve) == {"mixture-D4.3-d250", "water-D4.3"}
+    assert set(by_curve.estimate) == set(table.estimate)
+    if table.estimate.iloc[0] != "psis-loo by curve":  # the refits' folds: two scenes, left out one at a time
+        assert set(by_curve.fold) == {1, 2} and (table.refits == 2).all()
+    assert "elpd of each curve:" in html and "elpd_by_curve.csv" in html
 
 
 def test_compare_tables_are_byte_identical_on_a_dask_cluster(small, compared, tmp_path):
@@ -156,6 +170,7 @@ def test_compare_tables_are_byte_identical_on_a_dask_cluster(small, compared, tm
     (["--variants", "paper"], "at least two variants"),
     (["--variants", "paper,honey"], "unknown variant 'honey'"),
     (["--variants", "all", "--surge-measured", "MISSING_CURVE"], "no measurement of curve mixture-D4.3-d250"),
+    (["--variants", "all", "--folds", "-1"], "--folds must be 0 or more, got -1"),
 ])
 def test_bad_compare_input_exits_2_and_writes_nothing(small, tmp_path, capsys, extra, words):
     if "MISSING_CURVE" in extra:
@@ -191,9 +206,30 @@ def test_study_with_variants_opens_with_which_physics_the_data_prefer(small):
     jet_line = next(i for i, (_, text) in enumerate(items) if text.startswith("viscous_jet "))
     assert paper_line < jet_line
     assert any(text.startswith("Method: discrepancy") for _, text in items)
-    assert any("The QoIs, bands and claims below are the study&#x27;s own variant&#x27;s (paper)" in text
-               for _, text in items)
+    reported = pd.read_csv(out / "compare.csv").set_index("variant")
+    own_kept = not (reported.index[0] != "paper" and reported.loc["paper", "elpd_diff"] > 2 * reported.loc["paper", "dse"])
+    whose = ("the study&#x27;s own variant&#x27;s posterior (paper), which the comparison does not reject" if own_kept
+             else "viscous_jet&#x27;s posterior: the comparison rejects the study&#x27;s own variant, paper")
+    assert any(f"The bands, grid figures and claims below are {whose}" in text for _, text in items)
+    assert "by the discrepancy method (prediction.csv)" in html  # the QoI table is the prediction's
     assert "<a href='compare.html'>" in html and "<a href='prediction.html'>" in html and "prediction.png" in html
+
+
+def test_a_study_reports_the_preferred_variant_where_the_comparison_rejects_its_own():
+    from types import SimpleNamespace
+
+    from silo_uq.workflow import Comparison
+
+    def table(diff, dse):
+        return pd.DataFrame({"variant": ["viscous_jet", "paper"], "elpd_diff": [0.0, diff], "dse": [0.0, dse]})
+
+    def reported(t, own="paper"):
+        return Comparison.reported(SimpleNamespace(table=t, preferred=t.variant.iloc[0]), own)
+
+    assert reported(table(39.4, 12.0)) == "viscous_jet"  # clearly better: the study's own is rejected
+    assert reported(table(3.0, 2.0)) == "paper"  # within two standard errors: not rejected
+    assert reported(table(39.4, 12.0), own="viscous_jet") == "viscous_jet"
+    assert reported(table(39.4, 12.0), own="dilated_bed") == "dilated_bed"  # not compared: nothing rejects it
 
 
 def test_the_slow_jet_process_has_the_papers_rising_ratio():
@@ -253,7 +289,7 @@ def test_the_comparison_verdict_ends_with_what_to_do_next():
     assert "curves at the scenes where the variants disagree" in next_step(unclear, adequacy(["misfit", "ok"],
                                                                                              ["ok", "ok"]), runs)
     assert "(b defeats them all)" in next_step(table, adequacy(["misfit", "misfit"], ["ok", "misfit"]), runs)
-    assert "Pareto k" in next_step(table.assign(warning=[True, False]), both_fit, runs)
+    assert "--folds 5" in next_step(table.assign(warning=[True, False]), both_fit, runs)
     stuck = runs.assign(converged=[False, True])
     assert "larger --max-steps" in next_step(table, both_fit, stuck) and "of paper have" in next_step(
         table, both_fit, stuck)

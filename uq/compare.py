@@ -44,6 +44,8 @@ INTERVAL_COLUMNS = [f"{name}_predicted_{q}" for name in ("t_surge", "flow_ratio"
     "flow_ratio_window_s"]
 #: compare.csv's columns (ArviZ's compare table, docs/guide/variants.md).
 COMPARE_COLUMNS = ["variant", "rank", "elpd_loo", "p_loo", "elpd_diff", "weight", "se", "dse", "warning"]
+#: Columns compare.csv adds after those: how elpd_loo was estimated (``uq.crossval``), and the refits behind it.
+ESTIMATE_COLUMNS = ["estimate", "refits", "refits_converged"]
 
 
 def _arviz():
@@ -54,7 +56,9 @@ def _arviz():
 
 
 def loo_table(posteriors: dict) -> "pd.DataFrame":
-    """compare.csv: ``arviz.compare`` (PSIS-LOO) of {variant: InferenceData}."""
+    """compare.csv's ArviZ columns: ``arviz.compare`` (stacking weights) of
+    {variant: InferenceData (pointwise PSIS-LOO) or ELPDData (an estimate of
+    :mod:`uq.crossval`)}."""
     az = _arviz()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the Pareto-k warning is the table's own ``warning`` column

@@ -27,6 +27,7 @@ def build(comparison, drawn) -> str:
         "each chain's sampling time over every run: " + "; ".join(
             f"{r.variant}: {r.steps:,} steps, {'converged' if r.converged else 'NOT converged'}, {r.seconds:.0f} s"
             + (f" (resumed at step {r.resumed_from:,})" if r.resumed_from else "") for r in runs.itertuples()),
+        _crossval_fact(comparison.crossval),
         f"verdict per curve: misfit when |z| > {compare.Z_MISFIT:g} for t_surge or the flow ratio (z: difference of "
         f"the medians over the combined spread of both 95% intervals), or when fewer than "
         f"{compare.MISFIT_COVERAGE:.0%} of its points lie inside their 95% posterior-predictive band; the flow "
@@ -34,8 +35,20 @@ def build(comparison, drawn) -> str:
     ]
     return page(
         "silo-uq: which physics the data prefer", facts, [], [(d.caption, d.file) for d in drawn],
-        [("PSIS-LOO (arviz.compare): higher elpd_loo predicts new points better", comparison.table),
+        [(f"How well each variant predicts a curve it has not seen (elpd_loo: {comparison.crossval.estimate}; "
+          "arviz.compare, stacking weights): higher is better", comparison.table),
+         ("Each curve's elpd under each variant (elpd_by_curve.csv)", comparison.crossval.by_curve),
          ("Adequacy: each curve's measured surge against each variant's prediction",
           comparison.adequacy[compare.ADEQUACY_COLUMNS],
           "not defined for this curve (no surge in a dry or water curve, or no measurement)")],
-        verdict=verdict.comparison(comparison.table, comparison.adequacy, runs))
+        verdict=verdict.comparison(comparison.table, comparison.adequacy, runs, by_curve=comparison.crossval.by_curve))
+
+
+def _crossval_fact(cv) -> str:
+    """What was run to estimate the elpd: the estimate, and its refits with their time."""
+    if not len(cv.refits):
+        return f"elpd of each curve: {cv.estimate} (no refit)"
+    converged = int(cv.refits.converged.sum())
+    return (f"elpd of each curve: {cv.estimate}, {len(cv.refits)} refits ({converged} converged; median "
+            f"{cv.refits.steps.median():,.0f} steps), {cv.seconds:.0f} s")
+

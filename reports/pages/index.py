@@ -34,6 +34,12 @@ def build(result, drawn: dict, folder: Path) -> str:
     table = summary_table(calibration)
     qoi = propagation.qoi
     headline = qoi[(qoi.kind == "mixture") & qoi.qoi.isin(["t_surge", "flow_ratio"])]
+    headline_caption = f"Posterior t_surge [s] and flow_ratio across the scenes ({propagation.study.variant})"
+    if result.prediction is not None:  # the method the validation supports, not one variant's posterior
+        predicted = result.prediction.table
+        headline = predicted[predicted.kind == "mixture"]
+        headline_caption = (f"t_surge [s] and the flow ratios across the scenes by the {result.prediction.method} "
+                            "method (prediction.csv)")
     coverage = propagation.coverage
     mean_coverage = coverage.groupby(["kind", "observable"], sort=False)[
         [c for c in coverage if c.startswith("inside")]].mean()
@@ -43,7 +49,10 @@ def build(result, drawn: dict, folder: Path) -> str:
     facts += [f"data header: {line.lstrip('# ')}" for line in curves.comments[:6]]
     if study.measured is not None:
         facts.append(f"measured QoIs: {study.measured.path}: {len(study.measured)} observed beside the curves")
-    facts += [f"{priors_fact(study.priors_in_use())}; model variant: {study.variant}; noise model: {study.noise}",
+    reported = propagation.study.variant
+    facts += [f"{priors_fact(study.priors_in_use())}; model variant: {study.variant}"
+              + (f" (QoIs, bands and claims from {reported}, which the comparison prefers)" if reported != study.variant
+                 else "") + f"; noise model: {study.noise}",
               f"scenes reported: {len(study.report_scenes)} ({which_scenes}); their set-up is in the table at the end",
               "versions: " + ", ".join(f"{name} {version(name)}" for name in
                                        ("silo-uq", "numpy", "scipy", "SALib", "emcee", "arviz", "pandas")),
@@ -59,10 +68,14 @@ def build(result, drawn: dict, folder: Path) -> str:
     if comparison is not None:  # which physics the data prefer, and where the study's own variant misses, first
         from .prediction import verdict as prediction_lines
 
-        own = (None, f"The QoIs, bands and claims below are the study's own variant's ({study.variant}); "
-                     f"prediction.html and prediction.csv give the report scenes by the {result.prediction.method} "
-                     "method, the one the validation supports.")
-        verdict = (verdicts.comparison(comparison.table, comparison.adequacy, comparison.runs, first=study.variant)
+        whose = (f"{reported}'s posterior: the comparison rejects the study's own variant, {study.variant}"
+                 if reported != study.variant else f"the study's own variant's posterior ({study.variant}), which "
+                                                    "the comparison does not reject")
+        own = (None, f"The bands, grid figures and claims below are {whose}; the QoI table gives the report scenes "
+                     f"by the {result.prediction.method} method (prediction.csv, prediction.html), the one the "
+                     "validation supports.")
+        verdict = (verdicts.comparison(comparison.table, comparison.adequacy, comparison.runs, first=study.variant,
+                                       by_curve=comparison.crossval.by_curve)
                    + prediction_lines(result.prediction) + [own] + verdict)
     findings = result.sensitivity.sentences + [
         f"{row.claim}: probability {number(row.prior_probability)} under the prior, "
@@ -82,7 +95,7 @@ def build(result, drawn: dict, folder: Path) -> str:
                   "not evaluated (the row says why)" if claims.posterior_probability.isna().any()
                   else "the claim is a probability only; (iii-b) also gives the posterior median of the ratio"),
                  (SUMMARY_CAPTION, table, "a fixed parameter: not sampled, so no ESS or R-hat"),
-                 ("Posterior t_surge [s] and flow_ratio across the scenes", headline,
+                 (headline_caption, headline,
                   "no posterior draw lies inside the model's domain for this scene (e.g. the liquid reaches the "
                   "grain bed before the grains run out)"),
                  ("Posterior-predictive coverage (share of data points inside each band), mean per kind and observable",

@@ -4,8 +4,8 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from ..common import (add_measured_argument, add_sampler_arguments, add_study_arguments, load_study, opened_executor,
-                      power_of_two, sampler_options, variant_names)
+from ..common import (add_folds_argument, add_measured_argument, add_sampler_arguments, add_study_arguments,
+                      check_folds, load_study, opened_executor, power_of_two, sampler_options, variant_names)
 from ..files import Staging
 
 
@@ -24,6 +24,7 @@ def add(sub):
     p.add_argument("--variants", help="also compare these variants of the mixture physics (comma-separated, or all; "
                                       "docs/guide/variants.md): compare.csv, adequacy.csv, measured.csv, compare.html, and "
                                       "index.html opens with the verdict")
+    add_folds_argument(p)
     p.set_defaults(run=_run)
 
 
@@ -35,7 +36,8 @@ def _run(args) -> None:
     options = StudyOptions(sobol=SobolOptions(n=min(1024, args.sobol_n_max), n_max=args.sobol_n_max,
                                               every_qoi=bool(args.scenes)),
                            sampler=sampler_options(args), propagation=PropagationOptions(draws=args.draws),
-                           variants=variant_names(args.variants) if args.variants else ())
+                           variants=variant_names(args.variants) if args.variants else (),
+                           folds=check_folds(args.folds))
     staging = Staging(args.out, "study", replaces=REPLACES)
     with opened_executor(args) as executor:
         result = run_study(study, options, stores=staging.resumable, executor=executor)

@@ -22,6 +22,7 @@ function            result                  command
 """
 from .calibration import Calibration, SamplerOptions, prepare_posterior, run_calibration
 from .comparison import Comparison, check_variants, read_surge, run_comparison
+from .crossval import FOLDS, CrossValidation, run_cross_validation
 from .notes import Note
 from .prediction import ComparisonFiles, Prediction, read_comparison, run_prediction
 from .propagation import Propagation, PropagationOptions, run_propagation
@@ -29,7 +30,7 @@ from .sensitivity import Sensitivity, SobolOptions, run_sobol
 from .study import StudyOptions, StudyResult, run_study
 from .surge import SurgeMeasurement, run_surge
 
-__all__ = ["Calibration", "Comparison", "ComparisonFiles", "Note", "Prediction", "Propagation", "PropagationOptions",
+__all__ = ["FOLDS", "Calibration", "Comparison", "ComparisonFiles", "CrossValidation", "Note", "Prediction", "Propagation", "PropagationOptions",
            "SamplerOptions", "Sensitivity", "SobolOptions", "StudyOptions", "StudyResult", "SurgeMeasurement",
            "check_variants", "prepare_posterior", "read_comparison", "read_surge", "run_calibration", "run_comparison",
-           "run_prediction", "run_propagation", "run_sobol", "run_study", "run_surge"]
+           "run_cross_validation", "run_prediction", "run_propagation", "run_sobol", "run_study", "run_surge"]

@@ -1,7 +1,10 @@
 """The comparison of the mixture physics' variants: each calibrated on the
-curves, ranked by PSIS-LOO, and judged curve by curve against the surge
-measured from the data alone (compare.csv, adequacy.csv, runs.csv,
-measured.csv, posterior_<variant>.nc, compare.png, compare.html)."""
+curves, ranked by how well it predicts a whole curve it has not seen
+(PSIS-LOO by curve, or K-fold refits by scene where PSIS cannot weigh a
+curve: :mod:`.crossval`), and judged curve by curve against the surge
+measured from the data alone (compare.csv, elpd_by_curve.csv,
+adequacy.csv, runs.csv, measured.csv, posterior_<variant>.nc, compare.png,
+compare.html)."""
 from __future__ import annotations
 
 import time
@@ -14,6 +17,7 @@ from silo_uq import model
 from silo_uq.uq.study import Study, StudyError
 
 from .calibration import Calibration, SamplerOptions, run_calibration
+from .crossval import FOLDS, CrossValidation, run_cross_validation
 
 #: Posterior draws per variant for the predictions and the coverage.
 DRAWS = 400
@@ -34,7 +38,7 @@ class Comparison:
     ----------
     study : Study
     table : DataFrame
-        compare.csv: the variants ranked by PSIS-LOO (arviz.compare).
+        compare.csv: the variants ranked by their elpd (arviz.compare, stacking weights), and how it was estimated.
     adequacy : DataFrame
         adequacy.csv: per variant and curve, the measured against the predicted surge, with a verdict.
     measured : DataFrame
@@ -47,12 +51,14 @@ class Comparison:
         The variant whose calibration was given (a study's own; its posterior is the study's posterior.nc).
     seconds : float
         Wall time [s].
+    crossval : CrossValidation
+        The elpd of each curve under each variant (elpd_by_curve.csv) and the refits behind it.
 
     Examples
     --------
     >>> comparison = su.compare("data/lablike_paper.csv", "priors/gauge.toml")  # doctest: +SKIP
     >>> comparison.preferred, comparison.misfits()  # doctest: +SKIP
-    >>> comparison.write("out/compare")  # compare.csv, adequacy.csv, runs.csv, compare.html  # doctest: +SKIP
+    >>> comparison.write("out/compare")  # compare.csv, elpd_by_curve.csv, adequacy.csv, compare.html  # doctest: +SKIP
     """
 
     study: Study
@@ -63,6 +69,7 @@ class Comparison:
     calibrations: dict
     own: str | None
     seconds: float
+    crossval: CrossValidation
 
     @property
     def runs(self) -> pd.DataFrame:
@@ -80,8 +87,16 @@ class Comparison:
 
     @property
     def preferred(self) -> str:
-        """The variant PSIS-LOO ranks first."""
+        """The variant ranked first (compare.csv)."""
         return str(self.table.variant.iloc[0])
+
+    def reported(self, own: str) -> str:
+        """The variant whose posterior a study of variant ``own`` reports: its own, unless the comparison
+        rejects it (ranks another first by more than two standard errors of their difference)."""
+        rows = self.table.set_index("variant")
+        if own not in rows.index:  # not among the variants compared: nothing rejects it
+            return own
+        return self.preferred if self.preferred != own and rows.loc[own, "elpd_diff"] > 2 * rows.loc[own, "dse"] else own
 
     @property
     def unconverged(self) -> list[str]:
@@ -114,6 +129,7 @@ class Comparison:
                 with atomic_path(out / f"posterior_{variant}.nc") as tmp:
                     post_io.save(calibration.idata, tmp)
         write_csv(out / "compare.csv", self.table)
+        write_csv(out / "elpd_by_curve.csv", self.crossval.by_curve)
         write_csv(out / "adequacy.csv", self.adequacy)
         write_csv(out / "runs.csv", self.runs)
         drawn = draw_figures(page.figure_jobs(self), out, 1, executor)
@@ -161,7 +177,7 @@ def read_surge(path, curves) -> pd.DataFrame:
 
 
 def run_comparison(study: Study, variants="all", options: SamplerOptions = SamplerOptions(), *, surge=None,
-                   calibrated: Calibration | None = None, stores=None, executor=None,
+                   calibrated: Calibration | None = None, stores=None, executor=None, folds: int = FOLDS,
                    progress: bool = True) -> Comparison:
     """Calibrate each variant of the mixture physics on the study's curves
     and compare them.
@@ -181,7 +197,9 @@ def run_comparison(study: Study, variants="all", options: SamplerOptions = Sampl
     stores : callable, optional
         ``stores(file name)`` → the path of a variant's chain store (``chain_<variant>.h5``), resumed if it exists.
     executor : optional
-        Where the surge measurement and the pointwise log-likelihoods run.
+        Where the surge measurement, the pointwise log-likelihoods and the cross-validation's refits run.
+    folds : int
+        Folds of scenes refitted where PSIS-LOO by curve is unreliable (0: never refit; see :mod:`.crossval`).
     progress : bool
         Report progress on stderr.
 
@@ -215,6 +233,8 @@ def run_comparison(study: Study, variants="all", options: SamplerOptions = Sampl
         rows.append(compare.adequacy(variant, calibration.curves, measured, params, coverage,
                                      compare.pareto_k_by_curve(calibration.idata)))
         calibrations[variant] = calibration
-    table = compare.loo_table({v: c.idata for v, c in calibrations.items()})
+    cv = run_cross_validation(study, calibrations, options, folds, executor=executor, progress=progress)
+    table = compare.loo_table(cv.elpd)
+    table = table.join(pd.DataFrame([cv.summary(v) for v in table.variant], index=table.index))
     return Comparison(study, table, pd.concat(rows, ignore_index=True), measured, measured_here, calibrations,
-                      calibrated.study.variant if calibrated is not None else None, time.perf_counter() - started)
+                      calibrated.study.variant if calibrated is not None else None, time.perf_counter() - started, cv)

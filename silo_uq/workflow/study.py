@@ -10,6 +10,7 @@ from silo_uq.uq.study import Study
 
 from .calibration import Calibration, SamplerOptions, prepare_posterior, run_calibration
 from .comparison import Comparison, check_comparable, check_variants, run_comparison
+from .crossval import FOLDS
 from .prediction import DEFAULT_METHOD, Prediction, run_prediction
 from .propagation import Propagation, PropagationOptions, run_propagation
 from .sensitivity import Sensitivity, SobolOptions, run_sobol, sobol_tasks
@@ -29,12 +30,15 @@ class StudyOptions:
     propagation : PropagationOptions
     variants : tuple of str
         Variants of the mixture physics to compare (none: no comparison).
+    folds : int
+        The comparison's folds of scenes refitted where PSIS-LOO by curve is unreliable (0: never refit).
     """
 
     sobol: SobolOptions = field(default_factory=SobolOptions)
     sampler: SamplerOptions = field(default_factory=SamplerOptions)
     propagation: PropagationOptions = field(default_factory=PropagationOptions)
     variants: tuple = ()
+    folds: int = FOLDS
 
 
 @dataclass(frozen=True)
@@ -47,6 +51,8 @@ class StudyResult:
     sensitivity : Sensitivity
     calibration : Calibration
     propagation : Propagation
+        Of the study's own variant, or of the one its comparison prefers where it rejects the study's
+        (:meth:`Comparison.reported`; ``propagation.study.variant`` says which).
     comparison : Comparison or None
         With variants to compare.
     prediction : Prediction or None
@@ -118,15 +124,19 @@ def run_study(study: Study, options: StudyOptions = StudyOptions(), *, stores=No
     calibration = run_calibration(study, options.sampler, posterior=posterior, executor=executor,
                                   store=stores("chain.h5") if stores else None, progress=progress)
     times["calibration (MCMC)"] = time.perf_counter() - mark
-    mark = time.perf_counter()
-    propagation = run_propagation(study, calibration.idata, options.propagation)
-    times["propagation (QoIs, bands, claims)"] = time.perf_counter() - mark
     comparison = prediction = None
+    reported, idata = study, calibration.idata
     if variants:
         mark = time.perf_counter()
         comparison = run_comparison(study, variants, options.sampler, calibrated=calibration, stores=stores,
-                                    executor=executor, progress=progress)
+                                    executor=executor, folds=options.folds, progress=progress)
         prediction = run_prediction(study, comparison, study.report_scenes, DEFAULT_METHOD)
-        times["comparison of the variants (surge, MCMC of each, LOO) and prediction"] = time.perf_counter() - mark
+        times["comparison of the variants (surge, MCMC of each, cross-validation) and prediction"] = (
+            time.perf_counter() - mark)
+        chosen = comparison.reported(study.variant)
+        reported, idata = study.replace(variant=chosen), comparison.calibrations[chosen].idata
+    mark = time.perf_counter()
+    propagation = run_propagation(reported, idata, options.propagation)
+    times["propagation (QoIs, bands, claims)"] = time.perf_counter() - mark
     times["total"] = time.perf_counter() - started
     return StudyResult(study, sensitivity, calibration, propagation, comparison, prediction, times)

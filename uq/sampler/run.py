@@ -123,10 +123,23 @@ def initial_walkers(posterior: Posterior, walkers: int, rng, start: str, z_map=N
 
 
 
+def _given_walkers(posterior: Posterior, initial, walkers: int, rng):
+    """``walkers`` rows of ``initial`` with a finite log-density, drawn without replacement (evaluated a few
+    walkers' worth at a time)."""
+    rows, good = initial[rng.permutation(initial.shape[0])], []
+    for at in range(0, rows.shape[0], 2 * walkers):
+        batch = rows[at:at + 2 * walkers]
+        good.append(batch[np.isfinite(posterior(batch))])
+        if sum(g.shape[0] for g in good) >= walkers:
+            return np.vstack(good)[:walkers]
+    raise ValueError(f"only {sum(g.shape[0] for g in good)} of the {initial.shape[0]} given draws have a finite "
+                     f"posterior; {walkers} walkers need as many")
+
+
 def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, max_steps: int = 20000,
               start: str = "map", check_every: int = 50, tau_multiple: float = 20.0, rhat_max: float = 1.01,
               min_ess: float = 1000.0, adapt_at=None, store=None, identity: dict | None = None, progress=None,
-              workers: int = 1, moves=None) -> CalibrationResult:
+              workers: int = 1, moves=None, initial=None) -> CalibrationResult:
     """Sample the posterior with emcee until converged (see the module docstring).
 
     Converged means: the chain is longer than ``tau_multiple`` integrated
@@ -166,15 +179,21 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
         schedule's description (:func:`describe_moves`) is part of the
         chain's fingerprint, so a stored chain is never resumed under
         another kernel.
+    initial : array (n, k), optional
+        Unconstrained draws of a posterior close to this one (the full-data
+        posterior of a refit without some curves, in this posterior's
+        coordinates): instead of ``start``, the walkers start at draws of
+        it that have a finite density here, the proposals are fitted to
+        all of it, and they are not refitted (``adapt_at`` empty).
     """
     with posterior.parallel(workers):
         return _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_multiple, rhat_max,
-                          min_ess, adapt_at, store, identity, progress, moves)
+                          min_ess, adapt_at, store, identity, progress, moves, initial)
 
 
 
 def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_multiple, rhat_max, min_ess,
-               adapt_at, store, identity, progress, moves):
+               adapt_at, store, identity, progress, moves, initial):
     began = time.perf_counter()
     k = len(posterior.names)
     # Gibbs moves need no large ensemble: R-hat wants long chains more than many
@@ -182,6 +201,8 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
                           else max(32, 4 * posterior.shared_columns.size))
     if start not in ("map", "prior"):
         raise ValueError(f"start must be 'map' or 'prior', got {start!r}")
+    if initial is not None:
+        start, adapt_at = "given", ()
     stamp = fingerprint(posterior, walkers, seed, start) | {"moves": describe_moves(moves)} | (identity or {})
     rng = np.random.default_rng(seed)
     if store is not None and Path(store).is_file():
@@ -191,11 +212,15 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
         backend, resumed = ResumableBackend(), 0
         backend.extras = {}
         z_map = cov = None
-        if start == "map":
+        if initial is not None:
+            state = _given_walkers(posterior, np.atleast_2d(initial), walkers, rng)
+            backend.extras = {"laplace_mean": initial.mean(axis=0), "laplace_cov": np.atleast_2d(np.cov(initial, rowvar=False))}
+        elif start == "map":
             z_map, cov = map_and_laplace(posterior)
             if cov is not None:
                 backend.extras = {"laplace_mean": z_map, "laplace_cov": cov}
-        state = initial_walkers(posterior, walkers, rng, start, z_map, cov)
+        if initial is None:
+            state = initial_walkers(posterior, walkers, rng, start, z_map, cov)
     earlier = float(backend.extras.get("seconds", 0.0))  # the runs this one resumes
 
     def seconds():
