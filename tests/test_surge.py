@@ -135,7 +135,7 @@ def test_a_curve_of_another_process_is_measured_within_its_intervals(seed):
     lo, hi = np.quantile(result.draws["t_surge"], [0.025, 0.975])
     assert hi - lo < 5.0
     lo, hi = np.quantile(result.draws["flow_ratio_window"], [0.025, 0.975])
-    assert hi - lo < 1.0
+    assert hi - lo < 0.5 * truth["flow_ratio_window"]  # sharp: within ±25% (benchmarks/surge_coverage.py: widths)
 
 
 def test_without_a_t0_prior_the_opening_is_the_data_origin():

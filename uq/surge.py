@@ -8,7 +8,8 @@ Ornstein–Uhlenbeck noise, a tare), and never through the paper's equations:
   plus the tare);
 * then the discharge.  A dry or water curve: one quadratic in time.  A
   mixture's breaks at the surge ``t_open + t_surge``, where the flow rate
-  jumps up: before it a quadratic plus two terms in a time stretched near
+  jumps up: before it a cubic (a mixture drains for minutes before its
+  surge, longer than a quadratic follows to the noise of a gauge) plus two terms in a time stretched near
   the break (the flow rate of a suspension may speed up steeply as its bed
   runs out), after it a drain whose flow rate falls to zero as a power of
   the time left to ``t_end`` (:meth:`SegmentedCurve.design`).  The break is
@@ -117,9 +118,14 @@ def _log_det(gram):
 MEASURED_NOISE_PARAMETERS = ("tcorr",)
 
 
+def basis_columns(kind: str) -> int:
+    """The columns of the basis of a curve of ``kind`` (:meth:`SegmentedCurve.design`)."""
+    return 7 if kind == "mixture" else 3
+
+
 def points_needed(kind: str) -> int:
-    """How many points a curve of ``kind`` needs to be measured: three for each piece of its discharge, and one more."""
-    return MIN_POINTS * (2 if kind == "mixture" else 1) + 1
+    """How many points a curve of ``kind`` needs to be measured: one more than its basis has columns."""
+    return basis_columns(kind) + 1
 
 
 def check_priors(priors: PriorSet, kinds) -> None:
@@ -175,7 +181,7 @@ class SegmentedCurve:
         self.names = tuple(n for n, used in (("t_open", self.open_prior is not None), ("t_break", self.breaks),
                                              ("t_end", True), ("drain_exponent", self.breaks),
                                              ("log_tcorr", self.tcorr_prior is not None)) if used)
-        self.dof = self.t.size - (6 if self.breaks else 3)  # n − p, p the columns of the basis (design)
+        self.dof = self.t.size - basis_columns(curve.scene.kind)  # n − p
         self.end_upper = float(self.t[-1] + 0.1 * self.span)  # a record may stop a little before the silo is empty
 
     def changepoints(self, theta) -> Changepoints:
@@ -214,7 +220,7 @@ class SegmentedCurve:
         """The basis (m, n, p) at the data's times (or ``times``), with s the
         time since the opening clipped to the discharge, in units of the
         data's span.  Without a break: 1, s, s².  With one, before it (held
-        at its value at the break after it): 1, s, s², x and x², where
+        at its value at the break after it): 1, s, s², s³, x and x², where
         x = ln(1 + (t_b − t)/NEAR_BREAK_S) stretches the last seconds before
         the break (the flow rate may speed up or slow down steeply there, as
         a suspension's does when its bed runs out); after it,
@@ -233,7 +239,7 @@ class SegmentedCurve:
         left = ((t_end - t_break) / self.span)[:, None]
         r = (t_end[:, None] - np.maximum(u, t_break[:, None])) / self.span
         power = (cp.exponent + 1)[:, None]
-        return np.stack([np.ones_like(s), s, s**2, x, x**2, left**power - r**power], axis=-1)
+        return np.stack([np.ones_like(s), s, s**2, s**3, x, x**2, left**power - r**power], axis=-1)
 
     def slopes(self, cp: Changepoints):
         """(before, after), each (m, p): the weights of the coefficients in
@@ -241,8 +247,9 @@ class SegmentedCurve:
         s_break = (cp.t_break - cp.t_open) / self.span
         left = (cp.t_end - cp.t_break) / self.span
         zero, one = np.zeros_like(s_break), np.ones_like(s_break)
-        before = np.column_stack([zero, one / self.span, 2 * s_break / self.span, -one / NEAR_BREAK_S, zero, zero])
-        after = np.column_stack([zero] * 5 + [(cp.exponent + 1) * left**cp.exponent / self.span])
+        before = np.column_stack([zero, one / self.span, 2 * s_break / self.span, 3 * s_break**2 / self.span,
+                                  -one / NEAR_BREAK_S, zero, zero])
+        after = np.column_stack([zero] * 6 + [(cp.exponent + 1) * left**cp.exponent / self.span])
         return before, after
 
     def jump(self, cp: Changepoints):
