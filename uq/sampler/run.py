@@ -184,7 +184,8 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
         posterior of a refit without some curves, in this posterior's
         coordinates): instead of ``start``, the walkers start at draws of
         it that have a finite density here, the proposals are fitted to
-        all of it, and they are not refitted (``adapt_at`` empty).
+        all of it, and they are refitted only at the steps ``adapt_at``
+        gives (none by default).
     """
     with posterior.parallel(workers):
         return _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_multiple, rhat_max,
@@ -202,7 +203,7 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
     if start not in ("map", "prior"):
         raise ValueError(f"start must be 'map' or 'prior', got {start!r}")
     if initial is not None:
-        start, adapt_at = "given", ()
+        start, adapt_at = "given", (() if adapt_at is None else adapt_at)
     stamp = fingerprint(posterior, walkers, seed, start) | {"moves": describe_moves(moves)} | (identity or {})
     rng = np.random.default_rng(seed)
     if store is not None and Path(store).is_file():
