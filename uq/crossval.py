@@ -34,12 +34,15 @@ import warnings
 import numpy as np
 from scipy import special
 
+from .compare import _arviz
 from .posterior import LOG_LIKELIHOOD
 
 #: Above this Pareto k an importance-sampling estimate is unreliable (Vehtari et al. 2024).
 GOOD_K = 0.7
 #: Draws of the refit's shared parameters per held-out curve.
 HELDOUT_DRAWS = 400
+#: Draws of the full-data posterior behind a held-out curve's proposal (and a refit's start).
+FULL_DRAWS = 4000
 #: Proposals of a held-out curve's own parameters per draw.
 PROPOSALS = 16
 #: The proposal's scale against the full-data posterior's conditional spread, and its degrees of freedom
@@ -48,13 +51,6 @@ PROPOSAL_SCALE = 1.5
 PROPOSAL_DF = 4.0
 #: The estimate names compare.csv's ``estimate`` column gives.
 PSIS_BY_CURVE = "psis-loo by curve"
-
-
-def _arviz():
-    with warnings.catch_warnings():  # ArviZ 0.2x announces its 1.0 refactor on import
-        warnings.simplefilter("ignore", FutureWarning)
-        import arviz as az
-    return az
 
 
 def kfold_name(folds: int, scenes: int) -> str:

@@ -123,7 +123,7 @@ def run_cross_validation(study, calibrations: dict, options: SamplerOptions, fol
     executor_workers = getattr(executor, "workers", 1) if executor is not None else 1
     tasks, full = [], {}
     for variant, calibration in calibrations.items():
-        full[variant] = draws_from(calibration.idata, "posterior", 4000, study.seed)
+        full[variant] = draws_from(calibration.idata, "posterior", crossval.FULL_DRAWS, study.seed)
         for f, out in enumerate(held_out):
             keep = tuple(np.delete(np.array(calibration.curves, dtype=object), out))
             train = calibration.study.replace(curves=dataclasses.replace(calibration.study.curves, curves=keep),
