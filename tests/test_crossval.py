@@ -78,7 +78,8 @@ def test_the_heldout_density_equals_quadrature_over_the_curves_opening_time(cali
     all_draws = draws_from(full.idata, "posterior", 4000, 1)
     curve = study.curves.curves[1]
     train = draws_from(run_calibration(without(study, curve), OPTIONS, progress=False).idata, "posterior", 400, 2)
-    elpd, k = crossval.heldout_log_density(full.posterior, all_draws, train, 1, seed=7)
+    elpd, k = crossval.heldout_log_density(full.posterior, crossval.full_posterior(full.posterior, all_draws), train, 1,
+                                           seed=7)
     assert elpd == pytest.approx(quadrature_heldout(curve, study, train), abs=0.05)
     assert k < crossval.GOOD_K
 

@@ -30,6 +30,7 @@ row, whose PSIS value is kept: it has no own parameters), which
 from __future__ import annotations
 
 import warnings
+from typing import NamedTuple
 
 import numpy as np
 from scipy import special
@@ -116,7 +117,24 @@ def _student_t(rng, loc, cov, df, size):
     return x, log_density
 
 
-def heldout_log_density(posterior, full_draws, train_draws, i: int, seed: int) -> tuple[float, float]:
+class FullPosterior(NamedTuple):
+    """What every held-out curve's proposal reads of the full-data posterior (:func:`full_posterior`)."""
+
+    median: np.ndarray  # (k,) physical: the other curves' own coordinates, which a curve's terms do not read
+    mean: np.ndarray    # (k,) unconstrained
+    cov: np.ndarray     # (k, k) unconstrained
+
+
+def full_posterior(posterior, draws) -> FullPosterior:
+    """The median, and the unconstrained mean and covariance, of draws of the full-data ``posterior``
+    (parameter → array; physical units), once for all its held-out curves."""
+    X = np.column_stack([np.asarray(draws[n], dtype=float) for n in posterior.names])
+    Z = posterior.priors.to_unconstrained(X)
+    k = len(posterior.names)
+    return FullPosterior(np.median(X, axis=0), Z.mean(axis=0), np.cov(Z, rowvar=False).reshape(k, k))
+
+
+def heldout_log_density(posterior, full: FullPosterior, train_draws, i: int, seed: int) -> tuple[float, float]:
     """log p(y_i | training data) of curve ``i`` of the full-data
     ``posterior`` (:class:`~uq.sampler.Posterior`), and the Pareto k of its
     importance weights.
@@ -125,10 +143,9 @@ def heldout_log_density(posterior, full_draws, train_draws, i: int, seed: int) -
     ----------
     posterior : Posterior
         The log-density of every curve (the held-out one among them).
-    full_draws : dict
-        Draws of the full-data posterior (parameter → array; physical units):
-        the proposal of the curve's own parameters is their conditional given
-        the shared ones there.
+    full : FullPosterior
+        :func:`full_posterior` of its draws: the proposal of the curve's own
+        parameters is their conditional given the shared ones there.
     train_draws : dict
         Draws of the posterior without the curve (physical units).  A shared
         parameter they lack (no training curve reads it) is drawn from its prior.
@@ -140,9 +157,8 @@ def heldout_log_density(posterior, full_draws, train_draws, i: int, seed: int) -
     az = _arviz()
     rng = np.random.default_rng(seed)
     names = posterior.names
-    full = np.column_stack([np.asarray(full_draws[n], dtype=float) for n in names])
     n = np.size(next(iter(train_draws.values())))
-    base = np.tile(np.median(full, axis=0), (n, 1))
+    base = np.tile(full.median, (n, 1))
     for j in posterior.shared_columns:
         base[:, j] = train_draws[names[j]] if names[j] in train_draws else posterior.priors.free[names[j]].sample(rng, n)
     Z = posterior.priors.to_unconstrained(base)
@@ -152,8 +168,7 @@ def heldout_log_density(posterior, full_draws, train_draws, i: int, seed: int) -
         log_weights = per[:, 0]
     else:
         shared = _relevant_shared(posterior, i)
-        Zf = posterior.priors.to_unconstrained(full)
-        mean, cov = Zf.mean(axis=0), np.cov(Zf, rowvar=False).reshape(len(names), len(names))
+        mean, cov = full.mean, full.cov
         S = np.ix_(shared, shared)
         gain = np.linalg.lstsq(cov[S], cov[np.ix_(shared, own)], rcond=None)[0].T if shared.size else np.zeros((own.size, 0))
         conditional = cov[np.ix_(own, own)] - gain @ cov[np.ix_(shared, own)] if shared.size else cov[np.ix_(own, own)]

@@ -133,13 +133,13 @@ def run_cross_validation(study, calibrations: dict, options: SamplerOptions, fol
         done = run_tasks(_refit, tasks, executor=executor, progress=step)
     elpd, by_curve, refits = {}, [], []
     for v_index, (variant, calibration) in enumerate(calibrations.items()):
-        heldout = {}
+        heldout, summary = {}, crossval.full_posterior(calibration.posterior, full[variant])
         for f, out in enumerate(held_out):
             draws, converged, steps, seconds, why = done[v_index * len(held_out) + f]
             refits.append({"variant": variant, "fold": f + 1, "held_out": " ".join(ids[i] for i in out),
                            "steps": steps, "converged": converged, "seconds": round(seconds, 1)})
             for i in out:
-                value = (crossval.heldout_log_density(calibration.posterior, full[variant], draws, i, study.seed + i)
+                value = (crossval.heldout_log_density(calibration.posterior, summary, draws, i, study.seed + i)
                          if draws is not None else (float(psis[variant]["loo_i"].sel(curve=ids[i])), np.inf))
                 heldout[ids[i]] = value
                 by_curve.append({"variant": variant, "curve": ids[i], "fold": f + 1, "elpd": value[0],
