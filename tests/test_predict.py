@@ -1,6 +1,8 @@
 """Predictions at scenes nobody measured (``silo-uq predict``): the three
 methods, the discrepancy's Gaussian process against an independent
 derivation, and the command's files and refusals."""
+import dataclasses
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -65,6 +67,29 @@ def test_no_discrepancy_where_the_measurements_agree_with_the_model():
     assert abs(np.mean(outside) - truth_outside) < 2 * np.std(outside)
     assert np.std(outside) > 1.5 * np.std(inside)
     assert learned.span == (x.min(), x.max())
+
+
+def test_the_flow_ratios_decide_together_whether_the_model_is_right():
+    """A precise measurement that agrees with the model (the windowed
+    ratio) and a noisy one that agrees too (the instantaneous ratio): alone
+    the noisy one cannot rule a discrepancy out, and the few draws that
+    carry one widen an extrapolation; decided together the odds of "no
+    discrepancy" multiply, and the noisy QoI's 95% interval at the
+    extrapolation is the model's (δ = 0)."""
+    rng = np.random.default_rng(11)
+    x = np.log([6.2, 9.0, 11.0, 13.0, 17.0, 25.0, 31.0, 43.0])
+    precise = stats.fit_discrepancy(x, 0.02 * rng.standard_normal(x.size), np.full(x.size, 0.02**2), seed=1)
+    noisy = stats.fit_discrepancy(x, 0.3 * rng.standard_normal(x.size), np.full(x.size, 0.3**2), seed=2)
+    assert 0.5 < noisy.none < 0.975  # alone: a discrepancy keeps more than 2.5% of the draws
+    odds = [d.none / (1 - d.none) for d in (precise, noisy)]
+    joint = stats.probability_none(precise.log_bayes + noisy.log_bayes)
+    assert joint / (1 - joint) == pytest.approx(odds[0] * odds[1], rel=1e-9)  # prior odds 1: the odds multiply
+    assert joint > 0.995
+    far = np.log(80.0)
+    alone = noisy.draw(far, 20000, np.random.default_rng(3))
+    together = dataclasses.replace(noisy, none=joint).draw(far, 20000, np.random.default_rng(3))
+    assert np.quantile(np.abs(alone), 0.95) > 0.05
+    assert np.quantile(np.abs(together), 0.975) == 0.0
 
 
 def test_a_discrepancy_needs_three_scenes():

@@ -31,7 +31,12 @@ Three methods, from a comparison of variants (``silo-uq compare``):
   the alternative δ ≡ 0 (the measurements are the model's within their own
   uncertainty; prior probability ½) the marginal likelihoods decide, and δ
   is 0 with the posterior probability of that alternative, so where the
-  model is right its intervals stay as narrow as the data allow.
+  model is right its intervals stay as narrow as the data allow.  The two
+  flow ratios take that decision together (:data:`DECIDED_TOGETHER`): "the
+  model's flows either side of the break are right" is one hypothesis, and
+  the windowed ratio tests it far more precisely than the instantaneous one
+  (a ratio of two slopes at the break); their discrepancies, where there
+  are any, are learned apart, for the two can differ in size and sign.
 
 Where a QoI has fewer than :data:`MIN_SCENES` measured scenes (or none:
 ``t_empty``, ``q_initial``) the ``discrepancy`` method gives the model's
@@ -39,7 +44,7 @@ prediction and says so.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -76,15 +81,20 @@ class Discrepancy:
         Each point's own variance (measured and model spread), (m,).
     hyper : ndarray
         Draws of (σ_f, ℓ, τ) from their posterior, (h, 3).
+    log_bayes : float
+        The log Bayes factor of a discrepancy against none (the measurements are the model's within their
+        own uncertainty).
     none : float
-        The posterior probability that there is no discrepancy (the measurements are the model's within
-        their own uncertainty), from the prior :data:`PRIOR_NONE`.
+        The posterior probability that there is no discrepancy, from the prior :data:`PRIOR_NONE` and
+        ``log_bayes`` (:func:`probability_none`; :func:`learn` decides the QoIs of a group of
+        :data:`DECIDED_TOGETHER` together).
     """
 
     x: np.ndarray
     y: np.ndarray
     variance: np.ndarray
     hyper: np.ndarray
+    log_bayes: float = np.inf
     none: float = 0.0
 
     @property
@@ -170,16 +180,21 @@ def fit_discrepancy(x, y, variance, seed: int = 0, draws: int = 4000, grid: int 
     log_prior = _log_prior(log_sigma, log_length, log_tau, length_median)
     log_prior -= np.logaddexp.reduce(log_prior)  # the prior on the grid, normalized
     log_post = -0.5 * (quadratic + log_det + x.size * np.log(2 * np.pi)) + log_prior
-    evidence = np.logaddexp.reduce(log_post)
     null = -0.5 * np.sum(y**2 / variance + np.log(2 * np.pi * variance))
-    none = 1.0 / (1.0 + np.exp(evidence - null) * (1 - PRIOR_NONE) / PRIOR_NONE)
+    log_bayes = float(np.logaddexp.reduce(log_post) - null)
     weight = np.exp(log_post - log_post.max())
     rng = np.random.default_rng(seed)
     pick = rng.choice(weight.size, size=draws, p=weight / weight.sum())
     step = np.array([a[1] - a[0] for a in axes])
     logs = np.column_stack([log_sigma[pick], log_length[pick], log_tau[pick]])
     logs = logs + (rng.random(logs.shape) - 0.5) * step  # spread over each grid cell
-    return Discrepancy(x, y, variance, np.exp(logs), float(none))
+    return Discrepancy(x, y, variance, np.exp(logs), log_bayes, probability_none(log_bayes))
+
+
+def probability_none(log_bayes: float) -> float:
+    """The posterior probability of no discrepancy given the log Bayes factor of one against it [–]."""
+    log_odds = log_bayes + np.log((1 - PRIOR_NONE) / PRIOR_NONE)
+    return float(np.exp(-np.logaddexp(0.0, log_odds)))
 
 
 def log_spread(low, high):
@@ -200,6 +215,8 @@ def stacked_counts(weights, n: int) -> np.ndarray:
 QOIS = ("t_surge", "flow_ratio", "flow_ratio_window", "t_empty", "q_initial")
 #: The measured QoIs a discrepancy is learned for (those ``silo-uq surge`` measures on a mixture curve).
 LEARNED = ("t_surge", "flow_ratio_window", "flow_ratio")
+#: The QoIs whose "no discrepancy" alternative is decided together (their Bayes factors multiply).
+DECIDED_TOGETHER = ("flow_ratio_window", "flow_ratio")
 #: prediction.csv's columns after the scene's: the fixed ones, then what the rows also say.
 COLUMNS = ["qoi", "method", "mean", "sd", "q2.5", "q50", "q97.5", "unit", "window_s", "source", "extrapolates",
            "note"]
@@ -219,7 +236,8 @@ def learn(curves, measured, params, variant: str, window: float, seed: int = 0) 
     """The discrepancy of each QoI of :data:`LEARNED` (qoi → :class:`Discrepancy`) between the measured values of
     the mixture ``curves`` (``measured``: measured.csv, its converged rows) and the model's posterior there
     (``params``: draws with each curve's own parameters, the variant ``variant``); a QoI with fewer than
-    :data:`MIN_SCENES` usable curves has none."""
+    :data:`MIN_SCENES` usable curves has none.  The QoIs of :data:`DECIDED_TOGETHER` learned here share one
+    probability of no discrepancy."""
     from .likelihood import curve_params
     from .measured import model_qois
 
@@ -246,7 +264,9 @@ def learn(curves, measured, params, variant: str, window: float, seed: int = 0) 
             variance.append(log_spread(low, high) ** 2 + log_spread(p_low, p_high) ** 2)
         if len(x) >= MIN_SCENES:
             found[qoi] = fit_discrepancy(x, y, variance, seed=seed + j)
-    return found
+    together = [qoi for qoi in DECIDED_TOGETHER if qoi in found]
+    none = probability_none(sum(found[qoi].log_bayes for qoi in together))
+    return {qoi: replace(d, none=none) if qoi in together else d for qoi, d in found.items()}
 
 
 def summary(values) -> dict:
