@@ -110,7 +110,7 @@ def compared(tmp_path_factory):
     frame = su.curves_frame(su.read_curves(su.bundled_data_path()))
     keep = ["water-D4.3", "mixture-D4.3-d250", "mixture-D6.3-d250", "mixture-D5.4-d480", "mixture-D4.3-d100"]
     comparison = su.compare(frame[frame.curve.isin(keep)], variants=["paper", "viscous_jet"], max_steps=600,
-                            min_ess=100, progress=False)
+                            min_ess=100, folds=0, progress=False)  # ranked by PSIS (the refits: test_crossval)
     comparison.write(root / "cmp")
     return comparison, root / "cmp"
 

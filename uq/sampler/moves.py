@@ -148,47 +148,96 @@ class IndependenceMove(emcee.moves.MHMove):
     the location and scale of N(``mean``, ``cov``) conditioned on the
     coordinates ``given`` (held), the others held or moved by ``drag`` (a
     :class:`Drag`) and ``timing`` (a :class:`TimingDrag`); independent of
-    the block's current value."""
+    the block's current value.
 
-    def __init__(self, mean, cov, df: float = 5.0, block=None, given=(), drag: Drag | None = None,
-                 timing: TimingDrag | None = None):
-        self.mean, self.df = np.asarray(mean, dtype=float), float(df)
+    ``mean`` and ``cov`` may also be a :class:`~uq.sampler.mixture.GaussianMixture`
+    (pass it as ``mean``, ``cov`` None) of the coordinates ``columns`` (all
+    by default; ``block`` and ``given`` among them): the proposal is then
+    the mixture's conditional given ``given``, a Student-t per component
+    weighted by how well that component explains the held coordinates,
+    and the Metropolis factor is the ratio of that mixture's densities.
+    """
+
+    def __init__(self, mean, cov=None, df: float = 5.0, block=None, given=(), drag: Drag | None = None,
+                 timing: TimingDrag | None = None, columns=None):
+        from .mixture import GaussianMixture
+
+        mixture = mean if isinstance(mean, GaussianMixture) else GaussianMixture.single(mean, cov)
+        self.df = float(df)
         self.timing = timing or None
-        cov = np.asarray(cov, dtype=float)
-        k = self.mean.size
-        self.block = np.arange(k) if block is None else np.asarray(block)
-        self.given = np.asarray(given, dtype=int)
         self.drag = drag
-        inner = cov[np.ix_(self.block, self.block)]
-        self.gain = None
-        if self.given.size:  # the Gaussian conditional: the location shifts by A·(x_given − μ_given)
-            cross = cov[np.ix_(self.given, self.block)]
-            self.gain = np.linalg.solve(cov[np.ix_(self.given, self.given)], cross).T
-            inner = inner - self.gain @ cross
-        self.chol = np.linalg.cholesky(inner)
-        self.inv_chol = np.linalg.inv(self.chol)
-        super().__init__(self._propose, ndim=k)
+        k = mixture.means.shape[1]
+        self.columns = np.arange(k) if columns is None else np.asarray(columns, dtype=int)
+        local = {int(c): i for i, c in enumerate(self.columns)}
+        self.block = self.columns if block is None else np.asarray(block, dtype=int)
+        self.given = np.asarray(given, dtype=int)
+        b = np.array([local[int(c)] for c in self.block], dtype=int)
+        g = np.array([local[int(c)] for c in self.given], dtype=int)
+        self.log_weights = np.log(mixture.weights)
+        self.means_block, self.means_given, self.gains, self.chols, self.inv_chols = [], [], [], [], []
+        self.given_chols, self.log_dets = [], []
+        for mu, C in zip(mixture.means, mixture.covs):
+            inner, gain = C[np.ix_(b, b)], None
+            if g.size:  # the Gaussian conditional: the location shifts by A·(x_given − μ_given)
+                cross = C[np.ix_(g, b)]
+                gain = np.linalg.solve(C[np.ix_(g, g)], cross).T
+                inner = inner - gain @ cross
+                self.given_chols.append(np.linalg.cholesky(C[np.ix_(g, g)]))
+            chol = np.linalg.cholesky(inner)
+            self.means_block.append(mu[b])
+            self.means_given.append(mu[g])
+            self.gains.append(gain)
+            self.chols.append(chol)
+            self.inv_chols.append(np.linalg.inv(chol))
+            self.log_dets.append(np.log(np.diag(chol)).sum())
+        super().__init__(self._propose, ndim=k if columns is None else None)
 
-    def _center(self, coords):
-        center = np.broadcast_to(self.mean[self.block], (coords.shape[0], self.block.size))
-        if self.gain is not None:
-            center = center + (coords[:, self.given] - self.mean[self.given]) @ self.gain.T
+    def _center(self, coords, j):
+        center = np.broadcast_to(self.means_block[j], (coords.shape[0], self.block.size))
+        if self.gains[j] is not None:
+            center = center + (coords[:, self.given] - self.means_given[j]) @ self.gains[j].T
         return center
 
-    def _log_density(self, x, center):  # up to a constant, which cancels
-        d = (x - center) @ self.inv_chol.T
-        return -0.5 * (self.df + self.block.size) * np.log1p(np.sum(d * d, axis=1) / self.df)
+    def _log_shares(self, coords):
+        """(n, m): log of each component's share of the conditional given the held coordinates."""
+        m = self.log_weights.size
+        if m == 1:
+            return np.zeros((coords.shape[0], 1))
+        log = np.tile(self.log_weights, (coords.shape[0], 1))
+        if self.given.size:
+            for j in range(m):
+                d = np.linalg.solve(self.given_chols[j], (coords[:, self.given] - self.means_given[j]).T)
+                log[:, j] += -0.5 * np.sum(d * d, axis=0) - np.log(np.diag(self.given_chols[j])).sum()
+        return log - np.logaddexp.reduce(log, axis=1, keepdims=True)
+
+    def _log_density(self, x, centers, log_shares):
+        """log of the proposal's density of the block values ``x`` (n, b), up to a constant, which cancels."""
+        per = np.empty(log_shares.shape)
+        for j, center in enumerate(centers):
+            d = (x - center) @ self.inv_chols[j].T
+            per[:, j] = (log_shares[:, j] - self.log_dets[j]
+                         - 0.5 * (self.df + self.block.size) * np.log1p(np.sum(d * d, axis=1) / self.df))
+        return per[:, 0] if per.shape[1] == 1 else np.logaddexp.reduce(per, axis=1)
 
     def _propose(self, coords, random):
-        n, m = coords.shape[0], self.block.size
-        center = self._center(coords)
+        n, b = coords.shape[0], self.block.size
+        centers = [self._center(coords, j) for j in range(len(self.chols))]
+        log_shares = self._log_shares(coords)
+        pick = np.zeros(n, dtype=int)
+        if len(self.chols) > 1:  # each walker's component, by its share
+            pick = (random.rand(n)[:, None] > np.cumsum(np.exp(log_shares), axis=1)[:, :-1]).sum(axis=1)
         chi2 = random.chisquare(self.df, size=n)
-        draw = center + (random.standard_normal((n, m)) @ self.chol.T) * np.sqrt(self.df / chi2)[:, None]
+        normal = random.standard_normal((n, b))
+        draw = np.empty((n, b))
+        for j in np.unique(pick):
+            rows = pick == j
+            draw[rows] = centers[j][rows] + (normal[rows] @ self.chols[j].T) * np.sqrt(self.df / chi2[rows])[:, None]
         proposal = coords.copy()
         proposal[:, self.block] = draw
         if self.drag is not None:
             proposal = self.drag(coords, proposal)
-        factor = self._log_density(coords[:, self.block], center) - self._log_density(draw, center)
+        factor = (self._log_density(coords[:, self.block], centers, log_shares)
+                  - self._log_density(draw, centers, log_shares))
         if self.timing is not None:
             proposal, jacobian = self.timing(coords, proposal)
             factor = factor + jacobian

@@ -21,6 +21,7 @@ from .chainstore import ResumableBackend
 from .convergence import burn_and_thin, diagnostics
 from .density import Posterior
 from .laplace import map_and_laplace
+from .mixture import fit_mixture
 from .schedule import default_moves, describe_moves
 
 
@@ -46,7 +47,9 @@ def _expected_steps(step, segment_start, tau, rhat, ess, walkers, adapt_at, tau_
                     check_every):
     """The step at which the chain should meet the criteria of
     :func:`calibrate`, if τ and the ESS per step stay as they are and
-    R-hat − 1 falls as 1/(kept length)."""
+    R-hat − 1 falls as 1/(kept length); a refit still to come restarts the
+    kept chain unless the chain expects to converge within as many steps
+    as it has run since its last refit."""
     length = step - segment_start
     tau = float(np.max(tau))
     if not np.isfinite(tau):
@@ -55,10 +58,12 @@ def _expected_steps(step, segment_start, tau, rhat, ess, walkers, adapt_at, tau_
     kept = max(length - burn, 1.0)
     per_step = ess / kept if np.isfinite(ess) and ess > 0 else walkers / tau
     after_burn = max(min_ess / per_step, kept * (rhat - 1) / (rhat_max - 1) if np.isfinite(rhat) else 0.0)
-    later = [a for a in adapt_at if a > step]
-    if later:  # the kept chain starts again at the last refit
-        return int(max(later) + max(tau_multiple * tau, 5 * tau + after_burn))
-    return int(segment_start + max(tau_multiple * tau, burn + after_burn, length + check_every))
+    expected = segment_start + max(tau_multiple * tau, burn + after_burn, length + check_every)
+    for refit in sorted(a for a in adapt_at if a > step):
+        if expected <= refit or expected - refit <= refit - segment_start:
+            break
+        segment_start, expected = refit, refit + max(tau_multiple * tau, 5 * tau + after_burn)
+    return int(expected)
 
 
 
@@ -81,13 +86,15 @@ class CalibrationResult:
 
 
 
-#: The steps at which the proposals are refitted to the chain (see :func:`calibrate`): once, early, with the
-#: few shared coordinates only; with per-curve ones twice, since the Laplace approximation can be far off where
-#: an optimizer stops at a kink (a slow curve's opening), and a short chain's covariance in tens of dimensions is
-#: itself rough: the second refit starts from a chain that already mixes.
-ADAPT_AT = (100,)
+#: The steps at which the proposals are refitted to the chain (see :func:`calibrate`).  With the few shared
+#: coordinates only, at doubling steps until the chain expects to converge before it would gain from another:
+#: a chain started near the mode of a misfit or ridged posterior is far from it after 100 steps, and a
+#: proposal fitted there is seldom accepted.  With
+#: per-curve ones twice, since the Laplace approximation can be far off where an optimizer stops at a kink (a
+#: slow curve's opening), and a short chain's covariance in tens of dimensions is itself rough: the second
+#: refit starts from a chain that already mixes.
+ADAPT_AT = (100, 200, 400, 800, 1600, 3200)
 ADAPT_AT_PER_CURVE = (100, 250)
-
 
 
 def fingerprint(posterior: Posterior, walkers: int, seed: int, start: str) -> dict:
@@ -157,8 +164,13 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
     second half of the chain since the last refit (mean and covariance,
     which captures skewed posteriors near a prior bound, and the posterior
     around a kink of a curve's opening, far better than the Laplace
-    approximation); the chain before the last refit is burn-in, so the kept
-    chain has one fixed kernel.
+    approximation), and a Gaussian mixture of the shared coordinates
+    (:func:`~uq.sampler.mixture.fit_mixture`) becomes the shape of their
+    independence proposals, which follows a curved ridge; the chain before
+    the last refit is burn-in, so the kept chain has one fixed kernel.  A
+    refit after the first is skipped, and no other follows, where the last
+    convergence check expects the chain to converge within as many steps as
+    it has run since its last refit.
 
     Parameters
     ----------
@@ -237,6 +249,9 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
     if resumed == 0:
         sampler.random_state = np.random.RandomState(seed).get_state()
 
+    def pending():  # the refits still to come
+        return () if backend.extras.get("settled", False) else adapt_at
+
     def start_of_segment():  # the chain kept for analysis begins at the last adaptation
         return int(backend.extras.get("adapted_at", 0))
 
@@ -253,12 +268,16 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
         failed += [] if rhat <= rhat_max else [f"R-hat {rhat:.3f} is above {rhat_max:g}"]
         failed += [] if ess >= min_ess else [f"the smallest bulk ESS {ess:.0f} is below {min_ess:g} (--min-ess)"]
         converged = not failed
+        outlook["steps"] = _expected_steps(sampler.iteration, start_of_segment(), tau, rhat, ess, walkers, (),
+                                           tau_multiple, rhat_max, min_ess, check_every)
         if progress:
             expected = sampler.iteration if converged else min(max_steps, _expected_steps(
-                sampler.iteration, start_of_segment(), tau, rhat, ess, walkers, adapt_at, tau_multiple, rhat_max,
+                sampler.iteration, start_of_segment(), tau, rhat, ess, walkers, pending(), tau_multiple, rhat_max,
                 min_ess, check_every))
             progress(Check(sampler.iteration, max_steps, float(np.max(tau)), rhat, ess, expected, converged))
         return tau, converged, failed
+
+    outlook = {"steps": np.inf}  # where the last check expected the chain to converge without another refit
 
     # Decisions are taken at multiples of check_every only, from the chain so far,
     # so that a resumed run stops exactly where an uninterrupted one does.
@@ -269,21 +288,30 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
         chunk = min(check_every - sampler.iteration % check_every, max_steps - sampler.iteration)
         state = sampler.run_mcmc(state, chunk, progress=False,  # fewer walkers than coordinates is
                                  skip_initial_state_check=posterior.curve_columns.size > 0)  # fine in blocks
-        if sampler.iteration in adapt_at and start_of_segment() < sampler.iteration:
-            # Refit the Gaussian approximation to the second half of the chain since the last refit;
-            # everything before this point is burn-in.
-            recent = sampler.get_chain()[(start_of_segment() + sampler.iteration) // 2:].reshape(-1, k)
-            backend.extras.update(laplace_mean=recent.mean(axis=0),
-                                  laplace_cov=np.atleast_2d(np.cov(recent, rowvar=False)),  # (k, k), k = 1 too
-                                  adapted_at=sampler.iteration)
-            state, sampler = None, make_sampler()
+        if (sampler.iteration in adapt_at and start_of_segment() < sampler.iteration
+                and not backend.extras.get("settled", False)):
+            # Refit the proposals to the second half of the chain since the last refit; everything before
+            # this point is burn-in.  Once the chain expects to converge within as many steps as it has run
+            # since its last refit (a refit would restart it), it goes on as it is, and no refit follows.
+            recent = sampler.get_chain()[(start_of_segment() + sampler.iteration) // 2:]
+            near = outlook["steps"] - sampler.iteration <= sampler.iteration - start_of_segment()
+            if "mixture_weights" in backend.extras and near:
+                backend.extras["settled"] = True
+            else:
+                mixture = fit_mixture(recent[:, :, posterior.shared_columns], seed=seed)
+                flat = recent.reshape(-1, k)
+                backend.extras.update(laplace_mean=flat.mean(axis=0),
+                                      laplace_cov=np.atleast_2d(np.cov(flat, rowvar=False)),  # (k, k), k = 1 too
+                                      mixture_weights=mixture.weights, mixture_means=mixture.means,
+                                      mixture_covs=mixture.covs, adapted_at=sampler.iteration)
+                state, sampler = None, make_sampler()
         if store is not None:
             backend.extras["seconds"] = np.float64(seconds())
             sampler.backend.save(store, stamp)
         if sampler.iteration - start_of_segment() < check_every:
             if progress:
                 progress(Check(sampler.iteration, max_steps, np.nan, np.nan, np.nan, min(max_steps, _expected_steps(
-                    sampler.iteration, start_of_segment(), np.inf, np.nan, np.nan, walkers, adapt_at, tau_multiple,
+                    sampler.iteration, start_of_segment(), np.inf, np.nan, np.nan, walkers, pending(), tau_multiple,
                     rhat_max, min_ess, check_every)), False))
             continue
         tau, converged, failed = check()

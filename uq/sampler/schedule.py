@@ -24,6 +24,7 @@ import numpy as np
 from silo_uq import model
 
 from .density import Posterior
+from .mixture import GaussianMixture
 from .moves import (BlockDEMove, Drag, DraggedWalk, GibbsSweep, IndependenceMove, PerCurveMove, PopulationScaleMove,
                     PriorDraw, TimingDrag, timing_weights)
 
@@ -83,6 +84,23 @@ def _curve_scales(posterior: Posterior, cov, walk: bool):
 
 
 
+#: How much wider than the fitted shape the independence proposals are (each covariance times its square).
+PROPOSAL_WIDTH = 1.2
+
+
+def proposal_shape(extras, posterior: Posterior) -> GaussianMixture:
+    """The shape of the independence proposals of the shared coordinates, :data:`PROPOSAL_WIDTH` wider than
+    fitted: the Gaussian mixture of the last refit (``extras``' ``mixture_*``), else the Gaussian
+    approximation's marginal (Laplace's, or of the draws a chain started from)."""
+    if "mixture_weights" in extras:
+        fitted = GaussianMixture(extras["mixture_weights"], extras["mixture_means"], extras["mixture_covs"])
+    else:
+        shared = posterior.shared_columns
+        fitted = GaussianMixture.single(extras["laplace_mean"][shared],
+                                        np.atleast_2d(extras["laplace_cov"])[np.ix_(shared, shared)])
+    return fitted.scaled(PROPOSAL_WIDTH)
+
+
 #: The weights of the default schedule (:func:`default_moves`), by the
 #: posterior's shape: shared coordinates only, before and after a Gaussian
 #: approximation is known (a share of prior draws where the physics may
@@ -110,7 +128,7 @@ def default_moves(extras, posterior: Posterior) -> list:
             w = DEFAULT_WEIGHTS["shared, no approximation"]
             return [(emcee.moves.DEMove(), w["de"]), (emcee.moves.DESnookerMove(), w["de_snooker"])]
         w = DEFAULT_WEIGHTS["shared"]
-        independence = IndependenceMove(extras["laplace_mean"], 1.2**2 * extras["laplace_cov"])
+        independence = IndependenceMove(proposal_shape(extras, posterior))
         moves = [(independence, w["independence"]), (emcee.moves.DEMove(), w["de"]),
                  (emcee.moves.DESnookerMove(), w["de_snooker"])]
         if posterior.prior_drawn:
@@ -124,7 +142,8 @@ def default_moves(extras, posterior: Posterior) -> list:
         w = DEFAULT_WEIGHTS["per curve, no approximation"]
         return [(BlockDEMove(shared), w["block_de"]), (walk, w["per_curve_walk"])]
     drag = Drag(shared, own, cov)
-    mean, scaled = extras["laplace_mean"], 1.2**2 * cov
+    mean = extras["laplace_mean"]
+    shape = proposal_shape(extras, posterior)
 
     independent = PerCurveMove(posterior, own, posterior.column_curve, _curve_scales(posterior, cov, walk=False),
                                center=lambda Z: drag.location(mean, Z),
@@ -135,8 +154,8 @@ def default_moves(extras, posterior: Posterior) -> list:
         # The hyperparameters move alone: φ of each fill is pinned by its curve's initial mass, so their
         # regression on the hyperparameters gains little and a move then costs no simulation.
         if hyper:
-            blocks.append((IndependenceMove(mean, scaled, block=block, given=np.setdiff1d(shared, block)), curves,
-                           hyper))
+            blocks.append((IndependenceMove(shape, block=block, given=np.setdiff1d(shared, block), columns=shared),
+                           curves, hyper))
             continue
         # The opening times of the curves whose physics the block moves follow the physics (TimingDrag); the
         # other per-curve coordinates follow their linear regression.  A block of noise parameters moves
@@ -147,7 +166,7 @@ def default_moves(extras, posterior: Posterior) -> list:
                                         if names & set(posterior.likelihood.curves[i].scene.parameters)], weights)
         noise = names <= {n for kind in model.KINDS for n in posterior.likelihood.noise_parameters(kind)}
         carried = [] if noise else np.setdiff1d(own[np.isin(posterior.column_curve, curves)], timing.columns)
-        blocks.append((IndependenceMove(mean, scaled, block=block, given=np.setdiff1d(shared, block),
+        blocks.append((IndependenceMove(shape, block=block, given=np.setdiff1d(shared, block), columns=shared,
                                         drag=drag.restricted(block, carried), timing=timing), curves, hyper))
     # A parameter the data may leave at its prior is drawn from it as well (its own block of the sweep).
     blocks += [(PriorDraw(posterior.priors, [j]), curves, False) for j, curves in posterior.prior_drawn]
@@ -170,7 +189,8 @@ def default_moves(extras, posterior: Posterior) -> list:
 def describe_moves(moves=None) -> list:
     """What identifies a move schedule: [qualified class name, weight] of
     each move of ``moves``, or for the default schedule its function and
-    weights (:data:`DEFAULT_WEIGHTS`)."""
+    weights (:data:`DEFAULT_WEIGHTS`) and the shape of its proposals (:func:`proposal_shape`)."""
     if moves is None:
-        return [f"{default_moves.__module__}.{default_moves.__qualname__}", DEFAULT_WEIGHTS]
+        return [f"{default_moves.__module__}.{default_moves.__qualname__}", DEFAULT_WEIGHTS,
+                {"proposal_shape": "gaussian mixture", "proposal_width": PROPOSAL_WIDTH}]
     return [[f"{type(move).__module__}.{type(move).__qualname__}", float(weight)] for move, weight in moves]
