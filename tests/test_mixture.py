@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from silo_uq.uq.sampler.mixture import GaussianMixture, fit_mixture
+from silo_uq.uq.sampler.mixture import DEFENSIVE, MAX_DRAWS, GaussianMixture, fit_mixture
 from silo_uq.uq.sampler.moves import IndependenceMove
 
 TARGET = GaussianMixture(np.array([0.5, 0.3, 0.2]),
@@ -33,16 +33,22 @@ def test_the_mixture_density_integrates_to_one_and_matches_scipy():
 
 
 def test_the_fit_finds_the_components_of_a_mixture_and_one_for_a_gaussian():
-    """Draws of a 3-component mixture, as 40 walkers of 200 steps: the
-    held-out choice gives 3 or more components (not 1 or 2), and the fitted
-    density matches the target's to within sampling error; draws of one
-    Gaussian give one component."""
+    """Draws of a 3-component mixture, as 40 walkers of 100 steps: the
+    held-out choice gives 3 or more components (not 1 or 2), the fitted
+    components (the defensive one set aside) match the target's density to
+    within sampling error, and the defensive one is the draws' own Gaussian
+    with weight DEFENSIVE; draws of one Gaussian give one component."""
     rng = np.random.default_rng(1)
     chain = _draws(TARGET, 4000, rng).reshape(100, 40, 4)
     fitted = fit_mixture(chain, seed=0)
-    assert fitted.components >= 3
+    assert fitted.components >= 4  # 3 or more, and the defensive one
+    flat = chain[::-(-chain[..., 0].size // MAX_DRAWS)].reshape(-1, 4)  # the draws fitted: thinned to MAX_DRAWS
+    assert fitted.weights[-1] == pytest.approx(DEFENSIVE)
+    assert fitted.means[-1] == pytest.approx(flat.mean(axis=0), rel=1e-9, abs=1e-12)
+    np.testing.assert_allclose(fitted.covs[-1], np.cov(flat, rowvar=False), rtol=1e-4, atol=1e-8)
+    em = GaussianMixture(fitted.weights[:-1] / (1 - DEFENSIVE), fitted.means[:-1], fitted.covs[:-1])
     test = _draws(TARGET, 4000, rng)
-    assert np.mean(fitted.logpdf(test) - TARGET.logpdf(test)) == pytest.approx(0.0, abs=0.03)
+    assert np.mean(em.logpdf(test) - TARGET.logpdf(test)) == pytest.approx(0.0, abs=0.03)
     gaussian = rng.multivariate_normal(np.zeros(4), TARGET.covs[1], size=(100, 40))
     assert fit_mixture(gaussian, seed=0).components == 1
     assert fit_mixture(chain, seed=0).means == pytest.approx(fitted.means)  # the same chain, the same fit
