@@ -189,7 +189,8 @@ def test_study_with_variants_opens_with_which_physics_the_data_prefer(small):
     own variant first, whether it reproduces each curve's surge."""
     out = small / "study"
     assert main(["study", "--data", str(small / "d.csv"), "--variants", "paper,viscous_jet", "--sobol-n-max", "512",
-                 "--max-steps", "300", "--min-ess", "50", "--draws", "100", "--workers", "2", "--out", str(out)]) == 0
+                 "--max-steps", "300", "--min-ess", "50", "--draws", "100", "--workers", "2", "--folds", "0",
+                 "--out", str(out)]) == 0  # ranked by PSIS: the refits are test_crossval's
     for name in ("compare.csv", "adequacy.csv", "measured.csv", "compare.html", "posterior_viscous_jet.nc",
                  "posterior.nc", "index.html", "prediction.csv", "prediction.html", "prediction.png"):
         assert (out / name).is_file(), name
