@@ -82,8 +82,8 @@ def _component_logpdf(x, means, covs):
     return out
 
 
-def _em(x, components: int, rng) -> tuple[GaussianMixture, float]:
-    """EM from k-means++ seeds: the mixture and its mean log-likelihood on ``x`` (whitened draws)."""
+def _em(x, components: int, rng) -> GaussianMixture:
+    """EM from k-means++ seeds: the mixture of ``x`` (whitened draws)."""
     n, k = x.shape
     seeds = [x[rng.integers(n)]]
     for _ in range(1, components):
@@ -107,7 +107,7 @@ def _em(x, components: int, rng) -> tuple[GaussianMixture, float]:
         for j in range(components):
             d = x - means[j]
             covs[j] = (share[:, j, None] * d).T @ d / counts[j] + RIDGE * np.eye(k)
-    return GaussianMixture(weights, means, covs), previous
+    return GaussianMixture(weights, means, covs)
 
 
 def fit_mixture(chain, seed: int = 0, max_components: int = MAX_COMPONENTS) -> GaussianMixture:
@@ -146,12 +146,12 @@ def fit_mixture(chain, seed: int = 0, max_components: int = MAX_COMPONENTS) -> G
     for m in range(1, most + 1):  # until a component more predicts the held-out walkers worse
         score = 0.0
         for fit, held in (halves, halves[::-1]):
-            mixture, _ = _em(fit, m, rng)
+            mixture = _em(fit, m, rng)
             score += float(mixture.logpdf(held).sum())
         if scores and score <= scores[-1]:
             break
         scores.append(score)
-    best, _ = _em(white.reshape(-1, k), len(scores), rng)
+    best = _em(white.reshape(-1, k), len(scores), rng)
     if best.components > 1:  # with the draws' own Gaussian (whitened: N(0, I)) as a defensive component
         best = GaussianMixture(np.append((1 - DEFENSIVE) * best.weights, DEFENSIVE),
                                np.vstack([best.means, np.zeros(k)]), np.concatenate([best.covs, np.eye(k)[None]]))
