@@ -20,7 +20,7 @@ FOLDS = 5
 #: The bulk ESS a refit must reach: its draws only feed an average of held-out densities (``crossval.HELDOUT_DRAWS``).
 FOLD_ESS = 200.0
 #: A refit's chain must be this many autocorrelation times long (the full chain's 20): it starts from the
-#: full-data posterior, close to its own, with proposals already fitted, so no burn-in has to be found.
+#: full-data posterior, close to its own, so little burn-in has to be found.
 FOLD_TAU_MULTIPLE = 10.0
 #: elpd_by_curve.csv's columns.
 BY_CURVE_COLUMNS = ["variant", "curve", "fold", "elpd", "pareto_k", "estimate", "refit_converged"]

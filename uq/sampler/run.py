@@ -195,9 +195,10 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
         Unconstrained draws of a posterior close to this one (the full-data
         posterior of a refit without some curves, in this posterior's
         coordinates): instead of ``start``, the walkers start at draws of
-        it that have a finite density here, the proposals are fitted to
-        all of it, and they are refitted only at the steps ``adapt_at``
-        gives (none by default).
+        it that have a finite density here, and the first proposals are
+        fitted to all of it (then refitted as ``adapt_at`` says: a posterior
+        without some curves is wider than the one with them, and a proposal
+        of the narrower one is seldom accepted in its tails).
     """
     with posterior.parallel(workers):
         return _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_multiple, rhat_max,
@@ -215,7 +216,7 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
     if start not in ("map", "prior"):
         raise ValueError(f"start must be 'map' or 'prior', got {start!r}")
     if initial is not None:
-        start, adapt_at = "given", (() if adapt_at is None else adapt_at)
+        start = "given"
     stamp = fingerprint(posterior, walkers, seed, start) | {"moves": describe_moves(moves)} | (identity or {})
     rng = np.random.default_rng(seed)
     if store is not None and Path(store).is_file():
