@@ -94,9 +94,9 @@ BENCHMARKS = [
      {"json": ["crossval_cost.json"]}),
     ("`compare` with its defaults",
      "`compare --variants all` with the default settings (20,000 steps at most, ESS 1000, 5 folds, 2 workers) on "
-     "five lab-like curves (SYNTHETIC) with the bundled priors: each variant's chain (seconds, steps, converged) "
-     "and the cross-validation's refits (target: 5 min in all).",
-     "python -m benchmarks.compare_defaults",
+     "five lab-like curves and on all 35 (SYNTHETIC) with the bundled priors: each variant's chain (seconds, "
+     "steps, converged) and the cross-validation's refits (targets: 5 min in all on five curves, 8 min on 35).",
+     "python -m benchmarks.compare_defaults --sets five all",
      {"json": ["compare_defaults.json"]}),
     ("ESS per second against a plain emcee run",
      "The calibration of the bundled data against emcee's default stretch move on the same posterior.",
