@@ -8,7 +8,7 @@ import numpy as np
 
 from .batch import Domain, as_batch
 from .scene import Scene
-from .stack import SceneStack
+from .stack import stack_of
 
 QOI_NAMES = ("t_surge", "flow_ratio", "t_empty", "q_initial")
 #: The unit of each QoI (docs/api.rst; "" for the dimensionless ratio).
@@ -188,13 +188,15 @@ def width_groups(indices, widths):
 
 
 def _stacked(scenes, params, own, idx):
-    """The scenes ``idx`` (one kind and variant) as one :class:`SceneStack`
+    """The scenes ``idx`` (one kind and variant) as one :class:`~.stack.SceneStack`
     with the batch's parameters (each scene's ``own`` in place of the
     shared ones) repeated for each: (stack, stacked params, n)."""
-    batches = [as_batch(scenes[i], {**params, **(own[i] if own else {})}) for i in idx]
+    names = scenes[idx[0]].parameters
+    batches = [as_batch(scenes[i], {name: (own[i] if own and name in own[i] else params)[name] for name in names
+                                    if name in params or own and name in own[i]}) for i in idx]
     n = batches[0][1]
-    return (SceneStack([scenes[i] for i in idx], n),
-            {k: np.concatenate([p[k] for p, _ in batches]) for k in batches[0][0]}, n)
+    return (stack_of(tuple(scenes[i] for i in idx), n),
+            {k: np.concatenate([p[k] for p, _ in batches]) for k in names}, n)
 
 
 def _same_physics(scenes):
@@ -222,8 +224,11 @@ def _simulate_stacked(scenes, params, times, own, nodes, idx, results):
     """Simulate the scenes ``idx`` (one kind) as one stack into ``results``."""
     stack, stacked_params, n = _stacked(scenes, params, own, idx)
     width = max(times[i].shape[-1] for i in idx)
-    padded = np.concatenate([np.pad(np.broadcast_to(times[i], (n, times[i].shape[-1])),
-                                    ((0, 0), (0, width - times[i].shape[-1])), mode="edge") for i in idx])
+    padded = np.empty((n * len(idx), width))
+    for j, i in enumerate(idx):  # each scene's times, its last repeated out to the stack's width
+        block, m = padded[j * n:(j + 1) * n], times[i].shape[-1]
+        block[:, :m] = times[i]
+        block[:, m:] = times[i][..., -1:]
     stacked = simulate(stack, stacked_params, padded, nodes=nodes)
     for j, i in enumerate(idx):
         rows, cols = slice(j * n, (j + 1) * n), slice(0, times[i].shape[-1])
@@ -281,5 +286,6 @@ def simulate(scene: Scene, params, t, *, nodes: int | None = None) -> Simulation
         if waiting.any():
             values["flow_rate"] = np.where(waiting, 0.0, values["flow_rate"])
         keep = domain.valid
-        out = {k: np.where(keep[:, None] if v.ndim == 2 else keep, v, np.nan) for k, v in values.items()}
+        out = values if keep.all() else {k: np.where(keep[:, None] if v.ndim == 2 else keep, v, np.nan)
+                                         for k, v in values.items()}
     return SimulationResult(scene=scene, t=given, valid=domain.valid, reason=domain.reason, **out)

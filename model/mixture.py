@@ -74,17 +74,14 @@ LONG_TAU = 2.0
 TABLE_PANELS = 16
 TABLE_NODES = 10
 _NEWTON_MAX_ITER = 50
+#: Newton's method on a panel stops at a step in x ∈ [−1, 1] below this.
+NEWTON_TOLERANCE = 1e-13
 
 
 @lru_cache(maxsize=None)
 def _gauss_legendre(n):
     x, w = np.polynomial.legendre.leggauss(n)
     return (x + 1) / 2, w / 2  # nodes and weights on [0, 1]
-
-
-#: Offsets of a variant's bed, zero in the paper's: kept as scalars until set,
-#: so the paper's arithmetic does not pay for them.
-_OFFSETS = ("w0", "mass_below")
 
 
 class Coefficients:
@@ -195,18 +192,12 @@ class Coefficients:
         sigma += np.asarray(s_lo)[..., None]
         return (coef.integrand(sigma) @ w) * width
 
-    def _mapped(self, fn):
-        """A view with ``fn`` applied to every array broadcast to the batch;
-        scene constants (scalars for one scene, arrays for a stack) follow."""
-        n = self.b.size
-        view = object.__new__(type(self))
-        view.__dict__ = {k: v if k in _OFFSETS and np.ndim(v) == 0 else fn(np.broadcast_to(v, (n,)))
-                         for k, v in self.__dict__.items()}
-        return view
-
     def reshaped(self, shape):
-        """The same coefficients reshaped (for broadcasting against curves)."""
-        return self._mapped(lambda v: np.reshape(v, shape))
+        """The same coefficients reshaped (for broadcasting against curves);
+        scalars (one scene's constants, a bed's unset offsets) stay scalars."""
+        view = object.__new__(type(self))
+        view.__dict__ = {k: np.reshape(v, shape) if np.ndim(v) else v for k, v in self.__dict__.items()}
+        return view
 
     def mass(self, h):
         """Eq. 7: M = S1·h_s·bulk + ρ_l·S1·a [kg], plus ``mass_below`` (a layered bed)."""
@@ -370,31 +361,38 @@ def _invert(edges, cumulative, panels, rows, remaining):
     The table brackets each root in one panel, where the time from its
     lower edge is the polynomial F(x) of :func:`_time_table`: cubic Hermite
     interpolation of x(t) (slopes 1/F' at the edges) gives a start within
-    ~1e-5, and Newton's method on F (no integrand evaluations) converges
-    quadratically, clipped to the panel, until its step is below 1e-13.
+    ~1e-3, and Newton's method on F (no integrand evaluations) converges
+    quadratically, clipped to the panel, until its step is below
+    :data:`NEWTON_TOLERANCE` or the next would be: δ_{k+1} ≈ δ_k³/δ_{k−1}²
+    once the steps shrink quadratically (two steps on the prior box).
     """
-    j = np.sum(cumulative[rows, 1:-1] <= remaining[:, None], axis=-1)  # the panel of each root
+    j = np.count_nonzero(cumulative[rows, 1:-1] <= remaining[:, None], axis=-1)  # the panel of each root
     lo, hi = edges[rows, j], edges[rows, j + 1]
     t_lo = cumulative[rows, j]
     width = cumulative[rows, j + 1] - t_lo
     poly = panels[:, rows, j]  # (coefficients, roots)
-    degree = np.arange(poly.shape[0])
-    slope_lo, slope_hi = _combine(poly, np.stack([degree * (-1.0) ** (degree + 1), degree], axis=1))  # F'(∓1)
+    degree = np.arange(panels.shape[0])
+    ends = _combine(panels, np.stack([degree * (-1.0) ** (degree + 1), degree], axis=1))  # F'(∓1) of each panel
+    slope_lo, slope_hi = ends[0, rows, j], ends[1, rows, j]
     target = np.clip(remaining - t_lo, 0.0, width)
     s = target / width
     s2, s3 = s * s, s * s * s
     # x(t) on the panel as a cubic Hermite in s = (t − t_lo)/width: dx/ds = width/F' at the ends
     x = (3 * s2 - 2 * s3) * 2 - 1 + (s3 - 2 * s2 + s) * width / slope_lo + (s3 - s2) * width / slope_hi
     x = np.clip(x, -1.0, 1.0)
-    moving = np.ones(x.shape, dtype=bool)  # each entry stops on its own, whatever the batch around it
+    # the entries still moving (each stops on its own, whatever the batch around it), with their last step
+    index, moving, last = np.arange(x.size), x, np.full(x.shape, np.nan)
     for _ in range(_NEWTON_MAX_ITER):
-        value, rate = _horner(poly, x)
-        new = np.clip(x - (value - target) / rate, -1.0, 1.0)
-        settled = np.abs(new - x) < 1e-13
-        x = np.where(moving, new, x)
-        moving &= ~settled
-        if not moving.any():
+        value, rate = _horner(poly, moving)
+        new = np.clip(moving - (value - target) / rate, -1.0, 1.0)
+        step = np.abs(new - moving)
+        x[index] = new
+        going = (step >= NEWTON_TOLERANCE) & ~((step < last) & (step**3 < NEWTON_TOLERANCE * last**2))
+        if not going.any():
             break
+        if not going.all():
+            index, poly, target, new, step = index[going], poly[:, going], target[going], new[going], step[going]
+        moving, last = new, step
     return lo + (x + 1) / 2 * (hi - lo)
 
 

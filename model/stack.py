@@ -3,6 +3,7 @@ every curve of a dataset for every walker in a single vectorized call."""
 from __future__ import annotations
 
 from dataclasses import fields
+from functools import lru_cache
 
 import numpy as np
 
@@ -24,7 +25,9 @@ class SceneStack:
         self.scenes = list(scenes)
         for name in _CONSTANTS:
             values = [np.nan if getattr(s, name) is None else getattr(s, name) for s in scenes]
-            setattr(self, name, np.repeat(np.asarray(values, dtype=float), n))
+            column = np.repeat(np.asarray(values, dtype=float), n)
+            column.flags.writeable = False  # a stack is shared (see stack_of)
+            setattr(self, name, column)
 
     @property
     def parameters(self):
@@ -36,3 +39,11 @@ class SceneStack:
 
     def label(self):
         return f"{len(self.scenes)} {self.kind} scenes"
+
+
+@lru_cache(maxsize=64)
+def stack_of(scenes: tuple[Scene, ...], n: int) -> SceneStack:
+    """The :class:`SceneStack` of ``scenes``, each repeated ``n`` times, built
+    once: a calibration stacks the same scenes at the same batch size at
+    every step."""
+    return SceneStack(list(scenes), n)

@@ -456,8 +456,11 @@ def test_the_simulation_memo_serves_a_move_of_the_noise_alone(monkeypatch):
     assert calls[0][f"t0[{chosen[0].id}]"].size == 1  # only the row whose opening moved
     memo = SimulationMemo(size=2)
     for key in (b"a", b"b", b"a", b"c"):
-        memo.put("curve", key, key) if memo.get("curve", key) is None else None
-    assert memo.get("curve", b"b") is None and memo.get("curve", b"a") == b"a" and memo.get("curve", b"c") == b"c"
+        if memo.lookup("curve", [key])[0] < 0:
+            memo.store("curve", [key], np.array([[ord(key)]], dtype=float), None, np.array([True]))
+    slots = memo.lookup("curve", [b"b", b"a", b"c"])
+    assert slots[0] == -1 and memo.rows("curve", slots[1:])[0].ravel().tolist() == [ord("a"), ord("c")]
+    assert memo.lookup("curve", [b"a"], with_flow=True)[0] == -1  # stored without the flow rate
 
 
 def test_r_hat_compares_four_groups_of_walkers():

@@ -32,7 +32,6 @@ A parameter set outside the model's domain for any curve has log-likelihood
 from __future__ import annotations
 
 import warnings
-from collections import OrderedDict
 
 import numpy as np
 
@@ -105,24 +104,70 @@ class SimulationMemo:
     model inputs (its scene's parameters, its own φ, its t0), so a hit is the
     same computation; least recently used entries go first, beyond
     ``size`` per curve.  Shared by the likelihoods of one posterior (one
-    per set of curves a move touches) through ``Likelihood.memo``."""
+    per set of curves a move touches) through ``Likelihood.memo``.  Each
+    curve's entries are rows of arrays, looked up and stored a batch at once."""
 
     def __init__(self, size: int = 512):
         self.size = size
-        self._entries: dict[str, OrderedDict] = {}
+        self._curves: dict[str, _CurveMemo] = {}
 
-    def get(self, curve_id, key):
-        entries = self._entries.get(curve_id)
-        if entries is None or key not in entries:
-            return None
-        entries.move_to_end(key)
-        return entries[key]
+    def lookup(self, curve_id, keys, *, with_flow: bool = False) -> np.ndarray:
+        """The slot of each key (−1 where there is none, or, ``with_flow``,
+        none with the flow rate), marking them used."""
+        memo = self._curves.get(curve_id)
+        return np.full(len(keys), -1) if memo is None else memo.lookup(keys, with_flow)
 
-    def put(self, curve_id, key, value):
-        entries = self._entries.setdefault(curve_id, OrderedDict())
-        entries[key] = value
-        if len(entries) > self.size:
-            entries.popitem(last=False)
+    def rows(self, curve_id, slots):
+        """(model observations (len(slots), points), flow rates or None, valid (len(slots),)) at ``slots``."""
+        memo = self._curves[curve_id]
+        return (memo.predicted[slots], None if memo.flow is None else memo.flow[slots], memo.valid[slots])
+
+    def store(self, curve_id, keys, predicted, flow, valid) -> None:
+        """Keep a batch of a curve's evaluations (``flow`` None without the flow rate)."""
+        memo = self._curves.get(curve_id)
+        if memo is None:
+            memo = self._curves[curve_id] = _CurveMemo(self.size, predicted.shape[1])
+        memo.store(keys, predicted, flow, valid)
+
+
+class _CurveMemo:
+    """One curve's entries of a :class:`SimulationMemo`: ``size`` rows of arrays and the slot of each key."""
+
+    def __init__(self, size, points):
+        self.slot_of: dict[bytes, int] = {}
+        self.key_of: list = [None] * size
+        self.last_used = np.full(size, -1)  # the lookup or store that last touched each slot; −1 for a free one
+        self.clock = 0
+        self.predicted = np.empty((size, points))
+        self.flow = None
+        self.has_flow = np.zeros(size, dtype=bool)
+        self.valid = np.zeros(size, dtype=bool)
+
+    def lookup(self, keys, with_flow):
+        slots = np.fromiter((self.slot_of.get(key, -1) for key in keys), dtype=int, count=len(keys))
+        if with_flow:
+            slots = np.where((slots >= 0) & self.has_flow[slots], slots, -1)
+        self.clock += 1
+        self.last_used[slots[slots >= 0]] = self.clock
+        return slots
+
+    def store(self, keys, predicted, flow, valid):
+        size = self.last_used.size
+        keys, predicted, valid = keys[-size:], predicted[-size:], valid[-size:]  # a batch larger than the memo
+        self.clock += 1
+        slots = np.argsort(self.last_used, kind="stable")[:len(keys)]  # the free, then the least recently used
+        for slot, key in zip(slots.tolist(), keys):
+            old = self.key_of[slot]
+            if old is not None and self.slot_of.get(old) == slot:
+                del self.slot_of[old]
+            self.slot_of[key], self.key_of[slot] = slot, key
+        self.last_used[slots] = self.clock
+        self.predicted[slots], self.valid[slots] = predicted, valid
+        self.has_flow[slots] = flow is not None
+        if flow is not None:
+            if self.flow is None:
+                self.flow = np.zeros_like(self.predicted)
+            self.flow[slots] = flow[-size:]
 
 
 class Likelihood:
@@ -205,6 +250,7 @@ class Likelihood:
         self._inputs = [[own.get(name, name) for name in c.scene.parameters] + ([self._t0[i]] if i in self._t0 else [])
                         for i, (c, own) in enumerate(zip(kept, self.own))]
         lengths = np.array([sum(rows.size for _, rows in gather) for gather in self._gather])
+        self._lengths = lengths.tolist()  # observations of each curve
         self._starts = np.cumsum(lengths) - lengths  # first observation of each curve
         self._curve_start = np.repeat(self._starts, lengths)  # first observation of each observation's curve
         time_sd = np.concatenate([c.time_sd[rows] if name == "mass" and c.time_sd is not None else np.zeros(rows.size)
@@ -289,8 +335,14 @@ class Likelihood:
         if missing:
             raise ValueError(f"the priors lack {', '.join(missing)}, which the {self.noise.name} noise model needs "
                              "(one per scene kind; priors/gauge.toml has the OU model's tcorr_<kind> in s)")
-        self._noise_parameter_of_point = {(base, f"{base}_{k}"): is_mass & (kinds == k) for k in present
-                                          for base in self.noise.PARAMETERS}
+        #: Per base name of the noise model's parameters: their priors-file names, and which of them each point
+        #: takes (0 a point it does not apply to, which takes 1; i for the i-th name).
+        self._noise_parameter_of_point = {}
+        for base in self.noise.PARAMETERS:
+            which = np.zeros(kinds.size, dtype=int)
+            for i, k in enumerate(present, start=1):
+                which[is_mass & (kinds == k)] = i
+            self._noise_parameter_of_point[base] = ([f"{base}_{k}" for k in present], which)
 
     def noise_parameters(self, kind: str) -> tuple[str, ...]:
         """The noise parameters of the curves of ``kind``: each observable's σ and the noise model's own
@@ -315,8 +367,11 @@ class Likelihood:
         """Per curve, per row, the bytes of what the curve's model reads (its
         scene's parameters, its own φ where it has one, its t0)."""
         columns = {name: _batch_column(params[name], n) for names in self._inputs for name in names}
-        return [[row.tobytes() for row in np.column_stack([columns[name] for name in names])]
-                for names in self._inputs]
+        keys = []
+        for names in self._inputs:
+            rows = np.ascontiguousarray(np.column_stack([columns[name] for name in names]))
+            keys.append(rows.view(np.dtype((np.void, rows.dtype.itemsize * len(names)))).ravel().tolist())
+        return keys
 
     def _predicted(self, i, result):
         """Curve ``i``'s observations as the model predicts them from its
@@ -342,20 +397,30 @@ class Likelihood:
                     np.concatenate([p[1] for p in parts], axis=1) if flows else None,
                     np.all([r.valid for r in results], axis=0))
         keys = self._model_inputs(params, n)
-        found = [[self.memo.get(c.id, key) for key in curve_keys] for c, curve_keys in zip(self.curves, keys)]
-        if flows:  # an entry stored without the flow rate does not serve
-            found = [[entry if entry is None or entry[1] is not None else None for entry in f] for f in found]
-        missing = np.flatnonzero([any(f[row] is None for f in found) for row in range(n)])
-        if missing.size:
-            subset = {name: v[missing] if np.ndim(v) else v for name, v in params.items()}
-            for i, (c, curve_keys, f, r) in enumerate(zip(self.curves, keys, found, self.simulate(subset))):
-                predicted, flow = self._predicted(i, r)  # one block per curve
-                for j, row in enumerate(missing):
-                    f[row] = (predicted[j], flow[j] if flows else None, bool(r.valid[j]))
-                    self.memo.put(c.id, curve_keys[row], f[row])
-        predicted = np.concatenate([np.stack([entry[0] for entry in f]) for f in found], axis=1)
-        flow = np.concatenate([np.stack([entry[1] for entry in f]) for f in found], axis=1) if flows else None
-        return predicted, flow, np.array([[entry[2] for entry in f] for f in found]).all(axis=0)
+        slots = [self.memo.lookup(c.id, k, with_flow=flows) for c, k in zip(self.curves, keys)]
+        found = np.min(slots, axis=0) >= 0  # a row any curve lacks is simulated for all
+        missing = np.flatnonzero(~found)
+        parts = []
+        simulated = self.simulate({name: v[missing] if np.ndim(v) else v for name, v in params.items()}) \
+            if missing.size else None
+        for i, (c, curve_keys, curve_slots) in enumerate(zip(self.curves, keys, slots)):
+            predicted, flow = np.empty((n, self._lengths[i])), np.zeros((n, self._lengths[i])) if flows else None
+            valid = np.empty(n, dtype=bool)
+            if found.any():
+                predicted[found], memo_flow, valid[found] = self.memo.rows(c.id, curve_slots[found])
+                if flows:
+                    flow[found] = memo_flow
+            if simulated is not None:
+                predicted[missing], new_flow = self._predicted(i, simulated[i])
+                valid[missing] = simulated[i].valid
+                if flows:
+                    flow[missing] = new_flow
+                self.memo.store(c.id, [curve_keys[row] for row in missing], predicted[missing],
+                                flow[missing] if flows else None, valid[missing])
+            parts.append((predicted, flow, valid))
+        return (np.concatenate([p[0] for p in parts], axis=1),
+                np.concatenate([p[1] for p in parts], axis=1) if flows else None,
+                np.all([p[2] for p in parts], axis=0))
 
     def _residuals(self, params):
         """Data minus model [kg] and each point's noise variance [kg²], both
@@ -414,15 +479,19 @@ class Likelihood:
         scale = np.sqrt(variance)
         n = residual.shape[0]
         values = {}
-        for (base, name), points in self._noise_parameter_of_point.items():
-            values.setdefault(base, np.ones_like(residual))[:, points] = \
-                np.broadcast_to(np.asarray(params[name], dtype=float), (n,))[:, None]
+        for base, (names, which) in self._noise_parameter_of_point.items():
+            columns = np.ones((n, len(names) + 1))
+            for i, name in enumerate(names, start=1):
+                columns[:, i] = params[name]
+            values[base] = columns[:, which]
         if self.tare is None:  # no tare to enter e: a is never read
             e, log_jacobian = self.noise.whiten(residual / scale, self._gap, values)
             return e, None, log_jacobian - np.log(scale)
         # the residuals and a unit tare whitened in one call: the noise model's coefficients are computed once
-        both, log_jacobian = self.noise.whiten(np.stack([residual / scale, np.broadcast_to(1.0 / scale, scale.shape)]),
-                                               self._gap, values)
+        both = np.empty((2,) + residual.shape)
+        np.divide(residual, scale, out=both[0])
+        np.divide(1.0, scale, out=both[1])
+        both, log_jacobian = self.noise.whiten(both, self._gap, values)
         return both[0], both[1], log_jacobian[0] - np.log(scale)
 
     def _sequential(self, e, a, log_jacobian):
