@@ -131,6 +131,7 @@ def comparison_of(process, held, curves, priors, surge, max_steps, min_ess):
     """The comparison of the curves but ``held``, read from its folder under :data:`FOLDS` if an earlier run left
     it there, else run and written there (so the methods can be rerun without the MCMC)."""
     from silo_uq import workflow
+    from silo_uq.uq.executor import open_executor
     from silo_uq.uq.study import Study
 
     folder = FOLDS / process / held
@@ -138,8 +139,9 @@ def comparison_of(process, held, curves, priors, surge, max_steps, min_ess):
         return dataclasses.replace(workflow.read_comparison(folder), measured=surge[surge.curve != held])
     kept = [c for c in curves if c.id != held]
     study = Study(type(curves)(curves.path, tuple(kept), curves.comments), priors, workers=2)
-    comparison = workflow.run_comparison(study, "all", workflow.SamplerOptions(max_steps, min_ess),
-                                         surge=surge[surge.curve != held], progress=False)
+    with open_executor(2) as executor:  # as `compare --workers 2`: the refits two at a time
+        comparison = workflow.run_comparison(study, "all", workflow.SamplerOptions(max_steps, min_ess),
+                                             surge=surge[surge.curve != held], executor=executor, progress=False)
     folder.mkdir(parents=True, exist_ok=True)
     comparison.write(folder)
     (folder / "measured.csv").write_text(surge[surge.curve != held].to_csv(index=False))

@@ -19,7 +19,10 @@ sitting on its own tare, holding grains at its own φ drawn around (phi_mu,
 phi_sd), and carrying Ornstein–Uhlenbeck noise (σ, tcorr of its kind)
 generated exactly on its irregular times; the ranks of t0, φ and tare are
 pooled over the curves (one family each), the tare's posterior draws coming
-from its exact conditional.
+from its exact conditional.  Its chains are held to what a user's are: split
+R-hat ≤ 1.01 and bulk ESS ≥ FULL_MIN_ESS within ``calibrate``'s default
+budget of steps (the paper model's to R-hat ≤ 1.05 and ESS ≥ 150 within
+3,000: the 99 draws of the ranks).
 
     python -m benchmarks.sbc [--model paper|full] [--replications 100] [--workers 2] [--out benchmarks/results]
 
@@ -58,6 +61,8 @@ FULL_POINTS = 80
 #: fill's φ.  Cut at 0.9 of it the fills are pinned only loosely against their spread, and the posterior is a
 #: funnel the sampler needs far more than 4,000 steps to cross (replication 0: R-hat of phi_sd 1.09 at 4,000).
 RECORDED = 1.15
+#: The bulk ESS the full model's chains must reach (with the default R-hat ≤ 1.01 and budget of steps).
+FULL_MIN_ESS = 400
 #: The SBC's correlation-time prior (gauge.toml's is lognormal(1 s, 1.5), which puts a third of the draws beyond
 #: 4 s, where 80 points of one curve barely inform it): a gauge whose correlation time is known within a factor 3.
 FULL_TCORR = {"dist": "lognormal", "median": 1.0, "sigma": 0.5, "unit": "s"}
@@ -126,8 +131,8 @@ def full_replication(r: int):
         tares.append(tare)
     posterior = Posterior(Likelihood(curves, priors), priors)
     start = time.perf_counter()
-    # 99 nearly independent draws are needed: R-hat ≤ 1.05, ESS ≥ 150
-    result = calibrate(posterior, seed=r, max_steps=4000, min_ess=150, rhat_max=1.05)
+    # the criteria a user's chain is held to (R-hat ≤ 1.01) within the default budget of steps, at FULL_MIN_ESS
+    result = calibrate(posterior, seed=r, min_ess=FULL_MIN_ESS)
     flat = result.samples.reshape(-1, result.samples.shape[-1])
     pick = np.linspace(0, flat.shape[0] - 1, RANK_DRAWS).round().astype(int)
     chosen = flat[np.random.default_rng(r).permutation(flat.shape[0])][pick]
@@ -263,6 +268,7 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print, fu
     names = results[0][0]
     ranks = {n: np.concatenate([r[1][n] for r in results]) for n in names}
     converged = [r for r in results if r[3]]
+    seconds = [r[2] for r in results]
     unconverged = [r for r in results if not r[3]]
     table = pd.DataFrame([{"parameter": n, "ranks": ranks[n].size, "chi2_p_value": _pooled_p_value(results, n),
                            "p_value_converged": _pooled_p_value(converged, n),
@@ -278,8 +284,12 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print, fu
              + (", full observation model" if full else ""))
     summary = {"model": "full" if full else "paper", "replications": replications,
                "converged": len(converged),
-               "mean_seconds_per_calibration": float(np.mean([r[2] for r in results])),
-               "calibration_seconds_total": float(np.sum([r[2] for r in results])),
+               "criteria": ({"rhat_max": 1.01, "min_ess": FULL_MIN_ESS, "max_steps": "default"} if full else
+                            {"rhat_max": 1.05, "min_ess": 150, "max_steps": 3000}),
+               "median_seconds_per_calibration": float(np.median(seconds)),
+               "mean_seconds_per_calibration": float(np.mean(seconds)),
+               "calibration_seconds_total": float(np.sum(seconds)),
+               "workers": workers,
                "wall_seconds": time.perf_counter() - started,  # of this run (the stored replications cost none)
                "p_values": dict(zip(table.parameter, table.chi2_p_value.round(4))),
                "p_values_converged": dict(zip(table.parameter, table.p_value_converged.round(4))),
