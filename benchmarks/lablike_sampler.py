@@ -16,6 +16,10 @@ is not the model's observation process: flat start, tare, OU gauge noise on a
   took; ESS/s from its second half.
 * ``iid``: the same priors with independent noise (what the OU model
   replaces), blocks sampler; ESS/s and recovery.
+* ``bundled``: in the same run, the bundled SYNTHETIC data under
+  ``priors/paper.toml`` with ``calibrate``'s defaults and the seed of
+  ``benchmarks/mcmc_ess.py`` (one process), so the two sets' speeds are
+  measured side by side on one machine state.
 
 ESS/s = the smallest bulk ESS over all coordinates divided by the wall time:
 of the whole calibration for ``blocks`` and ``iid`` (MAP search included), of
@@ -41,7 +45,7 @@ from .lablike_coverage import PINNED_T0_SD, checks
 from silo_uq.data import make_lablike
 from silo_uq.uq.sampler import Posterior, calibrate, initial_walkers
 from silo_uq.uq.sampler.convergence import diagnostics
-from silo_uq.uq.curves import load_curves
+from silo_uq.uq.curves import bundled_data_path, load_curves
 from silo_uq.uq.sampler.laplace import map_and_laplace
 from silo_uq.uq.likelihood import Likelihood
 from silo_uq.uq.priors import load_priors, priors_from_tables
@@ -130,6 +134,16 @@ def main(argv=None):
     iid_run["ess_per_s"] = iid_run["min_ess_bulk"] / iid_run["seconds"]
     report["iid"] = iid_run | _recovery(result.names, result.samples)
     print("iid:", json.dumps(report["iid"]), flush=True)
+
+    paper = load_priors(None)
+    bundled = Posterior(Likelihood(list(load_curves(bundled_data_path())), paper), paper)
+    started = time.perf_counter()
+    result = calibrate(bundled, seed=2018)
+    seconds = time.perf_counter() - started
+    rhat, ess = diagnostics(result.samples)
+    report["bundled"] = {"seconds": seconds, "steps": result.steps, "converged": result.converged, "max_rhat": rhat,
+                         "min_ess_bulk": ess, "ess_per_s": ess / seconds}
+    print("bundled:", json.dumps(report["bundled"]), flush=True)
 
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "lablike_sampler.json").write_text(json.dumps(report, indent=1) + "\n")

@@ -28,7 +28,8 @@ from scipy.integrate import solve_ivp
 
 from silo_uq.timing import machine, time_calls
 from silo_uq.model import reference
-from silo_uq.uq.sampler import Posterior, _diagnostics, calibrate, initial_walkers
+from silo_uq.uq.sampler import Posterior, calibrate, initial_walkers
+from silo_uq.uq.sampler.convergence import diagnostics
 from silo_uq.uq.sampler.laplace import map_and_laplace
 from silo_uq.uq.curves import bundled_data_path, load_curves
 from silo_uq.uq.likelihood import NOISE_UNIT_KG, Likelihood
@@ -88,7 +89,7 @@ def run(out: Path, tau_steps: int = 4000, seed: int = 2018, progress=print):
     start = time.perf_counter()
     result = calibrate(posterior, seed=seed)
     ours_seconds = time.perf_counter() - start
-    rhat, ess = _diagnostics(result.samples)
+    rhat, ess = diagnostics(result.samples)
     ours = {"seconds": ours_seconds, "steps": result.steps, "walkers": result.samples.shape[1],
             "min_ess_bulk": ess, "max_rhat": rhat, "ess_per_second": ess / ours_seconds}
 

@@ -15,9 +15,13 @@ model code:
 
 Each dataset: two water curves and the mixture scenes of the paper's grid
 inside the domain, recorded every 1 s from the opening with independent
-3 g Gaussian noise.  For each held-out mixture scene, ``compare`` runs on the
-others (every variant; the surge measurement of the remaining curves) and
-each method predicts the held-out scene; its 95% interval is checked against
+3 g Gaussian noise, or with ``--recording lablike`` as a tared gauge records
+them (``data/make_lablike.py``: a flat start before the opening, a tare,
+OU noise, a packing fraction per fill, rounding, every k-th reading kept;
+calibrated under ``priors/gauge.toml``, each truth at its own fill's φ).
+For each held-out mixture scene, ``compare`` runs on the others (every
+variant; the surge measurement of the remaining curves) and each method
+predicts the held-out scene; its 95% interval is checked against
 the process's true t_surge, windowed flow ratio (mean flows 5 s either side
 of the break) and instantaneous flow ratio.  A held-out scene extrapolates
 when its D/d lies outside the others'.  Writes
@@ -28,6 +32,9 @@ comparison is kept in ``prediction_validation_folds/`` (not committed), so a
 rerun changes the methods without running the MCMC again::
 
     python -m benchmarks.prediction_validation [--process paper slow-jet resistant-bed] [--folds N]
+        [--recording simple|lablike]
+
+(the lab-like recording writes ``prediction_validation_lablike*``).
 """
 from __future__ import annotations
 
@@ -64,15 +71,17 @@ def _water_empty(scene, p, h0):
     return 2 * np.sqrt(h0) / (s2 * np.sqrt(2 * scene.g / (s1**2 - s2**2)))
 
 
-def mixture_truth(process: str, scene):
-    """(M(t) [kg] since the opening, t_surge [s], t_empty [s], instantaneous flow ratio) of ``process``."""
-    p, before = dict(TRUTH), dict(TRUTH)
+def mixture_truth(process: str, scene, truth=None):
+    """(M(t) [kg] since the opening, t_surge [s], t_empty [s], instantaneous flow ratio) of ``process`` at the
+    parameters ``truth`` (default :data:`TRUTH`; a lab-like fill brings its own φ)."""
+    truth = TRUTH if truth is None else truth
+    p, before = dict(truth), dict(truth)
     ratio_dd = scene.aperture / scene.grain
     if process == "slow-jet":
         before["Cd"] = p["Cd"] / (1 + ratio_dd / JET_SCALE)
     elif process == "resistant-bed":  # the bed's resistance acts while there is a bed: the ratio is the paper's
         before["kozeny"] = p["kozeny"] * (ratio_dd / BED_SCALE) ** BED_POWER
-    _, b, a, _ = reference._mixture_ode(scene, TRUTH)
+    _, b, a, _ = reference._mixture_ode(scene, truth)
     if a <= 0:
         raise ValueError("the liquid reaches the bed before the grains run out")
     t_surge = reference.mixture_t_surge_ivp(scene, before, rtol=1e-10)
@@ -81,40 +90,69 @@ def mixture_truth(process: str, scene):
     def mass(t):
         t = np.asarray(t, dtype=float)
         early = reference.mixture_curve_ivp(scene, before, np.minimum(t, t_surge), rtol=1e-10)[0]
-        late = make_lablike.true_mass(water, TRUTH, np.maximum(t - t_surge, 0.0))
+        late = make_lablike.true_mass(water, truth, np.maximum(t - t_surge, 0.0))
         return np.where(t < t_surge, early, late)
 
-    q_after = reference.torricelli_flow(water, TRUTH, 0.0)
+    q_after = reference.torricelli_flow(water, truth, 0.0)
     ratio = reference.mixture_flow_ratio(scene, before) * q_after / reference.torricelli_flow(water, before, 0.0)
-    return mass, t_surge, t_surge + _water_empty(water, TRUTH, a), float(ratio)
+    return mass, t_surge, t_surge + _water_empty(water, truth, a), float(ratio)
 
 
-def dataset(process: str, seed: int = SEED):
-    """(CSV text, {curve id: scene}, {curve id: {qoi: truth}}) of one process, labelled SYNTHETIC."""
-    rng = np.random.default_rng(seed)
-    rows, scenes, truths = [], {}, {}
-    for D in (4.3, 6.3):
-        scene = model.Scene("water", D * 1e-3)
-        t = np.arange(0.0, _water_empty(scene, TRUTH, scene.fill_liquid) + 5.0, 1.0)
-        m = 1e3 * make_lablike.true_mass(scene, TRUTH, t) + rng.normal(0, NOISE_G, t.size)
-        rows += [f"water-D{D},water,{D},,{ti:g},{mi:.2f}" for ti, mi in zip(t, m)]
+def _qoi_truths(mass, t_surge, t_empty, ratio) -> dict:
+    """The held-out truths a prediction is checked against."""
+    return {"t_surge": t_surge, "flow_ratio": ratio,
+            "flow_ratio_window": windowed(lambda s: 1e3 * mass(s), t_surge, t_empty, WINDOW)["flow_ratio_window"]}
+
+
+def _scenes():
+    """(curve id, scene) of every curve: two water curves and the paper's grid of mixtures inside every model's domain."""
+    out = [(f"water-D{D}", model.Scene("water", D * 1e-3)) for D in (4.3, 6.3)]
     for D in (3.1, 4.3, 5.4, 6.3):
         for d in (100, 250, 480, 690):
             scene = model.Scene("mixture", D * 1e-3, d * 1e-6)
-            try:
-                mass, t_surge, t_empty, ratio = mixture_truth(process, scene)
-            except ValueError:  # a <= 0: outside every model's domain
-                continue
-            cid = f"mixture-D{D}-d{d}"
+            if reference._mixture_ode(scene, TRUTH)[2] > 0:  # else the liquid meets the bed first: no model's domain
+                out.append((f"mixture-D{D}-d{d}", scene))
+    return out
+
+
+def dataset(process: str, seed: int = SEED, recording: str = "simple"):
+    """(CSV text, {curve id: scene}, {curve id: {qoi: truth}}) of one process, labelled SYNTHETIC.
+
+    ``recording`` "simple": 1-s readings from the opening with independent ``NOISE_G`` g noise; "lablike": as a
+    tared gauge records (data/make_lablike.py: a flat start, a tare, OU noise, a packing fraction per fill,
+    rounding, every k-th reading kept), each held-out truth at its own fill's φ."""
+    rng = np.random.default_rng(seed)
+    rows, scenes, truths, lines = [], {}, {}, []
+    for cid, scene in _scenes():
+        if recording == "lablike":
+            held = {}
+
+            def physics(scene, p, held=held):
+                mass, t_surge, t_empty, ratio = mixture_truth(process, scene, TRUTH | p)
+                held.update(_qoi_truths(mass, t_surge, t_empty, ratio))
+                return mass, t_empty
+
+            recorded, truth = make_lablike.curve(rng, cid, scene, physics if scene.kind == "mixture" else None)
+            rows += [",".join(row) for row in recorded]
+            phi = "" if truth["phi"] is None else f", phi={truth['phi']:.4f}"
+            lines.append(f"# truth {cid}: t0={truth['t0']:.3f} s, tare={truth['tare']:.2f} g{phi}")
+        elif scene.kind == "water":
+            t = np.arange(0.0, _water_empty(scene, TRUTH, scene.fill_liquid) + 5.0, 1.0)
+            m = 1e3 * make_lablike.true_mass(scene, TRUTH, t) + rng.normal(0, NOISE_G, t.size)
+            rows += [f"{cid},water,{scene.aperture * 1e3:g},,{ti:g},{mi:.2f}" for ti, mi in zip(t, m)]
+        else:
+            mass, t_surge, t_empty, ratio = mixture_truth(process, scene)
+            held = _qoi_truths(mass, t_surge, t_empty, ratio)
             t = np.arange(0.0, t_empty + 5.0, 1.0)
             m = 1e3 * mass(t) + rng.normal(0, NOISE_G, t.size)
-            rows += [f"{cid},mixture,{D},{d},{ti:g},{mi:.2f}" for ti, mi in zip(t, m)]
-            scenes[cid] = scene
-            truths[cid] = {"t_surge": t_surge, "flow_ratio": ratio,
-                           "flow_ratio_window": windowed(lambda s: 1e3 * mass(s), t_surge, t_empty, WINDOW)[
-                               "flow_ratio_window"]}
+            rows += [f"{cid},mixture,{scene.aperture * 1e3:g},{scene.grain * 1e6:g},{ti:g},{mi:.2f}"
+                     for ti, mi in zip(t, m)]
+        if scene.kind == "mixture":
+            scenes[cid], truths[cid] = scene, held
+    how = (f"1-s readings, {NOISE_G:g} g noise" if recording == "simple" else
+           "recorded as a tared gauge records (data/make_lablike.py: t0, tare, OU noise, phi per fill)")
     header = [f"# SYNTHETIC DATA (process {process}): not measured. Made by benchmarks/prediction_validation.py "
-              f"with the references of silo_uq.model.reference; seed {seed}; 1-s readings, {NOISE_G:g} g noise",
+              f"with the references of silo_uq.model.reference; seed {seed}; {how}", *lines,
               "curve,scene,aperture_mm,grain_um,time_s,mass_g"]
     return "\n".join(header + rows) + "\n", scenes, truths
 
@@ -127,14 +165,14 @@ def folds(scenes: dict, n: int) -> list[str]:
     return [order[0], order[-1]] + list(dict.fromkeys(pick))
 
 
-def comparison_of(process, held, curves, priors, surge, max_steps, min_ess):
-    """The comparison of the curves but ``held``, read from its folder under :data:`FOLDS` if an earlier run left
-    it there, else run and written there (so the methods can be rerun without the MCMC)."""
+def comparison_of(case, held, curves, priors, surge, max_steps, min_ess):
+    """The comparison of the curves but ``held``, read from its folder under :data:`FOLDS` / ``case`` if an
+    earlier run left it there, else run and written there (so the methods can be rerun without the MCMC)."""
     from silo_uq import workflow
     from silo_uq.uq.executor import open_executor
     from silo_uq.uq.study import Study
 
-    folder = FOLDS / process / held
+    folder = FOLDS / case / held
     if (folder / "compare.csv").is_file():  # the surge measurement is this run's (it may be newer than the MCMC)
         return dataclasses.replace(workflow.read_comparison(folder), measured=surge[surge.curve != held])
     kept = [c for c in curves if c.id != held]
@@ -148,31 +186,34 @@ def comparison_of(process, held, curves, priors, surge, max_steps, min_ess):
     return workflow.read_comparison(folder)
 
 
-def run(process: str, n_folds: int, max_steps: int, min_ess: float) -> list[dict]:
+def run(process: str, recording: str, n_folds: int, max_steps: int, min_ess: float) -> list[dict]:
     import silo_uq as su
+    from silo_uq import priors as bundled
     from silo_uq import workflow
     from silo_uq.uq.prediction import METHODS
     from silo_uq.uq.study import Study
 
-    text, scenes, truths = dataset(process)
+    text, scenes, truths = dataset(process, recording=recording)
     rows = []
-    FOLDS.joinpath(process).mkdir(parents=True, exist_ok=True)
-    path = FOLDS / process / "data.csv"
+    case = process if recording == "simple" else f"{process}-{recording}"
+    FOLDS.joinpath(case).mkdir(parents=True, exist_ok=True)
+    path = FOLDS / case / "data.csv"
     path.write_text(text)
     curves = su.read_curves(path)
-    priors = su.load_priors(None)
+    # a lab-like recording needs the gauge's observation model: OU noise, each curve's t0 and tare, φ per fill
+    priors = su.load_priors(bundled.path("gauge.toml") if recording == "lablike" else None)
     started = time.perf_counter()
-    measured = FOLDS / process / "measured.csv"
+    measured = FOLDS / case / "measured.csv"
     if measured.is_file():
         surge = pd.read_csv(measured).astype({"curve": str})
     else:
         surge = workflow.run_surge(Study(curves, priors, workers=2), progress=False).measured
         surge.to_csv(measured, index=False)
-    print(f"{process}: surge of {len(curves)} curves in {time.perf_counter() - started:.0f} s", flush=True)
-    done = sorted(p.name for p in (FOLDS / process).iterdir() if (p / "compare.csv").is_file())
+    print(f"{case}: surge of {len(curves)} curves in {time.perf_counter() - started:.0f} s", flush=True)
+    done = sorted(p.name for p in (FOLDS / case).iterdir() if (p / "compare.csv").is_file())
     for held in dict.fromkeys(folds(scenes, n_folds) + done):  # every fold computed before is reported too
         started = time.perf_counter()
-        comparison = comparison_of(process, held, curves, priors, surge, max_steps, min_ess)
+        comparison = comparison_of(case, held, curves, priors, surge, max_steps, min_ess)
         others = np.log([scenes[c].aperture / scenes[c].grain for c in scenes if c != held])
         x = np.log(scenes[held].aperture / scenes[held].grain)
         where = "interpolation" if others.min() <= x <= others.max() else "extrapolation"
@@ -183,11 +224,11 @@ def run(process: str, n_folds: int, max_steps: int, min_ess: float) -> list[dict
                 "qoi")
             for qoi, truth in truths[held].items():
                 lo, mid, hi = table.loc[qoi, ["q2.5", "q50", "q97.5"]]
-                rows.append({"process": process, "held_out": held, "D_over_d": float(np.exp(x)), "where": where,
-                             "qoi": qoi, "method": method, "truth": truth, "q2.5": lo, "q50": mid, "q97.5": hi,
+                rows.append({"process": process, "recording": recording, "held_out": held,
+                             "D_over_d": float(np.exp(x)), "where": where, "qoi": qoi, "method": method, "truth": truth, "q2.5": lo, "q50": mid, "q97.5": hi,
                              "inside": bool(lo <= truth <= hi), "relative_width": (hi - lo) / truth,
                              "preferred": preferred, "converged": not unconverged, "steps": steps})
-        print(f"{process}: {held} held out ({where}), {time.perf_counter() - started:.0f} s, preferred "
+        print(f"{case}: {held} held out ({where}), {time.perf_counter() - started:.0f} s, preferred "
               f"{preferred}, unconverged {unconverged}", flush=True)
     return rows
 
@@ -200,7 +241,7 @@ def _unconverged(comparison) -> list[str]:
 def summarize(table: pd.DataFrame) -> pd.DataFrame:
     """Per process, interpolation or extrapolation, and method: the held-out scenes, and for each QoI the coverage
     of the 95% intervals and their median width relative to the truth."""
-    keys = ["process", "where", "method"]
+    keys = ["process", "recording", "where", "method"]
     grouped = table.groupby(keys + ["qoi"], sort=False)
     cells = grouped.agg(coverage=("inside", "mean"), width=("relative_width", "median")).unstack("qoi")
     cells.columns = [f"{qoi} {what}" for what, qoi in cells.columns]
@@ -215,21 +256,25 @@ def main(argv=None) -> None:
     parser.add_argument("--folds", type=int, default=5,
                         help="held-out scenes per process (the two extremes first); folds kept from an earlier run "
                              "are reported too")
+    parser.add_argument("--recording", choices=("simple", "lablike"), default="simple",
+                        help="1-s readings with independent noise, or as a tared gauge records (the gauge priors)")
     parser.add_argument("--max-steps", type=int, default=4000)
     parser.add_argument("--min-ess", type=float, default=300)
     args = parser.parse_args(argv)
     started = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        rows = [row for process in args.process for row in run(process, args.folds, args.max_steps, args.min_ess)]
+        rows = [row for process in args.process
+                for row in run(process, args.recording, args.folds, args.max_steps, args.min_ess)]
     table = pd.DataFrame(rows)
     RESULTS.mkdir(exist_ok=True)
-    table.to_csv(RESULTS / "prediction_validation.csv", index=False, float_format="%.5g")
+    name = "prediction_validation" + ("" if args.recording == "simple" else f"_{args.recording}")
+    table.to_csv(RESULTS / f"{name}.csv", index=False, float_format="%.5g")
     summary = summarize(table)
-    summary.to_csv(RESULTS / "prediction_validation_summary.csv", index=False, float_format="%.4g")
-    (RESULTS / "prediction_validation.json").write_text(json.dumps(
+    summary.to_csv(RESULTS / f"{name}_summary.csv", index=False, float_format="%.4g")
+    (RESULTS / f"{name}.json").write_text(json.dumps(
         {"seconds": round(time.perf_counter() - started, 1), "folds": args.folds, "max_steps": args.max_steps,
-         "min_ess": args.min_ess, "processes": args.process}, indent=1) + "\n")
+         "min_ess": args.min_ess, "processes": args.process, "recording": args.recording}, indent=1) + "\n")
     print(summary.to_string(index=False))
 
 

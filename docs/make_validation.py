@@ -52,7 +52,7 @@ BENCHMARKS = [
      {"json": ["lablike_coverage.json"]}),
     ("The sampler on the lab-like set",
      "Time to convergence and ESS per second of the default sampler on the 35 lab-like curves (79 coordinates), "
-     "against emcee's stretch move, and the recovery of the generator's noise.",
+     "against emcee's stretch move, and the recovery of the generator's noise; the bundled set in the same run.",
      "python -m benchmarks.lablike_sampler",
      {"json": ["lablike_sampler.json"]}),
     ("Simulation-based calibration, the paper's model",
@@ -62,7 +62,8 @@ BENCHMARKS = [
      {"tables": ["sbc_uniformity.csv"], "figures": ["sbc_ranks.png"], "json": ["sbc.json"]}),
     ("Simulation-based calibration, the full observation model",
      "As above, with six-curve datasets under the full observation model (a packing fraction per fill, opening "
-     "times, tares, OU noise).",
+     "times, tares, OU noise), each chain held to a user's criteria (R-hat ≤ 1.01, bulk ESS ≥ 400, the default "
+     "budget of steps): how many converge, and the median time.",
      "python -m benchmarks.sbc --model full",
      {"tables": ["sbc_full_uniformity.csv"], "figures": ["sbc_full_ranks.png"], "json": ["sbc_full.json"]}),
     ("Coverage of the surge measurement",
