@@ -62,8 +62,7 @@ BENCHMARKS = [
      {"tables": ["sbc_uniformity.csv"], "figures": ["sbc_ranks.png"], "json": ["sbc.json"]}),
     ("Simulation-based calibration, the full observation model",
      "As above, with six-curve datasets under the full observation model (a packing fraction per fill, opening "
-     "times, tares, OU noise), each chain held to a user's criteria (R-hat ≤ 1.01, bulk ESS ≥ 400, the default "
-     "budget of steps): how many converge, and the median time.",
+     "times, tares, OU noise).",
      "python -m benchmarks.sbc --model full",
      {"tables": ["sbc_full_uniformity.csv"], "figures": ["sbc_full_ranks.png"], "json": ["sbc_full.json"]}),
     ("Coverage of the surge measurement",
