@@ -306,3 +306,35 @@ def test_compare_says_which_chains_did_not_converge_and_why(small, tmp_path, cap
     assert "MCMC paper: " in captured.err and "MCMC dilated_bed: " in captured.err  # the progress names the variant
     assert "not converged within 100 steps: " in captured.err
     assert "the smallest bulk ESS" in captured.err and "is below 1e+06 (--min-ess)" in captured.err
+
+
+def test_stacking_weights_do_not_depend_on_the_scale_of_whole_curves_elpd():
+    """Two variants, each the better one on half of 20 curves (by 3 nats), a third worse on all: the weights
+    are ArviZ's where its exponentials are finite (a few nats per entry), about half and half; shifting every
+    entry by 900 nats (a whole curve of precise readings) leaves them as they are (arviz.compare's overflow
+    there and stay at their start, 1/3 each)."""
+    import xarray as xr
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        import arviz as az
+    rng = np.random.default_rng(4)
+    elpd = rng.normal(0, 0.3, (20, 3))
+    elpd[:10, 0] += 3.0
+    elpd[10:, 1] += 3.0
+    elpd[:, 2] -= 2.0
+
+    def arviz_weights(values):
+        data = {f"v{k}": az.ELPDData(data=[values[:, k].sum(), 1.0, 1.0, 400, 20, False,
+                                           xr.DataArray(values[:, k], dims=["curve"]),
+                                           xr.DataArray(np.zeros(20), dims=["curve"]), "log", 0.7],
+                                     index=["elpd_loo", "se", "p_loo", "n_samples", "n_data_points", "warning",
+                                            "loo_i", "pareto_k", "scale", "good_k"]) for k in range(3)}
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return az.compare(data, ic="loo", method="stacking").weight.reindex(list(data)).values
+
+    weights = compare.stacking_weights(elpd)
+    assert 0.35 < weights[0] < 0.65 and 0.35 < weights[1] < 0.65 and weights[2] < 0.01
+    np.testing.assert_allclose(weights, arviz_weights(elpd), atol=1e-3)
+    np.testing.assert_allclose(compare.stacking_weights(elpd + 900.0), weights, atol=1e-6)

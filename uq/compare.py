@@ -56,15 +56,59 @@ def _arviz():
 
 
 def loo_table(posteriors: dict) -> "pd.DataFrame":
-    """compare.csv's ArviZ columns: ``arviz.compare`` (stacking weights) of
-    {variant: InferenceData (pointwise PSIS-LOO) or ELPDData (an estimate of
-    :mod:`uq.crossval`)}."""
+    """compare.csv's ArviZ columns: ``arviz.compare`` of {variant:
+    InferenceData (pointwise PSIS-LOO) or ELPDData (an estimate of
+    :mod:`uq.crossval`)}, with the stacking weights of :func:`stacking_weights`."""
     az = _arviz()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the Pareto-k warning is the table's own ``warning`` column
-        table = az.compare(posteriors, ic="loo")
+        elpd = {name: value if isinstance(value, az.ELPDData) else az.loo(value, pointwise=True)
+                for name, value in posteriors.items()}
+        table = az.compare(elpd, ic="loo")
+    names = list(elpd)
+    weights = stacking_weights(np.column_stack([np.ravel(elpd[name]["loo_i"].values) for name in names]))
+    table["weight"] = [weights[names.index(name)] for name in table.index]
     table.insert(0, "variant", table.index)
     return table.reset_index(drop=True)[COMPARE_COLUMNS]
+
+
+def stacking_weights(pointwise) -> np.ndarray:
+    """The stacking weights of K predictive distributions (Yao et al. 2018,
+    eq. 4): the w on the simplex that maximize Σ_i log Σ_k w_k exp(elpd_ik).
+
+    Parameters
+    ----------
+    pointwise : array (n, K)
+        Each entry's held-out log predictive density [nats] under each
+        variant (a whole curve's, in the thousands where its readings are
+        precise).
+
+    Returns
+    -------
+    array (K,)
+        Non-negative, summing to 1.  Each row is shifted by its largest
+        entry before the exponential, which changes the objective by a
+        constant only: ``arviz.compare(method="stacking")`` exponentiates
+        the elpd as it is, so a whole curve's overflows and its weights stay
+        at their start, 1/K each.
+    """
+    from scipy import optimize
+
+    elpd = np.asarray(pointwise, dtype=float)
+    k = elpd.shape[1]
+    if k == 1:
+        return np.ones(1)
+    scaled = np.exp(elpd - elpd.max(axis=1, keepdims=True))  # each row's best variant at 1
+
+    def objective(w):
+        mixed = scaled @ w
+        return -np.sum(np.log(mixed)), -np.sum(scaled / mixed[:, None], axis=0)
+
+    result = optimize.minimize(objective, np.full(k, 1.0 / k), jac=True, method="SLSQP",
+                               bounds=optimize.Bounds(np.zeros(k), np.ones(k)),
+                               constraints=optimize.LinearConstraint(np.ones(k), 1.0, 1.0))
+    w = np.clip(result.x, 0.0, None)
+    return w / w.sum()
 
 
 def pareto_k_by_curve(idata) -> dict[str, float]:

@@ -5,7 +5,7 @@ Three methods, from a comparison of variants (``silo-uq compare``):
 * ``model``: the preferred variant's posterior (LOO's first), with a new
   fill's packing fraction.
 * ``stacked``: the variants' posteriors mixed by their LOO stacking weights
-  (compare.csv's ``weight``, ``arviz.compare(method="stacking")``).
+  (compare.csv's ``weight``, :func:`uq.compare.stacking_weights`).
 * ``discrepancy``: the preferred variant's prediction corrected by a
   discrepancy learned from the measured scenes (Kennedy–O'Hagan at the level
   of the QoIs).  For a QoI q measured on curves i (``silo-uq surge``, with
