@@ -192,8 +192,12 @@ def _stacked(scenes, params, own, idx):
     with the batch's parameters (each scene's ``own`` in place of the
     shared ones) repeated for each: (stack, stacked params, n)."""
     names = scenes[idx[0]].parameters
-    batches = [as_batch(scenes[i], {name: (own[i] if own and name in own[i] else params)[name] for name in names
-                                    if name in params or own and name in own[i]}) for i in idx]
+
+    def of_scene(i):  # the stack's parameters for scene i, its own in place of the shared
+        mine = own[i] if own else {}
+        return {name: mine[name] if name in mine else params[name] for name in names if name in mine or name in params}
+
+    batches = [as_batch(scenes[i], of_scene(i)) for i in idx]
     n = batches[0][1]
     return (stack_of(tuple(scenes[i] for i in idx), n),
             {k: np.concatenate([p[k] for p, _ in batches]) for k in names}, n)

@@ -96,8 +96,9 @@ def stacking_weights(pointwise) -> np.ndarray:
 
     elpd = np.asarray(pointwise, dtype=float)
     k = elpd.shape[1]
-    if k == 1:
-        return np.ones(1)
+    elpd = elpd[np.isfinite(elpd.max(axis=1))]  # an entry no variant can hold weighs no mixture above another
+    if k == 1 or not elpd.size:
+        return np.full(k, 1.0 / k)
     scaled = np.exp(elpd - elpd.max(axis=1, keepdims=True))  # each row's best variant at 1
 
     def objective(w):
