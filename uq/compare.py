@@ -27,7 +27,7 @@ import numpy as np
 
 from .curves import scene_columns
 from .likelihood import curve_params
-from .measured import Z_MISFIT, model_qois
+from .measured import Z_MISFIT, interval_sd, model_qois
 from .surge import WINDOW
 
 #: Below this share of a curve's points inside their 95% posterior-predictive
@@ -122,10 +122,6 @@ def pareto_k_by_curve(idata) -> dict[str, float]:
     return k.groupby("point").max().to_series().to_dict()
 
 
-def _spread(low, high):
-    return (high - low) / (2 * 1.959964)
-
-
 def adequacy(variant, curves, measured, params, coverage, pareto_k, window: float = WINDOW) -> "pd.DataFrame":
     """adequacy.csv rows of one variant: each curve's measured against
     predicted t_surge and flow ratio (medians), their z and the verdict,
@@ -152,7 +148,7 @@ def adequacy(variant, curves, measured, params, coverage, pareto_k, window: floa
                 z = m50 = np.nan
                 if (c.id, measured_name) in value.index:
                     lo, m50, hi = value.loc[(c.id, measured_name), ["q2.5", "q50", "q97.5"]]
-                    z = (m50 - p50) / np.hypot(_spread(lo, hi), _spread(p_lo, p_hi))
+                    z = (m50 - p50) / np.hypot(interval_sd(lo, hi), interval_sd(p_lo, p_hi))
                     misfit |= bool(abs(z) > Z_MISFIT)
                 misfit |= not draws.size  # no posterior draw inside the model's domain for this scene
                 row |= {f"{name}_measured": m50, f"{name}_predicted": p50, f"{name}_z": z,

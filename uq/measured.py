@@ -330,6 +330,15 @@ def _data_lines(path) -> list[int]:
 
 
 
+#: The standard normal's 97.5% quantile: a 95% interval spans ±Z95 sd.
+Z95 = 1.959964
+
+
+def interval_sd(low, high):
+    """The sd of a Gaussian whose 95% interval is [low, high]."""
+    return (high - low) / (2 * Z95)
+
+
 #: |z| above which a measured QoI is not reproduced (and, in ``uq.compare``, a curve's measured surge): 3 leaves
 #: ~0.3% false alarms per quantity where the model is right.
 Z_MISFIT = 3.0
@@ -372,7 +381,7 @@ def fit_table(measured: MeasuredQois, predicted, seed: int = 0):
         lo, mid, hi = np.quantile(draws, [0.025, 0.5, 0.975])
         predictive = draws + r.sd * rng.standard_normal(draws.size)
         p_lo, p_hi = np.quantile(predictive, [0.025, 0.975])
-        z = (r.mean - mid) / math.hypot(r.sd, (hi - lo) / (2 * 1.959964))
+        z = (r.mean - mid) / math.hypot(r.sd, interval_sd(lo, hi))
         inside = bool(p_lo <= r.mean <= p_hi)
         rows.append(row | {"predicted_q2.5": lo / factor, "predicted_q50": mid / factor, "predicted_q97.5": hi / factor,
                            "z": z, "inside_95%": inside,

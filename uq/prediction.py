@@ -48,6 +48,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .measured import interval_sd
+
 #: The methods, in the order the docs give them.
 METHODS = ("model", "stacked", "discrepancy")
 #: Fewest measured scenes a discrepancy is learned from.
@@ -64,7 +66,6 @@ PRIOR_NONE = 0.5
 #: The sd of the discrepancy's constant mean μ (a factor e^±1 at 2 sd), and of its slope in log(D/d) (per unit:
 #: a factor e^0.3 per e-fold of D/d at one sd), both integrated out.
 MEAN_SD, SLOPE_SD = 0.5, 0.3
-_Z95 = 1.959964
 
 
 @dataclass(frozen=True)
@@ -199,7 +200,7 @@ def probability_none(log_bayes: float) -> float:
 
 def log_spread(low, high):
     """The sd of a positive quantity's logarithm read off its 95% interval [–]."""
-    return (np.log(high) - np.log(low)) / (2 * _Z95)
+    return interval_sd(np.log(low), np.log(high))
 
 
 def stacked_counts(weights, n: int) -> np.ndarray:
