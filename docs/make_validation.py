@@ -83,7 +83,7 @@ BENCHMARKS = [
      "scenes, then each method of `predict` at the held-out one. How often the 95% intervals of t_surge and of "
      "both flow ratios hold the process's truth, and their median width relative to the truth, for interpolation "
      "and extrapolation in D/d apart.",
-     "python -m benchmarks.prediction_validation --folds 5",
+     "python -m benchmarks.prediction_validation --folds 3",
      {"tables": ["prediction_validation_summary.csv"], "json": ["prediction_validation.json"]}),
     ("What the cross-validation of a comparison costs",
      "Every variant calibrated once on the bundled SYNTHETIC data, then the K-fold refits by scene behind "
