@@ -70,14 +70,19 @@ def _recovery(names, samples):
                       "coverage_95": float(rows.inside.mean())}
 
 
-def _run_blocks(posterior, max_steps):
+def _timed_calibration(posterior, **options):
+    """``calibrate(posterior, **options)``, its wall time, convergence and ESS per second."""
     started = time.perf_counter()
-    result = calibrate(posterior, seed=1, max_steps=max_steps, min_ess=400, workers=2)
+    result = calibrate(posterior, **options)
     seconds = time.perf_counter() - started
     rhat, ess = diagnostics(result.samples)
     return result, {"seconds": seconds, "steps": result.steps, "converged": result.converged, "max_rhat": rhat,
                     "min_ess_bulk": ess, "max_tau_steps": float(np.max(result.tau)),
-                    "walkers": result.samples.shape[1]}
+                    "walkers": result.samples.shape[1], "ess_per_s": ess / seconds}
+
+
+def _run_blocks(posterior, max_steps):
+    return _timed_calibration(posterior, seed=1, max_steps=max_steps, min_ess=400, workers=2)
 
 
 def _run_stretch(posterior, seconds, seed=1):
@@ -117,7 +122,6 @@ def main(argv=None):
     map_and_laplace(posterior)
     report["map_and_laplace_seconds_serial"] = time.perf_counter() - map_started
     result, blocks = _run_blocks(posterior, args.max_steps)
-    blocks["ess_per_s"] = blocks["min_ess_bulk"] / blocks["seconds"]
     report["blocks"] = blocks | _recovery(result.names, result.samples)
     print("blocks:", json.dumps(report["blocks"]), flush=True)
 
@@ -131,18 +135,12 @@ def main(argv=None):
     iid = priors_from_tables(tables, "gauge.toml with iid noise")
     iid_posterior = Posterior(Likelihood(curves, iid), iid)
     result, iid_run = _run_blocks(iid_posterior, args.max_steps)
-    iid_run["ess_per_s"] = iid_run["min_ess_bulk"] / iid_run["seconds"]
     report["iid"] = iid_run | _recovery(result.names, result.samples)
     print("iid:", json.dumps(report["iid"]), flush=True)
 
     paper = load_priors(None)
     bundled = Posterior(Likelihood(list(load_curves(bundled_data_path())), paper), paper)
-    started = time.perf_counter()
-    result = calibrate(bundled, seed=2018)
-    seconds = time.perf_counter() - started
-    rhat, ess = diagnostics(result.samples)
-    report["bundled"] = {"seconds": seconds, "steps": result.steps, "converged": result.converged, "max_rhat": rhat,
-                         "min_ess_bulk": ess, "ess_per_s": ess / seconds}
+    report["bundled"] = _timed_calibration(bundled, seed=2018)[1]
     print("bundled:", json.dumps(report["bundled"]), flush=True)
 
     args.out.mkdir(parents=True, exist_ok=True)
