@@ -83,11 +83,11 @@ def read_curves(source, name: str = "<DataFrame>") -> CurveSet:
                     f"not {type(source).__name__}")
 
 
-def _measured(measured, curves) -> MeasuredQois | None:
+def _measured(measured) -> MeasuredQois | None:
     """``measured`` as MeasuredQois (None stays None)."""
     if measured is None or isinstance(measured, MeasuredQois):
         return measured
-    return read_measured(measured, curves)
+    return read_measured(measured)
 
 
 def _priors(priors) -> PriorSet:
@@ -222,7 +222,7 @@ def calibrate(curves, priors=None, *, variant: str = "paper", seed: int = 2018, 
                                  "errors_in_variables": errors_in_variables}.items() if v}
     curves = read_curves(curves)
     study = Study(curves, _priors(priors), variant=variant, seed=seed, workers=workers, sampler=sampler,
-                  measured=_measured(measured, curves))
+                  measured=_measured(measured))
     return workflow.run_calibration(study, SamplerOptions(max_steps, min_ess), store=store, moves=moves,
                                     progress=progress)
 
@@ -375,7 +375,7 @@ def compare(curves, priors=None, variants="all", *, seed: int = 2018, max_steps:
     >>> comparison.write("out/compare")  # doctest: +SKIP
     """
     curves = read_curves(curves)
-    study = Study(curves, _priors(priors), seed=seed, workers=workers, measured=_measured(measured, curves))
+    study = Study(curves, _priors(priors), seed=seed, workers=workers, measured=_measured(measured))
     if surge is not None and not isinstance(surge, pd.DataFrame):
         surge = workflow.read_surge(surge, study.curves)
     return workflow.run_comparison(study, variants, SamplerOptions(max_steps, min_ess), surge=surge,
@@ -446,7 +446,7 @@ def study(curves=None, priors=None, *, scenes=None, variant: str = "paper", vari
     """
     curves = read_curves(bundled_data_path() if curves is None else curves)
     described = Study(curves, _priors(priors), variant=variant, seed=seed, workers=workers,
-                      scenes=None if scenes is None else tuple(_scenes(scenes)), measured=_measured(measured, curves))
+                      scenes=None if scenes is None else tuple(_scenes(scenes)), measured=_measured(measured))
     options = workflow.StudyOptions(
         sobol=workflow.SobolOptions(n=min(1024, sobol_n_max), n_max=sobol_n_max, every_qoi=scenes is not None),
         sampler=SamplerOptions(max_steps, min_ess), propagation=workflow.PropagationOptions(draws=draws),

@@ -104,7 +104,7 @@ def load_study(args, *, need_data: bool = True, sampler=None, physics: bool = Tr
     from silo_uq.uq.study import Study, parse_scenes
 
     curves = load_curves(args.data or bundled_data_path()) if need_data or getattr(args, "data", None) else None
-    measured = read_measured(args.measured, curves) if getattr(args, "measured", None) else None
+    measured = read_measured(args.measured) if getattr(args, "measured", None) else None
     study = Study(curves, load_priors(args.priors), variant=getattr(args, "variant", "paper"), seed=args.seed,
                   workers=args.workers, sampler=sampler or {}, physics=physics, measured=measured)
     if getattr(args, "scenes", None):

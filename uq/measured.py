@@ -16,8 +16,8 @@ seconds either side of the break (what ``surge`` measures on a curve).
 
 A row names its scene by ``kind``, ``aperture_mm``, ``grain_um`` and the
 set-up columns of a curve file (empty: the paper's set-up); its ``curve``
-may be empty.  A row whose curve is also in the curves calibrated against
-is refused: it is the same data twice.
+may be empty.  A study (:class:`~uq.study.Study`) refuses a row whose
+curve is also among its curves: it is the same data twice.
 """
 from __future__ import annotations
 
@@ -204,7 +204,7 @@ def _number(where, row, column, *, positive=False):
     return value
 
 
-def read_measured(source, curves=None) -> MeasuredQois:
+def read_measured(source) -> MeasuredQois:
     """The measured QoIs of a file or a DataFrame in measured.csv's form (docs/guide/measured.md).
 
     Parameters
@@ -215,8 +215,6 @@ def read_measured(source, curves=None) -> MeasuredQois:
         the QoI's unit: s, g/s, kg/s for ``q_initial``, or none for a ratio),
         and optionally ``curve``, ``unit``, ``window_s`` [s], ``converged``
         and the set-up columns of a curve file.
-    curves : iterable of Curve, optional
-        The curves calibrated against: a row naming one of them is refused.
 
     Returns
     -------
@@ -252,15 +250,11 @@ def read_measured(source, curves=None) -> MeasuredQois:
     if missing:
         raise DataError(f"{path}: no column {missing[0]} (a measured QoI needs {', '.join(REQUIRED)}; "
                         "docs/guide/measured.md)")
-    ids = {c.id for c in curves or ()}
     rows, left_out = [], []
     for index, row in enumerate(table.to_dict("records")):
         line = lines[index] if index < len(lines) else index + 2
         where = f"{path}, {line_word} {line}"
         curve, qoi = (_cell(row, "curve") or "").strip(), (_cell(row, "qoi") or "").strip()
-        if curve and curve in ids:
-            raise DataError(f"{where}: curve {curve!r} is also in --data (the same data twice); leave its "
-                            "measured rows out, or the curve")
         if qoi in DATA_ONLY:
             left_out.append(f"{line_word} {line}: {qoi} is a time of the data, not of the model")
             continue

@@ -93,8 +93,8 @@ class Study:
             ids = {c.id for c in self.curves or ()}
             twice = next((r for r in self.measured if r.curve and r.curve in ids), None)
             if twice is not None:
-                raise StudyError(f"{self.measured.path}, line {twice.line}: curve {twice.curve!r} is also in the "
-                                 "curves (the same data twice)")
+                raise StudyError(f"{self.measured.path}, line {twice.line}: curve {twice.curve!r} is also in --data "
+                                 "(the same data twice); leave its measured rows out, or the curve")
             self.measured = self.measured.with_scenes(self.with_variant)
         if self.scenes is not None:
             self.scenes = tuple(dict.fromkeys(self.with_variant(s) for s in self.scenes))
