@@ -27,7 +27,9 @@ of the break) and instantaneous flow ratio.  A held-out scene extrapolates
 when its D/d lies outside the others'.  Writes
 ``benchmarks/results/prediction_validation.csv`` (every fold) and
 ``prediction_validation_summary.csv`` (coverage and median width per
-process, method, QoI, interpolation or extrapolation); each fold's
+process, method, QoI, interpolation or extrapolation) and
+``prediction_validation.png`` (every held-out interval over its truth,
+against D/d); each fold's
 comparison is kept in ``prediction_validation_folds/`` (not committed), so a
 rerun changes the methods without running the MCMC again::
 
@@ -250,6 +252,52 @@ def summarize(table: pd.DataFrame) -> pd.DataFrame:
     return pd.concat([scenes, cells[order]], axis=1).reset_index()
 
 
+#: The figure's colours and horizontal offsets (a factor on D/d) of the methods.
+METHOD_STYLE = {"model": ("tab:blue", 0.93), "stacked": ("tab:orange", 1.0), "discrepancy": ("tab:green", 1.07)}
+QOI_LABELS = {"t_surge": "t_surge", "flow_ratio_window": "flow ratio, 5-s windows",
+              "flow_ratio": "flow ratio, instantaneous"}
+
+
+def plot(table: pd.DataFrame, path: Path) -> None:
+    """Each held-out scene's 95% interval and median of every method, over the process's truth, against D/d:
+    a row per process, a column per QoI; an open marker is an extrapolation in D/d."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import matplotlib.ticker
+
+    processes = list(dict.fromkeys(table.process))
+    fig, axes = plt.subplots(len(processes), len(QOI_LABELS), figsize=(4.2 * len(QOI_LABELS), 2.9 * len(processes)),
+                             squeeze=False, sharex=True)
+    for row, process in zip(axes, processes):
+        for ax, (qoi, label) in zip(row, QOI_LABELS.items()):
+            cells = table[(table.process == process) & (table.qoi == qoi)]
+            ax.axhline(1.0, color="k", lw=0.8)
+            for method, (colour, offset) in METHOD_STYLE.items():
+                m = cells[cells.method == method]
+                x = m.D_over_d * offset
+                ax.vlines(x, m["q2.5"] / m.truth, m["q97.5"] / m.truth, color=colour, lw=2,
+                          label=method if ax is axes[0, 0] else None)
+                for where, face in (("interpolation", colour), ("extrapolation", "white")):
+                    pick = m["where"] == where
+                    ax.plot(x[pick], (m.q50 / m.truth)[pick], "o", ms=4, mfc=face, mec=colour)
+            ax.set_xscale("log")
+            ax.xaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+            ax.set_xticks([5, 10, 20, 50])
+            ax.set_title(f"{process}: {label}", fontsize=9)
+            ax.grid(alpha=0.3)
+        row[0].set_ylabel("prediction / truth")
+    for ax in axes[-1]:
+        ax.set_xlabel("D/d of the held-out scene")
+    axes[0, 0].legend(fontsize=8, title="95% interval", title_fontsize=8)
+    fig.suptitle("Predictions at held-out scenes (SYNTHETIC data; open marker: extrapolation in D/d)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--process", nargs="+", default=["paper", "slow-jet", "resistant-bed"])
@@ -272,6 +320,7 @@ def main(argv=None) -> None:
     table.to_csv(RESULTS / f"{name}.csv", index=False, float_format="%.5g")
     summary = summarize(table)
     summary.to_csv(RESULTS / f"{name}_summary.csv", index=False, float_format="%.4g")
+    plot(table, RESULTS / f"{name}.png")
     (RESULTS / f"{name}.json").write_text(json.dumps(
         {"seconds": round(time.perf_counter() - started, 1), "folds": args.folds, "max_steps": args.max_steps,
          "min_ess": args.min_ess, "processes": args.process, "recording": args.recording}, indent=1) + "\n")

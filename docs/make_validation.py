@@ -84,7 +84,8 @@ BENCHMARKS = [
      "both flow ratios hold the process's truth, and their median width relative to the truth, for interpolation "
      "and extrapolation in D/d apart.",
      "python -m benchmarks.prediction_validation --folds 3",
-     {"tables": ["prediction_validation_summary.csv"], "json": ["prediction_validation.json"]}),
+     {"tables": ["prediction_validation_summary.csv"], "figures": ["prediction_validation.png"],
+      "json": ["prediction_validation.json"]}),
     ("What the cross-validation of a comparison costs",
      "Every variant calibrated once on the bundled SYNTHETIC data, then the K-fold refits by scene behind "
      "compare.csv's elpd on `processes` and on `dask-local:2` and `:4` (2 workers each otherwise): wall time, its "
