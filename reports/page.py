@@ -120,15 +120,18 @@ def page(title, facts, sentences, images, tables=(), *, verdict=(), links=()):
     return "\n".join(parts)
 
 
+#: How the pages name each observable: (one, many).
+OBSERVABLE_NOUNS = {"mass": ("mass", "masses"), "flow_rate": ("flow rate", "flow rates"),
+                    "level_liquid": ("liquid level", "liquid levels"), "level_grains": ("grain level", "grain levels")}
+
+
 def observations_fact(curves) -> str:
     """How many observations of each kind ``curves`` hold, in words: ``1,224 masses, 409 liquid levels``."""
-    words = {"mass": "masses", "flow_rate": "flow rates", "level_liquid": "liquid levels",
-             "level_grains": "grain levels"}
     counts = {}
     for c in curves:
         for name in c.observables:
             counts[name] = counts.get(name, 0) + c.observed(name)[0].size
-    return ", ".join(f"{n:,} {words[name]}" for name, n in counts.items())
+    return ", ".join(f"{n:,} {OBSERVABLE_NOUNS[name][1]}" for name, n in counts.items())
 
 
 def setup_table(scenes, *, listed: int = 8):

@@ -11,15 +11,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .page import number
+from .page import OBSERVABLE_NOUNS, number
 
 #: Below this share of data points inside their 95% posterior-predictive
 #: band, a kind's curves are reported as not fitted: with 95% bands and
 #: tens of points per curve, noise alone rarely takes the share this low.
 MISFIT_COVERAGE = 0.85
-
-#: How the verdict names the observations other than the mass.
-OBSERVABLE_WORDS = {"flow_rate": "flow-rate", "level_liquid": "liquid-level", "level_grains": "grain-level"}
 
 
 def convergence(summary, converged: bool, steps: int) -> tuple[bool, str]:
@@ -43,7 +40,7 @@ def fit(coverage) -> list[tuple[bool, str]]:
     for (kind, seen), rows in coverage.assign(observable=observable).groupby(["kind", "observable"], sort=False):
         share = float(np.average(rows["inside_95%"], weights=rows.points))
         worst = rows.loc[rows["inside_95%"].idxmin()]
-        what = kind if seen == "mass" else f"{kind} {OBSERVABLE_WORDS.get(seen, seen)}"
+        what = kind if seen == "mass" else f"{kind} {OBSERVABLE_NOUNS[seen][0].replace(' ', '-')}"
         if share < MISFIT_COVERAGE:
             lines.append((False, f"The model does not fit the {what} curves: only {share:.0%} of their "
                                  f"{int(rows.points.sum())} points lie inside the 95% posterior-predictive band "

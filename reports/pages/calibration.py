@@ -7,8 +7,8 @@ import pandas as pd
 from .. import calibration as plots
 from .. import verdict
 from ..figures import FigureJob
-from ..page import (SETUP_CAPTION, observations_fact, page, priors_fact, priors_table, setup_table,
-                    synthetic_banner)
+from ..page import (OBSERVABLE_NOUNS, SETUP_CAPTION, observations_fact, page, priors_fact, priors_table,
+                    setup_table, synthetic_banner)
 
 #: Posterior draws behind the fit bands [draws].
 FIT_DRAWS = 200
@@ -53,10 +53,10 @@ def figure_jobs(calibration, draws: int = FIT_DRAWS) -> list[FigureJob]:
         jobs.append(FigureJob(f"Residuals, {kind}", f"calibration_residuals_{kind}.png", plots.residual_plot,
                               (kind, residuals)))
     for kind in dict.fromkeys(c.scene.kind for c in everything):
-        for name, words in verdict.OBSERVABLE_WORDS.items():
-            shown = plots.observable_panels([c for c in everything if c.scene.kind == kind], params, name)
+        for name, (what, _) in OBSERVABLE_NOUNS.items():
+            shown = name != "mass" and plots.observable_panels([c for c in everything if c.scene.kind == kind],
+                                                               params, name)
             if shown:
-                what = words.replace("-", " ")
                 jobs.append(FigureJob(f"Posterior fits, {kind}: the {what}", f"calibration_fit_{kind}_{name}.png",
                                       plots.fit_plot, (kind, shown, None, name)))
                 residuals = plots.observable_residuals([c for c in everything if c.scene.kind == kind], params, name)
