@@ -118,6 +118,31 @@ def compared(tmp_path_factory):
 SCENES = "mixture:8:300,mixture:6.3:100,water:5"
 
 
+def test_a_measured_value_enters_the_discrepancy_as_its_interval_centre(compared):
+    """Each measured 95% interval is read as a Gaussian in log q: its median
+    does not move the learned point (a skewed ratio's median is not its
+    centre), and scaling both ends by f shifts it by log f."""
+    from silo_uq.uq.propagation import draws_from
+
+    comparison, _ = compared
+    variant = str(comparison.table.variant.iloc[0])
+    params = draws_from(comparison.posteriors[variant], "posterior", 400, 1)
+    measured = comparison.measured[comparison.measured.qoi.isin(stats.LEARNED)].copy()
+
+    def points(table):
+        learned = stats.learn(comparison.study.curves, table, params, variant, 5.0, seed=1)
+        return {qoi: d.y for qoi, d in learned.items()}
+
+    base = points(measured)
+    assert "t_surge" in base and all(y.size >= stats.MIN_SCENES for y in base.values())
+    skewed = measured.assign(q50=measured["q2.5"] + 0.1 * (measured["q97.5"] - measured["q2.5"]))
+    for qoi, y in points(skewed).items():
+        np.testing.assert_allclose(y, base[qoi], atol=1e-12)
+    scaled = measured.assign(**{"q2.5": 1.1 * measured["q2.5"], "q97.5": 1.1 * measured["q97.5"]})
+    for qoi, y in points(scaled).items():
+        np.testing.assert_allclose(y, base[qoi] + np.log(1.1), atol=1e-12)
+
+
 @pytest.mark.parametrize("method", stats.METHODS)
 def test_predict_writes_the_prediction_of_each_method(compared, tmp_path, method):
     comparison, folder = compared

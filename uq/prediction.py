@@ -11,9 +11,13 @@ Three methods, from a comparison of variants (``silo-uq compare``):
   of the QoIs).  For a QoI q measured on curves i (``silo-uq surge``, with
   its 95% interval: t_surge and both flow ratios) the relative discrepancy
 
-      y_i = log q_measured,i − log q_model,i
+      y_i = c(measured,i) − c(model,i),
 
-  is a Gaussian process in x = log(D/d): a linear mean μ + s·(x − x̄),
+  c the centre of a 95% interval in log q (the mean of the logarithms of
+  its ends: each interval is read as a Gaussian in log q, its sd from the
+  width and its mean from the same two ends; a measured ratio of two slopes
+  is skewed, and its median sits well below that centre where the flow
+  after the break is short), is a Gaussian process in x = log(D/d): a linear mean μ + s·(x − x̄),
   μ ~ N(0, 0.5²) and s ~ N(0, 0.3²) integrated out (a discrepancy that grows
   with D/d, as a physics that misses a D/d-dependent effect gives, is then
   carried into an extrapolation, with the slope's uncertainty), a
@@ -203,6 +207,11 @@ def log_spread(low, high):
     return interval_sd(np.log(low), np.log(high))
 
 
+def log_centre(low, high):
+    """The mean of a positive quantity's logarithm read off its 95% interval, (log low + log high)/2 [–]."""
+    return 0.5 * (np.log(low) + np.log(high))
+
+
 def stacked_counts(weights, n: int) -> np.ndarray:
     """How many of ``n`` draws each variant gives to a mixture with ``weights`` (largest remainders)."""
     weights = np.clip(np.asarray(weights, dtype=float), 0, None)
@@ -237,8 +246,8 @@ def learn(curves, measured, params, variant: str, window: float, seed: int = 0) 
     """The discrepancy of each QoI of :data:`LEARNED` (qoi → :class:`Discrepancy`) between the measured values of
     the mixture ``curves`` (``measured``: measured.csv, its converged rows) and the model's posterior there
     (``params``: draws with each curve's own parameters, the variant ``variant``); a QoI with fewer than
-    :data:`MIN_SCENES` usable curves has none.  The QoIs of :data:`DECIDED_TOGETHER` learned here share one
-    probability of no discrepancy."""
+    :data:`MIN_SCENES` usable curves has none; a curve whose measured interval reaches 0 or below is not usable.
+    The QoIs of :data:`DECIDED_TOGETHER` learned here share one probability of no discrepancy."""
     from .likelihood import curve_params
     from .measured import model_qois
 
@@ -256,12 +265,12 @@ def learn(curves, measured, params, variant: str, window: float, seed: int = 0) 
             draws = values[qoi][np.isfinite(values[qoi])]
             if c.id not in rows.index or draws.size < 10:
                 continue
-            low, mid, high = rows.loc[c.id, ["q2.5", "q50", "q97.5"]].to_numpy(dtype=float)
-            p_low, p_mid, p_high = np.quantile(draws, [0.025, 0.5, 0.975])
+            low, high = rows.loc[c.id, ["q2.5", "q97.5"]].to_numpy(dtype=float)
+            p_low, p_high = np.quantile(draws, [0.025, 0.975])
             if min(low, p_low) <= 0:
                 continue
             x.append(np.log(c.scene.aperture / c.scene.grain))
-            y.append(np.log(mid) - np.log(p_mid))
+            y.append(log_centre(low, high) - log_centre(p_low, p_high))
             variance.append(log_spread(low, high) ** 2 + log_spread(p_low, p_high) ** 2)
         if len(x) >= MIN_SCENES:
             found[qoi] = fit_discrepancy(x, y, variance, seed=seed + j)
