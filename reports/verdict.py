@@ -107,6 +107,8 @@ def comparison(table, adequacy, runs, first=None, by_curve=None) -> list[tuple[b
         if str(row.warning).lower() == "true":
             lines.append((False, f"The {_estimate(table)} of {row.variant} is unreliable: "
                                  + _unreliable(row, adequacy, by_curve) + "."))
+    if by_curve is not None and any(str(r.warning).lower() == "true" for r in table.itertuples()):
+        lines += reliable_ranking(by_curve, list(table.variant), refitted=bool(getattr(table.iloc[0], "refits", 0)))
     for run in runs.itertuples():
         if not run.converged:
             lines.append((False, f"The MCMC of {run.variant} did NOT converge in {run.steps:,} steps: its elpd and "
@@ -120,6 +122,29 @@ def comparison(table, adequacy, runs, first=None, by_curve=None) -> list[tuple[b
         else:
             lines.append((True, f"{variant} reproduces the measured surge time and flow ratio of every curve."))
     return lines + [(None, next_step(table, adequacy, runs))]
+
+
+def reliable_ranking(by_curve, ranked, refitted: bool = False) -> list[tuple[None, str]]:
+    """The ranking of the variants on the curves whose estimate every variant
+    can weigh (Pareto k ≤ 0.7 under each; ``by_curve``: elpd_by_curve.csv),
+    and whether it is ``ranked``'s (the table's order); none if no curve is
+    reliable under every variant, or every curve is.  With ``refitted`` (a
+    K-fold estimate) it says that the others' held-out densities are biased
+    low: the log of a mean of importance weights, whose expectation grows with
+    the number of draws where a few draws carry the mean."""
+    k = by_curve.pivot_table(index="curve", columns="variant", values="pareto_k")
+    elpd = by_curve.pivot_table(index="curve", columns="variant", values="elpd")
+    reliable = k.index[(k <= 0.7).all(axis=1)]
+    if not len(reliable) or len(reliable) == len(k):
+        return []
+    totals = elpd.loc[reliable, ranked].sum().sort_values(ascending=False)
+    order = list(totals.index)
+    same = "the same order" if order == list(ranked) else "another order than the table's"
+    return [(None, f"On the {len(reliable)} of {len(k)} curves that every variant's estimate can weigh (Pareto k ≤ "
+                   f"0.7), the ranking is {', '.join(order)} ({same}; {order[0]} by {number(totals.iloc[0] - totals.iloc[1])} "
+                   f"above {order[1]})."
+                   + (" Where k is far above 0.7 a held-out density is biased low (its expectation grows with the "
+                      "number of draws)." if refitted else ""))]
 
 
 def _unreliable(row, adequacy, by_curve) -> str:

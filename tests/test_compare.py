@@ -86,9 +86,13 @@ def test_the_verdict_names_the_estimate_and_the_curves_it_cannot_weigh():
                           "estimate": ["psis-loo by curve"] * 2, "refits": [0, 0], "refits_converged": [0, 0]})
     adequacy = pd.DataFrame({"variant": ["paper"] * 3 + ["viscous_jet"] * 3, "curve": ["a", "b", "c"] * 2,
                              "pareto_k_max": [0.75, 1.31, 0.2, 0.3, 0.4, 0.5], "verdict": ["ok"] * 6})
-    by_curve = adequacy.rename(columns={"pareto_k_max": "pareto_k"})[["variant", "curve", "pareto_k"]]
+    by_curve = adequacy.rename(columns={"pareto_k_max": "pareto_k"})[["variant", "curve", "pareto_k"]].assign(
+        elpd=[5.0, 30.0, 2.0, 6.0, 3.0, 4.0])
     runs = pd.DataFrame({"variant": ["paper", "viscous_jet"], "converged": [True, True], "steps": [10, 10]})
     lines = verdict_lines(table, adequacy, runs, by_curve=by_curve)
+    # only curve c is weighed reliably under both variants, and there viscous_jet is ahead
+    assert (None, "On the 1 of 3 curves that every variant's estimate can weigh (Pareto k ≤ 0.7), the ranking is "
+                  "viscous_jet, paper (another order than the table's; viscous_jet by 2 above paper).") in lines
     assert lines[0] == (True, "The data prefer paper: its elpd (psis-loo by curve) is 6 above viscous_jet's "
                               "(se of the difference 1).")
     bad = [text for ok, text in lines if ok is False]
@@ -96,9 +100,14 @@ def test_the_verdict_names_the_estimate_and_the_curves_it_cannot_weigh():
     assert "(the largest 1.31, b)" in bad[0]
     assert "--folds 5" in next_step(table, adequacy, runs)
     kfold = table.assign(estimate="5-fold by scene", refits=[5, 5], refits_converged=[3, 5])
-    bad = [text for ok, text in verdict_lines(kfold, adequacy, runs, by_curve=by_curve) if ok is False]
+    kfold_lines = verdict_lines(kfold, adequacy, runs, by_curve=by_curve)
+    assert any(ok is None and "biased low" in text for ok, text in kfold_lines)
+    bad = [text for ok, text in kfold_lines if ok is False]
     assert bad[0].startswith("The 5-fold by scene of paper is unreliable: 2 of its 5 refits did not converge; 2 of 3")
     assert "larger --max-steps, so that every refit converges" in next_step(kfold, adequacy, runs)
+    reliable = by_curve.assign(pareto_k=0.1)  # every estimate reliable: no second ranking
+    assert not any("every variant's estimate can weigh" in text
+                   for _, text in verdict_lines(table.assign(warning=False), adequacy, runs, by_curve=reliable))
 
 
 @pytest.fixture(scope="module")
