@@ -27,7 +27,8 @@ of the break) and instantaneous flow ratio.  A held-out scene extrapolates
 when its D/d lies outside the others'.  Writes
 ``benchmarks/results/prediction_validation.csv`` (every fold) and
 ``prediction_validation_summary.csv`` (coverage and median width per
-process, method, QoI, interpolation or extrapolation) and
+process, method, QoI, interpolation or extrapolation; the json gives the
+longest ``predict`` of one scene after its compare) and
 ``prediction_validation.png`` (every held-out interval over its truth,
 against D/d); each fold's
 comparison is kept in ``prediction_validation_folds/`` (not committed), so a
@@ -222,14 +223,17 @@ def run(process: str, recording: str, n_folds: int, max_steps: int, min_ess: flo
         preferred, unconverged = str(comparison.table.variant.iloc[0]), _unconverged(comparison)
         steps = max(int(idata.attrs["steps"]) for idata in comparison.posteriors.values())
         for method in METHODS:
+            began = time.perf_counter()
             table = workflow.run_prediction(comparison.study, comparison, [scenes[held]], method).table.set_index(
                 "qoi")
+            seconds = time.perf_counter() - began
             for qoi, truth in truths[held].items():
                 lo, mid, hi = table.loc[qoi, ["q2.5", "q50", "q97.5"]]
                 rows.append({"process": process, "recording": recording, "held_out": held,
                              "D_over_d": float(np.exp(x)), "where": where, "qoi": qoi, "method": method, "truth": truth, "q2.5": lo, "q50": mid, "q97.5": hi,
                              "inside": bool(lo <= truth <= hi), "relative_width": (hi - lo) / truth,
-                             "preferred": preferred, "converged": not unconverged, "steps": steps})
+                             "preferred": preferred, "converged": not unconverged, "steps": steps,
+                             "predict_s": seconds})
         print(f"{case}: {held} held out ({where}), {time.perf_counter() - started:.0f} s, preferred "
               f"{preferred}, unconverged {unconverged}", flush=True)
     return rows
@@ -323,7 +327,8 @@ def main(argv=None) -> None:
     plot(table, RESULTS / f"{name}.png")
     (RESULTS / f"{name}.json").write_text(json.dumps(
         {"seconds": round(time.perf_counter() - started, 1), "folds": args.folds, "max_steps": args.max_steps,
-         "min_ess": args.min_ess, "processes": args.process, "recording": args.recording}, indent=1) + "\n")
+         "min_ess": args.min_ess, "processes": args.process, "recording": args.recording,
+         "predict_seconds_max": round(float(table.predict_s.max()), 2)}, indent=1) + "\n")
     print(summary.to_string(index=False))
 
 
