@@ -138,11 +138,10 @@ def reliable_ranking(by_curve, ranked, refitted: bool = False) -> list[tuple[Non
     if not len(reliable) or len(reliable) == len(k):
         return []
     totals = elpd.loc[reliable, ranked].sum().sort_values(ascending=False)
-    order = list(totals.index)
+    order, gap = list(totals.index), number(totals.iloc[0] - totals.iloc[1])
     same = "the same order" if order == list(ranked) else "another order than the table's"
     return [(None, f"On the {len(reliable)} of {len(k)} curves that every variant's estimate can weigh (Pareto k ≤ "
-                   f"0.7), the ranking is {', '.join(order)} ({same}; {order[0]} by {number(totals.iloc[0] - totals.iloc[1])} "
-                   f"above {order[1]})."
+                   f"0.7), the ranking is {', '.join(order)} ({same}; {order[0]} by {gap} above {order[1]})."
                    + (" Where k is far above 0.7 a held-out density is biased low (its expectation grows with the "
                       "number of draws)." if refitted else ""))]
 
