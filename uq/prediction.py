@@ -17,12 +17,12 @@ Three methods, from a comparison of variants (``silo-uq compare``):
   its ends: each interval is read as a Gaussian in log q, its sd from the
   width and its mean from the same two ends; a measured ratio of two slopes
   is skewed, and its median sits well below that centre where the flow
-  after the break is short), is a Gaussian process in x = log(D/d): a linear mean μ + s·(x − x̄),
-  μ ~ N(0, 0.5²) and s ~ N(0, 0.3²) integrated out (a discrepancy that grows
-  with D/d, as a physics that misses a D/d-dependent effect gives, is then
-  carried into an extrapolation, with the slope's uncertainty), a
-  squared-exponential kernel σ_f² exp(−(x − x')²/2ℓ²),
-  and a scene-to-scene scatter τ (what differs between fills at one D/d),
+  after the break is short), is a Gaussian process in x = log(D/d): a
+  linear mean μ + s·(x − x̄), μ ~ N(0, 0.5²) and s ~ N(0, 0.3²)
+  integrated out (a discrepancy that grows with D/d, as a physics that
+  misses a D/d-dependent effect gives, is then carried into an
+  extrapolation, with the slope's uncertainty), a squared-exponential
+  kernel σ_f² exp(−(x − x')²/2ℓ²), and a scene-to-scene scatter τ (what differs between fills at one D/d),
   plus each point's own variance (the measured and the model's spread, each
   read off its 95% interval).  The hyperparameters (σ_f, ℓ, τ) are
   integrated over their posterior on a grid, with weakly informative priors
