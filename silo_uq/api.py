@@ -278,14 +278,17 @@ def sobol(scenes=None, priors=None, qoi="t_surge", *, variant: str | None = None
     variant : str, optional
         Model variant of the physics (default: the scenes' own, if they share one, else "paper").
     seed : int
+        Seed of the Sobol sequence's scrambling and of the bootstrap.
     n, n_max : int
         Starting and largest base sample N (powers of two).
     tol : float
-        Target widest 95% half-width of any total index.
+        Target widest 95% half-width of any total index [–].
     time_resolved : bool
         Also the indices of M(t) and Q(t).
     workers : int
+        Processes of this machine that share the work (default 1 here; the commands' ``--workers`` default is 2).
     progress : bool
+        Report progress on stderr.
 
     Returns
     -------
@@ -320,10 +323,13 @@ def measure_surge(curves, priors=None, *, seed: int = 2018, window: float | None
     priors : PriorSet or path, optional
         The observation model (noise model, ``t0`` and ``tcorr_<kind>`` priors).
     seed : int
+        Seed of the measurement's sampling.
     window : float, optional
         Width [s] of the mean flow rates either side of the break (default 5).
     workers : int
+        Processes of this machine that share the work (default 1 here; the commands' ``--workers`` default is 2).
     progress : bool
+        Report progress on stderr.
 
     Returns
     -------
@@ -352,9 +358,11 @@ def compare(curves, priors=None, variants="all", *, seed: int = 2018, max_steps:
     priors : PriorSet or path, optional
         Priors of every variant's parameters.
     variants : sequence of str or "all"
+        At least two variants of the mixture physics (``model.registry``).
     seed : int
+        Seed of every random step.
     max_steps, min_ess
-        When each chain stops.
+        When each chain stops: the step budget, and the bulk ESS every parameter must reach.
     measured : MeasuredQois, DataFrame or path, optional
         Measured QoIs observed beside the curves by every variant (:func:`read_measured`).
     surge : DataFrame or path, optional
@@ -362,7 +370,9 @@ def compare(curves, priors=None, variants="all", *, seed: int = 2018, max_steps:
     folds : int
         Folds of scenes refitted where PSIS-LOO by curve is unreliable (0: never refit; docs/guide/variants.md).
     workers : int
+        Processes of this machine that share the work (default 1 here; the commands' ``--workers`` default is 2).
     progress : bool
+        Report progress on stderr.
 
     Returns
     -------
