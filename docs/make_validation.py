@@ -83,7 +83,8 @@ BENCHMARKS = [
      "scenes, then each method of `predict` at the held-out one. How often the 95% intervals of t_surge and of "
      "both flow ratios hold the process's truth, and their median width relative to the truth, for interpolation "
      "and extrapolation in D/d apart.",
-     "python -m benchmarks.prediction_validation --folds 3",
+     "python -m benchmarks.prediction_validation --folds 5 --process slow-jet resistant-bed; "
+     "python -m benchmarks.prediction_validation --folds 3  # reports every fold computed",
      {"tables": ["prediction_validation_summary.csv"], "figures": ["prediction_validation.png"],
       "json": ["prediction_validation.json"]}),
     ("What the cross-validation of a comparison costs",
