@@ -83,6 +83,11 @@ def claims(table) -> list[tuple[bool, str]]:
     return lines
 
 
+def _warned(table) -> list[str]:
+    """The variants whose elpd estimate warns (compare.csv's ``warning``, read back as text or bool)."""
+    return [r.variant for r in table.itertuples() if str(r.warning).lower() == "true"]
+
+
 def _estimate(table) -> str:
     """How compare.csv's elpd was estimated (its ``estimate`` column; pointwise PSIS-LOO for a table without)."""
     return str(table["estimate"].iloc[0]) if "estimate" in table else "PSIS-LOO"
@@ -103,12 +108,14 @@ def comparison(table, adequacy, runs, first=None, by_curve=None) -> list[tuple[b
               f"The data prefer {best.variant}: its elpd ({_estimate(table)}) is {number(gap)} above "
               f"{second.variant}'s (se of the difference {number(second.dse)}"
               + ("" if clear else "; not a clear preference") + ").")]
+    warned = _warned(table)
     for row in table.itertuples():
-        if str(row.warning).lower() == "true":
+        if row.variant in warned:
             lines.append((False, f"The {_estimate(table)} of {row.variant} is unreliable: "
                                  + _unreliable(row, adequacy, by_curve) + "."))
-    if by_curve is not None and any(str(r.warning).lower() == "true" for r in table.itertuples()):
-        lines += reliable_ranking(by_curve, list(table.variant), refitted=bool(getattr(table.iloc[0], "refits", 0)))
+    if by_curve is not None and warned:
+        lines += reliable_ranking(by_curve, list(table.variant),
+                                  refitted=not _estimate(table).lower().startswith("psis"))
     for run in runs.itertuples():
         if not run.converged:
             lines.append((False, f"The MCMC of {run.variant} did NOT converge in {run.steps:,} steps: its elpd and "
@@ -185,7 +192,7 @@ def next_step(table, adequacy, runs) -> str:
     misfit = {v: set(rows.curve[rows.verdict == "misfit"]) for v, rows in adequacy.groupby("variant", sort=False)}
     best, second = table.iloc[0], table.iloc[1]
     clear = second.elpd_diff > 2 * second.dse
-    unreliable = [r.variant for r in table.itertuples() if str(r.warning).lower() == "true"]
+    unreliable = _warned(table)
     if unreliable:
         estimate = _estimate(table)
         if estimate.lower().startswith("psis"):

@@ -202,14 +202,9 @@ def probability_none(log_bayes: float) -> float:
     return float(np.exp(-np.logaddexp(0.0, log_odds)))
 
 
-def log_spread(low, high):
-    """The sd of a positive quantity's logarithm read off its 95% interval [–]."""
-    return interval_sd(np.log(low), np.log(high))
-
-
-def log_centre(low, high):
-    """The mean of a positive quantity's logarithm read off its 95% interval, (log low + log high)/2 [–]."""
-    return 0.5 * (np.log(low) + np.log(high))
+def log_gaussian(low, high):
+    """(mean, sd) [–] of the Gaussian in the logarithm of a positive quantity whose 95% interval is [low, high]."""
+    return 0.5 * (np.log(low) + np.log(high)), interval_sd(np.log(low), np.log(high))
 
 
 def stacked_counts(weights, n: int) -> np.ndarray:
@@ -270,8 +265,9 @@ def learn(curves, measured, params, variant: str, window: float, seed: int = 0) 
             if min(low, p_low) <= 0:
                 continue
             x.append(np.log(c.scene.aperture / c.scene.grain))
-            y.append(log_centre(low, high) - log_centre(p_low, p_high))
-            variance.append(log_spread(low, high) ** 2 + log_spread(p_low, p_high) ** 2)
+            (centre, sd), (p_centre, p_sd) = log_gaussian(low, high), log_gaussian(p_low, p_high)
+            y.append(centre - p_centre)
+            variance.append(sd**2 + p_sd**2)
         if len(x) >= MIN_SCENES:
             found[qoi] = fit_discrepancy(x, y, variance, seed=seed + j)
     together = [qoi for qoi in DECIDED_TOGETHER if qoi in found]
