@@ -494,6 +494,52 @@ def test_the_timing_drag_is_reversible_with_its_jacobian():
     np.testing.assert_allclose(pinned(forward), pinned(Z), rtol=1e-12)
 
 
+def test_opening_time_weights_are_the_slope_of_t0_on_the_pinned_time_among_draws():
+    """A curve whose t0 follows −f(θ) in the draws (the data pin its surge)
+    gets weight 1, one whose t0 ignores f weight 0, one that follows half
+    of it 0.5."""
+    from silo_uq.uq.sampler.moves import TimingDrag, timing_weights
+
+    rng = np.random.default_rng(3)
+    curves = three_curves(rng)
+    post = Posterior(Likelihood(curves, gauge_priors()), gauge_priors())
+    timing = TimingDrag(post, range(len(curves)))
+    center = post.priors.to_unconstrained(post.priors.ppf(np.full((1, len(post.names)), 0.5)))
+    Z = np.repeat(center, 600, axis=0)
+    physics = [post.names.index(n) for n in ("C", "kozeny", "Cd")]
+    Z[:, physics] += rng.normal(0, 0.05, (600, 3))
+    f = timing.pinned_times(Z)
+    X = post.priors.from_unconstrained(Z)[0]
+    for k, follows in enumerate((1.0, 0.0, 0.5)):
+        X[:, timing.columns[k]] = 4.0 - follows * (f[:, k] - f[:, k].mean()) + rng.normal(0, 0.01, 600)
+    weights = timing_weights(post, post.priors.to_unconstrained(X))
+    np.testing.assert_allclose([weights[c] for c in timing.columns], [1.0, 0.0, 0.5], atol=0.02)
+
+
+def test_a_refit_takes_the_opening_time_weights_from_the_chain(tmp_path):
+    """The chain store after a refit holds the weights among evenly spaced
+    draws of the chain's second half before it, which the next schedule uses."""
+    from silo_uq.uq.sampler import run as calibration
+    from silo_uq.uq.sampler.chainstore import ResumableBackend
+    from silo_uq.uq.sampler.schedule import TIMING_DRAWS, describe_moves, opening_time_weights
+    from silo_uq.uq.sampler.moves import timing_weights
+
+    rng = np.random.default_rng(8)
+    post = Posterior(Likelihood(three_curves(rng), gauge_priors()), gauge_priors())
+    first_refit = calibration.ADAPT_AT_PER_CURVE[0]
+    result = calibration.calibrate(post, seed=2, max_steps=first_refit + 50, min_ess=10 ** 6,
+                                   store=tmp_path / "c.h5")
+    stamp = calibration.fingerprint(post, result.samples.shape[1], 2, "map") | {"moves": describe_moves()}
+    stored = ResumableBackend.load(tmp_path / "c.h5", stamp)
+    assert int(stored.extras["adapted_at"]) == first_refit
+    chain = stored.get_chain()[first_refit // 2:first_refit]  # unconstrained, as the sampler moves it
+    flat = chain.reshape(-1, chain.shape[-1])
+    pick = np.linspace(0, flat.shape[0] - 1, min(TIMING_DRAWS, flat.shape[0])).round().astype(int)
+    expected = timing_weights(post, flat[pick])
+    assert opening_time_weights(stored.extras, post) == expected
+    assert len(expected) == 3 and all(np.isfinite(list(expected.values())))
+
+
 class _Fixed:
     """A random source that gives set values: the move's width and step draws."""
 

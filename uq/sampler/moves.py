@@ -66,10 +66,10 @@ class TimingDrag:
     physics of its discharge: when a move changes θ to θ',
     t0 → t0 − w·(f(θ') − f(θ)), f the model's time from the opening to the
     surge (a mixture: the jump of the flow rate) or to the end of the
-    discharge (the others), and w the slope of t0 on f under the Gaussian
-    approximation (:func:`timing_weights`): 1 where the data pin the surge or
-    the end and hide the opening (a fine-grain mixture in correlated noise),
-    0 where they pin the opening.  A linear drag cannot follow f where it is
+    discharge (the others), and w the slope of t0 on f among posterior draws
+    (:func:`timing_weights`): 1 where the data pin the surge or the end and
+    hide the opening (a fine-grain mixture in correlated noise), 0 where
+    they pin the opening.  A linear drag cannot follow f where it is
     far from linear in θ (the fine-grain mixtures' t0 against the Kozeny
     constant).
 
@@ -123,14 +123,18 @@ class TimingDrag:
         return proposal, factor
 
 
-def timing_weights(posterior, mean, cov, draws: int = 400) -> dict:
+def timing_weights(posterior, Z) -> dict:
     """Per opening-time column, the slope w of t0 on f (see
-    :class:`TimingDrag`) among ``draws`` draws of N(``mean``, ``cov``) (a
-    fixed seed: the same weights for the same approximation): −Cov(t0, f)/Var(f)."""
+    :class:`TimingDrag`) among the draws ``Z`` (unconstrained rows):
+    −Cov(t0, f)/Var(f), 0 where fewer than 10 draws have both.
+
+    Draws of the chain itself give the slope along the posterior's ridge.
+    Draws of a Gaussian approximation leave the ridge, where f spreads far
+    more than t0 follows, and give a slope diluted towards 0 (a mixture
+    whose data pin the surge: 0.2 from Gaussian draws, 1.0 from the chain's)."""
     timing = TimingDrag(posterior, range(len(posterior.likelihood.curves)))
     if not timing:
         return {}
-    Z = np.random.default_rng(0).multivariate_normal(mean, cov, size=draws)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         f = timing.pinned_times(Z)
         t0 = posterior.priors.from_unconstrained(Z)[0][:, timing.columns]

@@ -101,6 +101,32 @@ def proposal_shape(extras, posterior: Posterior) -> GaussianMixture:
     return fitted.scaled(PROPOSAL_WIDTH)
 
 
+#: Draws behind the opening times' weights (:func:`~uq.sampler.moves.timing_weights`): of the Gaussian
+#: approximation before the chain has any, then evenly spaced draws of the chain at each refit (or of the draws a
+#: chain started from).
+TIMING_DRAWS = 1000
+
+
+def record_timing_weights(extras: dict, posterior: Posterior, draws) -> None:
+    """Store in ``extras`` the opening times' weights among ``draws`` (unconstrained rows of the chain, or of the
+    draws it starts from; at most :data:`TIMING_DRAWS`, evenly spaced), as an (m, 2) array of [column, weight]."""
+    draws = np.asarray(draws)
+    pick = np.linspace(0, draws.shape[0] - 1, min(TIMING_DRAWS, draws.shape[0])).round().astype(int)
+    weights = timing_weights(posterior, draws[pick])
+    if weights:
+        extras["timing_weights"] = np.array(list(weights.items()), dtype=float)
+
+
+def opening_time_weights(extras, posterior: Posterior) -> dict:
+    """The opening times' weights of the schedule: those stored by :func:`record_timing_weights`, else among
+    :data:`TIMING_DRAWS` draws of the Gaussian approximation (a fixed seed: the same weights for the same one)."""
+    if "timing_weights" in extras:
+        return {int(column): float(w) for column, w in extras["timing_weights"]}
+    draws = np.random.default_rng(0).multivariate_normal(extras["laplace_mean"], extras["laplace_cov"],
+                                                         size=TIMING_DRAWS)
+    return timing_weights(posterior, draws)
+
+
 #: The weights of the default schedule (:func:`default_moves`), by the
 #: posterior's shape: shared coordinates only, before and after a Gaussian
 #: approximation is known (a share of prior draws where the physics may
@@ -148,7 +174,7 @@ def default_moves(extras, posterior: Posterior) -> list:
     independent = PerCurveMove(posterior, own, posterior.column_curve, _curve_scales(posterior, cov, walk=False),
                                center=lambda Z: drag.location(mean, Z),
                                walk=_curve_scales(posterior, cov, walk=True), walk_share=CURVE_WALK_SHARE)
-    weights = timing_weights(posterior, mean, cov)
+    weights = opening_time_weights(extras, posterior)
     blocks = []
     for block, curves, hyper in zip(posterior.shared_blocks, posterior.block_curves, posterior.hyper_only):
         # The hyperparameters move alone: φ of each fill is pinned by its curve's initial mass, so their
@@ -192,5 +218,6 @@ def describe_moves(moves=None) -> list:
     weights (:data:`DEFAULT_WEIGHTS`) and the shape of its proposals (:func:`proposal_shape`)."""
     if moves is None:
         return [f"{default_moves.__module__}.{default_moves.__qualname__}", DEFAULT_WEIGHTS,
-                {"proposal_shape": "gaussian mixture", "proposal_width": PROPOSAL_WIDTH}]
+                {"proposal_shape": "gaussian mixture", "proposal_width": PROPOSAL_WIDTH,
+                 "opening_time_weights": "chain draws"}]
     return [[f"{type(move).__module__}.{type(move).__qualname__}", float(weight)] for move, weight in moves]
