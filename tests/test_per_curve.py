@@ -323,7 +323,7 @@ def test_a_variants_parameter_that_can_stop_acting_is_drawn_from_its_prior():
     assert [[post.names[j] for j in move.columns] for move, _ in drawn] == [["jet_grains"]]
 
 
-def test_a_gibbs_sweep_keeps_each_walkers_log_probability_exact():
+def test_a_gibbs_sweep_keeps_each_walkers_log_probability_exact(monkeypatch):
     """Each walker's log-probability after a sweep equals the posterior's,
     also through the hyperparameter block, whose moves evaluate the priors
     only (the likelihood terms carried over)."""
@@ -340,6 +340,17 @@ def test_a_gibbs_sweep_keeps_each_walkers_log_probability_exact():
 
     hyper = [(move, curves) for move, curves, prior_only in sweep.blocks if prior_only]
     assert [[post.names[j] for j in move.block] for move, _ in hyper] == [["phi_mu", "phi_sd"]]
+    # with three curves each physics block moves again jointly with its curves' own coordinates
+    own = set(post.names[j] for j in post.curve_columns)
+    joint = [sorted(post.names[j] for j in move.block) for move, _, _ in sweep.blocks
+             if own & {post.names[j] for j in move.block}]
+    assert joint and all(any(n in own for n in b) and any(n not in own for n in b) for b in joint), joint
+    assert {"kozeny", "t0[mixture1]", "phi[mixture1]"} <= set(sum(joint, []))
+    from silo_uq.uq.sampler import schedule
+
+    monkeypatch.setattr(schedule, "JOINT_MAX_COORDINATES", 3)  # more than that many: no joint move
+    fewer = next(m for m, _ in _moves({"laplace_mean": z, "laplace_cov": cov}, post) if isinstance(m, GibbsSweep))
+    assert len(fewer.blocks) == len(sweep.blocks) - len(joint)
     coords = initial_walkers(post, 12, rng, "map", z, cov)
     state = State(coords, log_prob=post(coords))
     model_stub = type("Model", (), {"random": np.random.RandomState(0)})
@@ -422,7 +433,7 @@ def test_a_far_off_gaussian_approximation_is_refitted_from_the_chain(monkeypatch
     """Where the Laplace approximation is far off (an optimizer stopped at a
     kink: lab-like seed 1), the refits at ADAPT_AT_PER_CURVE take the
     proposals from the chain: started from an approximation shifted by 2 sd
-    and 4× too narrow, the kept chain begins after the last refit and its
+    and 4× too narrow, the kept chain begins after a refit and its
     posterior matches a run from the right approximation (two water curves
     opening at their own t0: C_d, σ, tcorr and the t0s)."""
     from silo_uq.uq.sampler import run as calibration
@@ -441,7 +452,8 @@ def test_a_far_off_gaussian_approximation_is_refitted_from_the_chain(monkeypatch
     monkeypatch.setattr(calibration, "map_and_laplace", lambda p: (z + 2 * sd, cov / 16))
     off = calibration.calibrate(post, seed=1, max_steps=3000, min_ess=400)
     assert right.converged and off.converged, (right.notes, off.notes)
-    assert off.burn >= calibration.ADAPT_AT_PER_CURVE[-1]
+    assert off.burn >= calibration.ADAPT_AT_PER_CURVE[0]  # the kept chain begins after a refit (the second
+    # is skipped where the chain expects to converge before it would gain from it)
     a, b = (r.samples.reshape(-1, len(post.names)) for r in (right, off))
     scale = a.std(axis=0)
     shift = np.abs(np.median(a, axis=0) - np.median(b, axis=0)) / scale

@@ -12,8 +12,9 @@ it is a Metropolis-within-Gibbs sweep (:class:`~uq.sampler.moves.GibbsSweep`):
 the shared parameters in blocks (each kind's physics, its noise, the
 hyperparameters) from the Gaussian approximation's conditional, carrying
 the per-curve ones along their regression on them, each curve's opening
-time along the physics of its discharge, and every curve's own coordinates
-at once, each curve accepted on its own likelihood; and differential
+time along the physics of its discharge (with few curves, each physics
+block again jointly with its curves' own coordinates), and every curve's
+own coordinates at once, each curve accepted on its own likelihood; and differential
 evolution of the shared coordinates dragging the curves' along.
 """
 from __future__ import annotations
@@ -99,6 +100,14 @@ def proposal_shape(extras, posterior: Posterior) -> GaussianMixture:
         fitted = GaussianMixture.single(extras["laplace_mean"][shared],
                                         np.atleast_2d(extras["laplace_cov"])[np.ix_(shared, shared)])
     return fitted.scaled(PROPOSAL_WIDTH)
+
+
+#: The most coordinates of the joint proposal of a physics block with the own coordinates (t0, φ) of the curves it
+#: moves, from the Gaussian approximation's conditional given everything else.  Where a fill's φ and the bed's
+#: resistance pin each other (a mixture's ridge) a move of the physics that carries φ along its linear regression
+#: is seldom accepted, and a joint one is; in more dimensions an independence proposal is seldom accepted at all
+#: and costs an evaluation of the block's curves each sweep (35 curves: 39% more per step).
+JOINT_MAX_COORDINATES = 12
 
 
 #: Draws behind the opening times' weights (:func:`~uq.sampler.moves.timing_weights`): of the Gaussian
@@ -194,6 +203,10 @@ def default_moves(extras, posterior: Posterior) -> list:
         carried = [] if noise else np.setdiff1d(own[np.isin(posterior.column_curve, curves)], timing.columns)
         blocks.append((IndependenceMove(shape, block=block, given=np.setdiff1d(shared, block), columns=shared,
                                         drag=drag.restricted(block, carried), timing=timing), curves, hyper))
+        joint = np.concatenate([block, own[np.isin(posterior.column_curve, curves)]])
+        if not noise and joint.size <= JOINT_MAX_COORDINATES:
+            blocks.append((IndependenceMove(GaussianMixture.single(mean, cov).scaled(PROPOSAL_WIDTH), block=joint,
+                                            given=np.setdiff1d(np.arange(mean.size), joint)), curves, hyper))
     # A parameter the data may leave at its prior is drawn from it as well (its own block of the sweep).
     blocks += [(PriorDraw(posterior.priors, [j]), curves, False) for j, curves in posterior.prior_drawn]
     # Each population's spread with its members scaled along (the funnel of few fills, see the move), and its
@@ -219,5 +232,5 @@ def describe_moves(moves=None) -> list:
     if moves is None:
         return [f"{default_moves.__module__}.{default_moves.__qualname__}", DEFAULT_WEIGHTS,
                 {"proposal_shape": "gaussian mixture", "proposal_width": PROPOSAL_WIDTH,
-                 "opening_time_weights": "chain draws"}]
+                 "opening_time_weights": "chain draws", "joint_max_coordinates": JOINT_MAX_COORDINATES}]
     return [[f"{type(move).__module__}.{type(move).__qualname__}", float(weight)] for move, weight in moves]
