@@ -35,9 +35,10 @@ comparison is kept in ``prediction_validation_folds/`` (not committed), so a
 rerun changes the methods without running the MCMC again::
 
     python -m benchmarks.prediction_validation [--process paper slow-jet resistant-bed] [--folds N]
-        [--recording simple|lablike]
+        [--recording simple|lablike] [--cached]
 
-(the lab-like recording writes ``prediction_validation_lablike*``).
+(the lab-like recording writes ``prediction_validation_lablike*``; ``--cached`` reports the folds in the
+cache only, without computing the missing ones).
 """
 from __future__ import annotations
 
@@ -189,7 +190,7 @@ def comparison_of(case, held, curves, priors, surge, max_steps, min_ess):
     return workflow.read_comparison(folder)
 
 
-def run(process: str, recording: str, n_folds: int, max_steps: int, min_ess: float) -> list[dict]:
+def run(process: str, recording: str, n_folds: int, max_steps: int, min_ess: float, cached: bool = False) -> list[dict]:
     import silo_uq as su
     from silo_uq import priors as bundled
     from silo_uq import workflow
@@ -214,7 +215,8 @@ def run(process: str, recording: str, n_folds: int, max_steps: int, min_ess: flo
         surge.to_csv(measured, index=False)
     print(f"{case}: surge of {len(curves)} curves in {time.perf_counter() - started:.0f} s", flush=True)
     done = sorted(p.name for p in (FOLDS / case).iterdir() if (p / "compare.csv").is_file())
-    for held in dict.fromkeys(folds(scenes, n_folds) + done):  # every fold computed before is reported too
+    # every fold computed before is reported too; with ``cached`` only those
+    for held in dict.fromkeys(([] if cached else folds(scenes, n_folds)) + done):
         started = time.perf_counter()
         comparison = comparison_of(case, held, curves, priors, surge, max_steps, min_ess)
         others = np.log([scenes[c].aperture / scenes[c].grain for c in scenes if c != held])
@@ -310,6 +312,8 @@ def main(argv=None) -> None:
                              "are reported too")
     parser.add_argument("--recording", choices=("simple", "lablike"), default="simple",
                         help="1-s readings with independent noise, or as a tared gauge records (the gauge priors)")
+    parser.add_argument("--cached", action="store_true",
+                        help="report the folds already in the cache only (no new MCMC)")
     parser.add_argument("--max-steps", type=int, default=4000)
     parser.add_argument("--min-ess", type=float, default=300)
     args = parser.parse_args(argv)
@@ -317,7 +321,7 @@ def main(argv=None) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         rows = [row for process in args.process
-                for row in run(process, args.recording, args.folds, args.max_steps, args.min_ess)]
+                for row in run(process, args.recording, args.folds, args.max_steps, args.min_ess, args.cached)]
     table = pd.DataFrame(rows)
     RESULTS.mkdir(exist_ok=True)
     name = "prediction_validation" + ("" if args.recording == "simple" else f"_{args.recording}")

@@ -87,6 +87,16 @@ BENCHMARKS = [
      "python -m benchmarks.prediction_validation --folds 3  # reports every fold computed",
      {"tables": ["prediction_validation_summary.csv"], "figures": ["prediction_validation.png"],
       "json": ["prediction_validation.json"]}),
+    ("Predictions at held-out scenes, recorded as a gauge records",
+     "As above, with the two processes no variant contains recorded as a tared gauge records them "
+     "(`data/make_lablike.py`: a flat start before the opening, a tare, OU noise, a packing fraction per fill, "
+     "rounding) and calibrated under `priors/gauge.toml`; each truth is at its own fill's packing fraction, which "
+     "a prediction for a new fill does not know. The folds are costly (about an hour each on 2 cores); the "
+     "command resumes from the fold cache, and `--cached` reports the folds computed so far.",
+     "python -m benchmarks.prediction_validation --recording lablike --process slow-jet resistant-bed --folds 3; "
+     "python -m benchmarks.prediction_validation --recording lablike --process slow-jet resistant-bed --cached",
+     {"tables": ["prediction_validation_lablike_summary.csv"], "figures": ["prediction_validation_lablike.png"],
+      "json": ["prediction_validation_lablike.json"]}),
     ("What the cross-validation of a comparison costs",
      "Every variant calibrated once on the bundled SYNTHETIC data, then the K-fold refits by scene behind "
      "compare.csv's elpd on `processes` and on `dask-local:2` and `:4` (2 workers each otherwise): wall time, its "
