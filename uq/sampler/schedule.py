@@ -200,10 +200,11 @@ def default_moves(extras, posterior: Posterior) -> list:
         timing = TimingDrag(posterior, [i for i in curves
                                         if names & set(posterior.likelihood.curves[i].scene.parameters)], weights)
         noise = names <= {n for kind in model.KINDS for n in posterior.likelihood.noise_parameters(kind)}
-        carried = [] if noise else np.setdiff1d(own[np.isin(posterior.column_curve, curves)], timing.columns)
+        theirs = own[np.isin(posterior.column_curve, curves)]  # the own coordinates of the block's curves
+        carried = [] if noise else np.setdiff1d(theirs, timing.columns)
         blocks.append((IndependenceMove(shape, block=block, given=np.setdiff1d(shared, block), columns=shared,
                                         drag=drag.restricted(block, carried), timing=timing), curves, hyper))
-        joint = np.concatenate([block, own[np.isin(posterior.column_curve, curves)]])
+        joint = np.concatenate([block, theirs])
         if not noise and joint.size <= JOINT_MAX_COORDINATES:
             blocks.append((IndependenceMove(GaussianMixture.single(mean, cov).scaled(PROPOSAL_WIDTH), block=joint,
                                             given=np.setdiff1d(np.arange(mean.size), joint)), curves, hyper))
