@@ -298,7 +298,9 @@ def plot(table: pd.DataFrame, path: Path) -> None:
     for ax in axes[-1]:
         ax.set_xlabel("D/d of the held-out scene")
     axes[0, 0].legend(fontsize=8, title="95% interval", title_fontsize=8)
-    fig.suptitle("Predictions at held-out scenes (SYNTHETIC data; open marker: extrapolation in D/d)", fontsize=10)
+    recorded = "recorded as a gauge records, " if set(table.recording) == {"lablike"} else ""
+    fig.suptitle(f"Predictions at held-out scenes (SYNTHETIC data, {recorded}open marker: extrapolation in D/d)",
+                 fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
