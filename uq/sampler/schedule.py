@@ -184,6 +184,7 @@ def default_moves(extras, posterior: Posterior) -> list:
                                center=lambda Z: drag.location(mean, Z),
                                walk=_curve_scales(posterior, cov, walk=True), walk_share=CURVE_WALK_SHARE)
     weights = opening_time_weights(extras, posterior)
+    joint_shape = GaussianMixture.single(mean, cov).scaled(PROPOSAL_WIDTH)  # of every coordinate, for the joint moves
     blocks = []
     for block, curves, hyper in zip(posterior.shared_blocks, posterior.block_curves, posterior.hyper_only):
         # The hyperparameters move alone: φ of each fill is pinned by its curve's initial mass, so their
@@ -206,8 +207,8 @@ def default_moves(extras, posterior: Posterior) -> list:
                                         drag=drag.restricted(block, carried), timing=timing), curves, hyper))
         joint = np.concatenate([block, theirs])
         if not noise and joint.size <= JOINT_MAX_COORDINATES:
-            blocks.append((IndependenceMove(GaussianMixture.single(mean, cov).scaled(PROPOSAL_WIDTH), block=joint,
-                                            given=np.setdiff1d(np.arange(mean.size), joint)), curves, hyper))
+            blocks.append((IndependenceMove(joint_shape, block=joint, given=np.setdiff1d(np.arange(mean.size), joint)),
+                           curves, hyper))
     # A parameter the data may leave at its prior is drawn from it as well (its own block of the sweep).
     blocks += [(PriorDraw(posterior.priors, [j]), curves, False) for j, curves in posterior.prior_drawn]
     # Each population's spread with its members scaled along (the funnel of few fills, see the move), and its
