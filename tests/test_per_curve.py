@@ -166,6 +166,31 @@ def test_t0_and_phi_per_curve_equal_the_shifted_curves_without_them():
     np.testing.assert_array_equal(sims[0].mass, direct.mass)
 
 
+class _WalledGaussian:
+    """A Gaussian log-density of mode (0.9, 0) whose domain ends at z₀ = 1 (−inf beyond), shaped as a
+    :class:`~silo_uq.uq.sampler.Posterior` with shared coordinates only."""
+
+    names = ("a", "b")
+    shared_columns, curve_columns, column_curve = np.array([0, 1]), np.array([], dtype=int), np.array([], dtype=int)
+
+    def terms(self, rows):
+        rows = np.atleast_2d(rows)
+        value = -0.5 * ((rows[:, 0] - 0.9) ** 2 + rows[:, 1] ** 2)
+        return np.where(rows[:, 0] < 1.0, value, -np.inf), np.zeros((rows.shape[0], 0))
+
+    def __call__(self, rows):
+        return self.terms(rows)[0]
+
+
+def test_the_map_search_steps_back_from_the_edge_of_the_domain():
+    """A mode near the domain's edge is found although the search's first trial lies beyond it (where the
+    log-posterior is −inf: an infinite objective there used to end the search at its start)."""
+    from silo_uq.uq.sampler.laplace import find_map
+
+    z = find_map(_WalledGaussian(), np.array([0.5, 0.3]))
+    np.testing.assert_allclose(z, [0.9, 0.0], atol=1e-4)
+
+
 def test_block_laplace_equals_the_dense_hessian():
     """The Hessian from steps along whole families (all t0 at once) equals
     the one from a step per coordinate pair, on a posterior with t0 and φ

@@ -79,16 +79,27 @@ def gradient(posterior, z, step):
     return total[0], grad
 
 
+#: The objective of :func:`find_map` outside the model's domain, above the start's: a finite value lets
+#: L-BFGS-B's line search step back from the domain's edge (an infinite one ends the search at its first trial).
+OUTSIDE_PENALTY = 1e10
+
+
 def find_map(posterior, z0, *, metric=None, step: float = 1e-5, maxiter: int = 1000):
     """Maximum a posteriori point in unconstrained coordinates (L-BFGS-B),
     searched in the coordinates u of z = z0 + metric·u: with the Cholesky
-    factor of a covariance as ``metric`` the problem is well-conditioned."""
+    factor of a covariance as ``metric`` the problem is well-conditioned.
+
+    A posterior that lies against the edge of the model's domain (a
+    mixture whose liquid would reach the bed first) is searched up to it: a
+    trial outside it counts as :data:`OUTSIDE_PENALTY` worse than the start."""
     steps = np.full(z0.size, step)
     metric = np.eye(z0.size) if metric is None else metric
+    start = posterior(z0[None, :])[0]
+    outside = (-start + OUTSIDE_PENALTY) if np.isfinite(start) else np.inf
 
     def objective(u):
         value, grad = gradient(posterior, z0 + metric @ u, steps)
-        return (np.inf, np.zeros(u.size)) if grad is None else (-value, -(metric.T @ grad))
+        return (outside, np.zeros(u.size)) if grad is None else (-value, -(metric.T @ grad))
 
     best = optimize.minimize(objective, np.zeros(z0.size), jac=True, method="L-BFGS-B", options={"maxiter": maxiter})
     return z0 + metric @ best.x
