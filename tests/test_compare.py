@@ -314,6 +314,9 @@ def test_compare_says_which_chains_did_not_converge_and_why(small, tmp_path, cap
     assert "compare: Next: rerun with a larger --max-steps" in captured.out
     assert "MCMC paper: " in captured.err and "MCMC dilated_bed: " in captured.err  # the progress names the variant
     assert "not converged within 100 steps: " in captured.err
+    # before it starts, what it will run and which flag trades what
+    assert "compare: 2 variants (paper, dilated_bed), one after another: each an MCMC of at most 100 steps" in captured.err
+    assert "(--min-ess;" in captured.err and "(--folds 0: none" in captured.err
     assert "the smallest bulk ESS" in captured.err and "is below 1e+06 (--min-ess)" in captured.err
 
 

@@ -7,6 +7,7 @@ adequacy.csv, runs.csv, measured.csv, posterior_<variant>.nc, compare.png,
 compare.html)."""
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -176,6 +177,17 @@ def read_surge(path, curves) -> pd.DataFrame:
     return frame
 
 
+def comparison_plan(variants, options: SamplerOptions, folds: int) -> str:
+    """What ``compare`` will run and which flag trades what, one paragraph for stderr before it starts."""
+    refits = (f"then, where PSIS-LOO cannot weigh a curve, up to {folds} refits by scene (--folds 0: none, and the "
+              "ranking rests on PSIS-LOO alone)" if folds else "no refits (--folds 0)")
+    return (f"compare: {len(variants)} variants ({', '.join(variants)}), one after another: each an MCMC of at most "
+            f"{options.max_steps:,} steps (--max-steps) until R-hat <= 1.01 and bulk ESS >= {options.min_ess:g} "
+            f"(--min-ess; a converged chain's steps after burn-in grow in proportion to it, and 400 puts the Monte "
+            f"Carlo error at 5% of a posterior sd instead of 1000's 3%), {refits}. Each chain's progress "
+            "line gives its ETA.")
+
+
 def run_comparison(study: Study, variants="all", options: SamplerOptions = SamplerOptions(), *, surge=None,
                    calibrated: Calibration | None = None, stores=None, executor=None, folds: int = FOLDS,
                    progress: bool = True) -> Comparison:
@@ -215,6 +227,8 @@ def run_comparison(study: Study, variants="all", options: SamplerOptions = Sampl
 
     variants = check_variants(variants)
     check_comparable(study, variants)
+    if progress:
+        print(comparison_plan(variants, options, folds), file=sys.stderr, flush=True)
     started = time.perf_counter()
     measured_here, measured = surge is None, surge
     if measured_here:
