@@ -566,7 +566,8 @@ def test_a_refit_takes_the_opening_time_weights_from_the_chain(tmp_path):
     first_refit = calibration.ADAPT_AT_PER_CURVE[0]
     result = calibration.calibrate(post, seed=2, max_steps=first_refit + 50, min_ess=10 ** 6,
                                    store=tmp_path / "c.h5")
-    stamp = calibration.fingerprint(post, result.samples.shape[1], 2, "map") | {"moves": describe_moves()}
+    stamp = calibration.fingerprint(post, result.samples.shape[1], 2, "map") | {
+        "moves": describe_moves(), "adapt_at": list(calibration.ADAPT_AT_PER_CURVE)}
     stored = ResumableBackend.load(tmp_path / "c.h5", stamp)
     assert int(stored.extras["adapted_at"]) == first_refit
     chain = stored.get_chain()[first_refit // 2:first_refit]  # unconstrained, as the sampler moves it

@@ -86,15 +86,15 @@ class CalibrationResult:
 
 
 
-#: The steps at which the proposals are refitted to the chain (see :func:`calibrate`).  With the few shared
-#: coordinates only, at doubling steps until the chain expects to converge before it would gain from another:
-#: a chain started near the mode of a misfit or ridged posterior is far from it after 100 steps, and a
-#: proposal fitted there is seldom accepted.  With
-#: per-curve ones twice, since the Laplace approximation can be far off where an optimizer stops at a kink (a
-#: slow curve's opening), and a short chain's covariance in tens of dimensions is itself rough: the second
-#: refit starts from a chain that already mixes.
+#: The steps at which the proposals are refitted to the chain (see :func:`calibrate`), at doubling steps until
+#: the chain expects to converge before it would gain from another: a chain started near the mode of a misfit or
+#: ridged posterior is far from it after 100 steps, and a proposal fitted there is seldom accepted.  With
+#: per-curve coordinates the second refit comes later (250), since the Laplace approximation can be far off where
+#: an optimizer stops at a kink (a slow curve's opening) and a short chain's covariance in tens of dimensions is
+#: itself rough; the later ones follow a chain still spreading along a ridge (the bed's resistance against the
+#: fills' φ), whose shape at step 250 is narrower than the posterior's.
 ADAPT_AT = (100, 200, 400, 800, 1600, 3200)
-ADAPT_AT_PER_CURVE = (100, 250)
+ADAPT_AT_PER_CURVE = (100, 250, 500, 1000, 2000, 4000, 8000)
 
 
 def fingerprint(posterior: Posterior, walkers: int, seed: int, start: str) -> dict:
@@ -217,7 +217,10 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
         raise ValueError(f"start must be 'map' or 'prior', got {start!r}")
     if initial is not None:
         start = "given"
-    stamp = fingerprint(posterior, walkers, seed, start) | {"moves": describe_moves(moves)} | (identity or {})
+    if adapt_at is None:
+        adapt_at = ADAPT_AT_PER_CURVE if posterior.curve_columns.size else ADAPT_AT
+    stamp = (fingerprint(posterior, walkers, seed, start) | {"moves": describe_moves(moves), "adapt_at": list(adapt_at)}
+             | (identity or {}))
     rng = np.random.default_rng(seed)
     if store is not None and Path(store).is_file():
         backend = ResumableBackend.load(store, stamp)
@@ -245,8 +248,6 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
         schedule = default_moves(backend.extras, posterior) if moves is None else list(moves)
         return emcee.EnsembleSampler(walkers, k, posterior, vectorize=True, moves=schedule, backend=backend)
 
-    if adapt_at is None:
-        adapt_at = ADAPT_AT_PER_CURVE if posterior.curve_columns.size else ADAPT_AT
     sampler = make_sampler()
     if resumed == 0:
         sampler.random_state = np.random.RandomState(seed).get_state()
