@@ -553,29 +553,33 @@ def test_opening_time_weights_are_the_slope_of_t0_on_the_pinned_time_among_draws
     np.testing.assert_allclose([weights[c] for c in timing.columns], [1.0, 0.0, 0.5], atol=0.02)
 
 
-def test_a_refit_takes_the_opening_time_weights_from_the_chain(tmp_path):
-    """The chain store after a refit holds the weights among evenly spaced
-    draws of the chain's second half before it, which the next schedule uses."""
+def test_refits_go_on_and_take_the_opening_time_weights_from_the_chain(tmp_path):
+    """With per-curve coordinates a chain that expects to need far more steps than it has run since its last
+    refit is refitted again after step 250 (at 500); the store after a refit holds the weights among evenly
+    spaced draws of the chain's second half since the refit before, which the next schedule uses; and a store
+    of another refit schedule is not resumed."""
     from silo_uq.uq.sampler import run as calibration
-    from silo_uq.uq.sampler.chainstore import ResumableBackend
+    from silo_uq.uq.sampler.chainstore import ChainMismatch, ResumableBackend
     from silo_uq.uq.sampler.schedule import TIMING_DRAWS, describe_moves, opening_time_weights
     from silo_uq.uq.sampler.moves import timing_weights
 
     rng = np.random.default_rng(8)
     post = Posterior(Likelihood(three_curves(rng), gauge_priors()), gauge_priors())
-    first_refit = calibration.ADAPT_AT_PER_CURVE[0]
-    result = calibration.calibrate(post, seed=2, max_steps=first_refit + 50, min_ess=10 ** 6,
-                                   store=tmp_path / "c.h5")
+    before, third = calibration.ADAPT_AT_PER_CURVE[1:3]
+    result = calibration.calibrate(post, seed=2, max_steps=third, min_ess=10 ** 6, store=tmp_path / "c.h5")
     stamp = calibration.fingerprint(post, result.samples.shape[1], 2, "map") | {
         "moves": describe_moves(), "adapt_at": list(calibration.ADAPT_AT_PER_CURVE)}
     stored = ResumableBackend.load(tmp_path / "c.h5", stamp)
-    assert int(stored.extras["adapted_at"]) == first_refit
-    chain = stored.get_chain()[first_refit // 2:first_refit]  # unconstrained, as the sampler moves it
+    assert int(stored.extras["adapted_at"]) == third
+    chain = stored.get_chain()[(before + third) // 2:third]  # unconstrained, as the sampler moves it
     flat = chain.reshape(-1, chain.shape[-1])
     pick = np.linspace(0, flat.shape[0] - 1, min(TIMING_DRAWS, flat.shape[0])).round().astype(int)
     expected = timing_weights(post, flat[pick])
     assert opening_time_weights(stored.extras, post) == expected
     assert len(expected) == 3 and all(np.isfinite(list(expected.values())))
+    with pytest.raises(ChainMismatch):
+        calibration.calibrate(post, seed=2, max_steps=third + 100, min_ess=10 ** 6, store=tmp_path / "c.h5",
+                              adapt_at=(100, 250))
 
 
 class _Fixed:
