@@ -184,7 +184,7 @@ class _WalledGaussian:
 
 def test_the_map_search_steps_back_from_the_edge_of_the_domain():
     """A mode near the domain's edge is found although the search's first trial lies beyond it (where the
-    log-posterior is −inf: an infinite objective there used to end the search at its start)."""
+    log-posterior is −inf: an infinite objective there would end L-BFGS-B's search at its start)."""
     from silo_uq.uq.sampler.laplace import find_map
 
     z = find_map(_WalledGaussian(), np.array([0.5, 0.3]))
