@@ -560,16 +560,14 @@ def test_refits_go_on_and_take_the_opening_time_weights_from_the_chain(tmp_path)
     of another refit schedule is not resumed."""
     from silo_uq.uq.sampler import run as calibration
     from silo_uq.uq.sampler.chainstore import ChainMismatch, ResumableBackend
-    from silo_uq.uq.sampler.schedule import TIMING_DRAWS, describe_moves, opening_time_weights
+    from silo_uq.uq.sampler.schedule import TIMING_DRAWS, opening_time_weights
     from silo_uq.uq.sampler.moves import timing_weights
 
     rng = np.random.default_rng(8)
     post = Posterior(Likelihood(three_curves(rng), gauge_priors()), gauge_priors())
     before, third = calibration.ADAPT_AT_PER_CURVE[1:3]
     result = calibration.calibrate(post, seed=2, max_steps=third, min_ess=10 ** 6, store=tmp_path / "c.h5")
-    stamp = calibration.fingerprint(post, result.samples.shape[1], 2, "map") | {
-        "moves": describe_moves(), "adapt_at": list(calibration.ADAPT_AT_PER_CURVE)}
-    stored = ResumableBackend.load(tmp_path / "c.h5", stamp)
+    stored = ResumableBackend.load(tmp_path / "c.h5", calibration.chain_stamp(post, result.samples.shape[1], 2, "map"))
     assert int(stored.extras["adapted_at"]) == third
     chain = stored.get_chain()[(before + third) // 2:third]  # unconstrained, as the sampler moves it
     flat = chain.reshape(-1, chain.shape[-1])

@@ -107,6 +107,19 @@ def fingerprint(posterior: Posterior, walkers: int, seed: int, start: str) -> di
             "errors_in_variables": posterior.likelihood.errors_in_variables}
 
 
+def default_adapt_at(posterior: Posterior) -> tuple:
+    """The refit steps of a chain of ``posterior``: :data:`ADAPT_AT_PER_CURVE` with per-curve coordinates, else
+    :data:`ADAPT_AT`."""
+    return ADAPT_AT_PER_CURVE if posterior.curve_columns.size else ADAPT_AT
+
+
+def chain_stamp(posterior: Posterior, walkers: int, seed: int, start: str, moves=None, adapt_at=None) -> dict:
+    """What a chain store is stamped with (beyond a study's own identity): :func:`fingerprint`, the move
+    schedule (:func:`describe_moves`) and the refit steps (default :func:`default_adapt_at`)."""
+    adapt_at = default_adapt_at(posterior) if adapt_at is None else adapt_at
+    return fingerprint(posterior, walkers, seed, start) | {"moves": describe_moves(moves), "adapt_at": list(adapt_at)}
+
+
 
 def initial_walkers(posterior: Posterior, walkers: int, rng, start: str, z_map=None, cov=None):
     k = len(posterior.names)
@@ -217,10 +230,8 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
         raise ValueError(f"start must be 'map' or 'prior', got {start!r}")
     if initial is not None:
         start = "given"
-    if adapt_at is None:
-        adapt_at = ADAPT_AT_PER_CURVE if posterior.curve_columns.size else ADAPT_AT
-    stamp = (fingerprint(posterior, walkers, seed, start) | {"moves": describe_moves(moves), "adapt_at": list(adapt_at)}
-             | (identity or {}))
+    adapt_at = default_adapt_at(posterior) if adapt_at is None else adapt_at
+    stamp = chain_stamp(posterior, walkers, seed, start, moves, adapt_at) | (identity or {})
     rng = np.random.default_rng(seed)
     if store is not None and Path(store).is_file():
         backend = ResumableBackend.load(store, stamp)
