@@ -83,6 +83,16 @@ def claims(table) -> list[tuple[bool, str]]:
     return lines
 
 
+def domain_edge(variant: str, edge: str) -> list[tuple[bool, str]]:
+    """The warning that ``variant``'s posterior lies against the edge of the model's domain (``edge``:
+    :func:`uq.domain_edge.describe`, runs.csv's ``domain_edge``); none for an empty ``edge``."""
+    if not isinstance(edge, str) or not edge:
+        return []
+    return [(False, f"The posterior of {variant} lies against the edge of the model's domain: {edge}. The data "
+                    "pull the model past where its physics holds, so its fit there is what the edge forces, and its "
+                    "chain creeps along the edge; read its intervals as bounded by the edge, not by the data.")]
+
+
 def _warned(table) -> list[str]:
     """The variants whose elpd estimate warns (compare.csv's ``warning``, read back as text or bool)."""
     return [r.variant for r in table.itertuples() if str(r.warning).lower() == "true"]
@@ -99,7 +109,8 @@ def comparison(table, adequacy, runs, first=None, by_curve=None) -> list[tuple[b
     preference, an elpd difference above two standard errors, else None:
     neither a tick nor a warning), the estimates that cannot be trusted
     (``by_curve``: elpd_by_curve.csv), the chains that did not converge
-    (``runs``: runs.csv), and for each variant (``first`` first) the curves
+    and the posteriors against the edge of the model's domain (``runs``:
+    runs.csv), and for each variant (``first`` first) the curves
     whose surge it misses (``adequacy``: adequacy.csv)."""
     best, second = table.iloc[0], table.iloc[1]
     gap = second.elpd_diff
@@ -120,6 +131,7 @@ def comparison(table, adequacy, runs, first=None, by_curve=None) -> list[tuple[b
         if not run.converged:
             lines.append((False, f"The MCMC of {run.variant} did NOT converge in {run.steps:,} steps: its elpd and "
                                  "predictions are unreliable."))
+        lines += domain_edge(run.variant, getattr(run, "domain_edge", ""))
     order = sorted(dict.fromkeys(adequacy.variant), key=lambda v: v != first)
     for variant, rows in ((v, adequacy[adequacy.variant == v]) for v in order):
         bad = rows[rows.verdict == "misfit"]

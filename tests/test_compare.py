@@ -153,6 +153,7 @@ def test_compare_writes_the_loo_table_the_adequacy_and_the_page(compared):
     runs = pd.read_csv(out / "runs.csv")
     assert list(runs.variant) == ["paper", "dilated_bed"] and (runs.steps <= 300).all() and (runs.seconds > 0).all()
     assert runs.converged.dtype == bool
+    assert runs.domain_edge.isna().all()  # the nominal set's posteriors lie well inside the domain
     from silo_uq.uq import posterior as post_io
 
     idata = post_io.load(out / "posterior_dilated_bed.nc")
@@ -350,3 +351,43 @@ def test_stacking_weights_do_not_depend_on_the_scale_of_whole_curves_elpd():
     assert 0.35 < weights[0] < 0.65 and 0.35 < weights[1] < 0.65 and weights[2] < 0.01
     np.testing.assert_allclose(weights, arviz_weights(elpd), atol=1e-3)
     np.testing.assert_allclose(compare.stacking_weights(elpd + 900.0), weights, atol=1e-6)
+
+
+def test_a_posterior_against_the_edge_of_the_domain_is_named_with_the_curve_that_sets_it():
+    """β piled against the largest value the coarsest curve allows (a → 0) is named, with that curve and why;
+    a posterior whose tail stops well short of it is not, and a curve whose limit lies below the draws (one the
+    fit left out) is passed over."""
+    from types import SimpleNamespace
+
+    import arviz as az
+
+    from silo_uq.reports.verdict import comparison as verdict_lines
+    from silo_uq.uq.domain_edge import describe, domain_edges
+
+    def curve(name, aperture, grain):
+        return SimpleNamespace(id=name, scene=model.Scene("mixture", aperture=aperture, grain=grain))
+
+    coarse, fine, outside = curve("coarse", 4.3e-3, 690e-6), curve("fine", 6.3e-3, 100e-6), curve("left-out", 4.3e-3,
+                                                                                                   2e-3)
+    limit = model.mixture.beta_limit(coarse.scene)
+    assert model.mixture.beta_limit(outside.scene) < limit < model.mixture.beta_limit(fine.scene)
+    rng = np.random.default_rng(3)
+    piled = limit - np.abs(rng.normal(0.0, 0.05, (4, 1000)))  # a posterior cut at its mode by the limit
+    short = limit - 0.3 + rng.normal(0.0, 0.05, (4, 1000))     # 6 sd short of it
+    curves = [fine, outside, coarse]
+    edges = domain_edges(az.from_dict(posterior={"beta": piled}), curves)
+    assert list(edges.parameter) == ["beta"] and list(edges.curve) == ["coarse"]
+    assert edges.limit.iloc[0] == pytest.approx(limit) and 0.03 < edges.share.iloc[0] < 0.07
+    assert "the liquid level reaches the grain bed first" in describe(edges)
+    assert domain_edges(az.from_dict(posterior={"beta": short}), curves).empty
+    assert describe(domain_edges(az.from_dict(posterior={"beta": short}), curves)) == ""
+
+    table = pd.DataFrame({"variant": ["viscous_jet", "paper"], "elpd_diff": [0.0, 9.0], "dse": [0.0, 2.0],
+                          "warning": [False, False]})
+    adequacy = pd.DataFrame({"variant": ["viscous_jet", "paper"], "curve": ["coarse"] * 2, "verdict": ["ok"] * 2})
+    runs = pd.DataFrame({"variant": ["viscous_jet", "paper"], "converged": [True, False], "steps": [10, 10],
+                         "domain_edge": [np.nan, describe(edges)]})  # runs.csv read back: NaN where none
+    bad = [text for ok, text in verdict_lines(table, adequacy, runs) if ok is False]
+    named = [text for text in bad if "edge of the model's domain" in text]
+    assert len(named) == 1 and named[0].startswith("The posterior of paper lies against the edge")
+    assert f"beta against {limit:.4g}, the largest coarse allows" in named[0]

@@ -133,7 +133,8 @@ def build(calibration, drawn, measured_fit=None) -> str:
           correlations(result)),
          ("Priors", priors_table(study.priors_in_use())),
          (SETUP_CAPTION, setup_table([c.scene for c in likelihood.curves]))],
-        verdict=[verdict.convergence(table, result.converged, result.steps)] + verdict.measured(measured_fit)
+        verdict=[verdict.convergence(table, result.converged, result.steps)]
+        + verdict.domain_edge(study.variant, calibration.domain_edge) + verdict.measured(measured_fit)
         + [(False, f"Left out of the fit: {cid}: {why}") for cid, why in likelihood.excluded])
 
 

@@ -62,9 +62,10 @@ def build(result, drawn: dict, folder: Path) -> str:
               "counted, so the command's wall time is longer): " + ", ".join(f"{k} {v:.1f} s"
                                                                              for k, v in result.times.items())]
     claims = propagation.claims
-    verdict = ([verdicts.convergence(table, run.converged, run.steps)] + verdicts.fit(coverage)
-               + verdicts.measured(calibration.measured_fit) + verdicts.claims(claims))
     comparison = result.comparison
+    edge = verdicts.domain_edge(study.variant, calibration.domain_edge) if comparison is None else []  # else below
+    verdict = ([verdicts.convergence(table, run.converged, run.steps)] + edge + verdicts.fit(coverage)
+               + verdicts.measured(calibration.measured_fit) + verdicts.claims(claims))
     if comparison is not None:  # which physics the data prefer, and where the study's own variant misses, first
         from .prediction import verdict as prediction_lines
 
@@ -77,6 +78,7 @@ def build(result, drawn: dict, folder: Path) -> str:
         verdict = (verdicts.comparison(comparison.table, comparison.adequacy, comparison.runs, first=study.variant,
                                        by_curve=comparison.crossval.by_curve)
                    + prediction_lines(result.prediction) + [own] + verdict)
+        verdict = list(dict.fromkeys(verdict))  # a posterior against the domain's edge is named by both
     findings = result.sensitivity.sentences + [
         f"{row.claim}: probability {number(row.prior_probability)} under the prior, "
         f"{number(row.posterior_probability)} under the posterior" for row in claims.itertuples()

@@ -1,9 +1,12 @@
 """prediction.html: the QoIs at scenes nobody measured, from a :class:`~silo_uq.workflow.Prediction`."""
 from __future__ import annotations
 
+from silo_uq.uq.domain_edge import describe, domain_edges
+
 from ..figures import FigureJob
 from ..page import page, synthetic_banner
 from ..prediction import prediction_figure
+from ..verdict import domain_edge
 
 #: How the page says what each method is.
 METHOD_WORDS = {
@@ -23,7 +26,8 @@ def figure_jobs(prediction) -> list[FigureJob]:
 
 
 def verdict(prediction) -> list:
-    """The page's opening lines: the method, and where it extrapolates."""
+    """The page's opening lines: the method, where it extrapolates, and the posteriors behind it that lie against
+    the edge of the model's domain."""
     table = prediction.table
     lines = [(None, f"Method: {prediction.method}, {METHOD_WORDS[prediction.method]} (from {table.source.iloc[0]}).")]
     outside = table[table.extrapolates.fillna(False).astype(bool)]
@@ -33,9 +37,21 @@ def verdict(prediction) -> list:
                              f"{'; '.join(scenes)}. Their intervals extrapolate"
                              + (" the discrepancy, and are wider for it." if prediction.method == "discrepancy"
                                 else "; the model's physics alone stands behind them.")))
+    for variant in _variants_used(prediction):
+        edges = domain_edges(prediction.comparison.posteriors[variant], prediction.comparison.study.curves)
+        lines += domain_edge(variant, describe(edges))
     notes = sorted(set(table.note.dropna()) - {""})
     lines += [(None, f"{', '.join(sorted(set(table.qoi[table.note == n])))}: {n}.") for n in notes]
     return lines
+
+
+def _variants_used(prediction) -> list[str]:
+    """The variants whose posterior draws enter the prediction: the preferred one, or with ``stacked`` each of
+    positive weight."""
+    table = prediction.comparison.table
+    if prediction.method != "stacked":
+        return [str(table.variant.iloc[0])]
+    return [str(v) for v, w in zip(table.variant, table.weight) if w > 0]
 
 
 def build(prediction, drawn) -> str:

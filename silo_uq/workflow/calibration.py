@@ -102,6 +102,14 @@ class Calibration:
         predicted = likelihood.measured.predict(likelihood.measured_params(params))
         return fit_table(likelihood.measured, predicted, self.study.seed)
 
+    @cached_property
+    def domain_edge(self) -> str:
+        """Where the posterior lies against the edge of the model's domain, in one clause ("" nowhere;
+        :mod:`silo_uq.uq.domain_edge`)."""
+        from silo_uq.uq.domain_edge import describe, domain_edges
+
+        return describe(domain_edges(self.idata, self.curves))
+
     def draws(self, n: int = 1000, seed: int = 0) -> pd.DataFrame:
         """``n`` posterior draws (seeded), one column per parameter (a curve's own as ``t0[<curve>]``)."""
         from silo_uq.uq.propagation import draws_from

@@ -75,11 +75,13 @@ class Comparison:
     @property
     def runs(self) -> pd.DataFrame:
         """runs.csv: each variant's MCMC: its steps, whether it converged, the
-        chain's whole sampling time [s] (over every run that resumed it) and
-        the step this run resumed it from (0: started here)."""
+        chain's whole sampling time [s] (over every run that resumed it), the
+        step this run resumed it from (0: started here) and where its
+        posterior lies against the edge of the model's domain ("" nowhere;
+        :mod:`silo_uq.uq.domain_edge`)."""
         return pd.DataFrame([{"variant": v, "steps": c.result.steps, "converged": c.converged,
-                              "seconds": round(c.result.seconds, 1), "resumed_from": c.result.resumed_from}
-                             for v, c in self.calibrations.items()])
+                              "seconds": round(c.result.seconds, 1), "resumed_from": c.result.resumed_from,
+                              "domain_edge": c.domain_edge} for v, c in self.calibrations.items()])
 
     @property
     def posteriors(self) -> dict:
