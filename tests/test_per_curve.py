@@ -580,6 +580,32 @@ def test_refits_go_on_and_take_the_opening_time_weights_from_the_chain(tmp_path)
                               adapt_at=(100, 250))
 
 
+def test_a_skipped_refit_does_not_end_the_refits(monkeypatch, tmp_path):
+    """Each refit step decides afresh: a chain that expected to converge soon at one refit step (so no refit
+    there) and then drifts far from it is refitted at the next one."""
+    from silo_uq.uq.sampler import run as calibration
+
+    def outlook(step, segment_start, *args):  # near until step 150, then far from converging
+        return step + 1 if step < 150 else step + 10 ** 6
+
+    monkeypatch.setattr(calibration, "_expected_steps", outlook)
+    rng = np.random.default_rng(8)
+    post = Posterior(Likelihood(three_curves(rng), gauge_priors()), gauge_priors())
+    adapted = {}
+    original = calibration.ResumableBackend.save
+
+    def record(backend, path, stamp):  # the step of the last refit, at each save
+        adapted[backend.iteration] = int(backend.extras.get("adapted_at", 0))
+        return original(backend, path, stamp)
+
+    monkeypatch.setattr(calibration.ResumableBackend, "save", record)
+    result = calibration.calibrate(post, seed=2, max_steps=250, min_ess=10 ** 6, adapt_at=(100, 150, 250),
+                                   store=tmp_path / "c.h5")
+    assert not result.converged
+    assert adapted[150] == 100  # near at 150: no refit there
+    assert adapted[250] == 250  # far at 250: refitted although 150 was skipped
+
+
 class _Fixed:
     """A random source that gives set values: the move's width and step draws."""
 

@@ -113,11 +113,18 @@ def default_adapt_at(posterior: Posterior) -> tuple:
     return ADAPT_AT_PER_CURVE if posterior.curve_columns.size else ADAPT_AT
 
 
+#: How :func:`calibrate` decides at a refit step whether to refit (part of a chain's stamp, so that a chain stored
+#: under another rule is not resumed).
+REFIT_RULE = "at each refit step, unless the chain expects to converge within its steps since the last refit"
+
+
 def chain_stamp(posterior: Posterior, walkers: int, seed: int, start: str, moves=None, adapt_at=None) -> dict:
     """What a chain store is stamped with (beyond a study's own identity): :func:`fingerprint`, the move
-    schedule (:func:`describe_moves`) and the refit steps (default :func:`default_adapt_at`)."""
+    schedule (:func:`describe_moves`), the refit steps (default :func:`default_adapt_at`) and
+    :data:`REFIT_RULE`."""
     adapt_at = default_adapt_at(posterior) if adapt_at is None else adapt_at
-    return fingerprint(posterior, walkers, seed, start) | {"moves": describe_moves(moves), "adapt_at": list(adapt_at)}
+    return fingerprint(posterior, walkers, seed, start) | {"moves": describe_moves(moves), "adapt_at": list(adapt_at),
+                                                           "refit_rule": REFIT_RULE}
 
 
 
@@ -181,9 +188,9 @@ def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, ma
     (:func:`~uq.sampler.mixture.fit_mixture`) becomes the shape of their
     independence proposals, which follows a curved ridge; the chain before
     the last refit is burn-in, so the kept chain has one fixed kernel.  A
-    refit after the first is skipped, and no other follows, where the last
-    convergence check expects the chain to converge within as many steps as
-    it has run since its last refit.
+    refit after the first is skipped where the last convergence check
+    expects the chain to converge within as many steps as it has run since
+    its last refit; each refit step decides afresh.
 
     Parameters
     ----------
@@ -263,9 +270,6 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
     if resumed == 0:
         sampler.random_state = np.random.RandomState(seed).get_state()
 
-    def pending():  # the refits still to come
-        return () if backend.extras.get("settled", False) else adapt_at
-
     def start_of_segment():  # the chain kept for analysis begins at the last adaptation
         return int(backend.extras.get("adapted_at", 0))
 
@@ -286,7 +290,7 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
                                            tau_multiple, rhat_max, min_ess, check_every)
         if progress:
             expected = sampler.iteration if converged else min(max_steps, _expected_steps(
-                sampler.iteration, start_of_segment(), tau, rhat, ess, walkers, pending(), tau_multiple, rhat_max,
+                sampler.iteration, start_of_segment(), tau, rhat, ess, walkers, adapt_at, tau_multiple, rhat_max,
                 min_ess, check_every))
             progress(Check(sampler.iteration, max_steps, float(np.max(tau)), rhat, ess, expected, converged))
         return tau, converged, failed
@@ -302,16 +306,14 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
         chunk = min(check_every - sampler.iteration % check_every, max_steps - sampler.iteration)
         state = sampler.run_mcmc(state, chunk, progress=False,  # fewer walkers than coordinates is
                                  skip_initial_state_check=posterior.curve_columns.size > 0)  # fine in blocks
-        if (sampler.iteration in adapt_at and start_of_segment() < sampler.iteration
-                and not backend.extras.get("settled", False)):
+        if sampler.iteration in adapt_at and start_of_segment() < sampler.iteration:
             # Refit the proposals to the second half of the chain since the last refit; everything before
-            # this point is burn-in.  Once the chain expects to converge within as many steps as it has run
-            # since its last refit (a refit would restart it), it goes on as it is, and no refit follows.
+            # this point is burn-in.  Where the chain expects to converge within as many steps as it has run
+            # since its last refit (a refit would restart it), it goes on as it is; the next refit step decides
+            # afresh, so a chain that drifts after it seemed near is refitted again.
             recent = sampler.get_chain()[(start_of_segment() + sampler.iteration) // 2:]
             near = outlook["steps"] - sampler.iteration <= sampler.iteration - start_of_segment()
-            if "mixture_weights" in backend.extras and near:
-                backend.extras["settled"] = True
-            else:
+            if not ("mixture_weights" in backend.extras and near):
                 mixture = fit_mixture(recent[:, :, posterior.shared_columns], seed=seed)
                 flat = recent.reshape(-1, k)
                 backend.extras.update(laplace_mean=flat.mean(axis=0),
@@ -326,7 +328,7 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
         if sampler.iteration - start_of_segment() < check_every:
             if progress:
                 progress(Check(sampler.iteration, max_steps, np.nan, np.nan, np.nan, min(max_steps, _expected_steps(
-                    sampler.iteration, start_of_segment(), np.inf, np.nan, np.nan, walkers, pending(), tau_multiple,
+                    sampler.iteration, start_of_segment(), np.inf, np.nan, np.nan, walkers, adapt_at, tau_multiple,
                     rhat_max, min_ess, check_every)), False))
             continue
         tau, converged, failed = check()
