@@ -46,7 +46,9 @@ def test_the_marginal_likelihood_matches_a_dense_gls_reference():
     """log p(θ | data) differences between changepoints equal those of a dense
     computation: the OU covariance exp(−|Δt|/tcorr), generalized least squares,
     Harville's restricted likelihood −½ log det Σ − ½ log det(XᵀΣ⁻¹X) +
-    ½ log det(XᵀX) − ((n − p)/2) log(rᵀΣ⁻¹r) (β flat, p(σ) ∝ 1/σ)."""
+    ½ log det(XᵀX) − ((n − p)/2) log(rᵀΣ⁻¹r) (β flat, p(σ) ∝ 1/σ), times the
+    probability of a discharge that jumps up under the coefficients' Student t
+    over its probability under their flat prior."""
     curve, truth = _two_regime(seed=3)
     target = surge.SegmentedCurve(curve, GAUGE)
     assert target.names == ("t_open", "t_break", "t_end", "drain_exponent", "log_tcorr")
@@ -66,14 +68,23 @@ def test_the_marginal_likelihood_matches_a_dense_gls_reference():
         fit = (-0.5 * np.linalg.slogdet(cov)[1] - 0.5 * np.linalg.slogdet(X.T @ np.linalg.solve(cov, X))[1]
                + 0.5 * np.linalg.slogdet(X.T @ X)[1] - 0.5 * dof * np.log(r @ np.linalg.solve(cov, r)))
         prior = GAUGE.per_curve["t0"].logpdf(t_open) + GAUGE.free["tcorr_mixture"].logpdf(tcorr) + np.log(tcorr)
-        # the jump-up factor: P(jump < 0) under the coefficients' Student t
-        from scipy import stats
+        # a discharge that jumps up: P(slope after < slope before < 0) under the coefficients' Student t, by
+        # quadrature over its scale of scipy's bivariate normal, over the same probability under the flat prior
+        from scipy import integrate, stats
 
         inverse = np.linalg.inv(X.T @ np.linalg.solve(cov, X))
         s2 = (r @ np.linalg.solve(cov, r)) / dof
-        w = target.jump(cp)[0]
-        jump = stats.t.logcdf(-(w @ beta) / np.sqrt(s2 * w @ inverse @ w), dof)
-        return fit + prior + jump
+        before, after = (w[0] for w in target.slopes(cp))
+        W = np.array([after - before, before])
+        S = s2 * W @ inverse @ W.T
+        sd = np.sqrt(np.diag(S))
+        h, rho = -(W @ beta) / sd, S[0, 1] / (sd[0] * sd[1])
+        normal = stats.multivariate_normal(np.zeros(2), [[1, rho], [rho, 1]])
+        student = integrate.quad(lambda u: normal.cdf(h * u) * stats.chi.pdf(u * np.sqrt(dof), dof) * np.sqrt(dof),
+                                 0, np.inf, epsabs=1e-13, limit=200)[0]
+        flat = W @ np.linalg.inv(X.T @ X) @ W.T
+        prior_orthant = 0.25 + np.arcsin(flat[0, 1] / np.sqrt(flat[0, 0] * flat[1, 1])) / (2 * np.pi)
+        return fit + prior + np.log(student) - np.log(prior_orthant)
 
     got = target(rows)
     want = np.array([dense(r) for r in rows])
@@ -136,6 +147,24 @@ def test_a_curve_of_another_process_is_measured_within_its_intervals(seed):
     assert hi - lo < 5.0
     lo, hi = np.quantile(result.draws["flow_ratio_window"], [0.025, 0.975])
     assert hi - lo < 0.5 * truth["flow_ratio_window"]  # sharp: within ±25% (benchmarks/surge_coverage.py: widths)
+    assert np.all(result.draws["flow_ratio"] > 1) and np.all(result.draws["q_before"] > 0)  # a discharge, jumping up
+
+
+def test_the_orthant_probabilities_match_scipy_and_the_student_t_limit():
+    """The bivariate normal orthant (Owen's T) against scipy's; the Student t's against scipy's one-dimensional t
+    where the other event is certain, down to probabilities of 1e-10, and against scipy's bivariate t."""
+    from scipy import special, stats
+
+    for h, k, rho in [(0.3, -0.5, 0.4), (1.5, 2.0, -0.7), (-1.0, -2.0, 0.9), (0.0, 0.0, 0.3), (0.0, 1.0, 0.5),
+                      (2.0, -1.0, -0.95)]:
+        want = stats.multivariate_normal([0, 0], [[1, rho], [rho, 1]]).cdf([h, k])
+        assert surge.normal_orthant(h, k, rho) == pytest.approx(want, abs=1e-13)
+    for dof in (5, 40, 300, 3000):
+        h = np.array([1.0, -1.0, -4.0, -6.0])
+        want = special.stdtr(dof, h)
+        np.testing.assert_allclose(surge.student_orthant(h, 40.0, 0.2, dof), want, rtol=2e-4 if dof == 5 else 1e-6)
+    want = stats.multivariate_t([0, 0], [[1, 0.4], [0.4, 1]], df=7).cdf([0.3, -0.5], maxpts=10**7, random_state=1)
+    assert surge.student_orthant(0.3, -0.5, 0.4, 7) == pytest.approx(want, abs=2e-5)  # scipy's is quasi-Monte Carlo
 
 
 def test_without_a_t0_prior_the_opening_is_the_data_origin():

@@ -28,16 +28,21 @@ every θ and cancels).  The determinants matter: a prior scaled by the
 whitened X̃ᵀX̃ (Zellner's g-prior under the noise model) drops them, and
 then the correlation time comes out short as a maximum-likelihood estimate
 does (the fitted curve takes up the slow part of the noise) and the
-intervals too narrow (the README's surge section gives the coverage of
-both).  That the flow rate jumps *up* multiplies it by P(jump < 0 | θ,
-data), a Student-t probability with n − p degrees of freedom (the prior
-gives either sign probability ½ for every θ).  The posterior of θ is
+intervals too narrow.  The coefficients are those of a discharge whose flow
+rate jumps *up*: dM/dt < 0 just before the break and lower still just after
+it.  That multiplies the marginal likelihood by the probability of this
+orthant under the two slopes' bivariate Student t (n − p degrees of
+freedom) over its probability under the flat prior, which depends on θ
+through the slopes' correlation (:meth:`SegmentedCurve.log_discharging`).
+The posterior of θ is
 sampled with emcee (differential evolution and stretch moves, and for a
 break jumps of it anywhere between the opening and the end, every walker in
 one vectorized evaluation) until converged (τ, R-hat, ESS); for each draw
-the coefficients are drawn from their exact conditional given a jump up (a
-multivariate t, by rejection), which gives q_before and q_after as the mean
-flow rates over ``window`` seconds each side of the break, and their ratio.
+the coefficients are drawn from their exact conditional given that
+discharge (a multivariate t, by rejection), which gives q_before and
+q_after as the mean flow rates over ``window`` seconds each side of the
+break and their ratio, and the instantaneous ratio of the two slopes
+(above 1).
 Each piece needs three points.
 
 The opening time has the priors file's ``t0`` prior (fixed at 0 without one:
@@ -52,7 +57,7 @@ from typing import NamedTuple
 
 import emcee
 import numpy as np
-from scipy import optimize, special
+from scipy import optimize, special, stats
 
 from .curves import Curve
 from . import noise as noise_models
@@ -89,6 +94,32 @@ class SurgeResult:
     #: The fitted curve at the posterior median of the changepoints: times [s] and mass [g] (for figures).
     fit_time: np.ndarray | None = None
     fit_mass: np.ndarray | None = None
+
+
+#: Gauss–Hermite nodes of the expectation over the Student t's scale in :func:`student_orthant`.
+ORTHANT_NODES = 32
+
+
+def normal_orthant(h, k, rho):
+    """P(X < h, Y < k) of two standard normals of correlation ``rho`` (Owen's T function), elementwise."""
+    h, k, rho = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (h, k, rho)))
+    rho = np.clip(rho, -1 + 1e-12, 1 - 1e-12)
+    h, k = np.where(h == 0, 1e-300, h), np.where(k == 0, 1e-300, k)  # the limit from above
+    root = np.sqrt(1 - rho**2)
+    crossed = np.where(np.sign(h) == np.sign(k), 0.0, 0.5)
+    return (0.5 * (special.ndtr(h) + special.ndtr(k)) - special.owens_t(h, (k - rho * h) / (h * root))
+            - special.owens_t(k, (h - rho * k) / (k * root)) - crossed)
+
+
+def student_orthant(h, k, rho, dof: int):
+    """P(X < h, Y < k) of a standard bivariate Student t of correlation ``rho`` and ``dof`` degrees of freedom,
+    elementwise: the normal's orthant at (h·u, k·u) averaged over u = √(χ²_dof / dof), by Gauss–Hermite
+    quadrature in the normal quantile of u (accurate to ~1e-12 relative down to probabilities of 1e-10; below
+    ~1e-16 the normal's subtraction floors it)."""
+    z, weights = np.polynomial.hermite_e.hermegauss(ORTHANT_NODES)
+    u = stats.chi.isf(special.ndtr(-z), dof) / np.sqrt(dof)
+    h, k, rho = (np.asarray(v, dtype=float)[..., None] for v in (h, k, rho))
+    return np.sum(weights / weights.sum() * normal_orthant(h * u, k * u, rho), axis=-1)
 
 
 def _cholesky_or_nan(gram):
@@ -252,16 +283,10 @@ class SegmentedCurve:
         after = np.column_stack([zero] * 6 + [(cp.exponent + 1) * left**cp.exponent / self.span])
         return before, after
 
-    def jump(self, cp: Changepoints):
-        """(m, p): the weights of the coefficients in the jump of dM/dt [g/s]
-        at the break, after minus before."""
-        before, after = self.slopes(cp)
-        return after - before
-
     def fit(self, cp: Changepoints):
         """Generalized least squares at each row of θ: (β̂ (m, p), L (m, p, p)
         the Cholesky factor of X̃ᵀX̃, RSS (m,), log|W| + ½ log(|XᵀX| / |X̃ᵀX̃|)
-        (m,): the marginal likelihood's factors but RSS's), by the Cholesky
+        (m,): the marginal likelihood's factors but RSS's, XᵀX (m, p, p)), by the Cholesky
         factor of the whitened [X y]'s Gram matrix (whose last pivot² is the
         RSS); RSS is NaN where the basis is degenerate on the data."""
         tcorr = cp.tcorr
@@ -269,8 +294,8 @@ class SegmentedCurve:
         A = np.concatenate([X, np.broadcast_to(self.y, X.shape[:2])[..., None]], axis=-1)
         log_factor = np.zeros(A.shape[0])
         whiten = not np.all(np.isinf(tcorr))
+        raw = np.matmul(np.swapaxes(X, 1, 2), X)
         if whiten:  # the noise model's whitening of a unit process on the curve's times, column by column
-            raw = np.matmul(np.swapaxes(X, 1, 2), X)
             columns, log_jacobian = self.noise.whiten(np.swapaxes(A, 1, 2), self.gaps, {"tcorr": tcorr[:, None, None]})
             A = np.swapaxes(columns, 1, 2)
             log_factor = log_jacobian[:, 0].sum(axis=1) + 0.5 * _log_det(raw)
@@ -290,7 +315,31 @@ class SegmentedCurve:
             with np.errstate(divide="ignore", invalid="ignore"):
                 log_factor -= np.sum(np.log(np.diagonal(chol, axis1=1, axis2=2)), axis=1)
         bad = degenerate | ~np.isfinite(rss) | ~np.isfinite(log_factor)
-        return beta, chol, np.where(bad, np.nan, rss), log_factor
+        return beta, chol, np.where(bad, np.nan, rss), log_factor, raw
+
+    def log_discharging(self, cp: Changepoints, beta, chol, rss, raw):
+        """log P(the flow rate jumps up at the break and the mass falls just before it | θ, data) minus its log
+        probability under the coefficients' prior: the log factor by which restricting the coefficients to a
+        discharge that jumps up (dM/dt < 0 before the break, and more so after it) changes the marginal
+        likelihood.  Under the data the two slopes are a bivariate Student t with n − p degrees of freedom
+        (:func:`student_orthant`); under the flat prior, a Gaussian of covariance ∝ (XᵀX)⁻¹ centred at zero,
+        whose orthant probability is 1/4 + arcsin(ρ₀)/(2π)."""
+        before, after = self.slopes(cp)
+        jump = after - before
+        centre = np.sum(jump * beta, axis=1), np.sum(before * beta, axis=1)
+        spread = [np.linalg.solve(chol, w[..., None])[..., 0] for w in (jump, before)]  # L⁻¹w: cov ∝ its dots
+        scale = [np.sqrt(rss / self.dof * np.sum(v**2, axis=1)) for v in spread]
+        rho = np.sum(spread[0] * spread[1], axis=1) / np.sqrt(np.sum(spread[0]**2, axis=1) * np.sum(spread[1]**2, axis=1))
+        unit = np.sqrt(np.diagonal(raw, axis1=1, axis2=2))
+        prior = _cholesky_or_nan(raw / unit[:, :, None] / unit[:, None, :])
+        a, b = (np.linalg.solve(prior, (w / unit)[..., None])[..., 0] for w in (jump, before))
+        rho_prior = np.sum(a * b, axis=1) / np.sqrt(np.sum(a**2, axis=1) * np.sum(b**2, axis=1))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            h, k = -centre[0] / scale[0], -centre[1] / scale[1]
+            posterior = np.minimum.reduce([np.log(student_orthant(h, k, rho, self.dof)),  # each event bounds both:
+                                           np.log(special.stdtr(self.dof, h)),  # exact where one of them is
+                                           np.log(special.stdtr(self.dof, k))])  # far in its tail
+            return posterior - np.log(0.25 + np.arcsin(np.clip(rho_prior, -1, 1)) / (2 * np.pi))
 
     def __call__(self, theta):
         theta = np.atleast_2d(theta)
@@ -298,14 +347,10 @@ class SegmentedCurve:
         ok = np.isfinite(out)
         if ok.any():
             cp = self.changepoints(theta[ok])
-            beta, chol, rss, log_factor = self.fit(cp)
+            beta, chol, rss, log_factor, raw = self.fit(cp)
             out[ok] += log_factor - 0.5 * self.dof * np.log(rss)
-            if self.breaks:  # the flow rate jumps up: P(jump of dM/dt < 0 | θ, data), a Student t
-                weights = self.jump(cp)
-                spread = np.linalg.solve(chol, weights[..., None])[..., 0]  # wᵀ(X̃ᵀX̃)⁻¹w = |L⁻¹w|²
-                scale = np.sqrt(rss / self.dof * np.sum(spread**2, axis=1))
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    out[ok] += np.log(special.stdtr(self.dof, -np.sum(weights * beta, axis=1) / scale))
+            if self.breaks:  # a discharge whose flow rate jumps up
+                out[ok] += self.log_discharging(cp, beta, chol, rss, raw)
         return np.where(np.isfinite(out), out, -np.inf)
 
     def quantities(self, theta, rng, window=None):
@@ -321,15 +366,16 @@ class SegmentedCurve:
         out = {"t_open": t_open}
         if not self.breaks:
             return out
-        beta_hat, chol, rss, _ = self.fit(cp)
+        beta_hat, chol, rss, _, _ = self.fit(cp)
         r_inv = np.linalg.inv(np.swapaxes(chol, 1, 2))  # β̂ + σ L⁻ᵀz has covariance σ²(X̃ᵀX̃)⁻¹
-        weights = self.jump(cp)
+        before, after = self.slopes(cp)
         beta, todo = np.empty_like(beta_hat), np.arange(rss.size)
-        for _ in range(100):  # rejection: the coefficients' conditional given a jump up
+        for _ in range(100):  # rejection: the coefficients' conditional given a discharge that jumps up
             sigma = np.sqrt(rss[todo] / rng.chisquare(self.dof, todo.size))  # p(σ) ∝ 1/σ, β flat
             z = rng.standard_normal((todo.size, beta.shape[1]))
             beta[todo] = beta_hat[todo] + sigma[:, None] * np.einsum("mij,mj->mi", r_inv[todo], z)
-            todo = todo[np.sum(weights[todo] * beta[todo], axis=1) >= 0]
+            slope_before, slope_after = (np.sum(w[todo] * beta[todo], axis=1) for w in (before, after))
+            todo = todo[(slope_after >= slope_before) | (slope_before >= 0)]
             if todo.size == 0:
                 break
         before, after = np.minimum(window, t_break - t_open), np.minimum(window, (t_end - t_break) / 2)
