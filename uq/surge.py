@@ -52,6 +52,7 @@ M/M0 is measured in grams through the paper's nominal full mass.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -98,6 +99,8 @@ class SurgeResult:
 
 #: Gauss–Hermite nodes of the expectation over the Student t's scale in :func:`student_orthant`.
 ORTHANT_NODES = 32
+#: Where one slope's sign is surer than 1 − ORTHANT_SURE, the probability of both signs is the other's alone.
+ORTHANT_SURE = 1e-12
 
 
 def normal_orthant(h, k, rho):
@@ -116,10 +119,16 @@ def student_orthant(h, k, rho, dof: int):
     elementwise: the normal's orthant at (h·u, k·u) averaged over u = √(χ²_dof / dof), by Gauss–Hermite
     quadrature in the normal quantile of u (accurate to ~1e-12 relative down to probabilities of 1e-10; below
     ~1e-16 the normal's subtraction floors it)."""
-    z, weights = np.polynomial.hermite_e.hermegauss(ORTHANT_NODES)
-    u = stats.chi.isf(special.ndtr(-z), dof) / np.sqrt(dof)
+    u, weights = _scale_nodes(dof)
     h, k, rho = (np.asarray(v, dtype=float)[..., None] for v in (h, k, rho))
-    return np.sum(weights / weights.sum() * normal_orthant(h * u, k * u, rho), axis=-1)
+    return np.sum(weights * normal_orthant(h * u, k * u, rho), axis=-1)
+
+
+@functools.lru_cache(maxsize=64)
+def _scale_nodes(dof: int):
+    """The nodes u = √(χ²_dof / dof) and weights of :func:`student_orthant`'s quadrature."""
+    z, weights = np.polynomial.hermite_e.hermegauss(ORTHANT_NODES)
+    return stats.chi.isf(special.ndtr(-z), dof) / np.sqrt(dof), weights / weights.sum()
 
 
 def _cholesky_or_nan(gram):
@@ -336,10 +345,12 @@ class SegmentedCurve:
         rho_prior = np.sum(a * b, axis=1) / np.sqrt(np.sum(a**2, axis=1) * np.sum(b**2, axis=1))
         with np.errstate(divide="ignore", invalid="ignore"):
             h, k = -centre[0] / scale[0], -centre[1] / scale[1]
-            posterior = np.minimum.reduce([np.log(student_orthant(h, k, rho, self.dof)),  # each event bounds both:
-                                           np.log(special.stdtr(self.dof, h)),  # exact where one of them is
-                                           np.log(special.stdtr(self.dof, k))])  # far in its tail
-            return posterior - np.log(0.25 + np.arcsin(np.clip(rho_prior, -1, 1)) / (2 * np.pi))
+            each = special.stdtr(self.dof, h), special.stdtr(self.dof, k)
+            # each event's probability bounds both's, and is it to 1e-12 where the other is as sure as that
+            both = np.minimum(*each)
+            unsure = (1 - each[0] > ORTHANT_SURE) & (1 - each[1] > ORTHANT_SURE)
+            both[unsure] = np.minimum(both[unsure], student_orthant(h[unsure], k[unsure], rho[unsure], self.dof))
+            return np.log(both) - np.log(0.25 + np.arcsin(np.clip(rho_prior, -1, 1)) / (2 * np.pi))
 
     def __call__(self, theta):
         theta = np.atleast_2d(theta)
