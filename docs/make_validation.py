@@ -66,7 +66,7 @@ BENCHMARKS = [
      "python -m benchmarks.sbc --model full",
      {"tables": ["sbc_full_uniformity.csv"], "figures": ["sbc_full_ranks.png"], "json": ["sbc_full.json"]}),
     ("Coverage of the surge measurement",
-     "100 mixture curves of each of three processes (the paper's physics recorded as a lab gauge records it, a "
+     "40 mixture curves of each of three processes (the paper's physics recorded as a lab gauge records it, a "
      "two-regime process with other physics and other noise, and the two-regime curves with the measurement's own "
      "noise): coverage of the 95% intervals of every measured QoI, and their median width.",
      "python -m benchmarks.surge_coverage",
