@@ -336,14 +336,15 @@ class SegmentedCurve:
         before, after = self.slopes(cp)
         jump = after - before
         centre = np.sum(jump * beta, axis=1), np.sum(before * beta, axis=1)
-        spread = [np.linalg.solve(chol, w[..., None])[..., 0] for w in (jump, before)]  # L⁻¹w: cov ∝ its dots
-        scale = [np.sqrt(rss / self.dof * np.sum(v**2, axis=1)) for v in spread]
-        rho = np.sum(spread[0] * spread[1], axis=1) / np.sqrt(np.sum(spread[0]**2, axis=1) * np.sum(spread[1]**2, axis=1))
-        unit = np.sqrt(np.diagonal(raw, axis1=1, axis2=2))
-        prior = _cholesky_or_nan(raw / unit[:, :, None] / unit[:, None, :])
-        a, b = (np.linalg.solve(prior, (w / unit)[..., None])[..., 0] for w in (jump, before))
-        rho_prior = np.sum(a * b, axis=1) / np.sqrt(np.sum(a**2, axis=1) * np.sum(b**2, axis=1))
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore"):  # a degenerate row: NaN, and −inf at the end
+            spread = [np.linalg.solve(chol, w[..., None])[..., 0] for w in (jump, before)]  # L⁻¹w: cov ∝ its dots
+            scale = [np.sqrt(rss / self.dof * np.sum(v**2, axis=1)) for v in spread]
+            rho = np.sum(spread[0] * spread[1], axis=1) / np.sqrt(np.sum(spread[0]**2, axis=1)
+                                                                 * np.sum(spread[1]**2, axis=1))
+            unit = np.sqrt(np.diagonal(raw, axis1=1, axis2=2))
+            prior = _cholesky_or_nan(raw / unit[:, :, None] / unit[:, None, :])
+            a, b = (np.linalg.solve(prior, (w / unit)[..., None])[..., 0] for w in (jump, before))
+            rho_prior = np.sum(a * b, axis=1) / np.sqrt(np.sum(a**2, axis=1) * np.sum(b**2, axis=1))
             h, k = -centre[0] / scale[0], -centre[1] / scale[1]
             each = special.stdtr(self.dof, h), special.stdtr(self.dof, k)
             # each event's probability bounds both's, and is it to 1e-12 where the other is as sure as that
