@@ -37,21 +37,12 @@ def verdict(prediction) -> list:
                              f"{'; '.join(scenes)}. Their intervals extrapolate"
                              + (" the discrepancy, and are wider for it." if prediction.method == "discrepancy"
                                 else "; the model's physics alone stands behind them.")))
-    for variant in _variants_used(prediction):
+    for variant in prediction.variants:
         edges = domain_edges(prediction.comparison.posteriors[variant], prediction.comparison.study.curves)
         lines += domain_edge(variant, describe(edges))
     notes = sorted(set(table.note.dropna()) - {""})
     lines += [(None, f"{', '.join(sorted(set(table.qoi[table.note == n])))}: {n}.") for n in notes]
     return lines
-
-
-def _variants_used(prediction) -> list[str]:
-    """The variants whose posterior draws enter the prediction: the preferred one, or with ``stacked`` each of
-    positive weight."""
-    table = prediction.comparison.table
-    if prediction.method != "stacked":
-        return [str(table.variant.iloc[0])]
-    return [str(v) for v, w in zip(table.variant, table.weight) if w > 0]
 
 
 def build(prediction, drawn) -> str:

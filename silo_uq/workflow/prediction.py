@@ -87,6 +87,9 @@ class Prediction:
     scenes : tuple of Scene
     seconds : float
         Wall time [s].
+    variants : tuple of str
+        The variants whose posterior draws entered the prediction (the preferred one, or with ``stacked`` each
+        that its weights give draws to).
 
     Examples
     --------
@@ -100,6 +103,7 @@ class Prediction:
     method: str
     scenes: tuple
     seconds: float
+    variants: tuple = ()
 
     def write(self, out) -> list:
         """prediction.csv, prediction.png and prediction.html into the folder ``out``; the figures drawn."""
@@ -195,7 +199,8 @@ def run_prediction(study: Study, comparison, scenes=None, method: str = DEFAULT_
                          "extrapolates": extrapolates if scene.kind == "mixture" else None, "note": note})
     frame = pd.DataFrame(rows)
     head = ["kind", "aperture_mm", "grain_um", *setup_columns(scenes[0])]
-    return Prediction(comparison, frame[head + stats.COLUMNS], method, scenes, time.perf_counter() - started)
+    return Prediction(comparison, frame[head + stats.COLUMNS], method, scenes, time.perf_counter() - started,
+                      tuple(sets))
 
 
 def _computed_by(scene, variant: str):
