@@ -15,14 +15,14 @@ from silo_uq.uq import prediction as stats
 SPEC_COLUMNS = ["kind", "aperture_mm", "grain_um"]
 
 
-def _explicit_basis_reference(x, y, noise, sigma, length, tau, x_new):
+def _explicit_basis_reference(x, y, noise, sigma, length, tau, scale, x_new):
     """The predictive mean and variance of δ(x_new) by the explicit-basis route
     (Rasmussen & Williams, eqs. 2.41–2.42): δ = h(x)ᵀβ + f(x), f ~ GP(0, k),
     β ~ N(0, B) with h = (1, x − x̄), solved for β first; an independent
     derivation of what the process integrates out in its covariance."""
     center = x.mean()
     H = np.column_stack([np.ones_like(x), x - center])
-    B = np.diag([stats.MEAN_SD**2, stats.SLOPE_SD**2])
+    B = np.diag([scale**2, (stats.SLOPE_RATIO * scale) ** 2])
     K = sigma**2 * np.exp(-0.5 * ((x[:, None] - x[None, :]) / length) ** 2) + np.diag(noise + tau**2)
     k_new = sigma**2 * np.exp(-0.5 * ((x - x_new) / length) ** 2)
     h_new = np.array([1.0, x_new - center])
@@ -40,10 +40,10 @@ def test_the_discrepancy_conditional_matches_the_explicit_basis_derivation():
     x = np.log([6.2, 9.0, 13.0, 17.0, 25.0, 43.0, 63.0])
     y = 0.2 * (x - x.mean()) + 0.05 * rng.standard_normal(x.size)
     noise = rng.uniform(0.01, 0.05, x.size) ** 2
-    d = stats.Discrepancy(x, y, noise, np.array([[0.15, 0.8, 0.03]]))
+    d = stats.Discrepancy(x, y, noise, np.array([[0.15, 0.8, 0.03, 0.4]]))
     for x_new in (np.log(20.0), np.log(120.0), np.log(3.0)):
         mean, var = d.conditional(x_new, d.hyper)
-        ref_mean, ref_var = _explicit_basis_reference(x, y, noise, 0.15, 0.8, 0.03, x_new)
+        ref_mean, ref_var = _explicit_basis_reference(x, y, noise, 0.15, 0.8, 0.03, 0.4, x_new)
         assert mean[0] == pytest.approx(ref_mean, rel=1e-9, abs=1e-12)
         assert var[0] == pytest.approx(ref_var, rel=1e-9)
 
@@ -118,10 +118,11 @@ def compared(tmp_path_factory):
 SCENES = "mixture:8:300,mixture:6.3:100,water:5"
 
 
-def test_a_measured_value_enters_the_discrepancy_as_its_interval_centre(compared):
-    """Each measured 95% interval is read as a Gaussian in log q: its median
-    does not move the learned point (a skewed ratio's median is not its
-    centre), and scaling both ends by f shifts it by log f."""
+def test_a_measured_value_enters_the_discrepancy_at_its_median(compared):
+    """Each measured 95% interval is read as a Gaussian in log q about its
+    median: scaling the median by f shifts the learned point by log f, and
+    moving the interval's ends about it (a skewed ratio's upper end far up)
+    does not move the point."""
     from silo_uq.uq.propagation import draws_from
 
     comparison, _ = compared
@@ -135,12 +136,13 @@ def test_a_measured_value_enters_the_discrepancy_as_its_interval_centre(compared
 
     base = points(measured)
     assert "t_surge" in base and all(y.size >= stats.MIN_SCENES for y in base.values())
-    skewed = measured.assign(q50=measured["q2.5"] + 0.1 * (measured["q97.5"] - measured["q2.5"]))
+    shifted = measured.assign(q50=measured.q50 * 1.05, **{"q97.5": measured["q97.5"] * 1.1})
+    for qoi, y in points(shifted).items():
+        np.testing.assert_allclose(y, base[qoi] + np.log(1.05), atol=1e-12)
+    skewed = measured.assign(**{"q97.5": measured.q50 + 3 * (measured["q97.5"] - measured.q50)})
     for qoi, y in points(skewed).items():
         np.testing.assert_allclose(y, base[qoi], atol=1e-12)
-    scaled = measured.assign(**{"q2.5": 1.1 * measured["q2.5"], "q97.5": 1.1 * measured["q97.5"]})
-    for qoi, y in points(scaled).items():
-        np.testing.assert_allclose(y, base[qoi] + np.log(1.1), atol=1e-12)
+
 
 
 @pytest.mark.parametrize("method", stats.METHODS)

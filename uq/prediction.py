@@ -13,29 +13,33 @@ Three methods, from a comparison of variants (``silo-uq compare``):
 
       y_i = c(measured,i) − c(model,i),
 
-  c the centre of a 95% interval in log q (the mean of the logarithms of
-  its ends: each interval is read as a Gaussian in log q, its sd from the
-  width and its mean from the same two ends; a measured ratio of two slopes
-  is skewed, and its median sits well below that centre where the flow
-  after the break is short), is a Gaussian process in x = log(D/d): a
-  linear mean μ + s·(x − x̄), μ ~ N(0, 0.5²) and s ~ N(0, 0.3²)
-  integrated out (a discrepancy that grows with D/d, as a physics that
-  misses a D/d-dependent effect gives, is then carried into an
-  extrapolation, with the slope's uncertainty), a squared-exponential
-  kernel σ_f² exp(−(x − x')²/2ℓ²), and a scene-to-scene scatter τ (what differs between fills at one D/d),
-  plus each point's own variance (the measured and the model's spread, each
-  read off its 95% interval).  The hyperparameters (σ_f, ℓ, τ) are
-  integrated over their posterior on a grid, with weakly informative priors
-  (σ_f ~ HalfNormal(0.3), τ ~ HalfNormal(0.1), ℓ ~ LogNormal(log(span/2),
-  0.75)), so the discrepancy's uncertainty grows away from the measured
-  scenes: an extrapolation in D/d is wider than an interpolation.  The
-  prediction of q at a new scene is q_model · exp(δ), δ drawn from the
-  process given the measurements and a hyperparameter draw, for every model
-  draw.  Whether there is a discrepancy at all is itself uncertain: against
-  the alternative δ ≡ 0 (the measurements are the model's within their own
-  uncertainty; prior probability ½) the marginal likelihoods decide, and δ
-  is 0 with the posterior probability of that alternative, so where the
-  model is right its intervals stay as narrow as the data allow.  The two
+  c the median in log q (each interval read as a Gaussian in log q about
+  its median, its sd from the interval's width: a measured ratio of two
+  slopes is skewed, and the centre of its interval sits far above its
+  median and above the truth where the flow after the break is short), is a
+  Gaussian process in x = log(D/d): a linear mean μ + λ·(x − x̄) with
+  μ ~ N(0, s²) and λ ~ N(0, (r·s)²) integrated out (a discrepancy that
+  grows with D/d, as a physics that misses a D/d-dependent effect gives, is
+  then carried into an extrapolation, with the slope's uncertainty), a
+  squared-exponential kernel σ_f² exp(−(x − x')²/2ℓ²), and a scene-to-scene
+  scatter τ (what differs between fills at one D/d), plus each point's own
+  variance (the measured and the model's spread, each read off its 95%
+  interval).  The hyperparameters (σ_f, ℓ, τ, s) are integrated over their
+  posterior on a grid, with weakly informative priors (σ_f ~
+  HalfNormal(0.3), τ ~ HalfNormal(0.1), ℓ ~ LogNormal(log(span/2), 0.75),
+  the linear mean's scale s ~ HalfNormal(0.5), r = 0.6), so the discrepancy's
+  uncertainty grows away from the measured scenes: an extrapolation in D/d
+  is wider than an interpolation.  The prediction of q at a new scene is
+  q_model · exp(δ), δ drawn from the process given the measurements and a
+  hyperparameter draw, for every model draw.  Whether there is a
+  discrepancy at all is itself uncertain: against the alternative δ ≡ 0
+  (the measurements are the model's within their own uncertainty; prior
+  probability ½) the marginal likelihoods decide, and δ is 0 with the
+  posterior probability of that alternative, so where the model is right
+  its intervals stay as narrow as the data allow.  The mean's scale s is
+  itself uncertain, down to nearly 0, so the discrepancy weighed against
+  δ ≡ 0 holds small offsets and trends as well as large ones, and how
+  large it is comes from the data rather than from a fixed prior width.  The two
   flow ratios take that decision together (:data:`DECIDED_TOGETHER`): "the
   model's flows either side of the break are right" is one hypothesis, and
   the windowed ratio tests it far more precisely than the instantaneous one
@@ -60,16 +64,18 @@ METHODS = ("model", "stacked", "discrepancy")
 MIN_SCENES = 3
 #: Posterior draws that give the model's interval at each measured curve.
 LEARN_DRAWS = 1000
-#: The grid of each hyperparameter's logarithm: points per axis.
-GRID = 24
+#: The grid of each hyperparameter's logarithm: points per axis (four axes).
+GRID = 14
+#: Matrix entries per block of the grid's evaluation (bounds its memory: 8 bytes each).
+GRID_BLOCK = 4_000_000
 #: The prior scales: σ_f's and τ's half-normal scales (relative discrepancy), ℓ's log-sd.
 SIGMA_SCALE, SCATTER_SCALE, LENGTH_LOG_SD = 0.3, 0.1, 0.75
 #: The prior probability that a QoI has no discrepancy: the measured values are the model's within their own
 #: uncertainty.  The data decide between the two (Bayes' factor), so where the model is right its intervals stay.
 PRIOR_NONE = 0.5
-#: The sd of the discrepancy's constant mean μ (a factor e^±1 at 2 sd), and of its slope in log(D/d) (per unit:
-#: a factor e^0.3 per e-fold of D/d at one sd), both integrated out.
-MEAN_SD, SLOPE_SD = 0.5, 0.3
+#: The half-normal scale of the linear mean's sd s (the sd of its constant μ: a factor e^±1 at 2 sd where s = 0.5),
+#: and the slope's sd in log(D/d) per unit of s (at s = 0.5 a factor e^0.3 per e-fold of D/d at one sd).
+MEAN_SCALE, SLOPE_RATIO = 0.5, 0.6
 
 
 @dataclass(frozen=True)
@@ -85,7 +91,8 @@ class Discrepancy:
     variance : ndarray
         Each point's own variance (measured and model spread), (m,).
     hyper : ndarray
-        Draws of (σ_f, ℓ, τ) from their posterior, (h, 3).
+        Draws of (σ_f, ℓ, τ, s) from their posterior, (h, 4): the kernel's scale and length, the scatter and the
+        linear mean's sd (all [–] but ℓ, in log(D/d)).
     log_bayes : float
         The log Bayes factor of a discrepancy against none (the measurements are the model's within their
         own uncertainty).
@@ -121,30 +128,32 @@ class Discrepancy:
         return np.where(rng.random(n) < self.none, 0.0, delta)
 
     def conditional(self, x_new: float, hyper):
-        """Mean and variance of δ at ``x_new`` (with τ²) given the points, for each row of ``hyper`` (h, 3)."""
-        sigma, length, tau = np.asarray(hyper, dtype=float).T
-        K = _covariance(self.x, self.x, sigma, length, self.center) + np.eye(self.x.size)[None] * (
+        """Mean and variance of δ at ``x_new`` (with τ²) given the points, for each row of ``hyper`` (h, 4)."""
+        sigma, length, tau, scale = np.asarray(hyper, dtype=float).T
+        K = _covariance(self.x, self.x, sigma, length, scale, self.center) + np.eye(self.x.size)[None] * (
             self.variance[None, :] + tau[:, None] ** 2)[:, None, :]
-        k_new = _covariance(self.x, np.array([x_new]), sigma, length, self.center)[..., 0]
+        k_new = _covariance(self.x, np.array([x_new]), sigma, length, scale, self.center)[..., 0]
         solved = np.linalg.solve(K, np.stack([np.broadcast_to(self.y, k_new.shape), k_new], axis=-1))
         mean = np.einsum("hm,hm->h", k_new, solved[..., 0])
         shrink = np.einsum("hm,hm->h", k_new, solved[..., 1])
-        prior = _covariance(np.array([x_new]), np.array([x_new]), sigma, length, self.center)[:, 0, 0]
+        prior = _covariance(np.array([x_new]), np.array([x_new]), sigma, length, scale, self.center)[:, 0, 0]
         return mean, np.maximum(prior + tau**2 - shrink, 1e-12)
 
 
-def _covariance(a, b, sigma, length, center):
+def _covariance(a, b, sigma, length, scale, center):
     """The discrepancy's covariance between points ``a`` (m,) and ``b`` (m',) for a batch of hyperparameters,
-    (h, m, m'): σ_f² exp(−Δx²/2ℓ²) + σ_μ² + σ_s² (a − x̄)(b − x̄)."""
+    (h, m, m'): σ_f² exp(−Δx²/2ℓ²) + s² (1 + r² (a − x̄)(b − x̄))."""
     distance = (a[:, None] - b[None, :])[None]
-    return (sigma[:, None, None] ** 2 * np.exp(-0.5 * (distance / length[:, None, None]) ** 2) + MEAN_SD**2
-            + SLOPE_SD**2 * ((a[:, None] - center) * (b[None, :] - center))[None])
+    linear = 1 + SLOPE_RATIO**2 * ((a[:, None] - center) * (b[None, :] - center))[None]
+    return (sigma[:, None, None] ** 2 * np.exp(-0.5 * (distance / length[:, None, None]) ** 2)
+            + scale[:, None, None] ** 2 * linear)
 
 
-def _log_prior(log_sigma, log_length, log_tau, length_median):
+def _log_prior(log_sigma, log_length, log_tau, log_scale, length_median):
     """log p of the hyperparameters in their logarithms (the Jacobian of the log included)."""
-    sigma, tau = np.exp(log_sigma), np.exp(log_tau)
+    sigma, tau, scale = np.exp(log_sigma), np.exp(log_tau), np.exp(log_scale)
     return (log_sigma - 0.5 * (sigma / SIGMA_SCALE) ** 2 + log_tau - 0.5 * (tau / SCATTER_SCALE) ** 2
+            + log_scale - 0.5 * (scale / MEAN_SCALE) ** 2
             - 0.5 * ((log_length - np.log(length_median)) / LENGTH_LOG_SD) ** 2)
 
 
@@ -164,7 +173,7 @@ def fit_discrepancy(x, y, variance, seed: int = 0, draws: int = 4000, grid: int 
     draws : int
         Hyperparameter draws kept.
     grid : int
-        Grid points per hyperparameter (the posterior is evaluated on grid³ points).
+        Grid points per hyperparameter (the posterior is evaluated on grid⁴ points).
 
     Returns
     -------
@@ -176,24 +185,33 @@ def fit_discrepancy(x, y, variance, seed: int = 0, draws: int = 4000, grid: int 
     length_median = max((x.max() - x.min()) / 2, 0.1)
     axes = (np.linspace(np.log(0.005), np.log(1.5), grid),
             np.linspace(np.log(length_median) - 3 * LENGTH_LOG_SD, np.log(length_median) + 3 * LENGTH_LOG_SD, grid),
-            np.linspace(np.log(0.002), np.log(0.5), grid))
-    log_sigma, log_length, log_tau = (a.ravel() for a in np.meshgrid(*axes, indexing="ij"))
-    K = _covariance(x, x, np.exp(log_sigma), np.exp(log_length), x.mean()) + np.eye(x.size)[None] * (
-        variance[None, :] + np.exp(2 * log_tau)[:, None])[:, None, :]
-    _, log_det = np.linalg.slogdet(K)
-    quadratic = np.einsum("m,hm->h", y, np.linalg.solve(K, np.broadcast_to(y, (K.shape[0], y.size))[..., None])[..., 0])
-    log_prior = _log_prior(log_sigma, log_length, log_tau, length_median)
+            np.linspace(np.log(0.002), np.log(0.5), grid),
+            np.linspace(np.log(0.002), np.log(2.0), grid))
+    log_sigma, log_length, log_tau, log_scale = (a.ravel() for a in np.meshgrid(*axes, indexing="ij"))
+    log_marginal = np.concatenate([_log_marginal(x, y, variance, *(np.exp(a[block]) for a in (
+        log_sigma, log_length, log_tau, log_scale))) for block in np.array_split(
+        np.arange(log_sigma.size), max(1, log_sigma.size * x.size**2 // GRID_BLOCK))])
+    log_prior = _log_prior(log_sigma, log_length, log_tau, log_scale, length_median)
     log_prior -= np.logaddexp.reduce(log_prior)  # the prior on the grid, normalized
-    log_post = -0.5 * (quadratic + log_det + x.size * np.log(2 * np.pi)) + log_prior
+    log_post = log_marginal + log_prior
     null = -0.5 * np.sum(y**2 / variance + np.log(2 * np.pi * variance))
     log_bayes = float(np.logaddexp.reduce(log_post) - null)
     weight = np.exp(log_post - log_post.max())
     rng = np.random.default_rng(seed)
     pick = rng.choice(weight.size, size=draws, p=weight / weight.sum())
     step = np.array([a[1] - a[0] for a in axes])
-    logs = np.column_stack([log_sigma[pick], log_length[pick], log_tau[pick]])
+    logs = np.column_stack([log_sigma[pick], log_length[pick], log_tau[pick], log_scale[pick]])
     logs = logs + (rng.random(logs.shape) - 0.5) * step  # spread over each grid cell
     return Discrepancy(x, y, variance, np.exp(logs), log_bayes, probability_none(log_bayes))
+
+
+def _log_marginal(x, y, variance, sigma, length, tau, scale):
+    """log N(y; 0, K) of the points under each set of hyperparameters (arrays of one length h), (h,)."""
+    K = _covariance(x, x, sigma, length, scale, x.mean()) + np.eye(x.size)[None] * (
+        variance[None, :] + tau[:, None] ** 2)[:, None, :]
+    _, log_det = np.linalg.slogdet(K)
+    quadratic = np.einsum("m,hm->h", y, np.linalg.solve(K, np.broadcast_to(y, (K.shape[0], y.size))[..., None])[..., 0])
+    return -0.5 * (quadratic + log_det + x.size * np.log(2 * np.pi))
 
 
 def probability_none(log_bayes: float) -> float:
@@ -202,9 +220,12 @@ def probability_none(log_bayes: float) -> float:
     return float(np.exp(-np.logaddexp(0.0, log_odds)))
 
 
-def log_gaussian(low, high):
-    """(mean, sd) [–] of the Gaussian in the logarithm of a positive quantity whose 95% interval is [low, high]."""
-    return 0.5 * (np.log(low) + np.log(high)), interval_sd(np.log(low), np.log(high))
+def log_gaussian(low, median, high):
+    """(mean, sd) [–] of the Gaussian in the logarithm of a positive quantity with this median and 95% interval
+    [low, high]: centred at the median, its sd from the interval's width (the centre of the interval where the
+    median is not finite)."""
+    centre = np.log(median) if np.isfinite(median) and low <= median <= high else 0.5 * (np.log(low) + np.log(high))
+    return float(centre), interval_sd(np.log(low), np.log(high))
 
 
 def stacked_counts(weights, n: int) -> np.ndarray:
@@ -261,11 +282,12 @@ def learn(curves, measured, params, variant: str, window: float, seed: int = 0) 
             if c.id not in rows.index or draws.size < 10:
                 continue
             low, high = rows.loc[c.id, ["q2.5", "q97.5"]].to_numpy(dtype=float)
-            p_low, p_high = np.quantile(draws, [0.025, 0.975])
+            median = float(rows.loc[c.id, "q50"]) if "q50" in rows else np.nan
+            p_low, p_median, p_high = np.quantile(draws, [0.025, 0.5, 0.975])
             if min(low, p_low) <= 0:
                 continue
             x.append(np.log(c.scene.aperture / c.scene.grain))
-            (centre, sd), (p_centre, p_sd) = log_gaussian(low, high), log_gaussian(p_low, p_high)
+            (centre, sd), (p_centre, p_sd) = log_gaussian(low, median, high), log_gaussian(p_low, p_median, p_high)
             y.append(centre - p_centre)
             variance.append(sd**2 + p_sd**2)
         if len(x) >= MIN_SCENES:
