@@ -159,9 +159,34 @@ def test_predict_writes_the_prediction_of_each_method(compared, tmp_path, method
     assert not bool(table[(table.aperture_mm == 8) & (table.qoi == "t_surge")].extrapolates.iloc[0])  # D/d 27
     assert (table["q2.5"] <= table.q50).all() and (table.q50 <= table["q97.5"]).all()
     assert mix.loc["flow_ratio_window", "window_s"] == 5 and mix.loc["q_initial", "unit"] == "kg/s"
+    learned = table.p_no_discrepancy.notna()
+    if method == "discrepancy":
+        assert learned.any() and set(table.qoi[learned]) <= set(stats.LEARNED)
+        assert table.p_no_discrepancy[learned].between(0, 1).all()
+    else:
+        assert not learned.any()
     html = (tmp_path / "out" / "prediction.html").read_text()
     assert "Method: " + method in html and "prediction.png" in html and "SYNTHETIC" in html
+    found_none = bool((mix.p_no_discrepancy.fillna(0) >= 0.5).any())  # D/d 63 extrapolates
+    assert ("the measured scenes show no discrepancy" in html) == found_none
     assert (tmp_path / "out" / "prediction.png").is_file()
+
+
+def test_the_page_warns_where_an_extrapolation_rests_on_no_discrepancy_found(compared):
+    """An extrapolated QoI whose measured scenes show no discrepancy has the
+    model's own intervals there: the page's verdict says so, naming the QoI;
+    where a discrepancy was found it does not."""
+    from silo_uq.reports.pages.prediction import verdict
+
+    comparison, _ = compared
+    prediction = su.predict(comparison, "mixture:6.3:100", "discrepancy")
+    table = prediction.table
+    for p_none, warned in ((0.97, True), (0.02, False)):
+        marked = table.assign(p_no_discrepancy=np.where(table.qoi == "flow_ratio_window", p_none, np.nan))
+        text = " ".join(line for _, line in verdict(dataclasses.replace(prediction, table=marked)))
+        assert ("flow_ratio_window: the measured scenes show no discrepancy (probability of none "
+                f"{p_none:.2f})" in text) == warned
+        assert "t_surge: the measured scenes show no discrepancy" not in text
 
 
 def test_the_model_method_is_the_preferred_variants_posterior(compared):

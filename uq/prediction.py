@@ -243,9 +243,10 @@ QOIS = ("t_surge", "flow_ratio", "flow_ratio_window", "t_empty", "q_initial")
 LEARNED = ("t_surge", "flow_ratio_window", "flow_ratio")
 #: The QoIs whose "no discrepancy" alternative is decided together (their Bayes factors multiply).
 DECIDED_TOGETHER = ("flow_ratio_window", "flow_ratio")
-#: prediction.csv's columns after the scene's: the fixed ones, then what the rows also say.
+#: prediction.csv's columns after the scene's: the fixed ones, then what the rows also say (``p_no_discrepancy``: the
+#: posterior probability that a learned QoI has no discrepancy, :attr:`Discrepancy.none`).
 COLUMNS = ["qoi", "method", "mean", "sd", "q2.5", "q50", "q97.5", "unit", "window_s", "source", "extrapolates",
-           "note"]
+           "p_no_discrepancy", "note"]
 
 
 def scene_qois(scene, params, window: float) -> dict[str, np.ndarray]:

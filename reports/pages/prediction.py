@@ -17,6 +17,10 @@ METHOD_WORDS = {
 }
 
 
+#: From this probability of no discrepancy on, an extrapolated QoI's intervals are (nearly) the model's alone.
+NO_DISCREPANCY = 0.5
+
+
 def figure_jobs(prediction) -> list[FigureJob]:
     """The predictions across D/d with the measured values beside them (the paper's Fig. 4a form)."""
     study = prediction.comparison.study
@@ -37,6 +41,12 @@ def verdict(prediction) -> list:
                              f"{'; '.join(scenes)}. Their intervals extrapolate"
                              + (" the discrepancy, and are wider for it." if prediction.method == "discrepancy"
                                 else "; the model's physics alone stands behind them.")))
+        unfound = outside[outside.p_no_discrepancy.fillna(0).astype(float) >= NO_DISCREPANCY]
+        for qoi, rows in unfound.groupby("qoi", sort=False):
+            lines.append((False, f"{qoi}: the measured scenes show no discrepancy (probability of none "
+                                 f"{rows.p_no_discrepancy.astype(float).min():.2f}), so beyond their D/d its "
+                                 "intervals are the model's own; no measurement tests the model there, and a "
+                                 "discrepancy that begins outside the measured range is not in them."))
     for variant in prediction.variants:
         edges = domain_edges(prediction.comparison.posteriors[variant], prediction.comparison.study.curves)
         lines += domain_edge(variant, describe(edges))

@@ -196,7 +196,8 @@ def run_prediction(study: Study, comparison, scenes=None, method: str = DEFAULT_
             rows.append({**scene_columns(scene), **setup_columns(scene), "qoi": name, "method": method,
                          **stats.summary(x), "unit": UNITS[name][0],
                          "window_s": window if name == "flow_ratio_window" else None, "source": source,
-                         "extrapolates": extrapolates if scene.kind == "mixture" else None, "note": note})
+                         "extrapolates": extrapolates if scene.kind == "mixture" else None,
+                         "p_no_discrepancy": learned[name].none if name in learned else None, "note": note})
     frame = pd.DataFrame(rows)
     head = ["kind", "aperture_mm", "grain_um", *setup_columns(scenes[0])]
     return Prediction(comparison, frame[head + stats.COLUMNS], method, scenes, time.perf_counter() - started,
