@@ -223,7 +223,7 @@ def probability_none(log_bayes: float) -> float:
 def log_gaussian(low, median, high):
     """(mean, sd) [–] of the Gaussian in the logarithm of a positive quantity with this median and 95% interval
     [low, high]: centred at the median, its sd from the interval's width (the centre of the interval where the
-    median is not finite)."""
+    median is missing or outside it)."""
     centre = np.log(median) if np.isfinite(median) and low <= median <= high else 0.5 * (np.log(low) + np.log(high))
     return float(centre), interval_sd(np.log(low), np.log(high))
 

@@ -39,7 +39,7 @@ def verdict(prediction) -> list:
     if scenes:
         lines.append((False, f"{len(scenes)} scene(s) lie outside the D/d range of the measured curves: "
                              f"{'; '.join(scenes)}. Their intervals extrapolate"
-                             + (" the discrepancy, and are wider for it." if prediction.method == "discrepancy"
+                             + (" the discrepancy where one was found, and are wider for it." if prediction.method == "discrepancy"
                                 else "; the model's physics alone stands behind them.")))
         unfound = outside[outside.p_no_discrepancy.fillna(0).astype(float) >= NO_DISCREPANCY]
         for qoi, rows in unfound.groupby("qoi", sort=False):
