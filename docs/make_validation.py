@@ -94,6 +94,7 @@ BENCHMARKS = [
      "a prediction for a new fill does not know. The folds are costly (about an hour each on 2 cores); the "
      "command resumes from the fold cache, and `--cached` reports the folds computed so far.",
      "python -m benchmarks.prediction_validation --recording lablike --process slow-jet resistant-bed --folds 3; "
+     "python -m benchmarks.prediction_validation --recording lablike --process slow-jet --folds 4; "
      "python -m benchmarks.prediction_validation --recording lablike --process slow-jet resistant-bed --cached",
      {"tables": ["prediction_validation_lablike_summary.csv"], "figures": ["prediction_validation_lablike.png"],
       "json": ["prediction_validation_lablike.json"]}),
