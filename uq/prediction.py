@@ -130,8 +130,7 @@ class Discrepancy:
     def conditional(self, x_new: float, hyper):
         """Mean and variance of δ at ``x_new`` (with τ²) given the points, for each row of ``hyper`` (h, 4)."""
         sigma, length, tau, scale = np.asarray(hyper, dtype=float).T
-        K = _covariance(self.x, self.x, sigma, length, scale, self.center) + np.eye(self.x.size)[None] * (
-            self.variance[None, :] + tau[:, None] ** 2)[:, None, :]
+        K = _gram(self.x, self.variance, sigma, length, tau, scale)
         k_new = _covariance(self.x, np.array([x_new]), sigma, length, scale, self.center)[..., 0]
         solved = np.linalg.solve(K, np.stack([np.broadcast_to(self.y, k_new.shape), k_new], axis=-1))
         mean = np.einsum("hm,hm->h", k_new, solved[..., 0])
@@ -147,6 +146,12 @@ def _covariance(a, b, sigma, length, scale, center):
     linear = 1 + SLOPE_RATIO**2 * ((a[:, None] - center) * (b[None, :] - center))[None]
     return (sigma[:, None, None] ** 2 * np.exp(-0.5 * (distance / length[:, None, None]) ** 2)
             + scale[:, None, None] ** 2 * linear)
+
+
+def _gram(x, variance, sigma, length, tau, scale):
+    """The points' covariance (h, m, m): the process's, plus each point's own variance and the scatter τ²."""
+    return _covariance(x, x, sigma, length, scale, x.mean()) + np.eye(x.size)[None] * (
+        variance[None, :] + tau[:, None] ** 2)[:, None, :]
 
 
 def _log_prior(log_sigma, log_length, log_tau, log_scale, length_median):
@@ -207,8 +212,7 @@ def fit_discrepancy(x, y, variance, seed: int = 0, draws: int = 4000, grid: int 
 
 def _log_marginal(x, y, variance, sigma, length, tau, scale):
     """log N(y; 0, K) of the points under each set of hyperparameters (arrays of one length h), (h,)."""
-    K = _covariance(x, x, sigma, length, scale, x.mean()) + np.eye(x.size)[None] * (
-        variance[None, :] + tau[:, None] ** 2)[:, None, :]
+    K = _gram(x, variance, sigma, length, tau, scale)
     _, log_det = np.linalg.slogdet(K)
     quadratic = np.einsum("m,hm->h", y, np.linalg.solve(K, np.broadcast_to(y, (K.shape[0], y.size))[..., None])[..., 0])
     return -0.5 * (quadratic + log_det + x.size * np.log(2 * np.pi))

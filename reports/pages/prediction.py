@@ -39,12 +39,13 @@ def verdict(prediction) -> list:
     if scenes:
         lines.append((False, f"{len(scenes)} scene(s) lie outside the D/d range of the measured curves: "
                              f"{'; '.join(scenes)}. Their intervals extrapolate"
-                             + (" the discrepancy where one was found, and are wider for it." if prediction.method == "discrepancy"
+                             + (" the discrepancy where one was found, and are wider for it."
+                                if prediction.method == "discrepancy"
                                 else "; the model's physics alone stands behind them.")))
-        unfound = outside[outside.p_no_discrepancy.fillna(0).astype(float) >= NO_DISCREPANCY]
-        for qoi, rows in unfound.groupby("qoi", sort=False):
+        p_none = outside.p_no_discrepancy.astype(float)
+        for qoi, p in p_none[p_none >= NO_DISCREPANCY].groupby(outside.qoi, sort=False):
             lines.append((False, f"{qoi}: the measured scenes show no discrepancy (probability of none "
-                                 f"{rows.p_no_discrepancy.astype(float).min():.2f}), so beyond their D/d its "
+                                 f"{p.min():.2f}), so beyond their D/d its "
                                  "intervals are the model's own; no measurement tests the model there, and a "
                                  "discrepancy that begins outside the measured range is not in them."))
     for variant in prediction.variants:
