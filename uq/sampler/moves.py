@@ -146,13 +146,82 @@ def timing_weights(posterior, Z) -> dict:
     return weights
 
 
+class LaplaceDraw:
+    """One shared coordinate drawn afresh from the Laplace approximation of
+    its conditional given every other coordinate, as the last part of a
+    move of the others: a Student-t (``df``) of scale WIDTH/√(−∂²log p/∂z²)
+    around the point that ``iterations`` Newton steps reach from the
+    coordinate's linear regression on the others, the derivatives by central
+    differences of the terms of ``curves`` (a step of STEP times the
+    regression's sd).  Location and scale are functions of the other
+    coordinates only, so the draw is an exact independence proposal given
+    them, whose log-density ratio :meth:`__call__` returns.
+
+    It is the move of a coordinate the data pin far more narrowly given the
+    others than the chain's Gaussian says: a thin, curved ridge.  A fine-grain
+    mixture's surge time pins β given C_d, K and the fill's φ ten to twenty
+    times as narrowly as β's linear regression on them; a move of the others
+    that holds β, or carries it along that regression, is seldom accepted,
+    and one that redraws β on the ridge is (4–7 times as often).  The
+    coordinate is neither proposed nor conditioned on by the move it ends:
+    that move's proposal must not depend on it."""
+
+    STEP = 0.02
+    WIDTH = 1.2
+
+    def __init__(self, posterior, column: int, curves, mean, cov, iterations: int = 2, df: float = 5.0):
+        cov = np.asarray(cov, dtype=float)
+        self.posterior, self.column, self.curves = posterior, int(column), np.asarray(curves, dtype=int)
+        self.others = np.setdiff1d(np.arange(cov.shape[0]), [self.column])
+        self.gain = np.linalg.solve(cov[np.ix_(self.others, self.others)], cov[self.others, self.column])
+        self.sd = float(np.sqrt(cov[self.column, self.column] - cov[self.column, self.others] @ self.gain))
+        self.mean = np.asarray(mean, dtype=float)
+        self.iterations, self.df = int(iterations), float(df)
+
+    def laplace(self, Z):
+        """Location and scale (n,) of the coordinate's proposal at the rows ``Z`` (its own value unread)."""
+        n, c, h = Z.shape[0], self.column, self.STEP * self.sd
+        W = Z.copy()
+        W[:, c] = self.mean[c] + (Z[:, self.others] - self.mean[self.others]) @ self.gain
+        curvature = np.full(n, np.nan)
+        for _ in range(self.iterations):
+            rows = np.concatenate([W, W, W])
+            rows[:n, c] -= h
+            rows[2 * n:, c] += h
+            shared, own = self.posterior.terms(rows, self.curves)
+            f = (shared + own.sum(axis=1)).reshape(3, n)
+            with np.errstate(invalid="ignore"):
+                slope, curvature = (f[2] - f[0]) / (2 * h), (f[2] - 2 * f[1] + f[0]) / h**2
+                step = np.where(curvature < 0, -slope / curvature, np.sign(slope) * self.sd)
+            W[:, c] += np.clip(np.nan_to_num(step, nan=0.0), -3 * self.sd, 3 * self.sd)  # outside the domain: stay
+        with np.errstate(invalid="ignore", divide="ignore"):
+            scale = np.where(curvature < 0, 1.0 / np.sqrt(np.abs(curvature)), self.sd)
+        return W[:, c], self.WIDTH * scale
+
+    def _log_density(self, x, location, scale):
+        return -0.5 * (self.df + 1) * np.log1p(((x - location) / scale) ** 2 / self.df) - np.log(scale)
+
+    def __call__(self, coords, proposal, random):
+        """(``proposal`` with the coordinate drawn, log proposal factor (n,))."""
+        n, c = coords.shape[0], self.column
+        location, scale = self.laplace(np.vstack([coords, proposal]))  # one evaluation for both ends
+        draw = location[n:] + scale[n:] * random.standard_normal(n) * np.sqrt(self.df / random.chisquare(self.df, n))
+        factor = (self._log_density(coords[:, c], location[:n], scale[:n])
+                  - self._log_density(draw, location[n:], scale[n:]))
+        proposal = proposal.copy()
+        proposal[:, c] = draw
+        return proposal, factor
+
+
 class IndependenceMove(emcee.moves.MHMove):
     """Independence Metropolis on the coordinates ``block`` (all by default):
     proposals from a multivariate Student-t (``df`` degrees of freedom) with
     the location and scale of N(``mean``, ``cov``) conditioned on the
     coordinates ``given`` (held), the others held or moved by ``drag`` (a
-    :class:`Drag`) and ``timing`` (a :class:`TimingDrag`); independent of
-    the block's current value.
+    :class:`Drag`) and ``timing`` (a :class:`TimingDrag`), then one
+    coordinate outside the block and ``given`` redrawn on its conditional by
+    ``laplace`` (a :class:`LaplaceDraw`); independent of the block's current
+    value.
 
     ``mean`` and ``cov`` may also be a :class:`~uq.sampler.mixture.GaussianMixture`
     (pass it as ``mean``, ``cov`` None) of the coordinates ``columns`` (all
@@ -163,13 +232,13 @@ class IndependenceMove(emcee.moves.MHMove):
     """
 
     def __init__(self, mean, cov=None, df: float = 5.0, block=None, given=(), drag: Drag | None = None,
-                 timing: TimingDrag | None = None, columns=None):
+                 timing: TimingDrag | None = None, columns=None, laplace: LaplaceDraw | None = None):
         from .mixture import GaussianMixture
 
         mixture = mean if isinstance(mean, GaussianMixture) else GaussianMixture.single(mean, cov)
         self.df = float(df)
         self.timing = timing or None
-        self.drag = drag
+        self.drag, self.laplace = drag, laplace
         k = mixture.means.shape[1]
         self.columns = np.arange(k) if columns is None else np.asarray(columns, dtype=int)
         local = {int(c): i for i, c in enumerate(self.columns)}
@@ -245,6 +314,9 @@ class IndependenceMove(emcee.moves.MHMove):
         if self.timing is not None:
             proposal, jacobian = self.timing(coords, proposal)
             factor = factor + jacobian
+        if self.laplace is not None:
+            proposal, ratio = self.laplace(coords, proposal, random)
+            factor = factor + ratio
         return proposal, factor
 
 

@@ -22,7 +22,7 @@ from .convergence import burn_and_thin, diagnostics
 from .density import Posterior
 from .laplace import map_and_laplace
 from .mixture import fit_mixture
-from .schedule import default_moves, describe_moves, record_timing_weights
+from .schedule import default_moves, describe_moves, record_draw_shape
 
 
 @dataclass(frozen=True)
@@ -250,7 +250,7 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
         if initial is not None:
             state = _given_walkers(posterior, np.atleast_2d(initial), walkers, rng)
             backend.extras = {"laplace_mean": initial.mean(axis=0), "laplace_cov": np.atleast_2d(np.cov(initial, rowvar=False))}
-            record_timing_weights(backend.extras, posterior, initial)
+            record_draw_shape(backend.extras, posterior, initial)
         elif start == "map":
             z_map, cov = map_and_laplace(posterior)
             if cov is not None:
@@ -320,7 +320,7 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
                                       laplace_cov=np.atleast_2d(np.cov(flat, rowvar=False)),  # (k, k), k = 1 too
                                       mixture_weights=mixture.weights, mixture_means=mixture.means,
                                       mixture_covs=mixture.covs, adapted_at=sampler.iteration)
-                record_timing_weights(backend.extras, posterior, flat)
+                record_draw_shape(backend.extras, posterior, flat)
                 state, sampler = None, make_sampler()
         if store is not None:
             backend.extras["seconds"] = np.float64(seconds())

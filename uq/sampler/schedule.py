@@ -26,8 +26,8 @@ from silo_uq import model
 
 from .density import Posterior
 from .mixture import GaussianMixture
-from .moves import (BlockDEMove, Drag, DraggedWalk, GibbsSweep, IndependenceMove, PerCurveMove, PopulationScaleMove,
-                    PriorDraw, TimingDrag, timing_weights)
+from .moves import (BlockDEMove, Drag, DraggedWalk, GibbsSweep, IndependenceMove, LaplaceDraw, PerCurveMove,
+                    PopulationScaleMove, PriorDraw, TimingDrag, timing_weights)
 
 
 #: The share of the per-curve moves that are a random walk rather than the independence proposal: the walk
@@ -116,18 +116,68 @@ JOINT_MAX_COORDINATES = 12
 TIMING_DRAWS = 1000
 
 
-def record_timing_weights(extras: dict, posterior: Posterior, draws) -> None:
-    """Store in ``extras`` the opening times' weights among ``draws`` (unconstrained rows of the chain, or of the
-    draws it starts from; at most :data:`TIMING_DRAWS`, evenly spaced), as an (m, 2) array of [column, weight]."""
+#: A physics coordinate is redrawn on its conditional (:class:`~uq.sampler.moves.LaplaceDraw`) in its block's joint
+#: move where the data pin it, given everything else, more than this many times as narrowly (in variance) as its
+#: linear regression on the others says: a thin, curved ridge, which a Gaussian fitted to the chain spreads over.
+PINNED_RATIO = 10.0
+
+#: The chain's draws at which that ratio is measured (evenly spaced; the median is taken).
+PINNED_DRAWS = 16
+
+
+def _evenly(draws, most: int):
     draws = np.asarray(draws)
-    pick = np.linspace(0, draws.shape[0] - 1, min(TIMING_DRAWS, draws.shape[0])).round().astype(int)
-    weights = timing_weights(posterior, draws[pick])
+    return draws[np.linspace(0, draws.shape[0] - 1, min(most, draws.shape[0])).round().astype(int)]
+
+
+def _is_noise(posterior: Posterior, block) -> bool:
+    noise = {n for kind in model.KINDS for n in posterior.likelihood.noise_parameters(kind)}
+    return {posterior.names[j] for j in block} <= noise
+
+
+def pinned_columns(posterior: Posterior, draws, cov) -> list[int]:
+    """Of each physics block, the coordinate with the largest ratio of its local conditional precision
+    (−∂²log p/∂z², central differences, median over :data:`PINNED_DRAWS` of ``draws``) to that of its linear
+    regression on the others under ``cov`` (1/(Σ⁻¹)_jj), where that ratio exceeds :data:`PINNED_RATIO`."""
+    draws = _evenly(draws, PINNED_DRAWS)
+    linear_variance = 1.0 / np.diag(np.linalg.inv(cov))
+    candidates = [j for block, hyper in zip(posterior.shared_blocks, posterior.hyper_only)
+                  if not hyper and not _is_noise(posterior, block) for j in block]
+    if not candidates:
+        return []
+    rows = []
+    for j in candidates:
+        h = LaplaceDraw.STEP * np.sqrt(linear_variance[j])
+        for shift in (-h, 0.0, h):
+            moved = draws.copy()
+            moved[:, j] += shift
+            rows.append(moved)
+    f = posterior(np.concatenate(rows)).reshape(len(candidates), 3, -1)
+    h = LaplaceDraw.STEP * np.sqrt(linear_variance[candidates])
+    with np.errstate(invalid="ignore"):
+        curvature = (f[:, 2] - 2 * f[:, 1] + f[:, 0]) / h[:, None] ** 2
+        ratio = dict(zip(candidates, -np.nanmedian(curvature, axis=1) * linear_variance[candidates]))
+    pinned = []
+    for block, hyper in zip(posterior.shared_blocks, posterior.hyper_only):
+        mine = [j for j in block if j in ratio and np.isfinite(ratio[j])]
+        if mine and max(ratio[j] for j in mine) > PINNED_RATIO:
+            pinned.append(int(max(mine, key=ratio.get)))
+    return pinned
+
+
+def record_draw_shape(extras: dict, posterior: Posterior, draws) -> None:
+    """Store in ``extras`` what the schedule takes from ``draws`` (unconstrained rows of the chain, or of the draws
+    it starts from): the opening times' weights (among at most :data:`TIMING_DRAWS`, evenly spaced), as an (m, 2)
+    array of [column, weight], and the coordinates :func:`pinned_columns` finds under the draws' covariance."""
+    weights = timing_weights(posterior, _evenly(draws, TIMING_DRAWS))
     if weights:
         extras["timing_weights"] = np.array(list(weights.items()), dtype=float)
+    extras["pinned_columns"] = np.array(pinned_columns(posterior, draws, np.cov(np.asarray(draws), rowvar=False)),
+                                        dtype=int)
 
 
 def opening_time_weights(extras, posterior: Posterior) -> dict:
-    """The opening times' weights of the schedule: those stored by :func:`record_timing_weights`, else among
+    """The opening times' weights of the schedule: those stored by :func:`record_draw_shape`, else among
     :data:`TIMING_DRAWS` draws of the Gaussian approximation (a fixed seed: the same weights for the same one)."""
     if "timing_weights" in extras:
         return {int(column): float(w) for column, w in extras["timing_weights"]}
@@ -147,6 +197,20 @@ DEFAULT_WEIGHTS = {
     "per curve": {"gibbs_sweep": 0.9, "block_de": 0.1},
 }
 
+
+
+def _joint_move(posterior: Posterior, joint, curves, mean, cov, pinned) -> IndependenceMove:
+    """The joint move of a physics block with its curves' own coordinates ``joint``, from the Gaussian
+    approximation's conditional given everything else; a coordinate of it in ``pinned`` is left out of that
+    Gaussian and redrawn on its conditional (:class:`~uq.sampler.moves.LaplaceDraw`) instead."""
+    given = np.setdiff1d(np.arange(mean.size), joint)
+    if not len(pinned):
+        return IndependenceMove(GaussianMixture.single(mean, cov).scaled(PROPOSAL_WIDTH), block=joint, given=given)
+    column = int(pinned[0])
+    keep = np.setdiff1d(np.arange(mean.size), [column])
+    shape = GaussianMixture.single(mean[keep], cov[np.ix_(keep, keep)]).scaled(PROPOSAL_WIDTH)
+    return IndependenceMove(shape, block=np.setdiff1d(joint, [column]), given=given, columns=keep,
+                            laplace=LaplaceDraw(posterior, column, curves, mean, cov))
 
 
 def default_moves(extras, posterior: Posterior) -> list:
@@ -184,7 +248,7 @@ def default_moves(extras, posterior: Posterior) -> list:
                                center=lambda Z: drag.location(mean, Z),
                                walk=_curve_scales(posterior, cov, walk=True), walk_share=CURVE_WALK_SHARE)
     weights = opening_time_weights(extras, posterior)
-    joint_shape = GaussianMixture.single(mean, cov).scaled(PROPOSAL_WIDTH)  # of every coordinate, for the joint moves
+    pinned = extras.get("pinned_columns", np.zeros(0, dtype=int))
     blocks = []
     for block, curves, hyper in zip(posterior.shared_blocks, posterior.block_curves, posterior.hyper_only):
         # The hyperparameters move alone: φ of each fill is pinned by its curve's initial mass, so their
@@ -200,14 +264,14 @@ def default_moves(extras, posterior: Posterior) -> list:
         names = {posterior.names[j] for j in block}
         timing = TimingDrag(posterior, [i for i in curves
                                         if names & set(posterior.likelihood.curves[i].scene.parameters)], weights)
-        noise = names <= {n for kind in model.KINDS for n in posterior.likelihood.noise_parameters(kind)}
+        noise = _is_noise(posterior, block)
         theirs = own[np.isin(posterior.column_curve, curves)]  # the own coordinates of the block's curves
         carried = [] if noise else np.setdiff1d(theirs, timing.columns)
         blocks.append((IndependenceMove(shape, block=block, given=np.setdiff1d(shared, block), columns=shared,
                                         drag=drag.restricted(block, carried), timing=timing), curves, hyper))
         joint = np.concatenate([block, theirs])
         if not noise and joint.size <= JOINT_MAX_COORDINATES:
-            blocks.append((IndependenceMove(joint_shape, block=joint, given=np.setdiff1d(np.arange(mean.size), joint)),
+            blocks.append((_joint_move(posterior, joint, curves, mean, cov, np.intersect1d(block, pinned)),
                            curves, hyper))
     # A parameter the data may leave at its prior is drawn from it as well (its own block of the sweep).
     blocks += [(PriorDraw(posterior.priors, [j]), curves, False) for j, curves in posterior.prior_drawn]
@@ -234,5 +298,6 @@ def describe_moves(moves=None) -> list:
     if moves is None:
         return [f"{default_moves.__module__}.{default_moves.__qualname__}", DEFAULT_WEIGHTS,
                 {"proposal_shape": "gaussian mixture", "proposal_width": PROPOSAL_WIDTH,
-                 "opening_time_weights": "chain draws", "joint_max_coordinates": JOINT_MAX_COORDINATES}]
+                 "opening_time_weights": "chain draws", "joint_max_coordinates": JOINT_MAX_COORDINATES,
+                 "pinned_ratio": PINNED_RATIO}]
     return [[f"{type(move).__module__}.{type(move).__qualname__}", float(weight)] for move, weight in moves]
