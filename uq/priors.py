@@ -133,7 +133,7 @@ class Prior:
             return stats.lognorm(s=a["sigma"], scale=a["median"])
         return stats.halfnorm(scale=a["scale"])
 
-    @property
+    @cached_property
     def support(self) -> tuple[float, float]:
         if "lower" in self.args:
             return float(self.args["lower"]), float(self.args["upper"])
@@ -154,24 +154,9 @@ class Prior:
         return _truncnorm_ppf(np.asarray(q, dtype=float), **(self.args | hyper))
 
     def logpdf(self, x):
-        """Log-density at ``x`` (−inf outside the support), in closed form:
-        scipy's generic ``logpdf`` costs ~0.2 ms a call in the hot path."""
-        a = self.args
-        x = np.asarray(x, dtype=float)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            if self.dist == "uniform":
-                inside = (x >= a["lower"]) & (x <= a["upper"])
-                return np.where(inside, -math.log(a["upper"] - a["lower"]), -np.inf)
-            if self.dist == "normal":
-                z = (x - a["mean"]) / a["sd"]
-                return -0.5 * z * z - math.log(a["sd"] * math.sqrt(2 * math.pi))
-            if self.dist == "truncnorm":
-                return _truncnorm_logpdf(x, **a)
-            if self.dist == "lognormal":
-                z = (np.log(x) - math.log(a["median"])) / a["sigma"]
-                return np.where(x > 0, -0.5 * z * z - np.log(x * a["sigma"] * math.sqrt(2 * math.pi)), -np.inf)
-            z = x / a["scale"]  # halfnormal
-            return np.where(x >= 0, -0.5 * z * z + math.log(math.sqrt(2 / math.pi) / a["scale"]), -np.inf)
+        """Log-density at ``x`` (−inf outside the support), in closed form
+        (:func:`_logpdf`): scipy's generic ``logpdf`` costs ~0.2 ms a call in the hot path."""
+        return _logpdf(self.dist, np.asarray(x, dtype=float), self.args)
 
     def ppf(self, q):
         """Inverse CDF: maps uniform [0, 1] draws onto this prior."""
@@ -203,6 +188,25 @@ class Prior:
             with np.errstate(over="ignore"):  # a proposal far out: x = inf, whose prior density is 0
                 return lo + np.exp(z), z
         return z, np.zeros_like(z)
+
+
+def _logpdf(dist, x, a):
+    """Log-density of the law ``dist`` with arguments ``a`` at ``x`` (−inf outside the support); each argument a
+    number or an array that broadcasts against ``x`` (one column per prior: :meth:`PriorSet.logpdf_columns`)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if dist == "uniform":
+            inside = (x >= a["lower"]) & (x <= a["upper"])
+            return np.where(inside, -np.log(np.subtract(a["upper"], a["lower"])), -np.inf)
+        if dist == "normal":
+            z = (x - a["mean"]) / a["sd"]
+            return -0.5 * z * z - np.log(np.multiply(a["sd"], math.sqrt(2 * math.pi)))
+        if dist == "truncnorm":
+            return _truncnorm_logpdf(x, **a)
+        if dist == "lognormal":
+            z = (np.log(x) - np.log(a["median"])) / a["sigma"]
+            return np.where(x > 0, -0.5 * z * z - np.log(x * a["sigma"] * math.sqrt(2 * math.pi)), -np.inf)
+        z = x / a["scale"]  # halfnormal
+        return np.where(x >= 0, -0.5 * z * z + np.log(math.sqrt(2 / math.pi) / np.asarray(a["scale"])), -np.inf)
 
 
 def _truncnorm_ppf(q, mean, sd, lower, upper):
@@ -364,22 +368,55 @@ class PriorSet:
             groups.setdefault(key, (p, []))[1].append(j)
         return [(p, np.array(columns)) for p, columns in groups.values()]
 
+    @cached_property
+    def _by_law(self) -> list[tuple[str, np.ndarray, dict]]:
+        """The columns of the priors without hyperparameters grouped by law, each with its arguments as rows
+        (1, columns): every law's columns in one vectorized call of :func:`_logpdf`."""
+        groups = {}
+        for j, p in enumerate(self.free.values()):
+            if not p.hyper:
+                groups.setdefault((p.dist, tuple(sorted(p.args))), []).append((j, p))
+        return [(dist, np.array([j for j, _ in members]),
+                 {key: np.array([[p.args[key] for _, p in members]]) for key in keys})
+                for (dist, keys), members in groups.items()]
+
     def logpdf_columns(self, X):
         """Log prior density of each coordinate of each row, (n, k): a
         hierarchical prior's with its row's hyperparameters."""
         X = self._columns(X)
         out = np.empty_like(X)
+        for dist, columns, args in self._by_law:
+            out[:, columns] = _logpdf(dist, X[:, columns], args)
         for p, columns in self._alike:
-            hyper = {k: np.reshape(v, (-1, 1)) for k, v in self._hyper_values(p, X).items()}
-            out[:, columns] = p.logpdf_given(X[:, columns], hyper)
+            if p.hyper:
+                hyper = {k: np.reshape(v, (-1, 1)) for k, v in self._hyper_values(p, X).items()}
+                out[:, columns] = p.logpdf_given(X[:, columns], hyper)
         return out
+
+    @cached_property
+    def _bijections(self):
+        """The columns by bijection, with their bounds: (bounded, lower, upper, log(upper − lower)) of the logit
+        ones and (columns, lower) of the log ones (those of :meth:`Prior.from_unconstrained`, all columns at once)."""
+        supports = [p.support for p in self.free.values()]
+        bounded = np.array([j for j, (lo, hi) in enumerate(supports) if math.isfinite(lo) and math.isfinite(hi)],
+                           dtype=int)
+        positive = np.array([j for j, (lo, hi) in enumerate(supports) if math.isfinite(lo) and not math.isfinite(hi)],
+                            dtype=int)
+        lo, hi = (np.array([supports[j][i] for j in bounded]) for i in (0, 1))
+        return ((bounded, lo, hi, np.array([math.log(b - a) for a, b in zip(lo, hi)])),
+                (positive, np.array([supports[j][0] for j in positive])))
 
     def from_unconstrained_columns(self, Z):
         """``(X, log|dx/dz|)`` of each coordinate of each row, both (n, k)."""
         Z = self._columns(Z)
-        X, log_jacobian = np.empty_like(Z), np.empty_like(Z)
-        for p, columns in self._alike:
-            X[:, columns], log_jacobian[:, columns] = p.from_unconstrained(Z[:, columns])
+        X, log_jacobian = Z.copy(), np.zeros_like(Z)
+        (bounded, lo, hi, log_width), (positive, lower) = self._bijections
+        z = Z[:, bounded]
+        X[:, bounded] = lo + (hi - lo) * special.expit(z)
+        log_jacobian[:, bounded] = log_width - np.logaddexp(0.0, z) - np.logaddexp(0.0, -z)
+        with np.errstate(over="ignore"):  # a proposal far out: x = inf, whose prior density is 0
+            X[:, positive] = lower + np.exp(Z[:, positive])
+        log_jacobian[:, positive] = Z[:, positive]
         return X, log_jacobian
 
     def logpdf(self, X):
