@@ -169,7 +169,7 @@ class LaplaceDraw:
     STEP = 0.02
     WIDTH = 1.2
 
-    def __init__(self, posterior, column: int, curves, mean, cov, iterations: int = 2, df: float = 5.0):
+    def __init__(self, posterior, column: int, curves, mean, cov, iterations: int = 1, df: float = 5.0):
         cov = np.asarray(cov, dtype=float)
         self.posterior, self.column, self.curves = posterior, int(column), np.asarray(curves, dtype=int)
         self.others = np.setdiff1d(np.arange(cov.shape[0]), [self.column])
