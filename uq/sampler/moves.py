@@ -158,13 +158,13 @@ class LaplaceDraw:
     them, whose log-density ratio :meth:`__call__` returns.
 
     It is the move of a coordinate the data pin far more narrowly given the
-    others than the chain's Gaussian says: a thin, curved ridge.  A fine-grain
-    mixture's surge time pins β given C_d, K and the fill's φ ten to twenty
-    times as narrowly as β's linear regression on them; a move of the others
-    that holds β, or carries it along that regression, is seldom accepted,
-    and one that redraws β on the ridge is (4–7 times as often).  The
-    coordinate is neither proposed nor conditioned on by the move it ends:
-    that move's proposal must not depend on it."""
+    others than the chain's Gaussian says: a thin, curved ridge.  Two
+    mixture curves pin β given C_d, K and the fills' φ about 14 times as
+    narrowly (in sd) as β's linear regression on them; a joint move of the
+    others that carries β along that regression is accepted 6% of the time,
+    one that redraws β on the ridge 31%.  The coordinate is neither proposed
+    nor conditioned on by the move it ends: that move's proposal must not
+    depend on it."""
 
     STEP = 0.02
     WIDTH = 1.2
