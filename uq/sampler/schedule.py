@@ -156,10 +156,11 @@ def pinned_columns(posterior: Posterior, draws, cov) -> list[int]:
     h = LaplaceDraw.STEP * np.sqrt(linear_variance[candidates])
     with np.errstate(invalid="ignore"):
         curvature = (f[:, 2] - 2 * f[:, 1] + f[:, 0]) / h[:, None] ** 2
-        ratio = dict(zip(candidates, -np.nanmedian(curvature, axis=1) * linear_variance[candidates]))
+    ratio = {j: -np.median(c[np.isfinite(c)]) * linear_variance[j]  # a draw at the domain's edge is left out
+             for j, c in zip(candidates, curvature) if np.isfinite(c).any()}
     pinned = []
     for block, hyper in zip(posterior.shared_blocks, posterior.hyper_only):
-        mine = [j for j in block if j in ratio and np.isfinite(ratio[j])]
+        mine = [j for j in block if j in ratio]
         if mine and max(ratio[j] for j in mine) > PINNED_RATIO:
             pinned.append(int(max(mine, key=ratio.get)))
     return pinned
