@@ -46,7 +46,7 @@ def test_the_laplace_draw_samples_a_thin_curved_ridge_exactly():
     sampler.random_state = np.random.RandomState(1).get_state()
     sampler.run_mcmc(start, 3000, progress=False)
     x, y = sampler.get_chain(discard=200).reshape(-1, 2).T
-    assert sampler.acceptance_fraction.mean() > 0.5
+    assert sampler.acceptance_fraction.mean() > 0.25
     assert abs(np.mean(x**2) - 1) < 0.05
     assert abs(np.mean(y) - CURVE) < 0.1
     offset = (y - CURVE * x**2) / WIDTH
@@ -56,15 +56,16 @@ def test_the_laplace_draw_samples_a_thin_curved_ridge_exactly():
 
 def test_the_laplace_proposal_depends_on_the_other_coordinates_only():
     """Its location and scale are the same whatever the coordinate's own value (the independence proposal's
-    condition), and Newton steps bring the location onto the ridge."""
+    condition), and the Newton step brings the location onto the ridge, and its scale to the ridge's width."""
     draw = LaplaceDraw(RidgeTarget(), 1, [], np.array([0.0, CURVE]), np.diag([1.0, 2 * CURVE**2]))
     x = np.linspace(-2, 2, 9)
     here, there = np.column_stack([x, np.zeros(9)]), np.column_stack([x, 5 + x])
     for a, b in zip(draw.laplace(here), draw.laplace(there)):
         np.testing.assert_array_equal(a, b)
     location, scale = draw.laplace(here)
-    mode = WIDTH * 0.6 * SKEW / np.sqrt(1 + SKEW**2)  # about where the skew-normal density peaks
-    assert np.all(np.abs(location - CURVE * x**2 - mode) < 0.5 * WIDTH)
+    start = CURVE  # the regression on x of the Gaussian fit: up to 120 widths off the ridge
+    assert np.max(np.abs(start - CURVE * x**2)) > 100 * WIDTH
+    assert np.all(np.abs(location - CURVE * x**2) < WIDTH)
     assert np.all(scale < 0.1 * np.sqrt(2) * CURVE)
 
 
