@@ -115,3 +115,21 @@ def test_a_sweep_with_a_pinned_coordinate_redraws_it_and_keeps_the_log_probabili
         state, _ = sweep.propose(model_stub, state)
         np.testing.assert_allclose(state.log_prob, post(state.coords), rtol=1e-12, atol=1e-8)
     assert np.any(state.coords[:, j] != before)
+
+
+def test_the_laplace_proposal_stays_defined_at_the_edge_of_the_domain():
+    """Where a stencil point lies outside the domain (−inf), the proposal takes no Newton step and the
+    regression's scale: finite and positive, without a warning (a zero scale would make the move's factor NaN)."""
+    import warnings
+
+    class Edged(RidgeTarget):
+        def terms(self, Z, curves=None):
+            log_prob, own = super().terms(Z)
+            return np.where(Z[:, 1] > CURVE + 1e-9, -np.inf, log_prob), own
+
+    draw = LaplaceDraw(Edged(), 1, [], np.array([0.0, CURVE]), np.diag([1.0, 2 * CURVE**2]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        location, scale = draw.laplace(np.array([[0.5, 0.0], [1.0, 0.0]]))
+    np.testing.assert_array_equal(location, [CURVE, CURVE])
+    np.testing.assert_allclose(scale, LaplaceDraw.WIDTH * np.sqrt(2) * CURVE)

@@ -183,7 +183,7 @@ class LaplaceDraw:
         n, c, h = Z.shape[0], self.column, self.STEP * self.sd
         W = Z.copy()
         W[:, c] = self.mean[c] + (Z[:, self.others] - self.mean[self.others]) @ self.gain
-        curvature = np.full(n, np.nan)
+        concave, curvature = np.zeros(n, dtype=bool), np.full(n, -1.0)
         for _ in range(self.iterations):
             rows = np.concatenate([W, W, W])
             rows[:n, c] -= h
@@ -192,10 +192,13 @@ class LaplaceDraw:
             f = (shared + own.sum(axis=1)).reshape(3, n)
             with np.errstate(invalid="ignore"):
                 slope, curvature = (f[2] - f[0]) / (2 * h), (f[2] - 2 * f[1] + f[0]) / h**2
-                step = np.where(curvature < 0, -slope / curvature, np.sign(slope) * self.sd)
-            W[:, c] += np.clip(np.nan_to_num(step, nan=0.0), -3 * self.sd, 3 * self.sd)  # outside the domain: stay
-        with np.errstate(invalid="ignore", divide="ignore"):
-            scale = np.where(curvature < 0, 1.0 / np.sqrt(np.abs(curvature)), self.sd)
+            # where the log-density is not concave there a step of one sd uphill; where a stencil point is outside
+            # the domain (−inf) no step, and the regression's scale
+            concave = np.isfinite(slope) & np.isfinite(curvature) & (curvature < 0)
+            curvature = np.where(concave, curvature, -1.0)
+            step = np.where(concave, -slope / curvature, np.where(np.isfinite(slope), np.sign(slope) * self.sd, 0.0))
+            W[:, c] += np.clip(step, -3 * self.sd, 3 * self.sd)
+        scale = np.where(concave, 1.0 / np.sqrt(-curvature), self.sd)
         return W[:, c], self.WIDTH * scale
 
     def _log_density(self, x, location, scale):
