@@ -169,12 +169,14 @@ def pinned_columns(posterior: Posterior, draws, cov) -> list[int]:
 def record_draw_shape(extras: dict, posterior: Posterior, draws) -> None:
     """Store in ``extras`` what the schedule takes from ``draws`` (unconstrained rows of the chain, or of the draws
     it starts from): the opening times' weights (among at most :data:`TIMING_DRAWS`, evenly spaced), as an (m, 2)
-    array of [column, weight], and the coordinates :func:`pinned_columns` finds under the draws' covariance."""
+    array of [column, weight], and with per-curve coordinates (whose schedule has the joint moves) the coordinates
+    :func:`pinned_columns` finds under the draws' covariance."""
     weights = timing_weights(posterior, _evenly(draws, TIMING_DRAWS))
     if weights:
         extras["timing_weights"] = np.array(list(weights.items()), dtype=float)
-    extras["pinned_columns"] = np.array(pinned_columns(posterior, draws, np.cov(np.asarray(draws), rowvar=False)),
-                                        dtype=int)
+    if posterior.curve_columns.size:
+        extras["pinned_columns"] = np.array(pinned_columns(posterior, draws, np.cov(np.asarray(draws), rowvar=False)),
+                                            dtype=int)
 
 
 def opening_time_weights(extras, posterior: Posterior) -> dict:
