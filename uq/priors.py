@@ -182,12 +182,21 @@ class Prior:
         lo, hi = self.support
         z = np.asarray(z, dtype=float)
         if math.isfinite(lo) and math.isfinite(hi):
-            x = lo + (hi - lo) * special.expit(z)
-            return x, math.log(hi - lo) - np.logaddexp(0.0, z) - np.logaddexp(0.0, -z)
+            return _from_logit(z, lo, hi, math.log(hi - lo))
         if math.isfinite(lo):
-            with np.errstate(over="ignore"):  # a proposal far out: x = inf, whose prior density is 0
-                return lo + np.exp(z), z
+            return _from_log(z, lo)
         return z, np.zeros_like(z)
+
+
+def _from_logit(z, lower, upper, log_width):
+    """``(x, log|dx/dz|)`` of the logit bijection onto (lower, upper); the bounds numbers or arrays (per column)."""
+    return lower + (upper - lower) * special.expit(z), log_width - np.logaddexp(0.0, z) - np.logaddexp(0.0, -z)
+
+
+def _from_log(z, lower):
+    """``(x, log|dx/dz|)`` of the log bijection onto (lower, ∞)."""
+    with np.errstate(over="ignore"):  # a proposal far out: x = inf, whose prior density is 0
+        return lower + np.exp(z), z
 
 
 def _logpdf(dist, x, a):
@@ -411,12 +420,8 @@ class PriorSet:
         Z = self._columns(Z)
         X, log_jacobian = Z.copy(), np.zeros_like(Z)
         (bounded, lo, hi, log_width), (positive, lower) = self._bijections
-        z = Z[:, bounded]
-        X[:, bounded] = lo + (hi - lo) * special.expit(z)
-        log_jacobian[:, bounded] = log_width - np.logaddexp(0.0, z) - np.logaddexp(0.0, -z)
-        with np.errstate(over="ignore"):  # a proposal far out: x = inf, whose prior density is 0
-            X[:, positive] = lower + np.exp(Z[:, positive])
-        log_jacobian[:, positive] = Z[:, positive]
+        X[:, bounded], log_jacobian[:, bounded] = _from_logit(Z[:, bounded], lo, hi, log_width)
+        X[:, positive], log_jacobian[:, positive] = _from_log(Z[:, positive], lower)
         return X, log_jacobian
 
     def logpdf(self, X):
