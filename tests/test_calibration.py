@@ -496,3 +496,23 @@ def test_r_hat_compares_four_groups_of_walkers():
     table = summary(idata).set_index("parameter")
     np.testing.assert_allclose(table.r_hat, [float(az.rhat(walker_groups(chains[:, :, 0]))),
                                              float(az.rhat(walker_groups(np.moveaxis(shifted, 1, 0)[:, :, 0])))])
+
+
+def test_walkers_started_from_a_chains_draws_are_distinct_and_the_snooker_step_stays_finite():
+    """Draws of a chain repeat a row wherever a walker stayed put.  Started from such draws (a refit of
+    cross-validation), every walker starts at its own point: two at one point would make emcee's DE-snooker
+    step divide by their zero distance and propose NaN."""
+    from silo_uq.uq.sampler import run
+
+    priors = load_priors()
+    posterior = Posterior(Likelihood(synthetic_curves(TRUTH, seed=4, points=10), priors), priors)
+    rng = np.random.default_rng(3)
+    draws = posterior.priors.to_unconstrained(posterior.priors.sample(rng, 40))
+    repeated = np.repeat(draws[np.isfinite(posterior(draws))], 6, axis=0)  # each row six times, as a chain's
+    walkers = run._given_walkers(posterior, repeated, 24, np.random.default_rng(0))
+    assert walkers.shape == (24, len(posterior.names)) and len(np.unique(walkers, axis=0)) == 24
+    import emcee
+
+    result = calibrate(posterior, seed=1, max_steps=100, min_ess=10 ** 6, initial=repeated,
+                       moves=[(emcee.moves.DESnookerMove(), 1.0)])
+    assert result.steps == 100 and np.all(np.isfinite(result.samples))

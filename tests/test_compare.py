@@ -391,3 +391,21 @@ def test_a_posterior_against_the_edge_of_the_domain_is_named_with_the_curve_that
     named = [text for text in bad if "edge of the model's domain" in text]
     assert len(named) == 1 and named[0].startswith("The posterior of paper lies against the edge")
     assert f"beta against {limit:.4g}, the largest coarse allows" in named[0]
+
+
+def test_the_page_names_a_failed_refit_and_why():
+    """A refit that failed (its fold's curves keep their PSIS-LOO estimate) is named on compare.html's facts
+    with its message; a run whose refits all ran names none."""
+    from types import SimpleNamespace
+
+    from silo_uq.reports.pages.compare import _crossval_fact
+    from silo_uq.workflow.crossval import REFIT_COLUMNS
+
+    rows = [["paper", 1, "w1", 900, True, 20.0, ""],
+            ["viscous_jet", 1, "m2 m3", 0, False, 3.0, "At least one parameter value was NaN"]]
+    cv = SimpleNamespace(estimate="leave-one-scene-out", seconds=23.0, refits=pd.DataFrame(rows, columns=REFIT_COLUMNS))
+    fact = _crossval_fact(cv)
+    assert "2 refits (1 converged" in fact
+    assert "1 failed, their curves kept at PSIS-LOO: viscous_jet without m2 m3: At least one parameter value" in fact
+    cv.refits = cv.refits.iloc[:1]
+    assert "failed" not in _crossval_fact(cv)

@@ -49,6 +49,10 @@ def _crossval_fact(cv) -> str:
     if not len(cv.refits):
         return f"elpd of each curve: {cv.estimate} (no refit)"
     converged = int(cv.refits.converged.sum())
+    failed = cv.refits[cv.refits.failure != ""]
+    failures = (f"; {len(failed)} failed, their curves kept at PSIS-LOO: "
+                + "; ".join(f"{r.variant} without {r.held_out}: {r.failure}" for r in failed.itertuples())
+                if len(failed) else "")
     return (f"elpd of each curve: {cv.estimate}, {len(cv.refits)} refits ({converged} converged; median "
-            f"{cv.refits.steps.median():,.0f} steps), {cv.seconds:.0f} s")
+            f"{cv.refits.steps.median():,.0f} steps{failures}), {cv.seconds:.0f} s")
 

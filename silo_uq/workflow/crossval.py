@@ -24,6 +24,7 @@ FOLD_ESS = 200.0
 FOLD_TAU_MULTIPLE = 10.0
 #: elpd_by_curve.csv's columns.
 BY_CURVE_COLUMNS = ["variant", "curve", "fold", "elpd", "pareto_k", "estimate", "refit_converged"]
+REFIT_COLUMNS = ["variant", "fold", "held_out", "steps", "converged", "seconds", "failure"]
 
 
 @dataclass(frozen=True)
@@ -40,7 +41,8 @@ class CrossValidation:
         elpd_by_curve.csv: per variant and curve, its fold (0 without refits), elpd, the Pareto k of its
         estimate and whether its fold's refit converged.
     refits : DataFrame
-        Per variant and fold: the curves held out, steps, converged, seconds.
+        Per variant and fold: the curves held out, steps, converged, seconds, and why the refit failed (empty
+        where it ran; a failed fold's curves keep their PSIS-LOO estimate).
     seconds : float
         Wall time [s].
     """
@@ -115,7 +117,7 @@ def run_cross_validation(study, calibrations: dict, options: SamplerOptions, fol
                  "pareto_k": float(e["pareto_k"].sel(curve=c)), "estimate": crossval.PSIS_BY_CURVE,
                  "refit_converged": np.nan} for v, e in psis.items() for c in ids]
         return CrossValidation(crossval.PSIS_BY_CURVE, psis, pd.DataFrame(rows, columns=BY_CURVE_COLUMNS),
-                               pd.DataFrame(columns=["variant", "fold", "held_out", "steps", "converged", "seconds"]),
+                               pd.DataFrame(columns=REFIT_COLUMNS),
                                time.perf_counter() - started)
     held_out = crossval.scene_folds(curves, folds)
     estimate = crossval.kfold_name(len(held_out), scenes)
@@ -137,7 +139,7 @@ def run_cross_validation(study, calibrations: dict, options: SamplerOptions, fol
         for f, out in enumerate(held_out):
             draws, converged, steps, seconds, why = done[v_index * len(held_out) + f]
             refits.append({"variant": variant, "fold": f + 1, "held_out": " ".join(ids[i] for i in out),
-                           "steps": steps, "converged": converged, "seconds": round(seconds, 1)})
+                           "steps": steps, "converged": converged, "seconds": round(seconds, 1), "failure": why})
             for i in out:
                 value = (crossval.heldout_log_density(calibration.posterior, summary, draws, i, study.seed + i)
                          if draws is not None else (float(psis[variant]["loo_i"].sel(curve=ids[i])), np.inf))
@@ -147,5 +149,6 @@ def run_cross_validation(study, calibrations: dict, options: SamplerOptions, fol
         unconverged = not all(r["converged"] for r in refits if r["variant"] == variant)
         elpd[variant] = crossval.kfold_elpd(psis[variant], heldout, draws=crossval.HELDOUT_DRAWS,
                                             unreliable=unconverged)
-    return CrossValidation(estimate, elpd, pd.DataFrame(by_curve, columns=BY_CURVE_COLUMNS), pd.DataFrame(refits),
+    return CrossValidation(estimate, elpd, pd.DataFrame(by_curve, columns=BY_CURVE_COLUMNS),
+                           pd.DataFrame(refits, columns=REFIT_COLUMNS),
                            time.perf_counter() - started)

@@ -151,16 +151,18 @@ def initial_walkers(posterior: Posterior, walkers: int, rng, start: str, z_map=N
 
 
 def _given_walkers(posterior: Posterior, initial, walkers: int, rng):
-    """``walkers`` rows of ``initial`` with a finite log-density, drawn without replacement (evaluated a few
-    walkers' worth at a time)."""
-    rows, good = initial[rng.permutation(initial.shape[0])], []
+    """``walkers`` distinct rows of ``initial`` with a finite log-density, in random order (evaluated a few
+    walkers' worth at a time).  A chain's draws repeat a row wherever a walker stayed put; two walkers started
+    at one point would make differential evolution's snooker step divide by their zero distance."""
+    distinct = np.unique(initial, axis=0)
+    rows, good = distinct[rng.permutation(distinct.shape[0])], []
     for at in range(0, rows.shape[0], 2 * walkers):
         batch = rows[at:at + 2 * walkers]
         good.append(batch[np.isfinite(posterior(batch))])
         if sum(g.shape[0] for g in good) >= walkers:
             return np.vstack(good)[:walkers]
-    raise ValueError(f"only {sum(g.shape[0] for g in good)} of the {initial.shape[0]} given draws have a finite "
-                     f"posterior; {walkers} walkers need as many")
+    raise ValueError(f"only {sum(g.shape[0] for g in good)} of the {distinct.shape[0]} distinct given draws have a "
+                     f"finite posterior; {walkers} walkers need as many")
 
 
 def calibrate(posterior: Posterior, *, seed: int, walkers: int | None = None, max_steps: int = 20000,
