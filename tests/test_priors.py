@@ -104,6 +104,11 @@ def test_set_level_vectors_and_jacobian():
     np.testing.assert_allclose(X2, X, rtol=1e-10)
     per_param = sum(prior.from_unconstrained(Z[:, j])[1] for j, prior in enumerate(p.free.values()))
     np.testing.assert_allclose(log_jac, per_param)
+    # the set maps all columns of one bijection at once, to the same numbers as each prior alone
+    gauge = load_priors(bundled.path("gauge.toml")).sampled_per_curve(["a", "b"])
+    G = gauge.sample(rng, 50)
+    np.testing.assert_array_equal(gauge.to_unconstrained(G), np.column_stack(
+        [prior.to_unconstrained(G[:, j]) for j, prior in enumerate(gauge.free.values())]))
     assert np.all(p.logpdf(np.where(np.arange(X.shape[1]) == 0, 1.5, X[:1])) == -np.inf)  # φ = 1.5 outside
 
 

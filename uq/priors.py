@@ -441,8 +441,14 @@ class PriorSet:
         return self.ppf(rng.random((n, len(self.free))))
 
     def to_unconstrained(self, X):
+        """Rows of values mapped onto ℝ by each coordinate's bijection (:meth:`Prior.to_unconstrained`), all
+        columns of one bijection at once."""
         X = self._columns(X)
-        return np.column_stack([p.to_unconstrained(X[:, j]) for j, p in enumerate(self.free.values())])
+        Z = X.copy()
+        (bounded, lo, hi, _), (positive, lower) = self._bijections
+        Z[:, bounded] = special.logit((X[:, bounded] - lo) / (hi - lo))
+        Z[:, positive] = np.log(X[:, positive] - lower)
+        return Z
 
     def from_unconstrained(self, Z):
         """``(X, log|det J|)`` for rows of unconstrained coordinates."""
