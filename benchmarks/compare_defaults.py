@@ -8,7 +8,8 @@ that is not the model's observation process; see data/make_lablike.py),
 with the bundled priors (``priors/paper.toml``): ``five`` is the water curve
 D 4.3 mm and the mixtures D 4.3 mm d 100/250 µm and D 6.3 mm d 100/480 µm;
 ``all`` is the whole set of 35 curves.  Writes
-``benchmarks/results/compare_defaults.json``::
+``benchmarks/results/compare_defaults.json`` (a set not run keeps its last
+entry there; each entry has the machine it ran on)::
 
     python -m benchmarks.compare_defaults [--sets five all]
 """
@@ -66,13 +67,17 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sets", nargs="+", choices=sorted(SETS), default=["five"])
     args = parser.parse_args(argv)
-    report = {"machine": machine(), "defaults": "max_steps 20000, min_ess 1000, folds 5, workers 2"}
-    print(machine_line(report["machine"]), flush=True)
+    path = RESULTS / "compare_defaults.json"
+    # the sets not run now keep their last measurement, each with the machine it ran on
+    report = json.loads(path.read_text()) if path.is_file() else {}
+    report["defaults"] = "max_steps 20000, min_ess 1000, folds 5, workers 2"
     for name in args.sets:
-        report[name] = run(name)
+        state = machine()
+        print(machine_line(state), flush=True)
+        report[name] = run(name) | {"machine": state}
         print(name, json.dumps(report[name]), flush=True)
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "compare_defaults.json").write_text(json.dumps(report, indent=1) + "\n")
+    path.write_text(json.dumps(report, indent=1) + "\n")
 
 
 if __name__ == "__main__":
