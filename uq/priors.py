@@ -172,9 +172,9 @@ class Prior:
         lo, hi = self.support
         x = np.asarray(x, dtype=float)
         if math.isfinite(lo) and math.isfinite(hi):
-            return special.logit((x - lo) / (hi - lo))
+            return _to_logit(x, lo, hi)
         if math.isfinite(lo):
-            return np.log(x - lo)
+            return _to_log(x, lo)
         return x
 
     def from_unconstrained(self, z):
@@ -186,6 +186,16 @@ class Prior:
         if math.isfinite(lo):
             return _from_log(z, lo)
         return z, np.zeros_like(z)
+
+
+def _to_logit(x, lower, upper):
+    """The logit bijection's inverse, (lower, upper) → ℝ; the bounds numbers or arrays (per column)."""
+    return special.logit((x - lower) / (upper - lower))
+
+
+def _to_log(x, lower):
+    """The log bijection's inverse, (lower, ∞) → ℝ."""
+    return np.log(x - lower)
 
 
 def _from_logit(z, lower, upper, log_width):
@@ -446,8 +456,8 @@ class PriorSet:
         X = self._columns(X)
         Z = X.copy()
         (bounded, lo, hi, _), (positive, lower) = self._bijections
-        Z[:, bounded] = special.logit((X[:, bounded] - lo) / (hi - lo))
-        Z[:, positive] = np.log(X[:, positive] - lower)
+        Z[:, bounded] = _to_logit(X[:, bounded], lo, hi)
+        Z[:, positive] = _to_log(X[:, positive], lower)
         return Z
 
     def from_unconstrained(self, Z):
