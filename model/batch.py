@@ -36,7 +36,7 @@ def as_batch(scene, params) -> tuple[dict[str, np.ndarray], int]:
         shapes = ", ".join(f"{k}: {v.size}" for k, v in arrays.items())
         raise ValueError(f"parameter arrays have different lengths ({shapes})")
     n = lengths.pop() if lengths else 1
-    return {k: np.broadcast_to(v, (n,)).copy() for k, v in arrays.items()}, n
+    return {k: v.copy() if v.size == n else np.full(n, v[0]) for k, v in arrays.items()}, n
 
 
 class Domain:
@@ -53,6 +53,8 @@ class Domain:
     def refuse(self, bad, message) -> None:
         """Mark entries where ``bad`` is True; ``message(i)`` says why for entry i."""
         bad = np.asarray(bad, dtype=bool) & self.valid
+        if not bad.any():
+            return
         for i in np.flatnonzero(bad):
             self._reason[int(i)] = message(i)
         self.valid &= ~bad
@@ -62,6 +64,9 @@ class Domain:
         physical range ``limits[name] = (lo, hi)``."""
         for name, value in p.items():
             lo, hi = limits[name]
+            with np.errstate(invalid="ignore"):
+                if np.all((value > lo) & (value < hi) & np.isfinite(value)):
+                    continue
             self.refuse(~np.isfinite(value), lambda i, n=name, v=value: f"{n}={v[i]} is not finite")
             if hi == np.inf:
                 self.refuse(~(value > lo), lambda i, n=name, v=value, lo=lo: (

@@ -241,17 +241,25 @@ def _truncnorm_ppf(q, mean, sd, lower, upper):
     return mean + sd * np.clip(z, alpha, beta)
 
 
-def _truncnorm_logpdf(x, mean, sd, lower, upper):
-    """log-density of N(mean, sd²) truncated to [lower, upper] (−inf
-    outside), any argument an array; the normalizer log(Φ(β) − Φ(α)) on the
-    tail side, accurate far in either tail."""
-    x, mean, sd = (np.asarray(v, dtype=float) for v in (x, mean, sd))
+def _truncnorm_normalizer(mean, sd, lower, upper):
+    """(log sd, log(Φ(β) − Φ(α))) of N(mean, sd²) truncated to [lower, upper], the mass on the tail side,
+    accurate far in either tail; any argument an array."""
+    mean, sd = np.asarray(mean, dtype=float), np.asarray(sd, dtype=float)
     with np.errstate(invalid="ignore", divide="ignore"):
         alpha, beta = (lower - mean) / sd, (upper - mean) / sd
         lo, hi = np.where(alpha > 0, -beta, alpha), np.where(alpha > 0, -alpha, beta)
-        log_mass = special.log_ndtr(hi) + np.log1p(-np.exp(special.log_ndtr(lo) - special.log_ndtr(hi)))
+        return np.log(sd), special.log_ndtr(hi) + np.log1p(-np.exp(special.log_ndtr(lo) - special.log_ndtr(hi)))
+
+
+def _truncnorm_logpdf(x, mean, sd, lower, upper, normalizer=None):
+    """log-density of N(mean, sd²) truncated to [lower, upper] (−inf
+    outside), any argument an array; ``normalizer`` is
+    :func:`_truncnorm_normalizer` of the same arguments, if known."""
+    x, mean, sd = (np.asarray(v, dtype=float) for v in (x, mean, sd))
+    log_sd, log_mass = _truncnorm_normalizer(mean, sd, lower, upper) if normalizer is None else normalizer
+    with np.errstate(invalid="ignore", divide="ignore"):
         z = (x - mean) / sd
-        out = -0.5 * z * z - np.log(sd) - 0.5 * math.log(2 * math.pi) - log_mass
+        out = -0.5 * z * z - log_sd - 0.5 * math.log(2 * math.pi) - log_mass
     return np.where((x >= lower) & (x <= upper) & (sd > 0), out, -np.inf)
 
 
@@ -390,14 +398,19 @@ class PriorSet:
     @cached_property
     def _by_law(self) -> list[tuple[str, np.ndarray, dict]]:
         """The columns of the priors without hyperparameters grouped by law, each with its arguments as rows
-        (1, columns): every law's columns in one vectorized call of :func:`_logpdf`."""
+        (1, columns) (a truncated normal's with its normalizer): every law's columns in one vectorized call of
+        :func:`_logpdf`."""
         groups = {}
         for j, p in enumerate(self.free.values()):
             if not p.hyper:
                 groups.setdefault((p.dist, tuple(sorted(p.args))), []).append((j, p))
-        return [(dist, np.array([j for j, _ in members]),
+        laws = [(dist, np.array([j for j, _ in members]),
                  {key: np.array([[p.args[key] for _, p in members]]) for key in keys})
                 for (dist, keys), members in groups.items()]
+        for dist, _, args in laws:  # the truncated normals' normalizers, computed once
+            if dist == "truncnorm":
+                args["normalizer"] = _truncnorm_normalizer(**args)
+        return laws
 
     def logpdf_columns(self, X):
         """Log prior density of each coordinate of each row, (n, k): a
