@@ -24,11 +24,13 @@ R-hat ≤ 1.01 and bulk ESS ≥ FULL_MIN_ESS within ``calibrate``'s default
 budget of steps (the paper model's to R-hat ≤ 1.05 and ESS ≥ 150 within
 3,000: the 99 draws of the ranks).
 
-    python -m benchmarks.sbc [--model paper|full] [--replications 100] [--workers 2] [--out benchmarks/results]
+    python -m benchmarks.sbc [--model paper|full] [--replications 100] [--workers 2] [--out benchmarks/results] [--stored]
 
 Each replication's ranks are kept in ``<out>/sbc[_full]_replications/`` as it
-finishes, and a rerun takes them from there (remove the folder after a change
-of the code).
+finishes (the folder is committed: the full model's 100 replications take
+hours), and a rerun takes them from there; ``--stored`` reports those stored
+so far without computing more.  A folder made under another sampler is
+refused (see :class:`ReplicationStore`).
 """
 from __future__ import annotations
 
@@ -208,12 +210,18 @@ def plot(names, ranks, path, title="SBC rank histograms"):
 class ReplicationStore:
     """Each finished replication as one JSON file in ``folder``, written by
     the caller as its result arrives (wherever it ran): a long SBC killed
-    part-way resumes where it stopped.  The replications are seeded by their
-    index, so a stored result is the one a new run would compute, as long as
-    the code is the same (remove the folder after changing it)."""
+    part-way resumes where it stopped, on this machine or, from the
+    committed folder, on another.  The replications are seeded by their
+    index, so a stored result is one a new run would compute under the same
+    sampler: the folder's ``stamp.json`` holds :func:`sampler_stamp`, and a
+    folder of another sampler is refused (remove it to start again)."""
 
-    def __init__(self, folder: Path):
-        self.folder = folder
+    def __init__(self, folder: Path, stamp: dict):
+        self.folder, self.stamp = folder, stamp
+        path = folder / "stamp.json"
+        if path.is_file() and json.loads(path.read_text()) != json.loads(json.dumps(stamp)):
+            raise ValueError(f"{folder} holds replications of another sampler or design (its stamp.json differs "
+                             "from this code's): remove the folder to run them again")
 
     def _path(self, r: int) -> Path:
         return self.folder / f"replication_{r:04d}.json"
@@ -231,15 +239,33 @@ class ReplicationStore:
 
         names, ranks, seconds, converged = result
         self.folder.mkdir(parents=True, exist_ok=True)
+        if not (self.folder / "stamp.json").is_file():
+            write_text(self.folder / "stamp.json", json.dumps(self.stamp, indent=1) + "\n")
         write_text(self._path(r), json.dumps([names, {n: list(map(int, v)) for n, v in ranks.items()}, seconds,
                                              bool(converged)]) + "\n")
 
 
+def sampler_stamp(full: bool) -> dict:
+    """What a stored replication depends on besides its seed: the default move schedule
+    (:func:`~uq.sampler.schedule.describe_moves`), the refit steps and rule, and the design (scenes, points,
+    criteria)."""
+    from silo_uq.uq.sampler import run as sampler_run
+    from silo_uq.uq.sampler.schedule import describe_moves
+
+    design = ({"scenes": [repr(s) for s in FULL_SCENES], "points": FULL_POINTS, "recorded": RECORDED,
+               "min_ess": FULL_MIN_ESS, "tcorr": FULL_TCORR} if full else
+              {"scenes": [repr(s) for s in SCENES], "points": POINTS})
+    return {"moves": describe_moves(), "adapt_at": list(sampler_run.ADAPT_AT_PER_CURVE if full else sampler_run.ADAPT_AT),
+            "refit_rule": sampler_run.REFIT_RULE, "design": design}
+
+
 def run(out: Path, replications: int = 100, workers: int = 2, progress=print, full: bool = False,
-        scheduler: str = "processes"):
+        scheduler: str = "processes", stored: bool = False):
     """The SBC: ``replications`` seeded calibrations as tasks on the executor
     of ``workers`` and ``scheduler`` (``uq.executor``), each saved as it
-    arrives; the rank tables, histograms and uniformity p-values."""
+    arrives; the rank tables, histograms and uniformity p-values.  With
+    ``stored``, of the replications already stored only (none computed):
+    the figures of a run still under way."""
     import pandas as pd
 
     from silo_uq.files import atomic_path, write_text
@@ -255,16 +281,21 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print, fu
             progress(f"{done}/{replications} replications, {time.perf_counter() - started:.0f} s", flush=True)
 
     suffix = "_full" if full else ""
-    store = ReplicationStore(out / f"sbc{suffix}_replications")
+    store = ReplicationStore(out / f"sbc{suffix}_replications", sampler_stamp(full))
     results = [store.load(r) for r in range(replications)]
-    todo = [r for r, result in enumerate(results) if result is None]
+    todo = [] if stored else [r for r, result in enumerate(results) if result is None]
     for _ in range(replications - len(todo)):
         tick()
-    with open_executor(workers if len(todo) > 1 else 1, scheduler) as executor:
-        computed = run_tasks(full_replication if full else replication, todo, executor=executor, progress=tick,
-                             done=lambda i, result: store.save(todo[i], result))
-    for r, result in zip(todo, computed):
-        results[r] = result
+    if todo:
+        with open_executor(workers if len(todo) > 1 else 1, scheduler) as executor:
+            computed = run_tasks(full_replication if full else replication, todo, executor=executor, progress=tick,
+                                 done=lambda i, result: store.save(todo[i], result))
+        for r, result in zip(todo, computed):
+            results[r] = result
+    indices = [r for r, result in enumerate(results) if result is not None]
+    if not indices:
+        raise ValueError(f"no replication stored in {store.folder}")
+    results = [results[r] for r in indices]
     names = results[0][0]
     ranks = {n: np.concatenate([r[1][n] for r in results]) for n in names}
     converged = [r for r in results if r[3]]
@@ -275,15 +306,18 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print, fu
                            "p_value_unconverged": _pooled_p_value(unconverged, n),
                            "mean_rank": ranks[n].mean(), "expected_mean_rank": RANK_DRAWS / 2} for n in names])
     with atomic_path(out / f"sbc{suffix}_ranks.csv") as tmp:
-        pd.DataFrame([{"replication": i, "parameter": n, "rank": rank} for i, r in enumerate(results)
+        pd.DataFrame([{"replication": i, "parameter": n, "rank": rank} for i, r in zip(indices, results)
                       for n in names for rank in r[1][n]]).to_csv(tmp, index=False)
     with atomic_path(out / f"sbc{suffix}_uniformity.csv") as tmp:
         table.to_csv(tmp, index=False, float_format="%.4g")
     with atomic_path(out / f"sbc{suffix}_ranks.png") as tmp:
-        plot(names, ranks, tmp, f"SBC rank histograms, {replications} replications"
+        plot(names, ranks, tmp, f"SBC rank histograms, {len(results)} replications"
              + (", full observation model" if full else ""))
-    summary = {"model": "full" if full else "paper", "replications": replications,
+    summary = {"model": "full" if full else "paper", "replications": len(results),
+               **({} if len(results) == replications else
+                  {"of": replications, "stored": f"replications {_ranges(indices)} (the run is under way)"}),
                "converged": len(converged),
+               "unconverged_replications": [r for r, result in zip(indices, results) if not result[3]],
                "criteria": ({"rhat_max": 1.01, "min_ess": FULL_MIN_ESS, "max_steps": "default"} if full else
                             {"rhat_max": 1.05, "min_ess": 150, "max_steps": 3000}),
                "median_seconds_per_calibration": float(np.median(seconds)),
@@ -301,6 +335,18 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print, fu
     return summary
 
 
+def _ranges(indices) -> str:
+    """Sorted integers as runs: [0, 1, 2, 5] → "0-2, 5"."""
+    runs, start = [], None
+    for i, r in enumerate(indices):
+        if start is None:
+            start = r
+        if i + 1 == len(indices) or indices[i + 1] != r + 1:
+            runs.append(f"{start}-{r}" if r > start else f"{r}")
+            start = None
+    return ", ".join(runs)
+
+
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", choices=("paper", "full"), default="paper",
@@ -309,6 +355,8 @@ if __name__ == "__main__":
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--scheduler", default="processes", help="processes | dask-local:N | tcp://host:port")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results")
+    parser.add_argument("--stored", action="store_true",
+                        help="report the replications stored so far, computing none (a run still under way)")
     args = parser.parse_args()
     print(json.dumps(run(args.out, args.replications, args.workers, full=args.model == "full",
-                         scheduler=args.scheduler), indent=2))
+                         scheduler=args.scheduler, stored=args.stored), indent=2))

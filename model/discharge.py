@@ -2,6 +2,7 @@
 (quantities of interest without a curve), vectorized over parameter batches."""
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -155,7 +156,7 @@ def simulate_many(scenes, params, times, *, own=None, nodes: int | None = None) 
     times = [np.asarray(t, dtype=float) for t in times]
     results: list = [None] * len(scenes)
     for of_kind in _same_physics(scenes):
-        for idx in width_groups(of_kind, [times[i].shape[-1] for i in of_kind]):
+        for idx in _width_groups(tuple(of_kind), tuple(times[i].shape[-1] for i in of_kind)):
             _simulate_stacked(scenes, params, times, own, nodes, idx, results)
     return results
 
@@ -185,6 +186,12 @@ def width_groups(indices, widths):
         groups.append(sorted(indices[j] for j in order[cut[end]:end]))
         end = cut[end]
     return groups[::-1]
+
+
+@functools.lru_cache(maxsize=256)
+def _width_groups(indices: tuple, widths: tuple) -> tuple:
+    """:func:`width_groups`, remembered: a sampler asks the same split at every evaluation."""
+    return tuple(tuple(group) for group in width_groups(indices, widths))
 
 
 def _stacked(scenes, params, own, idx):

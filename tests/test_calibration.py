@@ -344,11 +344,24 @@ def test_sbc_keeps_each_replication_and_resumes_from_it(tmp_path):
         calls.append(r)
         return ["a"], {"a": [r, 2 * r]}, 1.5, True
 
-    store = sbc.ReplicationStore(tmp_path / "reps")
+    store = sbc.ReplicationStore(tmp_path / "reps", {"sampler": 1})
     assert store.load(3) is None
     store.save(3, replication(3))
     assert store.load(3) == (["a"], {"a": [3, 6]}, 1.5, True) and calls == [3]
-    assert sorted(p.name for p in store.folder.iterdir()) == ["replication_0003.json"]
+    assert sorted(p.name for p in store.folder.iterdir()) == ["replication_0003.json", "stamp.json"]
+    assert sbc.ReplicationStore(tmp_path / "reps", {"sampler": 1}).load(3) is not None
+    with pytest.raises(ValueError, match="another sampler"):  # a folder of another sampler is never resumed
+        sbc.ReplicationStore(tmp_path / "reps", {"sampler": 2})
+
+
+def test_the_sbc_stamp_names_the_sampler_and_the_design(monkeypatch):
+    from benchmarks import sbc
+    from silo_uq.uq.sampler import schedule
+
+    stamp = sbc.sampler_stamp(full=True)
+    assert stamp["design"]["points"] == sbc.FULL_POINTS and stamp != sbc.sampler_stamp(full=False)
+    monkeypatch.setattr(schedule, "PINNED_RATIO", schedule.PINNED_RATIO + 1)
+    assert sbc.sampler_stamp(full=True)["moves"] != stamp["moves"]
 
 def test_the_workers_of_a_killed_run_end_with_it(tmp_path):
     """A run killed outright (SIGKILL, as a cluster's scheduler does) takes
@@ -391,11 +404,17 @@ def test_an_sbc_run_computes_only_the_replications_it_has_not_stored(tmp_path, m
         return ["a"], {"a": [int(r * 37 % sbc.RANK_DRAWS)]}, 0.1, True
 
     monkeypatch.setattr(sbc, "replication", fake)
-    sbc.ReplicationStore(tmp_path / "sbc_replications").save(2, fake(2))
+    store = sbc.ReplicationStore(tmp_path / "sbc_replications", sbc.sampler_stamp(full=False))
+    store.save(2, fake(2))
+    store.save(3, fake(3))
     calls.clear()
+    partial = sbc.run(tmp_path, replications=5, workers=1, progress=lambda *a, **k: None, stored=True)
+    assert calls == [] and partial["replications"] == 2 and partial["of"] == 5
+    assert partial["stored"].startswith("replications 2-3")
     summary = sbc.run(tmp_path, replications=5, workers=1, progress=lambda *a, **k: None)
-    assert calls == [0, 1, 3, 4] and summary["replications"] == 5 and summary["converged"] == 5
-    assert len(list((tmp_path / "sbc_replications").glob("*.json"))) == 5
+    assert calls == [0, 1, 4] and summary["replications"] == 5 and summary["converged"] == 5
+    assert "of" not in summary and summary["unconverged_replications"] == []
+    assert len(list((tmp_path / "sbc_replications").glob("replication_*.json"))) == 5
 
 
 def test_sbc_reports_converged_and_unconverged_replications_apart(tmp_path, monkeypatch):

@@ -31,6 +31,7 @@ A parameter set outside the model's domain for any curve has log-likelihood
 """
 from __future__ import annotations
 
+import itertools
 import warnings
 
 import numpy as np
@@ -144,7 +145,7 @@ class _CurveMemo:
         self.valid = np.zeros(size, dtype=bool)
 
     def lookup(self, keys, with_flow):
-        slots = np.fromiter((self.slot_of.get(key, -1) for key in keys), dtype=int, count=len(keys))
+        slots = np.fromiter(map(self.slot_of.get, keys, itertools.repeat(-1)), dtype=int, count=len(keys))
         if with_flow:
             slots = np.where((slots >= 0) & self.has_flow[slots], slots, -1)
         self.clock += 1
@@ -156,11 +157,12 @@ class _CurveMemo:
         keys, predicted, valid = keys[-size:], predicted[-size:], valid[-size:]  # a batch larger than the memo
         self.clock += 1
         slots = np.argsort(self.last_used, kind="stable")[:len(keys)]  # the free, then the least recently used
+        slot_of, key_of = self.slot_of, self.key_of
         for slot, key in zip(slots.tolist(), keys):
-            old = self.key_of[slot]
-            if old is not None and self.slot_of.get(old) == slot:
-                del self.slot_of[old]
-            self.slot_of[key], self.key_of[slot] = slot, key
+            old = key_of[slot]
+            if slot_of.get(old) == slot:  # the slot's key, unless stored again since (never None's)
+                del slot_of[old]
+            slot_of[key], key_of[slot] = slot, key
         self.last_used[slots] = self.clock
         self.predicted[slots], self.valid[slots] = predicted, valid
         self.has_flow[slots] = flow is not None
@@ -252,7 +254,6 @@ class Likelihood:
         lengths = np.array([sum(rows.size for _, rows in gather) for gather in self._gather])
         self._lengths = lengths.tolist()  # observations of each curve
         self._starts = np.cumsum(lengths) - lengths  # first observation of each curve
-        self._curve_start = np.repeat(self._starts, lengths)  # first observation of each observation's curve
         time_sd = np.concatenate([c.time_sd[rows] if name == "mass" and c.time_sd is not None else np.zeros(rows.size)
                                   for _, c, name, rows, _, _ in blocks])
         self.time_variance = time_sd**2 if errors_in_variables else None
@@ -404,19 +405,21 @@ class Likelihood:
         simulated = self.simulate({name: v[missing] if np.ndim(v) else v for name, v in params.items()}) \
             if missing.size else None
         for i, (c, curve_keys, curve_slots) in enumerate(zip(self.curves, keys, slots)):
+            if simulated is None:  # every row found
+                parts.append(self.memo.rows(c.id, curve_slots))
+                continue
             predicted, flow = np.empty((n, self._lengths[i])), np.zeros((n, self._lengths[i])) if flows else None
             valid = np.empty(n, dtype=bool)
             if found.any():
                 predicted[found], memo_flow, valid[found] = self.memo.rows(c.id, curve_slots[found])
                 if flows:
                     flow[found] = memo_flow
-            if simulated is not None:
-                predicted[missing], new_flow = self._predicted(i, simulated[i])
-                valid[missing] = simulated[i].valid
-                if flows:
-                    flow[missing] = new_flow
-                self.memo.store(c.id, [curve_keys[row] for row in missing], predicted[missing],
-                                flow[missing] if flows else None, valid[missing])
+            predicted[missing], new_flow = self._predicted(i, simulated[i])
+            valid[missing] = simulated[i].valid
+            if flows:
+                flow[missing] = new_flow
+            self.memo.store(c.id, [curve_keys[row] for row in missing], predicted[missing],
+                            flow[missing] if flows else None, valid[missing])
             parts.append((predicted, flow, valid))
         return (np.concatenate([p[0] for p in parts], axis=1),
                 np.concatenate([p[1] for p in parts], axis=1) if flows else None,
@@ -512,8 +515,10 @@ class Likelihood:
 
     def _earlier_in_curve(self, x):
         """Σ of x over the earlier points of each point's curve, (n, N)."""
-        total = np.concatenate([np.zeros((x.shape[0], 1)), np.cumsum(x, axis=1)], axis=1)
-        return total[:, :-1] - total[:, self._curve_start]
+        total = np.empty((x.shape[0], x.shape[1] + 1))
+        total[:, 0] = 0.0
+        np.cumsum(x, axis=1, out=total[:, 1:])
+        return total[:, :-1] - np.repeat(total[:, self._starts], self._lengths, axis=1)
 
     def __call__(self, params) -> np.ndarray:
         """Log-likelihood (n,) of a batch of parameter sets (name → (n,) array)."""

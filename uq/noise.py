@@ -81,8 +81,11 @@ class OUNoise(IIDNoise):
         np.negative(one_minus_rho2, out=one_minus_rho2)
         rho = np.exp(np.negative(ratio, out=ratio), out=ratio)
         shape = np.broadcast_shapes(np.shape(z), np.shape(rho))
-        e = np.array(np.broadcast_to(z, shape), dtype=float)  # e_i = (z_i − ρ_i z_{i−1}) / √(1 − ρ_i²)
-        e[..., 1:] -= rho[..., 1:] * np.broadcast_to(z, shape)[..., :-1]  # ρ = 0 at a curve's first point
+        z = np.broadcast_to(z, shape)
+        e = np.empty(shape)  # e_i = (z_i − ρ_i z_{i−1}) / √(1 − ρ_i²); ρ = 0 at a curve's first point
+        e[..., 0] = z[..., 0]
+        np.multiply(rho[..., 1:], z[..., :-1], out=e[..., 1:])
+        np.subtract(z[..., 1:], e[..., 1:], out=e[..., 1:])
         e /= np.sqrt(one_minus_rho2)
         log_jacobian = np.log(one_minus_rho2, out=one_minus_rho2)
         log_jacobian *= -0.5

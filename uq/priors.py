@@ -293,7 +293,7 @@ class PriorSet:
         """Priors of the same file(s) with other tables."""
         return PriorSet(free, fixed, self.sources, self.path, self.noise_model, per_curve, self.origins)
 
-    @property
+    @cached_property
     def names(self) -> tuple[str, ...]:
         return tuple(self.free)
 
@@ -419,11 +419,22 @@ class PriorSet:
         out = np.empty_like(X)
         for dist, columns, args in self._by_law:
             out[:, columns] = _logpdf(dist, X[:, columns], args)
+        for p, columns, hyper_columns, fixed in self._hierarchical:
+            hyper = {k: X[:, [j]] for k, j in hyper_columns.items()} | fixed
+            out[:, columns] = p.logpdf_given(X[:, columns], hyper)
+        return out
+
+    @cached_property
+    def _hierarchical(self):
+        """The groups of :attr:`_alike` with hyperparameters, each with the columns of its free hyperparameters
+        and the values (1, 1) of its fixed ones."""
+        groups = []
         for p, columns in self._alike:
             if p.hyper:
-                hyper = {k: np.reshape(v, (-1, 1)) for k, v in self._hyper_values(p, X).items()}
-                out[:, columns] = p.logpdf_given(X[:, columns], hyper)
-        return out
+                free = {k: self.names.index(name) for k, name in p.hyper.items() if name in self.free}
+                fixed = {k: np.reshape(self.fixed[name], (1, 1)) for k, name in p.hyper.items() if name not in self.free}
+                groups.append((p, columns, free, fixed))
+        return groups
 
     @cached_property
     def _bijections(self):

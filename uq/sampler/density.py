@@ -34,6 +34,11 @@ class Posterior:
         self.curve_columns = np.flatnonzero(np.array(owner) >= 0)
         self.column_curve = np.array(owner, dtype=int)[self.curve_columns]
         self.shared_columns = np.flatnonzero(np.array(owner) < 0)
+        # per curve, the positions of its own coordinates among curve_columns, padded with curve_columns.size
+        own = [np.flatnonzero(self.column_curve == i) for i in range(len(ids))]
+        self._own_of_curve = np.full((len(ids), max([o.size for o in own] + [0])), self.curve_columns.size)
+        for i, o in enumerate(own):
+            self._own_of_curve[i, :o.size] = o
         #: Groups of shared coordinates moved together: the physics of each
         #: scene kind, its noise, and the hyperparameters.
         self.shared_blocks = _shared_blocks(self.names, self.shared_columns, likelihood, hyper)
@@ -149,10 +154,12 @@ class Posterior:
         with np.errstate(invalid="ignore"):
             own = self.priors.logpdf_columns(X) + log_jacobian
         shared = own[:, self.shared_columns].sum(axis=1)
-        per_curve = np.zeros((len(self.likelihood.curves), Z.shape[0]))
-        np.add.at(per_curve, self.column_curve, np.nan_to_num(own[:, self.curve_columns], nan=-np.inf).T)
-        # summed in a fixed order: the same numbers whatever the batch
-        return X, np.where(np.isfinite(shared), shared, -np.inf), per_curve.T
+        # each curve's own columns (padded with a column of zeros) summed in a fixed order: the same numbers
+        # whatever the batch
+        padded = np.concatenate([np.nan_to_num(own[:, self.curve_columns], nan=-np.inf), np.zeros((Z.shape[0], 1))],
+                                axis=1)
+        per_curve = padded[:, self._own_of_curve].sum(axis=2)
+        return X, np.where(np.isfinite(shared), shared, -np.inf), per_curve
 
     def _local_terms(self, Z, key=None):
         """:meth:`terms` evaluated in this process, the measured QoIs' log-likelihood in the shared term."""
