@@ -134,18 +134,30 @@ def full_replication(r: int):
     posterior = Posterior(Likelihood(curves, priors), priors)
     start = time.perf_counter()
     # the criteria a user's chain is held to (R-hat ≤ 1.01) within the default budget of steps, at FULL_MIN_ESS
-    result = calibrate(posterior, seed=r, min_ess=FULL_MIN_ESS)
+    checks = []
+    result = calibrate(posterior, seed=r, min_ess=FULL_MIN_ESS, progress=lambda c: checks.append(_check_row(c)))
     flat = result.samples.reshape(-1, result.samples.shape[-1])
     pick = np.linspace(0, flat.shape[0] - 1, RANK_DRAWS).round().astype(int)
     chosen = flat[np.random.default_rng(r).permutation(flat.shape[0])][pick]
     mean, sd = posterior.likelihood.tare_posterior(posterior.priors.as_params(chosen))
     tare_draws = mean + sd * np.random.default_rng(r).standard_normal(mean.shape)
     ranks = _ranks(result, draw, chosen, {"tare": (tare_draws, tares)})
-    return list(ranks), ranks, time.perf_counter() - start, result.converged
+    return list(ranks), ranks, time.perf_counter() - start, result.converged, checks
+
+
+def _check_row(check):
+    """A convergence check as [step, τ, R-hat, ESS] (NaN right after a refit)."""
+    return [check.step, check.tau, check.rhat, check.ess]
+
+
+def _refits(checks) -> int:
+    """How many times a chain's proposals were refitted: its checks right after a refit have no R-hat."""
+    return sum(row[2] is None or not np.isfinite(row[2]) for row in checks)
 
 
 def replication(r: int):
-    """(names, ranks, seconds, converged) of replication ``r`` (seeded by r)."""
+    """(names, ranks, seconds, converged, checks) of replication ``r`` (seeded by r): ``checks`` the chain's
+    convergence checks as [step, τ, R-hat, ESS], NaN where a refit has just restarted the kept chain."""
     priors = load_priors()
     rng = np.random.default_rng(1000 + r)
     while True:  # a prior draw inside the domain of every scene
@@ -161,12 +173,14 @@ def replication(r: int):
     posterior = Posterior(Likelihood(curves, priors), priors)
     start = time.perf_counter()
     # 99 nearly independent draws are needed, not a publication-grade chain.
-    result = calibrate(posterior, seed=r, max_steps=3000, min_ess=150, rhat_max=1.05)
+    checks = []
+    result = calibrate(posterior, seed=r, max_steps=3000, min_ess=150, rhat_max=1.05,
+                       progress=lambda c: checks.append(_check_row(c)))
     flat = result.samples.reshape(-1, result.samples.shape[-1])
     pick = np.linspace(0, flat.shape[0] - 1, RANK_DRAWS).round().astype(int)
     chosen = flat[np.random.default_rng(r).permutation(flat.shape[0])][pick]
     ranks = _ranks(result, draw, chosen)
-    return list(ranks), ranks, time.perf_counter() - start, result.converged
+    return list(ranks), ranks, time.perf_counter() - start, result.converged, checks
 
 
 def uniformity(ranks):
@@ -231,18 +245,20 @@ class ReplicationStore:
         path = self._path(r)
         if not path.is_file():
             return None
-        names, ranks, seconds, converged = json.loads(path.read_text())
-        return names, ranks, seconds, converged
+        stored = json.loads(path.read_text())
+        return (*stored, [])[:5]  # (names, ranks, seconds, converged, checks)
 
     def save(self, r: int, result) -> None:
         from silo_uq.files import write_text
 
-        names, ranks, seconds, converged = result
+        names, ranks, seconds, converged, *checks = result
         self.folder.mkdir(parents=True, exist_ok=True)
         if not (self.folder / "stamp.json").is_file():
             write_text(self.folder / "stamp.json", json.dumps(self.stamp, indent=1) + "\n")
+        checks = [[int(row[0])] + [float(v) if np.isfinite(v) else None for v in row[1:]] for row in
+                  (checks[0] if checks else [])]
         write_text(self._path(r), json.dumps([names, {n: list(map(int, v)) for n, v in ranks.items()}, seconds,
-                                             bool(converged)]) + "\n")
+                                             bool(converged), checks]) + "\n")
 
 
 def sampler_stamp(full: bool) -> dict:
@@ -291,7 +307,7 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print, fu
             computed = run_tasks(full_replication if full else replication, todo, executor=executor, progress=tick,
                                  done=lambda i, result: store.save(todo[i], result))
         for r, result in zip(todo, computed):
-            results[r] = result
+            results[r] = (*result, [])[:5]  # (names, ranks, seconds, converged, checks)
     indices = [r for r, result in enumerate(results) if result is not None]
     if not indices:
         raise ValueError(f"no replication stored in {store.folder}")
@@ -300,6 +316,7 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print, fu
     ranks = {n: np.concatenate([r[1][n] for r in results]) for n in names}
     converged = [r for r in results if r[3]]
     seconds = [r[2] for r in results]
+    steps = [r[4][-1][0] for r in results if r[4]]  # where each chain stopped
     unconverged = [r for r in results if not r[3]]
     table = pd.DataFrame([{"parameter": n, "ranks": ranks[n].size, "chi2_p_value": _pooled_p_value(results, n),
                            "p_value_converged": _pooled_p_value(converged, n),
@@ -321,6 +338,8 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print, fu
                "criteria": ({"rhat_max": 1.01, "min_ess": FULL_MIN_ESS, "max_steps": "default"} if full else
                             {"rhat_max": 1.05, "min_ess": 150, "max_steps": 3000}),
                "median_seconds_per_calibration": float(np.median(seconds)),
+               **({"median_steps": float(np.median(steps)),
+                   "median_refits": float(np.median([_refits(r[4]) for r in results if r[4]]))} if steps else {}),
                "mean_seconds_per_calibration": float(np.mean(seconds)),
                "calibration_seconds_total": float(np.sum(seconds)),
                "workers": workers,

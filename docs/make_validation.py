@@ -63,7 +63,8 @@ BENCHMARKS = [
     ("Simulation-based calibration, the full observation model",
      "As above, with six-curve datasets under the full observation model (a packing fraction per fill, opening "
      "times, tares, OU noise).",
-     "python -m benchmarks.sbc --model full",
+     "python -m benchmarks.sbc --model full  # resumes from the committed sbc_full_replications/\n"
+     "python -m benchmarks.sbc --model full --stored  # the figures of the replications stored so far",
      {"tables": ["sbc_full_uniformity.csv"], "figures": ["sbc_full_ranks.png"], "json": ["sbc_full.json"]}),
     ("Coverage of the surge measurement",
      "40 mixture curves of each of three processes (the paper's physics recorded as a lab gauge records it, a "
@@ -153,6 +154,8 @@ def _scalars(data, prefix="") -> list[tuple[str, str]]:
             out.append((name, f"{value:.4g}" if isinstance(value, float) else f"{value:,}"))
         elif isinstance(value, str) and len(value) < 80:
             out.append((name, value))
+        elif isinstance(value, list) and len(value) <= 20 and all(isinstance(v, (int, float)) for v in value):
+            out.append((name, ", ".join(f"{v:g}" for v in value) or "none"))
     return out
 
 

@@ -347,8 +347,12 @@ def test_sbc_keeps_each_replication_and_resumes_from_it(tmp_path):
     store = sbc.ReplicationStore(tmp_path / "reps", {"sampler": 1})
     assert store.load(3) is None
     store.save(3, replication(3))
-    assert store.load(3) == (["a"], {"a": [3, 6]}, 1.5, True) and calls == [3]
-    assert sorted(p.name for p in store.folder.iterdir()) == ["replication_0003.json", "stamp.json"]
+    assert store.load(3) == (["a"], {"a": [3, 6]}, 1.5, True, []) and calls == [3]
+    store.save(4, replication(4) + ([[50, 4.0, 1.2, 30.0], [100, float("nan"), float("nan"), float("nan")]],))
+    checks = store.load(4)[4]
+    assert checks == [[50, 4.0, 1.2, 30.0], [100, None, None, None]] and sbc._refits(checks) == 1
+    assert sorted(p.name for p in store.folder.iterdir()) == ["replication_0003.json", "replication_0004.json",
+                                                              "stamp.json"]
     assert sbc.ReplicationStore(tmp_path / "reps", {"sampler": 1}).load(3) is not None
     with pytest.raises(ValueError, match="another sampler"):  # a folder of another sampler is never resumed
         sbc.ReplicationStore(tmp_path / "reps", {"sampler": 2})
