@@ -442,6 +442,33 @@ def test_sbc_reports_converged_and_unconverged_replications_apart(tmp_path, monk
     assert table.p_value_converged.iloc[0] == pytest.approx(summary["p_values_converged"]["a"], abs=1e-3)
 
 
+def test_a_proposal_far_out_in_any_coordinate_has_density_zero_without_a_warning():
+    """Every coordinate pushed far out (as a Student-t or DE proposal may push it) gives a finite log-density
+    or −inf, never NaN or +inf, and no RuntimeWarning (σ², a spread's z², a sum of log-Jacobians overflowing)."""
+    import warnings
+    from importlib.resources import files
+
+    from silo_uq import priors as bundled
+    from silo_uq.uq.curves import parse_curves
+    from silo_uq.uq.priors import load_priors
+
+    gauge = load_priors(bundled.path("gauge.toml"))
+    curves = parse_curves((files("silo_uq.data") / "lablike_paper.csv").read_text(), "lablike")
+    chosen = [c for c in curves if c.scene.kind == "water"][:1] + [c for c in curves if c.scene.kind == "mixture"][:2]
+    posterior = Posterior(Likelihood(chosen, gauge), gauge)
+    start = posterior.priors.to_unconstrained(posterior.priors.sample(np.random.default_rng(4), 1))
+    rows = []
+    for j in range(start.shape[1]):
+        for value in (400.0, -400.0, 1e300):
+            row = start[0].copy()
+            row[j] = value
+            rows.append(row)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        density = posterior(np.array(rows))
+    assert not np.any(np.isnan(density)) and not np.any(density == np.inf)
+
+
 def test_the_simulation_memo_serves_a_move_of_the_noise_alone(monkeypatch):
     """A Likelihood with a SimulationMemo gives the same numbers as one
     without; a batch that changes only the noise simulates nothing, one with

@@ -444,7 +444,8 @@ class Likelihood:
         variance = np.broadcast_to(self.known_variance, mass.shape).copy()
         for name, (points, to_si) in self._noise_of_point.items():
             sigma = np.broadcast_to(np.asarray(params[name], dtype=float), (n,)) * to_si
-            variance[:, points] = (sigma**2)[:, None]
+            with np.errstate(over="ignore"):  # a σ proposed far out: an infinite variance, density 0
+                variance[:, points] = (sigma**2)[:, None]
         if self.time_variance is not None:
             variance = variance + flow**2 * self.time_variance
         return data - mass, variance, valid, log_jacobian

@@ -151,14 +151,14 @@ class Posterior:
 
     def _prior_terms(self, Z):
         X, log_jacobian = self.priors.from_unconstrained_columns(Z)
-        with np.errstate(invalid="ignore"):
+        with np.errstate(invalid="ignore", over="ignore"):  # a proposal far out has density 0, without a warning
             own = self.priors.logpdf_columns(X) + log_jacobian
-        shared = own[:, self.shared_columns].sum(axis=1)
-        # each curve's own columns (padded with a column of zeros) summed in a fixed order: the same numbers
-        # whatever the batch
-        padded = np.concatenate([np.nan_to_num(own[:, self.curve_columns], nan=-np.inf), np.zeros((Z.shape[0], 1))],
-                                axis=1)
-        per_curve = padded[:, self._own_of_curve].sum(axis=2)
+            shared = own[:, self.shared_columns].sum(axis=1)
+            # each curve's own columns (padded with a column of zeros) summed in a fixed order: the same numbers
+            # whatever the batch
+            padded = np.concatenate([np.nan_to_num(own[:, self.curve_columns], nan=-np.inf),
+                                     np.zeros((Z.shape[0], 1))], axis=1)
+            per_curve = padded[:, self._own_of_curve].sum(axis=2)
         return X, np.where(np.isfinite(shared), shared, -np.inf), per_curve
 
     def _local_terms(self, Z, key=None):
@@ -186,7 +186,8 @@ class Posterior:
 
     def __call__(self, Z):
         shared, per_curve = self.terms(Z)
-        out = shared + per_curve.sum(axis=1)
+        with np.errstate(over="ignore"):  # terms near −1e308 (a coordinate at its bound, far out) sum to −inf
+            out = shared + per_curve.sum(axis=1)
         return np.where(np.isfinite(out), out, -np.inf)
 
 
