@@ -216,7 +216,7 @@ def plot(names, ranks, path, title="SBC rank histograms"):
     for ax in axes.flat[len(names):]:
         ax.set_visible(False)
     fig.suptitle(f"{title} (grey: 99% band of a uniform histogram)")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.97))  # the suptitle above the top row's titles
     fig.savefig(path, dpi=110, format="png")
     plt.close(fig)
 
@@ -300,7 +300,7 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print, fu
     store = ReplicationStore(out / f"sbc{suffix}_replications", sampler_stamp(full))
     results = [store.load(r) for r in range(replications)]
     todo = [] if stored else [r for r, result in enumerate(results) if result is None]
-    for _ in range(replications - len(todo)):
+    for _ in range(sum(result is not None for result in results) if stored else replications - len(todo)):
         tick()
     if todo:
         with open_executor(workers if len(todo) > 1 else 1, scheduler) as executor:
