@@ -332,7 +332,7 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print, fu
              + (", full observation model" if full else ""))
     summary = {"model": "full" if full else "paper", "replications": len(results),
                **({} if len(results) == replications else
-                  {"of": replications, "stored": f"replications {_ranges(indices)} (the run is under way)"}),
+                  {"of": replications, "stored": f"replications {_ranges(indices)} (the others not yet run)"}),
                "converged": len(converged),
                "unconverged_replications": [r for r, result in zip(indices, results) if not result[3]],
                "criteria": ({"rhat_max": 1.01, "min_ess": FULL_MIN_ESS, "max_steps": "default"} if full else
