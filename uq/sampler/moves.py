@@ -559,15 +559,17 @@ class GibbsSweep(emcee.moves.Move):
             blocks = blocks + self.occasional
         for move, curves, prior_only in blocks:
             trial, factor = move.get_proposal(Z, model.random)
-            if prior_only:  # the likelihood is unchanged: only the prior terms move
-                shared_trial, own_trial = self.posterior.prior_terms(trial, curves)
-                shared_now, own_now = self.posterior.prior_terms(Z, curves)
-                shared_trial = shared + (shared_trial - shared_now)  # the measured QoIs' share stays
-                touched = per_curve[:, curves] + own_trial - own_now
-            else:
-                shared_trial, touched = self.posterior.terms(trial, curves)
-            change = shared_trial - shared + touched.sum(axis=1) - per_curve[:, curves].sum(axis=1)
-            accept = np.log(model.random.rand(walkers)) < change + factor
+            # a trial far out has terms near −1e308 or −inf, whose sums overflow (∞ − ∞ is NaN): it is refused
+            with np.errstate(over="ignore", invalid="ignore"):
+                if prior_only:  # the likelihood is unchanged: only the prior terms move
+                    shared_trial, own_trial = self.posterior.prior_terms(trial, curves)
+                    shared_now, own_now = self.posterior.prior_terms(Z, curves)
+                    shared_trial = shared + (shared_trial - shared_now)  # the measured QoIs' share stays
+                    touched = per_curve[:, curves] + own_trial - own_now
+                else:
+                    shared_trial, touched = self.posterior.terms(trial, curves)
+                change = shared_trial - shared + touched.sum(axis=1) - per_curve[:, curves].sum(axis=1)
+            accept = np.log(model.random.rand(walkers)) < np.where(np.isnan(change), -np.inf, change) + factor
             Z[accept], shared[accept] = trial[accept], shared_trial[accept]
             per_curve[np.ix_(accept, curves)] = touched[accept]
             moved |= accept
