@@ -233,9 +233,11 @@ class ReplicationStore:
     def __init__(self, folder: Path, stamp: dict):
         self.folder, self.stamp = folder, stamp
         path = folder / "stamp.json"
-        if path.is_file() and json.loads(path.read_text()) != json.loads(json.dumps(stamp)):
-            raise ValueError(f"{folder} holds replications of another sampler or design (its stamp.json differs "
-                             "from this code's): remove the folder to run them again")
+        unstamped = not path.is_file() and any(folder.glob("replication_*.json"))
+        if unstamped or path.is_file() and json.loads(path.read_text()) != json.loads(json.dumps(stamp)):
+            raise ValueError(f"{folder} holds replications of another sampler or design (its stamp.json "
+                             f"{'is missing' if unstamped else 'differs from this code'}): remove the folder to run "
+                             "them again")
 
     def _path(self, r: int) -> Path:
         return self.folder / f"replication_{r:04d}.json"
@@ -245,18 +247,18 @@ class ReplicationStore:
         path = self._path(r)
         if not path.is_file():
             return None
-        stored = json.loads(path.read_text())
-        return (*stored, [])[:5]  # (names, ranks, seconds, converged, checks)
+        names, ranks, seconds, converged, checks = json.loads(path.read_text())
+        return names, ranks, seconds, converged, checks
 
     def save(self, r: int, result) -> None:
         from silo_uq.files import write_text
 
-        names, ranks, seconds, converged, *checks = result
+        names, ranks, seconds, converged, checks = result
         self.folder.mkdir(parents=True, exist_ok=True)
         if not (self.folder / "stamp.json").is_file():
             write_text(self.folder / "stamp.json", json.dumps(self.stamp, indent=1) + "\n")
-        checks = [[int(row[0])] + [float(v) if np.isfinite(v) else None for v in row[1:]] for row in
-                  (checks[0] if checks else [])]
+        checks = [[int(row[0])] + [float(v) if v is not None and np.isfinite(v) else None for v in row[1:]]
+                  for row in checks]
         write_text(self._path(r), json.dumps([names, {n: list(map(int, v)) for n, v in ranks.items()}, seconds,
                                              bool(converged), checks]) + "\n")
 
@@ -307,7 +309,7 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print, fu
             computed = run_tasks(full_replication if full else replication, todo, executor=executor, progress=tick,
                                  done=lambda i, result: store.save(todo[i], result))
         for r, result in zip(todo, computed):
-            results[r] = (*result, [])[:5]  # (names, ranks, seconds, converged, checks)
+            results[r] = result
     indices = [r for r, result in enumerate(results) if result is not None]
     if not indices:
         raise ValueError(f"no replication stored in {store.folder}")

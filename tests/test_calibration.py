@@ -342,13 +342,13 @@ def test_sbc_keeps_each_replication_and_resumes_from_it(tmp_path):
 
     def replication(r):
         calls.append(r)
-        return ["a"], {"a": [r, 2 * r]}, 1.5, True
+        return ["a"], {"a": [r, 2 * r]}, 1.5, True, []
 
     store = sbc.ReplicationStore(tmp_path / "reps", {"sampler": 1})
     assert store.load(3) is None
     store.save(3, replication(3))
     assert store.load(3) == (["a"], {"a": [3, 6]}, 1.5, True, []) and calls == [3]
-    store.save(4, replication(4) + ([[50, 4.0, 1.2, 30.0], [100, float("nan"), float("nan"), float("nan")]],))
+    store.save(4, replication(4)[:4] + ([[50, 4.0, 1.2, 30.0], [100, float("nan"), float("nan"), float("nan")]],))
     checks = store.load(4)[4]
     assert checks == [[50, 4.0, 1.2, 30.0], [100, None, None, None]] and sbc._refits(checks) == 1
     assert sorted(p.name for p in store.folder.iterdir()) == ["replication_0003.json", "replication_0004.json",
@@ -356,6 +356,9 @@ def test_sbc_keeps_each_replication_and_resumes_from_it(tmp_path):
     assert sbc.ReplicationStore(tmp_path / "reps", {"sampler": 1}).load(3) is not None
     with pytest.raises(ValueError, match="another sampler"):  # a folder of another sampler is never resumed
         sbc.ReplicationStore(tmp_path / "reps", {"sampler": 2})
+    (tmp_path / "reps" / "stamp.json").unlink()
+    with pytest.raises(ValueError, match="is missing"):  # nor one without a stamp
+        sbc.ReplicationStore(tmp_path / "reps", {"sampler": 1})
 
 
 def test_the_sbc_stamp_names_the_sampler_and_the_design(monkeypatch):
@@ -405,7 +408,7 @@ def test_an_sbc_run_computes_only_the_replications_it_has_not_stored(tmp_path, m
 
     def fake(r):
         calls.append(r)
-        return ["a"], {"a": [int(r * 37 % sbc.RANK_DRAWS)]}, 0.1, True
+        return ["a"], {"a": [int(r * 37 % sbc.RANK_DRAWS)]}, 0.1, True, [[50, 4.0, 1.005, 500.0]]
 
     monkeypatch.setattr(sbc, "replication", fake)
     store = sbc.ReplicationStore(tmp_path / "sbc_replications", sbc.sampler_stamp(full=False))
@@ -432,7 +435,7 @@ def test_sbc_reports_converged_and_unconverged_replications_apart(tmp_path, monk
     def fake(r):
         converged = r % 2 == 0
         ranks = np.arange(r, r + 50) * 37 % (sbc.RANK_DRAWS + 1) if converged else np.full(50, sbc.RANK_DRAWS)
-        return ["a"], {"a": [int(v) for v in ranks]}, 0.1, converged
+        return ["a"], {"a": [int(v) for v in ranks]}, 0.1, converged, []
 
     monkeypatch.setattr(sbc, "replication", fake)
     summary = sbc.run(tmp_path, replications=6, workers=1, progress=lambda *a, **k: None)
