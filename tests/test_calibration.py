@@ -260,10 +260,12 @@ def test_a_forked_worker_answers_in_order_and_raises_the_workers_errors():
 
 
 def test_resume_gives_the_same_chain_as_an_uninterrupted_run(tmp_path):
+    """Resumed before the first refit: the refit sets its schedule from the independence proposal's
+    acceptance over the steps before and after the resumption, which the store carries."""
     priors = load_priors()
     curves = synthetic_curves(TRUTH, seed=4, points=10)
     posterior = Posterior(Likelihood(curves, priors), priors)
-    options = dict(seed=11, check_every=50, min_ess=400, rhat_max=1.1, tau_multiple=10)
+    options = dict(seed=11, check_every=50, min_ess=400, rhat_max=1.1, tau_multiple=10, adapt_at=(150, 300))
     whole = calibrate(posterior, max_steps=400, store=tmp_path / "whole.h5", **options)
     first = calibrate(posterior, max_steps=100, store=tmp_path / "part.h5", **options)
     assert first.steps == 100 and not first.converged
@@ -272,6 +274,8 @@ def test_resume_gives_the_same_chain_as_an_uninterrupted_run(tmp_path):
     assert resumed.steps == whole.steps and resumed.samples.shape == whole.samples.shape
     np.testing.assert_array_equal(resumed.samples, whole.samples)
     assert whole.converged and whole.steps > 150  # it stopped on the criteria, checked after the resumption
+    extras = ResumableBackend.load(tmp_path / "part.h5", _stored_fingerprint(tmp_path / "part.h5")).extras
+    assert extras["adapted_at"] >= 150 and np.isfinite(extras["independence_acceptance"])
     # the chain's sampling time counts the first part too, not only the resumed one
     assert resumed.seconds > first.seconds > 0
     with pytest.raises(ChainMismatch, match="another run"):
@@ -569,3 +573,27 @@ def test_walkers_started_from_a_chains_draws_are_distinct_and_the_snooker_step_s
     result = calibrate(posterior, seed=1, max_steps=100, min_ess=10 ** 6, initial=repeated,
                        moves=[(emcee.moves.DESnookerMove(), 1.0)])
     assert result.steps == 100 and np.all(np.isfinite(result.samples))
+
+
+def test_the_shared_schedule_weighs_the_independence_proposal_by_its_acceptance():
+    """Without per-curve coordinates: the independence proposal takes the lower end of its share until its
+    acceptance is known, the upper end once it is accepted half the time; DE and DE-snooker share the rest
+    4:1, and the weights sum to one."""
+    import emcee
+
+    from silo_uq.uq.sampler import default_moves
+    from silo_uq.uq.sampler.moves import IndependenceMove
+    from silo_uq.uq.sampler.schedule import DEFAULT_WEIGHTS
+
+    priors = load_priors()
+    posterior = Posterior(Likelihood(synthetic_curves(TRUTH, seed=4, points=10), priors), priors)
+    k = len(posterior.names)
+    low, high = DEFAULT_WEIGHTS["shared"]["independence"]
+    for acceptance, share in ((None, low), (0.6, high)):
+        extras = {"laplace_mean": np.zeros(k), "laplace_cov": np.eye(k)}
+        if acceptance is not None:
+            extras["independence_acceptance"] = acceptance
+        weights = {type(move): w for move, w in default_moves(extras, posterior)}
+        assert weights[IndependenceMove] == pytest.approx(share)
+        assert weights[emcee.moves.DEMove] == pytest.approx(4 * weights[emcee.moves.DESnookerMove])
+        assert sum(weights.values()) == pytest.approx(1.0)

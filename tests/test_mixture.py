@@ -96,3 +96,26 @@ def test_an_imperfect_mixture_proposal_samples_the_target():
     se = np.sqrt(variance * tau / x.shape[0])
     assert np.all(np.abs(x.mean(axis=0) - mean) < 5 * se)
     assert x.var(axis=0) == pytest.approx(variance, rel=0.1)
+
+
+def test_the_independence_share_follows_the_proposals_acceptance():
+    """The move counts its own accepted steps (the sampler's acceptance fraction, step for step); the count
+    since the last refit sets the independence proposal's share of the next schedule, between the ends of
+    DEFAULT_WEIGHTS' range, with differential evolution in the rest."""
+    from silo_uq.uq.sampler.schedule import (DEFAULT_WEIGHTS, INDEPENDENCE_ACCEPTANCE, close_acceptance,
+                                             count_acceptance, independence_share)
+
+    rng = np.random.default_rng(6)
+    move = IndependenceMove(TARGET.scaled(1.5), df=1e9)
+    sampler = _run(move, TARGET.logpdf, _draws(TARGET, 30, rng), 40)
+    extras = {}
+    count_acceptance(extras, [(move, 1.0)])
+    assert extras["independence_tally"].tolist() == [round(sampler.acceptance_fraction.sum() * 40), 30 * 40]
+    assert move.tally.tolist() == [0, 0]  # counted once
+    close_acceptance(extras)
+    assert extras["independence_acceptance"] == pytest.approx(sampler.acceptance_fraction.mean())
+    assert "independence_tally" not in extras
+    low, high = DEFAULT_WEIGHTS["shared"]["independence"]
+    assert independence_share(None) == independence_share(np.nan) == independence_share(0.1) == low
+    assert independence_share(0.9) == high
+    assert low < independence_share(np.mean(INDEPENDENCE_ACCEPTANCE)) < high

@@ -57,9 +57,11 @@ class Posterior:
                             if any(self.names[j] in getattr(c.scene.physics, "PRIOR_DRAWN", ())
                                    for c in likelihood.curves)]
         # The likelihood of each set of curves evaluated alone (a block's, a worker's share of one), made at
-        # its first use; all share one memo of simulated curves: a move of the noise alone simulates nothing.
+        # its first use; with per-curve coordinates, whose moves go block by block, all share one memo of
+        # simulated curves: a move of the noise alone simulates nothing.  Without them every move changes every
+        # curve's inputs, and a memo would only cost its bookkeeping.
         self._partial: dict[tuple, Likelihood] = {}
-        likelihood.memo = SimulationMemo()
+        likelihood.memo = SimulationMemo() if self.curve_columns.size else None
         self._split = None  # (groups of curves, a worker process for each group but the first) in parallel()
 
     def _touched(self, block):

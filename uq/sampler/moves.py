@@ -266,7 +266,15 @@ class IndependenceMove(emcee.moves.MHMove):
             self.chols.append(chol)
             self.inv_chols.append(np.linalg.inv(chol))
             self.log_dets.append(np.log(np.diag(chol)).sum())
+        #: [accepted, proposed] of this move's own Metropolis steps (:meth:`propose`; not a sweep's use of it).
+        self.tally = np.zeros(2, dtype=int)
         super().__init__(self._propose, ndim=k if columns is None else None)
+
+    def propose(self, model, state):
+        """emcee's Metropolis step of every walker, counted in :attr:`tally`."""
+        state, accepted = super().propose(model, state)
+        self.tally += (int(accepted.sum()), accepted.size)
+        return state, accepted
 
     def _center(self, coords, j):
         center = np.broadcast_to(self.means_block[j], (coords.shape[0], self.block.size))

@@ -22,7 +22,7 @@ from .convergence import burn_and_thin, diagnostics
 from .density import Posterior
 from .laplace import map_and_laplace
 from .mixture import fit_mixture
-from .schedule import default_moves, describe_moves, record_draw_shape
+from .schedule import close_acceptance, count_acceptance, default_moves, describe_moves, record_draw_shape
 
 
 @dataclass(frozen=True)
@@ -123,7 +123,8 @@ def chain_stamp(posterior: Posterior, walkers: int, seed: int, start: str, moves
     schedule (:func:`describe_moves`), the refit steps (default :func:`default_adapt_at`) and
     :data:`REFIT_RULE`."""
     adapt_at = default_adapt_at(posterior) if adapt_at is None else adapt_at
-    return fingerprint(posterior, walkers, seed, start) | {"moves": describe_moves(moves), "adapt_at": list(adapt_at),
+    moves = describe_moves(moves, per_curve=bool(posterior.curve_columns.size))
+    return fingerprint(posterior, walkers, seed, start) | {"moves": moves, "adapt_at": list(adapt_at),
                                                            "refit_rule": REFIT_RULE}
 
 
@@ -264,8 +265,10 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
     def seconds():
         return earlier + time.perf_counter() - began
 
+    schedule = []
+
     def make_sampler():
-        schedule = default_moves(backend.extras, posterior) if moves is None else list(moves)
+        schedule[:] = default_moves(backend.extras, posterior) if moves is None else list(moves)
         return emcee.EnsembleSampler(walkers, k, posterior, vectorize=True, moves=schedule, backend=backend)
 
     sampler = make_sampler()
@@ -308,6 +311,7 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
         chunk = min(check_every - sampler.iteration % check_every, max_steps - sampler.iteration)
         state = sampler.run_mcmc(state, chunk, progress=False,  # fewer walkers than coordinates is
                                  skip_initial_state_check=posterior.curve_columns.size > 0)  # fine in blocks
+        count_acceptance(backend.extras, schedule)
         if sampler.iteration in adapt_at and start_of_segment() < sampler.iteration:
             # Refit the proposals to the second half of the chain since the last refit; everything before
             # this point is burn-in.  Where the chain expects to converge within as many steps as it has run
@@ -323,6 +327,7 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
                                       mixture_weights=mixture.weights, mixture_means=mixture.means,
                                       mixture_covs=mixture.covs, adapted_at=sampler.iteration)
                 record_draw_shape(backend.extras, posterior, flat)
+                close_acceptance(backend.extras)
                 state, sampler = None, make_sampler()
         if store is not None:
             backend.extras["seconds"] = np.float64(seconds())

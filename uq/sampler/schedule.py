@@ -195,11 +195,49 @@ def opening_time_weights(extras, posterior: Posterior) -> dict:
 #: leave a parameter at its prior), and with per-curve coordinates.
 DEFAULT_WEIGHTS = {
     "shared, no approximation": {"de": 0.8, "de_snooker": 0.2},
-    "shared": {"independence": 0.5, "de": 0.4, "de_snooker": 0.1, "prior_draw_share": 0.1},
+    # the independence proposal's share runs over this range with its acceptance (:func:`independence_share`);
+    # DE and DE-snooker share the rest
+    "shared": {"independence": [0.5, 0.9], "de": 0.8, "de_snooker": 0.2, "prior_draw_share": 0.1},
     "per curve, no approximation": {"block_de": 0.5, "per_curve_walk": 0.5},
     "per curve": {"gibbs_sweep": 0.9, "block_de": 0.1},
 }
 
+
+
+#: The acceptance rates of the independence proposal (since the last refit) over which its share of the steps
+#: runs from the lower to the upper end of ``DEFAULT_WEIGHTS["shared"]["independence"]``.  A proposal accepted
+#: half the time gives nearly independent draws in two steps, and differential evolution mixes far slower there
+#: (the bundled set: 14 against 5 bulk ESS per step and walker group); one accepted a fifth of the time or less
+#: (a curved ridge, a variant's tail) leaves the exploring to differential evolution.
+INDEPENDENCE_ACCEPTANCE = (0.3, 0.5)
+
+
+def independence_share(acceptance) -> float:
+    """The independence proposal's share of the steps without per-curve coordinates, given its acceptance rate
+    since the last refit (None or NaN before it is known: the lower end)."""
+    low, high = DEFAULT_WEIGHTS["shared"]["independence"]
+    if acceptance is None or not np.isfinite(acceptance):
+        return float(low)
+    return float(np.interp(acceptance, INDEPENDENCE_ACCEPTANCE, (low, high)))
+
+
+def count_acceptance(extras: dict, moves) -> None:
+    """Add the tallies of the :class:`~uq.sampler.moves.IndependenceMove` steps of ``moves`` (an emcee schedule)
+    since the last call to ``extras["independence_tally"]`` ([accepted, proposed]), resetting them: the chain
+    store keeps them, so a resumed chain refits as an uninterrupted one does."""
+    total = np.asarray(extras.get("independence_tally", np.zeros(2, dtype=int)), dtype=int)
+    for move, _ in moves:
+        if isinstance(move, IndependenceMove):
+            total = total + move.tally
+            move.tally[:] = 0
+    extras["independence_tally"] = total
+
+
+def close_acceptance(extras: dict) -> None:
+    """At a refit: the independence proposal's acceptance rate since the last one (NaN if it made no step) as
+    ``extras["independence_acceptance"]``, and a new tally."""
+    accepted, proposed = extras.pop("independence_tally", (0, 0))
+    extras["independence_acceptance"] = np.float64(accepted / proposed if proposed else np.nan)
 
 
 def _joint_move(posterior: Posterior, joint, curves, mean, cov, pinned) -> IndependenceMove:
@@ -231,8 +269,9 @@ def default_moves(extras, posterior: Posterior) -> list:
             return [(emcee.moves.DEMove(), w["de"]), (emcee.moves.DESnookerMove(), w["de_snooker"])]
         w = DEFAULT_WEIGHTS["shared"]
         independence = IndependenceMove(proposal_shape(extras, posterior))
-        moves = [(independence, w["independence"]), (emcee.moves.DEMove(), w["de"]),
-                 (emcee.moves.DESnookerMove(), w["de_snooker"])]
+        share = independence_share(extras.get("independence_acceptance"))
+        moves = [(independence, share), (emcee.moves.DEMove(), (1 - share) * w["de"]),
+                 (emcee.moves.DESnookerMove(), (1 - share) * w["de_snooker"])]
         if posterior.prior_drawn:
             drawn = PriorDraw(posterior.priors, [j for j, _ in posterior.prior_drawn])
             share = w["prior_draw_share"]
@@ -294,13 +333,22 @@ def default_moves(extras, posterior: Posterior) -> list:
 
 
 
-def describe_moves(moves=None) -> list:
+def describe_moves(moves=None, per_curve: bool | None = None) -> list:
     """What identifies a move schedule: [qualified class name, weight] of
     each move of ``moves``, or for the default schedule its function and
-    weights (:data:`DEFAULT_WEIGHTS`) and the shape of its proposals (:func:`proposal_shape`)."""
+    weights (:data:`DEFAULT_WEIGHTS`) and the shape of its proposals (:func:`proposal_shape`): of the
+    posteriors with per-curve coordinates (``per_curve`` True), of those without (False) or of both (None)."""
     if moves is None:
-        return [f"{default_moves.__module__}.{default_moves.__qualname__}", DEFAULT_WEIGHTS,
-                {"proposal_shape": "gaussian mixture", "proposal_width": PROPOSAL_WIDTH,
-                 "opening_time_weights": "chain draws", "joint_max_coordinates": JOINT_MAX_COORDINATES,
-                 "pinned_ratio": PINNED_RATIO}]
+        shapes = {"per curve, no approximation", "per curve"}
+        if per_curve is not None:
+            weights = {key: w for key, w in DEFAULT_WEIGHTS.items() if (key in shapes) == per_curve}
+        else:
+            weights = DEFAULT_WEIGHTS
+        shape = {"proposal_shape": "gaussian mixture", "proposal_width": PROPOSAL_WIDTH}
+        if per_curve is not False:
+            shape |= {"opening_time_weights": "chain draws", "joint_max_coordinates": JOINT_MAX_COORDINATES,
+                      "pinned_ratio": PINNED_RATIO}
+        if per_curve is not True:
+            shape |= {"independence_acceptance": list(INDEPENDENCE_ACCEPTANCE)}
+        return [f"{default_moves.__module__}.{default_moves.__qualname__}", weights, shape]
     return [[f"{type(move).__module__}.{type(move).__qualname__}", float(weight)] for move, weight in moves]
