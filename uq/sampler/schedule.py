@@ -3,11 +3,11 @@ weights, for the shape of a posterior (:func:`default_moves`), and how a
 schedule is described in a chain's fingerprint (:func:`describe_moves`).
 
 Without per-curve coordinates it mixes an independence Metropolis proposal
-from a Student-t around the Gaussian approximation (near-Gaussian
-posteriors mix in a few steps) with differential evolution (DE and
-DE-snooker), which keeps the chain honest where the posterior is not
-Gaussian and handles the model's linear trade-offs (C·φ, Kozeny constant
-vs d²).  With per-curve coordinates (t0 and φ of each curve, tens of them)
+from a Student-t mixture fitted to the chain (near-Gaussian posteriors mix
+in a few steps; its share follows its acceptance, :func:`independence_share`)
+with differential evolution (DE and DE-snooker), which keeps the chain
+honest where the posterior is not Gaussian and handles the model's linear
+trade-offs (C·φ, Kozeny constant vs d²).  With per-curve coordinates (t0 and φ of each curve, tens of them)
 it is a Metropolis-within-Gibbs sweep (:class:`~uq.sampler.moves.GibbsSweep`):
 the shared parameters in blocks (each kind's physics, its noise, the
 hyperparameters) from the Gaussian approximation's conditional, carrying
@@ -207,8 +207,8 @@ DEFAULT_WEIGHTS = {
 #: The acceptance rates of the independence proposal (since the last refit) over which its share of the steps
 #: runs from the lower to the upper end of ``DEFAULT_WEIGHTS["shared"]["independence"]``.  A proposal accepted
 #: half the time gives nearly independent draws in two steps, and differential evolution mixes far slower there
-#: (the bundled set: 14 against 5 bulk ESS per step and walker group); one accepted a fifth of the time or less
-#: (a curved ridge, a variant's tail) leaves the exploring to differential evolution.
+#: (the bundled set: 11–12 bulk ESS per kept step at a 0.9 share, 4.5–7 at 0.5); one accepted a fifth of the
+#: time or less (a curved ridge, a variant's tail) leaves the exploring to differential evolution.
 INDEPENDENCE_ACCEPTANCE = (0.3, 0.5)
 
 
