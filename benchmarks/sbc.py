@@ -273,8 +273,9 @@ def sampler_stamp(full: bool) -> dict:
     design = ({"scenes": [repr(s) for s in FULL_SCENES], "points": FULL_POINTS, "recorded": RECORDED,
                "min_ess": FULL_MIN_ESS, "tcorr": FULL_TCORR} if full else
               {"scenes": [repr(s) for s in SCENES], "points": POINTS})
-    return {"moves": describe_moves(per_curve=full), "adapt_at": list(sampler_run.ADAPT_AT_PER_CURVE if full else sampler_run.ADAPT_AT),
-            "refit_rule": sampler_run.REFIT_RULE, "design": design}
+    adapt_at = sampler_run.ADAPT_AT_PER_CURVE if full else sampler_run.ADAPT_AT
+    return {"moves": describe_moves(per_curve=full), "adapt_at": list(adapt_at), "refit_rule": sampler_run.REFIT_RULE,
+            "design": design}
 
 
 def run(out: Path, replications: int = 100, workers: int = 2, progress=print, full: bool = False,

@@ -123,8 +123,8 @@ def chain_stamp(posterior: Posterior, walkers: int, seed: int, start: str, moves
     schedule (:func:`describe_moves`), the refit steps (default :func:`default_adapt_at`) and
     :data:`REFIT_RULE`."""
     adapt_at = default_adapt_at(posterior) if adapt_at is None else adapt_at
-    moves = describe_moves(moves, per_curve=bool(posterior.curve_columns.size))
-    return fingerprint(posterior, walkers, seed, start) | {"moves": moves, "adapt_at": list(adapt_at),
+    schedule = describe_moves(moves, per_curve=bool(posterior.curve_columns.size))
+    return fingerprint(posterior, walkers, seed, start) | {"moves": schedule, "adapt_at": list(adapt_at),
                                                            "refit_rule": REFIT_RULE}
 
 

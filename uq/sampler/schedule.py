@@ -7,9 +7,9 @@ from a Student-t mixture fitted to the chain (near-Gaussian posteriors mix
 in a few steps; its share follows its acceptance, :func:`independence_share`)
 with differential evolution (DE and DE-snooker), which keeps the chain
 honest where the posterior is not Gaussian and handles the model's linear
-trade-offs (C·φ, Kozeny constant vs d²).  With per-curve coordinates (t0 and φ of each curve, tens of them)
-it is a Metropolis-within-Gibbs sweep (:class:`~uq.sampler.moves.GibbsSweep`):
-the shared parameters in blocks (each kind's physics, its noise, the
+trade-offs (C·φ, Kozeny constant vs d²).  With per-curve coordinates (t0
+and φ of each curve, tens of them) it is a Metropolis-within-Gibbs sweep
+(:class:`~uq.sampler.moves.GibbsSweep`): the shared parameters in blocks (each kind's physics, its noise, the
 hyperparameters) from the Gaussian approximation's conditional, carrying
 the per-curve ones along their regression on them, each curve's opening
 time along the physics of its discharge (with few curves, each physics
