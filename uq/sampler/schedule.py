@@ -3,19 +3,20 @@ weights, for the shape of a posterior (:func:`default_moves`), and how a
 schedule is described in a chain's fingerprint (:func:`describe_moves`).
 
 Without per-curve coordinates it mixes an independence Metropolis proposal
-from a Student-t mixture fitted to the chain (near-Gaussian posteriors mix
-in a few steps; its share follows its acceptance, :func:`independence_share`)
-with differential evolution (DE and DE-snooker), which keeps the chain
-honest where the posterior is not Gaussian and handles the model's linear
-trade-offs (C·φ, Kozeny constant vs d²).  With per-curve coordinates (t0
-and φ of each curve, tens of them) it is a Metropolis-within-Gibbs sweep
-(:class:`~uq.sampler.moves.GibbsSweep`): the shared parameters in blocks (each kind's physics, its noise, the
-hyperparameters) from the Gaussian approximation's conditional, carrying
-the per-curve ones along their regression on them, each curve's opening
-time along the physics of its discharge (with few curves, each physics
-block again jointly with its curves' own coordinates), and every curve's
-own coordinates at once, each curve accepted on its own likelihood; and differential
-evolution of the shared coordinates dragging the curves' along.
+from a Student-t mixture fitted to the chain (near-Gaussian posteriors mix in
+a few steps; its share follows its acceptance, :func:`independence_share`)
+with differential evolution (DE and DE-snooker), which keeps the chain honest
+where the posterior is not Gaussian and handles the model's linear trade-offs
+(C·φ, Kozeny constant vs d²). With per-curve coordinates (t0 and φ of each
+curve, tens of them) it is a Metropolis-within-Gibbs sweep
+(:class:`~uq.sampler.moves.GibbsSweep`): the shared parameters in blocks (each
+kind's physics, its noise, the hyperparameters) from the Gaussian
+approximation's conditional, carrying the per-curve ones along their
+regression on them, each curve's opening time along the physics of its
+discharge (with few curves, each physics block again jointly with its curves'
+own coordinates), and every curve's own coordinates at once, each curve
+accepted on its own likelihood; and differential evolution of the shared
+coordinates dragging the curves' along.
 """
 from __future__ import annotations
 
