@@ -712,3 +712,28 @@ def test_population_moves_join_the_sweeps_where_the_fills_are_loosely_pinned_and
         state, moved = sweep.propose(model_stub, state)
         np.testing.assert_allclose(state.log_prob, post(state.coords), rtol=1e-12, atol=1e-8)
     assert moved.any()
+
+
+def test_a_spread_proposed_far_out_has_a_finite_density_and_an_infinite_term_refuses_the_row(monkeypatch):
+    """The fills' φ given a spread of 3e18 (a proposal far out in log spread) have the uniform density on their
+    bounds, not the +inf of a normalizer lost to rounding, which a Gibbs sweep would accept and never leave;
+    and any own term of +inf makes the row's density zero."""
+    from importlib.resources import files
+
+    gauge = load_priors(priors.path("gauge.toml"))
+    curves = parse_curves((files("silo_uq.data") / "lablike_paper.csv").read_text(), "lablike")
+    chosen = [c for c in curves if c.scene.kind == "mixture"][:3]
+    posterior = Posterior(Likelihood(chosen, gauge), gauge)
+    Z = posterior.priors.to_unconstrained(posterior.priors.sample(np.random.default_rng(5), 4))
+    spread = posterior.names.index("phi_sd")
+    X = posterior.physical(Z)
+    X[:, spread] = 3e18
+    far = posterior.priors.to_unconstrained(X)
+    shared, own = posterior.prior_terms(far)
+    assert np.all(np.isfinite(own)) and np.all(own < 10)
+    assert np.all(shared < -1e30)  # the spread's half-normal prior
+    logpdf = posterior.priors.logpdf_columns
+    monkeypatch.setattr(posterior.priors, "logpdf_columns",
+                        lambda X: np.where(np.arange(X.shape[1]) == posterior.curve_columns[0], np.inf, logpdf(X)))
+    _, own = posterior.prior_terms(Z)
+    assert np.all(own[:, posterior.column_curve[0]] == -np.inf) and np.all(np.isfinite(own[:, 1:]))

@@ -174,3 +174,33 @@ def test_closed_form_log_densities_equal_scipys(dist, args):
     prior = Prior("x", dist, args, "test")
     x = np.array([-3.0, -1e-9, 0.0, 1e-6, 0.02, 0.56, 0.63, 1.0, 5.0, 9.99, 12.0, 1e3])
     np.testing.assert_allclose(prior.logpdf(x), prior.frozen.logpdf(x), rtol=1e-12, atol=1e-12)
+
+
+def test_a_truncated_normal_is_exact_from_a_narrow_sd_to_one_far_wider_than_its_interval():
+    """log-density of N(mean, sd²) truncated to [0.55, 0.70] against mpmath's at 60 digits, for sd from 1e-4 to
+    1e100 and means inside, at the edge of and far outside the interval: where the sd dwarfs the interval (a
+    population's spread proposed far out) the density is the uniform one, finite, not the +inf of a mass lost to
+    rounding; in a posterior of fills, the spread's own prior then refuses it."""
+    import mpmath as mp
+
+    from silo_uq.uq.priors import _truncnorm_logpdf
+
+    mp.mp.dps = 60
+
+    def exact(x, mean, sd, lower, upper):
+        x, mean, sd, root2 = mp.mpf(x), mp.mpf(mean), mp.mpf(sd), mp.sqrt(2)
+        a, b = (lower - mean) / sd, (upper - mean) / sd
+        if max(abs(a), abs(b)) < 1:  # near the centre (sd ≫ the interval: 1e-100 apart), erf keeps every digit
+            mass = (mp.erf(b / root2) - mp.erf(a / root2)) / 2
+        else:
+            mass = (mp.erfc(a / root2) - mp.erfc(b / root2)) / 2 if a > 0 else (mp.erfc(-b / root2) - mp.erfc(-a / root2)) / 2
+        return float(-(x - mean) ** 2 / (2 * sd * sd) - mp.log(sd * mp.sqrt(2 * mp.pi)) - mp.log(mass))
+
+    for sd in (1e-4, 0.03, 1.0, 30.0, 300.0, 1e4, 1e8, 1e12, 3e18, 1e100):
+        for mean in (0.62, 0.551, 0.4, 0.9, -50.0, 80.0):
+            if abs(mean - 0.6) > 100 * sd:  # far in a tail: the log-density's terms cancel to ~1e-11 of their size
+                continue
+            for x in (0.55, 0.6, 0.7):
+                want = exact(x, mean, sd, 0.55, 0.70)
+                assert float(_truncnorm_logpdf(x, mean, sd, 0.55, 0.70)) == pytest.approx(want, rel=1e-11, abs=1e-11)
+    assert float(_truncnorm_logpdf(0.6, 0.62, 3e18, 0.55, 0.70)) == pytest.approx(-math.log(0.15), rel=1e-12)

@@ -241,14 +241,28 @@ def _truncnorm_ppf(q, mean, sd, lower, upper):
     return mean + sd * np.clip(z, alpha, beta)
 
 
+#: Below this share of Φ(hi) (the mass up to the interval's upper end, on the tail side) the interval is narrow
+#: against the sd, and its mass is taken from erf/erfc directly: the log-difference of Φ's cancels there.
+NARROW_INTERVAL = 1e-3
+
+
 def _truncnorm_normalizer(mean, sd, lower, upper):
     """(log sd, log(Φ(β) − Φ(α))) of N(mean, sd²) truncated to [lower, upper], the mass on the tail side,
-    accurate far in either tail; any argument an array."""
+    accurate far in either tail and where the interval is narrow against sd (sd → ∞: a uniform density, where
+    Φ(β) and Φ(α) agree to the last digit); any argument an array."""
     mean, sd = np.asarray(mean, dtype=float), np.asarray(sd, dtype=float)
     with np.errstate(invalid="ignore", divide="ignore"):
         alpha, beta = (lower - mean) / sd, (upper - mean) / sd
         lo, hi = np.where(alpha > 0, -beta, alpha), np.where(alpha > 0, -alpha, beta)
-        return np.log(sd), special.log_ndtr(hi) + np.log1p(-np.exp(special.log_ndtr(lo) - special.log_ndtr(hi)))
+        log_ratio = special.log_ndtr(lo) - special.log_ndtr(hi)
+        log_mass = special.log_ndtr(hi) + np.log1p(-np.exp(log_ratio))
+        narrow = log_ratio > math.log1p(-NARROW_INTERVAL)
+        if np.any(narrow):  # Φ(hi) − Φ(lo) from erf near the centre, from erfc in the tail, both exact there
+            root2 = math.sqrt(2.0)
+            mass = 0.5 * np.where(hi > -1, special.erf(hi / root2) - special.erf(lo / root2),
+                                  special.erfc(-hi / root2) - special.erfc(-lo / root2))
+            log_mass = np.where(narrow, np.log(mass), log_mass)
+        return np.log(sd), log_mass
 
 
 def _truncnorm_logpdf(x, mean, sd, lower, upper, normalizer=None):

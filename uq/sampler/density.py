@@ -157,8 +157,8 @@ class Posterior:
             own = self.priors.logpdf_columns(X) + log_jacobian
             shared = own[:, self.shared_columns].sum(axis=1)
             # each curve's own columns (padded with a column of zeros) summed in a fixed order: the same numbers
-            # whatever the batch
-            padded = np.concatenate([np.nan_to_num(own[:, self.curve_columns], nan=-np.inf),
+            # whatever the batch; a density is never infinite, so a term of +inf (or NaN) refuses the row
+            padded = np.concatenate([np.nan_to_num(own[:, self.curve_columns], nan=-np.inf, posinf=-np.inf),
                                      np.zeros((Z.shape[0], 1))], axis=1)
             per_curve = padded[:, self._own_of_curve].sum(axis=2)
         return X, np.where(np.isfinite(shared), shared, -np.inf), per_curve
