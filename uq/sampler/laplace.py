@@ -152,15 +152,22 @@ def positive_inverse(A, *, repair: bool = False):
     return (vectors / values) @ vectors.T
 
 
-def map_and_laplace(posterior, *, rough_iterations: int = 40):
+#: Iterations of the rough search of :func:`map_and_laplace`, with per-curve coordinates and without: past them
+#: the whitened search is the faster way.  With per-curve coordinates forty reach the same maximum as a hundred;
+#: with shared ones only twenty do (the bundled data: the same maximum to 1e-10 in half the evaluations).
+ROUGH_ITERATIONS = {"per curve": 40, "shared": 20}
+
+
+def map_and_laplace(posterior, *, rough_iterations: int | None = None):
     """(MAP in unconstrained coordinates, Laplace covariance or None), from
-    the prior medians: a rough search, then a search whitened by the
-    Laplace covariance there (where a stencil point is not outside), which
-    the per-curve coordinates' disparate scales make hundreds of iterations
+    the prior medians: a rough search (``rough_iterations``, default
+    :data:`ROUGH_ITERATIONS`), then a search whitened by the Laplace
+    covariance there (where a stencil point is not outside), which the
+    per-curve coordinates' disparate scales make hundreds of iterations
     shorter (also where the rough point sits at a kink: the repaired
-    curvatures still give the scales).  Forty rough iterations reach the
-    same maximum as a hundred: past them the whitened search is the faster
-    way."""
+    curvatures still give the scales)."""
+    if rough_iterations is None:
+        rough_iterations = ROUGH_ITERATIONS["per curve" if posterior.curve_columns.size else "shared"]
     k = len(posterior.names)
     medians = posterior.priors.ppf(np.full((1, k), 0.5))
     z_map = find_map(posterior, posterior.priors.to_unconstrained(medians)[0], maxiter=rough_iterations)
