@@ -177,13 +177,14 @@ def test_closed_form_log_densities_equal_scipys(dist, args):
 
 
 def test_a_truncated_normal_is_exact_from_a_narrow_sd_to_one_far_wider_than_its_interval():
-    """log-density of N(mean, sd²) truncated to [0.55, 0.70] against mpmath's at 60 digits, for sd from 1e-4 to
-    1e100 and means inside, at the edge of and far outside the interval: where the sd dwarfs the interval (a
-    population's spread proposed far out) the density is the uniform one, finite, not the +inf of a mass lost to
-    rounding; in a posterior of fills, the spread's own prior then refuses it."""
+    """log-density and quantiles of N(mean, sd²) truncated to [0.55, 0.70] against mpmath's at 60 digits, for sd
+    from 1e-4 to 1e100 and means inside, at the edge of and far outside the interval: where the sd dwarfs the
+    interval (a population's spread proposed far out) the density is the uniform one, finite, not the +inf of a
+    mass lost to rounding (in a posterior of fills, the spread's own prior then refuses it), and the quantiles
+    are the uniform ones, not the mean."""
     import mpmath as mp
 
-    from silo_uq.uq.priors import _truncnorm_logpdf
+    from silo_uq.uq.priors import _truncnorm_logpdf, _truncnorm_ppf
 
     mp.mp.dps = 60
 
@@ -204,3 +205,13 @@ def test_a_truncated_normal_is_exact_from_a_narrow_sd_to_one_far_wider_than_its_
                 want = exact(x, mean, sd, 0.55, 0.70)
                 assert float(_truncnorm_logpdf(x, mean, sd, 0.55, 0.70)) == pytest.approx(want, rel=1e-11, abs=1e-11)
     assert float(_truncnorm_logpdf(0.6, 0.62, 3e18, 0.55, 0.70)) == pytest.approx(-math.log(0.15), rel=1e-12)
+    # the quantiles invert the exact CDF, the uniform one where sd dwarfs the interval
+    q = np.array([1e-6, 0.1, 0.5, 0.9, 1 - 1e-6])
+    for sd in (0.03, 1.0, 1e4, 1e8, 3e18):
+        for mean in (0.62, 0.551, 0.4, 0.9):
+            x = _truncnorm_ppf(q, mean, sd, 0.55, 0.70)
+            a, b = (mp.mpf(0.55) - mean) / sd, (mp.mpf(0.70) - mean) / sd
+            cdf = [float((mp.erf((mp.mpf(v) - mean) / sd / mp.sqrt(2)) - mp.erf(a / mp.sqrt(2)))
+                         / (mp.erf(b / mp.sqrt(2)) - mp.erf(a / mp.sqrt(2)))) for v in x]
+            np.testing.assert_allclose(cdf, q, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(_truncnorm_ppf(q, 0.62, 3e18, 0.55, 0.70), 0.55 + 0.15 * q, rtol=1e-12)

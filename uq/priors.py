@@ -228,22 +228,30 @@ def _logpdf(dist, x, a):
         return np.where(x >= 0, -0.5 * z * z + np.log(math.sqrt(2 / math.pi) / np.asarray(a["scale"])), -np.inf)
 
 
+#: Below this share of Φ(hi) (the mass up to the interval's upper end, on the tail side; near the centre, about
+#: the interval's width in sd) the interval is narrow against the sd, and its mass and quantiles are taken from
+#: erf/erfc directly: differences of Φ's cancel there.
+NARROW_INTERVAL = 1e-3
+
+
 def _truncnorm_ppf(q, mean, sd, lower, upper):
     """Inverse CDF of N(mean, sd²) truncated to [lower, upper], through the
     normal quantile on the tail side of the interval (no loss of precision
-    when the interval lies far in one tail); any argument may be an array."""
+    when the interval lies far in one tail), and through erf⁻¹ where the
+    interval lies near the centre and is narrow against sd (Φ(β) and Φ(α)
+    agree there to the last digits); any argument may be an array."""
     alpha, beta = (lower - mean) / sd, (upper - mean) / sd
     right = alpha > 0  # right tail: work with survival probabilities
     with np.errstate(invalid="ignore", divide="ignore"):
         qa, qb = special.ndtr(-alpha), special.ndtr(-beta)
         pa, pb = special.ndtr(alpha), special.ndtr(beta)
         z = np.where(right, -special.ndtri(qa - q * (qa - qb)), special.ndtri(pa + q * (pb - pa)))
+        narrow = (np.maximum(np.abs(alpha), np.abs(beta)) < 1) & (beta - alpha < NARROW_INTERVAL)
+        if np.any(narrow):
+            root2 = math.sqrt(2.0)
+            ea, eb = special.erf(alpha / root2), special.erf(beta / root2)
+            z = np.where(narrow, root2 * special.erfinv(ea + q * (eb - ea)), z)
     return mean + sd * np.clip(z, alpha, beta)
-
-
-#: Below this share of Φ(hi) (the mass up to the interval's upper end, on the tail side) the interval is narrow
-#: against the sd, and its mass is taken from erf/erfc directly: the log-difference of Φ's cancels there.
-NARROW_INTERVAL = 1e-3
 
 
 def _truncnorm_normalizer(mean, sd, lower, upper):
