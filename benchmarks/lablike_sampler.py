@@ -22,9 +22,11 @@ is not the model's observation process: flat start, tare, OU gauge noise on a
   measured side by side on one machine state.
 
 ESS/s = the smallest bulk ESS over all coordinates divided by the wall time:
-of the whole calibration for ``blocks`` and ``iid`` (MAP search included), of
-the sampling alone for ``stretch`` (its MAP search not counted, to its
-advantage).
+of the whole calibration for ``blocks``, ``iid`` and ``bundled`` (MAP search
+included), of the sampling alone for ``stretch`` (its MAP search not counted,
+to its advantage).  The wall time of ``blocks`` and ``bundled`` is the median
+of 3 and 5 runs of the same seeded chain (each run's in
+``seconds_of_each_run``): one run's varies by a third on a shared machine.
 
     python -m benchmarks.lablike_sampler [--out benchmarks/results] [--max-steps 3000]
 """
@@ -70,19 +72,24 @@ def _recovery(names, samples):
                       "coverage_95": float(rows.inside.mean())}
 
 
-def _timed_calibration(posterior, **options):
-    """``calibrate(posterior, **options)``, its wall time, convergence and ESS per second."""
-    started = time.perf_counter()
-    result = calibrate(posterior, **options)
-    seconds = time.perf_counter() - started
+def _timed_calibration(posterior, repeat: int = 1, **options):
+    """``calibrate(posterior, **options)``, its wall time (the median of ``repeat`` runs of the same seeded chain:
+    the wall time of one run varies by a third on a shared machine), convergence and ESS per second."""
+    times = []
+    for _ in range(repeat):
+        started = time.perf_counter()
+        result = calibrate(posterior, **options)
+        times.append(time.perf_counter() - started)
+    seconds = float(np.median(times))
     rhat, ess = diagnostics(result.samples)
-    return result, {"seconds": seconds, "steps": result.steps, "converged": result.converged, "max_rhat": rhat,
-                    "min_ess_bulk": ess, "max_tau_steps": float(np.max(result.tau)),
-                    "walkers": result.samples.shape[1], "ess_per_s": ess / seconds}
+    return result, {"seconds": seconds, "seconds_of_each_run": times, "steps": result.steps,
+                    "converged": result.converged, "max_rhat": rhat, "min_ess_bulk": ess,
+                    "max_tau_steps": float(np.max(result.tau)), "walkers": result.samples.shape[1],
+                    "ess_per_s": ess / seconds}
 
 
-def _run_blocks(posterior, max_steps):
-    return _timed_calibration(posterior, seed=1, max_steps=max_steps, min_ess=400, workers=2)
+def _run_blocks(posterior, max_steps, repeat=1):
+    return _timed_calibration(posterior, repeat, seed=1, max_steps=max_steps, min_ess=400, workers=2)
 
 
 def _run_stretch(posterior, seconds, seed=1):
@@ -121,7 +128,7 @@ def main(argv=None):
     map_started = time.perf_counter()
     map_and_laplace(posterior)
     report["map_and_laplace_seconds_serial"] = time.perf_counter() - map_started
-    result, blocks = _run_blocks(posterior, args.max_steps)
+    result, blocks = _run_blocks(posterior, args.max_steps, repeat=3)
     report["blocks"] = blocks | _recovery(result.names, result.samples)
     print("blocks:", json.dumps(report["blocks"]), flush=True)
 
@@ -140,7 +147,7 @@ def main(argv=None):
 
     paper = load_priors(None)
     bundled = Posterior(Likelihood(list(load_curves(bundled_data_path())), paper), paper)
-    report["bundled"] = _timed_calibration(bundled, seed=2018)[1]
+    report["bundled"] = _timed_calibration(bundled, 5, seed=2018)[1]
     print("bundled:", json.dumps(report["bundled"]), flush=True)
 
     args.out.mkdir(parents=True, exist_ok=True)
