@@ -88,12 +88,15 @@ class CalibrationResult:
 
 #: The steps at which the proposals are refitted to the chain (see :func:`calibrate`), at doubling steps until
 #: the chain expects to converge before it would gain from another: a chain started near the mode of a misfit or
-#: ridged posterior is far from it after 100 steps, and a proposal fitted there is seldom accepted.  With
-#: per-curve coordinates the second refit comes later (250), since the Laplace approximation can be far off where
-#: an optimizer stops at a kink (a slow curve's opening) and a short chain's covariance in tens of dimensions is
-#: itself rough; the later ones follow a chain still spreading along a ridge (the bed's resistance against the
-#: fills' φ), whose shape at step 250 is narrower than the posterior's.
-ADAPT_AT = (100, 200, 400, 800, 1600, 3200)
+#: ridged posterior is far from it after its first steps, and a proposal fitted there is seldom accepted.  With
+#: shared coordinates only the first refit comes at 50 and the second at 200: the independence proposals spread
+#: the walkers from their small ball within tens of steps, and a near-Gaussian posterior's chain converges before
+#: 200 (the bundled data: in 150-200 steps instead of 250, three seeds; the variants' ridges as before).  With
+#: per-curve coordinates the first refit comes at 100 and the second at 250, since the Laplace approximation can be
+#: far off where an optimizer stops at a kink (a slow curve's opening) and a short chain's covariance in tens of
+#: dimensions is itself rough; the later ones follow a chain still spreading along a ridge (the bed's resistance
+#: against the fills' φ), whose shape at step 250 is narrower than the posterior's.
+ADAPT_AT = (50, 200, 400, 800, 1600, 3200)
 ADAPT_AT_PER_CURVE = (100, 250, 500, 1000, 2000, 4000, 8000)
 
 
