@@ -46,7 +46,8 @@ def _stderr_of(args, tmp_path):
 
 
 def test_calibrate_writes_progress_lines_to_a_log(tmp_path, small_data):
-    lines = _stderr_of(["calibrate", "--data", str(small_data), "--max-steps", "20000", "--min-ess", "200",
+    # a high --min-ess, so that the chain runs through several checks (at 1000 a small dataset converges by step 150)
+    lines = _stderr_of(["calibrate", "--data", str(small_data), "--max-steps", "20000", "--min-ess", "3000",
                         "--out", str(tmp_path / "cal")], tmp_path)
     form = re.compile(r"MCMC: step ([\d,]+)/([\d,]+), tau [\d.]+, R-hat [\d.]+, ESS \d+, \S+ elapsed, ETA \S+$")
     steps = [tuple(int(g.replace(",", "")) for g in m.groups()) for m in map(form.match, lines) if m]
