@@ -232,6 +232,7 @@ def _logpdf(dist, x, a):
 #: the interval's width in sd) the interval is narrow against the sd, and its mass and quantiles are taken from
 #: erf/erfc directly: differences of Φ's cancel there.
 NARROW_INTERVAL = 1e-3
+_ROOT2 = math.sqrt(2.0)
 
 
 def _truncnorm_ppf(q, mean, sd, lower, upper):
@@ -248,9 +249,8 @@ def _truncnorm_ppf(q, mean, sd, lower, upper):
         z = np.where(right, -special.ndtri(qa - q * (qa - qb)), special.ndtri(pa + q * (pb - pa)))
         narrow = (np.maximum(np.abs(alpha), np.abs(beta)) < 1) & (beta - alpha < NARROW_INTERVAL)
         if np.any(narrow):
-            root2 = math.sqrt(2.0)
-            ea, eb = special.erf(alpha / root2), special.erf(beta / root2)
-            z = np.where(narrow, root2 * special.erfinv(ea + q * (eb - ea)), z)
+            ea, eb = special.erf(alpha / _ROOT2), special.erf(beta / _ROOT2)
+            z = np.where(narrow, _ROOT2 * special.erfinv(ea + q * (eb - ea)), z)
     return mean + sd * np.clip(z, alpha, beta)
 
 
@@ -266,9 +266,8 @@ def _truncnorm_normalizer(mean, sd, lower, upper):
         log_mass = special.log_ndtr(hi) + np.log1p(-np.exp(log_ratio))
         narrow = log_ratio > math.log1p(-NARROW_INTERVAL)
         if np.any(narrow):  # Φ(hi) − Φ(lo) from erf near the centre, from erfc in the tail, both exact there
-            root2 = math.sqrt(2.0)
-            mass = 0.5 * np.where(hi > -1, special.erf(hi / root2) - special.erf(lo / root2),
-                                  special.erfc(-hi / root2) - special.erfc(-lo / root2))
+            mass = 0.5 * np.where(hi > -1, special.erf(hi / _ROOT2) - special.erf(lo / _ROOT2),
+                                  special.erfc(-hi / _ROOT2) - special.erfc(-lo / _ROOT2))
             log_mass = np.where(narrow, np.log(mass), log_mass)
         return np.log(sd), log_mass
 

@@ -334,22 +334,18 @@ def default_moves(extras, posterior: Posterior) -> list:
 
 
 
-def describe_moves(moves=None, per_curve: bool | None = None) -> list:
+def describe_moves(moves=None, per_curve: bool = False) -> list:
     """What identifies a move schedule: [qualified class name, weight] of
     each move of ``moves``, or for the default schedule its function and
-    weights (:data:`DEFAULT_WEIGHTS`) and the shape of its proposals (:func:`proposal_shape`): of the
-    posteriors with per-curve coordinates (``per_curve`` True), of those without (False) or of both (None)."""
+    weights (:data:`DEFAULT_WEIGHTS`) and the shape of its proposals (:func:`proposal_shape`), those of the
+    posteriors with per-curve coordinates if ``per_curve``, else of those without."""
     if moves is None:
-        shapes = {"per curve, no approximation", "per curve"}
-        if per_curve is not None:
-            weights = {key: w for key, w in DEFAULT_WEIGHTS.items() if (key in shapes) == per_curve}
-        else:
-            weights = DEFAULT_WEIGHTS
+        weights = {key: w for key, w in DEFAULT_WEIGHTS.items() if key.startswith("per curve") == per_curve}
         shape = {"proposal_shape": "gaussian mixture", "proposal_width": PROPOSAL_WIDTH}
-        if per_curve is not False:
+        if per_curve:
             shape |= {"opening_time_weights": "chain draws", "joint_max_coordinates": JOINT_MAX_COORDINATES,
                       "pinned_ratio": PINNED_RATIO}
-        if per_curve is not True:
+        else:
             shape |= {"independence_acceptance": list(INDEPENDENCE_ACCEPTANCE)}
         return [f"{default_moves.__module__}.{default_moves.__qualname__}", weights, shape]
     return [[f"{type(move).__module__}.{type(move).__qualname__}", float(weight)] for move, weight in moves]
