@@ -27,6 +27,10 @@ included), of the sampling alone for ``stretch`` (its MAP search not counted,
 to its advantage).  The wall time of ``blocks`` and ``bundled`` is the median
 of 3 and 5 runs of the same seeded chain (each run's in
 ``seconds_of_each_run``): one run's varies by a third on a shared machine.
+The time to convergence varies as much with the seed (the step at which
+R-hat falls below 1.01): ``blocks_seeds`` and ``bundled_seeds`` run each set
+once for each of :data:`SEEDS` and report the medians over them, each
+seed's run beside them.
 
     python -m benchmarks.lablike_sampler [--out benchmarks/results] [--max-steps 3000]
 """
@@ -53,6 +57,13 @@ from silo_uq.uq.likelihood import Likelihood
 from silo_uq.uq.priors import load_priors, priors_from_tables
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "lablike_paper.csv"
+
+#: The seeds of ``blocks_seeds`` (the first is ``blocks``' own); ``bundled_seeds`` takes as many from
+#: :data:`BUNDLED_SEED` on.
+SEEDS = (1, 2, 3, 4, 5)
+
+#: The seed of ``bundled``: that of ``benchmarks/mcmc_ess.py``.
+BUNDLED_SEED = 2018
 
 
 def _recovery(names, samples):
@@ -88,8 +99,18 @@ def _timed_calibration(posterior, repeat: int = 1, **options):
                     "ess_per_s": ess / seconds}
 
 
-def _run_blocks(posterior, max_steps, repeat=1):
-    return _timed_calibration(posterior, repeat, seed=1, max_steps=max_steps, min_ess=400, workers=2)
+def _run_blocks(posterior, max_steps, repeat=1, seed=SEEDS[0]):
+    return _timed_calibration(posterior, repeat, seed=seed, max_steps=max_steps, min_ess=400, workers=2)
+
+
+def _over_seeds(run, seeds):
+    """``run(seed)``'s figures (a dict, as :func:`_timed_calibration` gives) for each of ``seeds``, and the
+    medians over them of the wall time, steps and ESS per second."""
+    runs = [{"seed": seed} | run(seed) for seed in seeds]
+    return {"median_seconds": float(np.median([r["seconds"] for r in runs])),
+            "median_steps": float(np.median([r["steps"] for r in runs])),
+            "median_ess_per_s": float(np.median([r["ess_per_s"] for r in runs])),
+            "all_converged": all(r["converged"] for r in runs), "runs": runs}
 
 
 def _run_stretch(posterior, seconds, seed=1):
@@ -131,6 +152,8 @@ def main(argv=None):
     result, blocks = _run_blocks(posterior, args.max_steps, repeat=3)
     report["blocks"] = blocks | _recovery(result.names, result.samples)
     print("blocks:", json.dumps(report["blocks"]), flush=True)
+    report["blocks_seeds"] = _over_seeds(lambda seed: _run_blocks(posterior, args.max_steps, seed=seed)[1], SEEDS)
+    print("blocks_seeds:", json.dumps(report["blocks_seeds"]), flush=True)
 
     report["stretch"] = _run_stretch(posterior, blocks["seconds"])
     print("stretch:", json.dumps(report["stretch"]), flush=True)
@@ -147,8 +170,11 @@ def main(argv=None):
 
     paper = load_priors(None)
     bundled = Posterior(Likelihood(list(load_curves(bundled_data_path())), paper), paper)
-    report["bundled"] = _timed_calibration(bundled, 5, seed=2018)[1]
+    report["bundled"] = _timed_calibration(bundled, 5, seed=BUNDLED_SEED)[1]
     print("bundled:", json.dumps(report["bundled"]), flush=True)
+    report["bundled_seeds"] = _over_seeds(lambda seed: _timed_calibration(bundled, seed=seed)[1],
+                                          range(BUNDLED_SEED, BUNDLED_SEED + len(SEEDS)))
+    print("bundled_seeds:", json.dumps(report["bundled_seeds"]), flush=True)
 
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "lablike_sampler.json").write_text(json.dumps(report, indent=1) + "\n")

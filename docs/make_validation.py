@@ -16,7 +16,8 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 OUT = Path(__file__).resolve().parent / "_include"
 
-#: (title, what it checks, the command, its result files: tables (CSV), figures (PNG), text, summaries (JSON)).
+#: (title, what it checks, the command, its result files: tables (CSV), figures (PNG), text, summaries (JSON),
+#: and optionally how many of a summary's figures the page shows, "json_rows", 40 by default).
 BENCHMARKS = [
     ("Speed against error of the forward model",
      "`model.qoi` on the prior box and on the hard cases against an mpmath reference, and its throughput against "
@@ -54,7 +55,7 @@ BENCHMARKS = [
      "Time to convergence and ESS per second of the default sampler on the 35 lab-like curves (79 coordinates), "
      "against emcee's stretch move, and the recovery of the generator's noise; the bundled set in the same run.",
      "python -m benchmarks.lablike_sampler",
-     {"json": ["lablike_sampler.json"]}),
+     {"json": ["lablike_sampler.json"], "json_rows": 100}),
     ("Simulation-based calibration, the paper's model",
      "Parameters drawn from the prior, data simulated, the posterior sampled: the ranks of the truths among the "
      "draws are uniform when the inference is calibrated (chi-square p-values).",
@@ -143,7 +144,8 @@ def _cell(text: str) -> str:
 
 
 def _scalars(data, prefix="") -> list[tuple[str, str]]:
-    """The numbers and words of a summary, flattened (lists of numbers shown whole, longer structures skipped)."""
+    """The numbers and words of a summary, flattened (lists of numbers shown whole, a list of runs as a list per
+    number they give, longer structures skipped)."""
     out = []
     for key, value in data.items():
         name = f"{prefix}{key}"
@@ -156,6 +158,12 @@ def _scalars(data, prefix="") -> list[tuple[str, str]]:
             out.append((name, value))
         elif isinstance(value, list) and len(value) <= 20 and all(isinstance(v, (int, float)) for v in value):
             out.append((name, ", ".join(f"{v:g}" for v in value) or "none"))
+        elif isinstance(value, list) and 0 < len(value) <= 20 and all(isinstance(v, dict) for v in value):
+            # runs of one kind (a row per seed, say): each number they all give, as one list
+            for field in value[0]:
+                column = [run.get(field) for run in value]
+                if all(isinstance(v, (int, float)) for v in column):
+                    out.append((f"{name}.{field}", ", ".join(f"{v:.4g}" for v in column)))
     return out
 
 
@@ -176,7 +184,7 @@ def build() -> Path:
                 parts.append(f"`{name}`:\n\n{_table(RESULTS / name)}\n")
         for name in files.get("json", []):
             if (RESULTS / name).is_file():
-                parts.append(f"`{name}`:\n\n{_summary(RESULTS / name)}\n")
+                parts.append(f"`{name}`:\n\n{_summary(RESULTS / name, files.get('json_rows', 40))}\n")
         for name in files.get("text", []):
             if (RESULTS / name).is_file():
                 parts.append(f"`{name}`:\n\n```text\n{(RESULTS / name).read_text(encoding='utf-8').rstrip()}\n```\n")
@@ -185,7 +193,8 @@ def build() -> Path:
                 copy = OUT / name.replace("/", "_")
                 shutil.copyfile(RESULTS / name, copy)
                 parts.append(f"![{name}](_include/{copy.name})\n")
-        missing = [n for kind in files.values() for n in kind if not (RESULTS / n).is_file()]
+        missing = [n for kind, names in files.items() if kind != "json_rows" for n in names
+                   if not (RESULTS / n).is_file()]
         if missing:
             parts.append(f"Not yet run here: {', '.join(f'`{n}`' for n in missing)}.\n")
     target = OUT / "validation.md"

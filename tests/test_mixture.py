@@ -115,6 +115,10 @@ def test_the_independence_share_follows_the_proposals_acceptance():
     close_acceptance(extras)
     assert extras["independence_acceptance"] == pytest.approx(sampler.acceptance_fraction.mean())
     assert "independence_tally" not in extras
+    untallied = {}  # a schedule without the move (differential evolution alone) keeps no count, and no rate
+    count_acceptance(untallied, [(emcee.moves.DEMove(), 1.0)])
+    close_acceptance(untallied)
+    assert untallied == {}
     low, high = DEFAULT_WEIGHTS["shared"]["independence"]
     assert independence_share(None) == independence_share(np.nan) == independence_share(0.1) == low
     assert independence_share(0.9) == high

@@ -172,6 +172,7 @@ class _WalledGaussian:
 
     names = ("a", "b")
     shared_columns, curve_columns, column_curve = np.array([0, 1]), np.array([], dtype=int), np.array([], dtype=int)
+    has_curve_coordinates = False
 
     def terms(self, rows):
         rows = np.atleast_2d(rows)
@@ -556,8 +557,9 @@ def test_opening_time_weights_are_the_slope_of_t0_on_the_pinned_time_among_draws
 def test_refits_go_on_and_take_the_opening_time_weights_from_the_chain(tmp_path):
     """With per-curve coordinates a chain that expects to need far more steps than it has run since its last
     refit is refitted again after step 250 (at 500); the store after a refit holds the weights among evenly
-    spaced draws of the chain's second half since the refit before, which the next schedule uses; and a store
-    of another refit schedule is not resumed."""
+    spaced draws of the chain's second half since the refit before, which the next schedule uses, and no count
+    of independence steps (the sweeps have none at the top of the schedule); and a store of another refit
+    schedule is not resumed."""
     from silo_uq.uq.sampler import run as calibration
     from silo_uq.uq.sampler.chainstore import ChainMismatch, ResumableBackend
     from silo_uq.uq.sampler.schedule import TIMING_DRAWS, opening_time_weights
@@ -569,6 +571,7 @@ def test_refits_go_on_and_take_the_opening_time_weights_from_the_chain(tmp_path)
     result = calibration.calibrate(post, seed=2, max_steps=third, min_ess=10 ** 6, store=tmp_path / "c.h5")
     stored = ResumableBackend.load(tmp_path / "c.h5", calibration.chain_stamp(post, result.samples.shape[1], 2, "map"))
     assert int(stored.extras["adapted_at"]) == third
+    assert not {"independence_tally", "independence_acceptance"} & set(stored.extras)  # a count of shared-only chains
     chain = stored.get_chain()[(before + third) // 2:third]  # unconstrained, as the sampler moves it
     flat = chain.reshape(-1, chain.shape[-1])
     pick = np.linspace(0, flat.shape[0] - 1, min(TIMING_DRAWS, flat.shape[0])).round().astype(int)

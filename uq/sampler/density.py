@@ -8,6 +8,7 @@ from __future__ import annotations
 from contextlib import ExitStack, contextmanager
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ..executor import ForkedWorker
 from ..likelihood import Likelihood, SimulationMemo
@@ -61,7 +62,7 @@ class Posterior:
         # simulated curves: a move of the noise alone simulates nothing.  Without them every move changes every
         # curve's inputs, and a memo would only cost its bookkeeping.
         self._partial: dict[tuple, Likelihood] = {}
-        likelihood.memo = SimulationMemo() if self.curve_columns.size else None
+        likelihood.memo = SimulationMemo() if self.has_curve_coordinates else None
         self._split = None  # (groups of curves, a worker process for each group but the first) in parallel()
 
     def _touched(self, block):
@@ -84,6 +85,12 @@ class Posterior:
         return [(self.names.index(sd), self.names.index(mean), np.array(members))
                 for (sd, mean), members in groups.items()]
 
+    @property
+    def has_curve_coordinates(self) -> bool:
+        """Whether some curve has coordinates of its own (t0, φ): the shape that the sampler's
+        Metropolis-within-Gibbs schedule, walkers and refit steps are chosen for."""
+        return bool(self.curve_columns.size)
+
     def physical(self, Z):
         return self.priors.from_unconstrained(Z)[0]
 
@@ -98,11 +105,23 @@ class Posterior:
         one process's to rounding (~1e-13 in the log-density: a likelihood of
         fewer curves sums its points in other batches), so a Metropolis
         decision could differ with ``workers`` about once in 10¹³.  With one
-        curve there is nothing to split."""
+        curve there is nothing to split.
+
+        BLAS runs on one thread in this process within the block, one worker
+        or several: an evaluation's matrices are a few tens of rows, where a
+        second BLAS thread only contends for the cores (the 35-curve
+        lab-like set's MAP search: 7.1 s with two threads, 5.0 s with one)."""
         groups = split_curves(self.likelihood.curves, workers)
-        if len(groups) <= 1:
-            yield self
-            return
+        with threadpool_limits(limits=1, user_api="blas"):
+            if len(groups) <= 1:
+                yield self
+                return
+            with self._forked(groups):
+                yield self
+
+    @contextmanager
+    def _forked(self, groups):
+        """:meth:`terms` split over ``groups``: the first in this process, one forked process for each other."""
         _IN_WORKERS[id(self)] = self  # inherited by the processes forked below
         try:
             with ExitStack() as stack:

@@ -167,7 +167,7 @@ def map_and_laplace(posterior, *, rough_iterations: int | None = None):
     shorter (also where the rough point sits at a kink: the repaired
     curvatures still give the scales)."""
     if rough_iterations is None:
-        rough_iterations = ROUGH_ITERATIONS["per curve" if posterior.curve_columns.size else "shared"]
+        rough_iterations = ROUGH_ITERATIONS["per curve" if posterior.has_curve_coordinates else "shared"]
     k = len(posterior.names)
     medians = posterior.priors.ppf(np.full((1, k), 0.5))
     z_map = find_map(posterior, posterior.priors.to_unconstrained(medians)[0], maxiter=rough_iterations)

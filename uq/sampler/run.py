@@ -113,7 +113,7 @@ def fingerprint(posterior: Posterior, walkers: int, seed: int, start: str) -> di
 def default_adapt_at(posterior: Posterior) -> tuple:
     """The refit steps of a chain of ``posterior``: :data:`ADAPT_AT_PER_CURVE` with per-curve coordinates, else
     :data:`ADAPT_AT`."""
-    return ADAPT_AT_PER_CURVE if posterior.curve_columns.size else ADAPT_AT
+    return ADAPT_AT_PER_CURVE if posterior.has_curve_coordinates else ADAPT_AT
 
 
 #: How :func:`calibrate` decides at a refit step whether to refit (part of a chain's stamp, so that a chain stored
@@ -126,7 +126,7 @@ def chain_stamp(posterior: Posterior, walkers: int, seed: int, start: str, moves
     schedule (:func:`describe_moves`), the refit steps (default :func:`default_adapt_at`) and
     :data:`REFIT_RULE`."""
     adapt_at = default_adapt_at(posterior) if adapt_at is None else adapt_at
-    schedule = describe_moves(moves, per_curve=bool(posterior.curve_columns.size))
+    schedule = describe_moves(moves, per_curve=posterior.has_curve_coordinates)
     return fingerprint(posterior, walkers, seed, start) | {"moves": schedule, "adapt_at": list(adapt_at),
                                                            "refit_rule": REFIT_RULE}
 
@@ -146,7 +146,7 @@ def initial_walkers(posterior: Posterior, walkers: int, rng, start: str, z_map=N
         raise ValueError(f"only {found} of {walkers} prior draws have a finite posterior")
     # A small ball for the ensemble moves to spread from; the whole Laplace
     # approximation for the Gibbs moves of per-curve posteriors, which need no spread.
-    spread = (1.0 if posterior.curve_columns.size else 0.01) * cov if cov is not None else 1e-6 * np.eye(k)
+    spread = (1.0 if posterior.has_curve_coordinates else 0.01) * cov if cov is not None else 1e-6 * np.eye(k)
     Z = rng.multivariate_normal(z_map, spread, size=walkers)
     bad = ~np.isfinite(posterior(Z))
     Z[bad] = z_map + 1e-6 * rng.standard_normal((bad.sum(), k))
@@ -237,7 +237,7 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
     began = time.perf_counter()
     k = len(posterior.names)
     # Gibbs moves need no large ensemble: R-hat wants long chains more than many
-    walkers = walkers or (max(24, 2 * posterior.shared_columns.size) if posterior.curve_columns.size
+    walkers = walkers or (max(24, 2 * posterior.shared_columns.size) if posterior.has_curve_coordinates
                           else max(32, 4 * posterior.shared_columns.size))
     if start not in ("map", "prior"):
         raise ValueError(f"start must be 'map' or 'prior', got {start!r}")
@@ -313,7 +313,7 @@ def _calibrate(posterior, seed, walkers, max_steps, start, check_every, tau_mult
     while not converged and sampler.iteration < max_steps:
         chunk = min(check_every - sampler.iteration % check_every, max_steps - sampler.iteration)
         state = sampler.run_mcmc(state, chunk, progress=False,  # fewer walkers than coordinates is
-                                 skip_initial_state_check=posterior.curve_columns.size > 0)  # fine in blocks
+                                 skip_initial_state_check=posterior.has_curve_coordinates)  # fine in blocks
         count_acceptance(backend.extras, schedule)
         if sampler.iteration in adapt_at and start_of_segment() < sampler.iteration:
             # Refit the proposals to the second half of the chain since the last refit; everything before

@@ -175,7 +175,7 @@ def record_draw_shape(extras: dict, posterior: Posterior, draws) -> None:
     weights = timing_weights(posterior, _evenly(draws, TIMING_DRAWS))
     if weights:
         extras["timing_weights"] = np.array(list(weights.items()), dtype=float)
-    if posterior.curve_columns.size:
+    if posterior.has_curve_coordinates:
         extras["pinned_columns"] = np.array(pinned_columns(posterior, draws, np.cov(np.asarray(draws), rowvar=False)),
                                             dtype=int)
 
@@ -225,19 +225,24 @@ def independence_share(acceptance) -> float:
 def count_acceptance(extras: dict, moves) -> None:
     """Add the tallies of the :class:`~uq.sampler.moves.IndependenceMove` steps of ``moves`` (an emcee schedule)
     since the last call to ``extras["independence_tally"]`` ([accepted, proposed]), resetting them: the chain
-    store keeps them, so a resumed chain refits as an uninterrupted one does."""
+    store keeps them, so a resumed chain refits as an uninterrupted one does.  A schedule without such a step
+    (differential evolution alone, the Gibbs sweeps of per-curve coordinates) keeps no tally."""
+    independence = [move for move, _ in moves if isinstance(move, IndependenceMove)]
+    if not independence:
+        return
     total = np.asarray(extras.get("independence_tally", np.zeros(2, dtype=int)), dtype=int)
-    for move, _ in moves:
-        if isinstance(move, IndependenceMove):
-            total = total + move.tally
-            move.tally[:] = 0
+    for move in independence:
+        total = total + move.tally
+        move.tally[:] = 0
     extras["independence_tally"] = total
 
 
 def close_acceptance(extras: dict) -> None:
     """At a refit: the independence proposal's acceptance rate since the last one (NaN if it made no step) as
-    ``extras["independence_acceptance"]``, and a new tally."""
-    accepted, proposed = extras.pop("independence_tally", (0, 0))
+    ``extras["independence_acceptance"]``, and a new tally; nothing where no tally was kept."""
+    if "independence_tally" not in extras:
+        return
+    accepted, proposed = extras.pop("independence_tally")
     extras["independence_acceptance"] = np.float64(accepted / proposed if proposed else np.nan)
 
 
@@ -264,7 +269,7 @@ def default_moves(extras, posterior: Posterior) -> list:
     along (10%); without a Gaussian approximation, that and a random walk of
     every curve's own (:data:`DEFAULT_WEIGHTS`).  ``benchmarks/lablike_sampler.py``
     measures the schedule against emcee's stretch move."""
-    if posterior.curve_columns.size == 0:
+    if not posterior.has_curve_coordinates:
         if "laplace_cov" not in extras:
             w = DEFAULT_WEIGHTS["shared, no approximation"]
             return [(emcee.moves.DEMove(), w["de"]), (emcee.moves.DESnookerMove(), w["de_snooker"])]
