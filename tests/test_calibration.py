@@ -243,6 +243,24 @@ def test_terms_split_by_curves_over_processes_equal_one_process_s():
     np.testing.assert_array_equal(again[1], split[0][1])
 
 
+def test_a_calibrating_process_runs_blas_on_one_thread_and_restores_it():
+    """Within ``parallel`` (one process or several) the caller's BLAS has one thread, as each worker's has;
+    afterwards it has what it had before."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    def blas_threads():
+        return sorted({lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"})
+
+    posterior = _three_kinds_posterior()
+    with threadpool_limits(limits=2, user_api="blas"):
+        before = blas_threads()
+        assert before and max(before) == 2
+        for workers in (1, 2):
+            with posterior.parallel(workers):
+                assert blas_threads() == [1]
+            assert blas_threads() == before
+
+
 def test_a_forked_worker_answers_in_order_and_raises_the_workers_errors():
     from silo_uq.uq.executor import ForkedWorker
 
