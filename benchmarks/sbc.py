@@ -19,7 +19,10 @@ sitting on its own tare, holding grains at its own φ drawn around (phi_mu,
 phi_sd), and carrying Ornstein–Uhlenbeck noise (σ, tcorr of its kind)
 generated exactly on its irregular times; the ranks of t0, φ and tare are
 pooled over the curves (one family each), the tare's posterior draws coming
-from its exact conditional.  Its chains are held to what a user's are: split
+from its exact conditional.  The ranks of one replication's curves are not
+independent (they share its hyperparameters' and physics' posterior error),
+so each family is also tested one curve at a time, one rank per replication
+(``p_value_by_member``: the smallest over the curves, Bonferroni-corrected).  Its chains are held to what a user's are: split
 R-hat ≤ 1.01 and bulk ESS ≥ FULL_MIN_ESS within ``calibrate``'s default
 budget of steps (the paper model's to R-hat ≤ 1.05 and ESS ≥ 150 within
 3,000: the 99 draws of the ranks).
@@ -199,6 +202,19 @@ def _pooled_p_value(results, name):
     return uniformity(np.concatenate([r[1][name] for r in results]))[0]
 
 
+def _by_member_p_value(results, name):
+    """Uniformity p-value of ``name``'s ranks taken one member (curve) at a time, one rank per replication,
+    the smallest over the members, Bonferroni-corrected over them (NaN when there are no results).  Pooling a
+    family's members (t0, φ, tare of every curve) is not a valid test: the ranks of one replication's curves
+    share the error of its hyperparameters' posterior and of its physics, so they are not independent, and the
+    chi-square of their pool is too small where they move together.  For a family of one member this is the
+    pooled p-value."""
+    if not results:
+        return float("nan")
+    members = np.array([r[1][name] for r in results])  # (replications, members)
+    return float(min(1.0, members.shape[1] * min(uniformity(members[:, j])[0] for j in range(members.shape[1]))))
+
+
 def plot(names, ranks, path, title="SBC rank histograms"):
     import matplotlib.pyplot as plt
     from scipy import stats
@@ -324,6 +340,7 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print, fu
     table = pd.DataFrame([{"parameter": n, "ranks": ranks[n].size, "chi2_p_value": _pooled_p_value(results, n),
                            "p_value_converged": _pooled_p_value(converged, n),
                            "p_value_unconverged": _pooled_p_value(unconverged, n),
+                           "p_value_by_member": _by_member_p_value(results, n),
                            "mean_rank": ranks[n].mean(), "expected_mean_rank": RANK_DRAWS / 2} for n in names])
     with atomic_path(out / f"sbc{suffix}_ranks.csv") as tmp:
         pd.DataFrame([{"replication": i, "parameter": n, "rank": rank} for i, r in zip(indices, results)
@@ -351,6 +368,8 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print, fu
                "p_values_converged": dict(zip(table.parameter, table.p_value_converged.round(4))),
                "p_values_unconverged": dict(zip(table.parameter, table.p_value_unconverged.round(4))),
                "smallest_p_value_bonferroni": float(min(1.0, table.chi2_p_value.min() * len(names))),
+               "p_values_by_member": dict(zip(table.parameter, table.p_value_by_member.round(4))),
+               "smallest_p_value_by_member_bonferroni": float(min(1.0, table.p_value_by_member.min() * len(names))),
                "scheduler": scheduler,
                "machine": machine()}
     write_text(out / f"sbc{suffix}.json", json.dumps(summary, indent=2) + "\n")

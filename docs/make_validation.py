@@ -63,7 +63,9 @@ BENCHMARKS = [
      {"tables": ["sbc_uniformity.csv"], "figures": ["sbc_ranks.png"], "json": ["sbc.json"]}),
     ("Simulation-based calibration, the full observation model",
      "As above, with six-curve datasets under the full observation model (a packing fraction per fill, opening "
-     "times, tares, OU noise).",
+     "times, tares, OU noise). The ranks of a per-curve family (t0, phi, tare) are pooled over the curves, and "
+     "also tested one curve at a time (`p_value_by_member`, Bonferroni-corrected over the curves): the curves of "
+     "one dataset share its hyperparameters' posterior error, so their pooled ranks are not independent.",
      "python -m benchmarks.sbc --model full  # resumes from the committed sbc_full_replications/\n"
      "python -m benchmarks.sbc --model full --stored  # the figures of the replications stored so far",
      {"tables": ["sbc_full_uniformity.csv"], "figures": ["sbc_full_ranks.png"], "json": ["sbc_full.json"]}),

@@ -446,6 +446,22 @@ def test_an_sbc_run_computes_only_the_replications_it_has_not_stored(tmp_path, m
     assert len(list((tmp_path / "sbc_replications").glob("replication_*.json"))) == 5
 
 
+def test_the_sbc_tests_a_family_one_curve_at_a_time():
+    """Ranks of one replication's curves that move together (here all equal, each replication's drawn
+    uniformly) fail the pooled chi-square, which takes them as independent, and pass the test one curve at a
+    time; a curve whose ranks pile at the bottom fails that test too."""
+    from benchmarks import sbc
+
+    rng = np.random.default_rng(3)
+    shared = rng.integers(0, sbc.RANK_DRAWS + 1, 200)
+    together = [(["a"], {"a": [int(r)] * 5}) for r in shared]
+    assert sbc._pooled_p_value(together, "a") < 1e-3
+    assert sbc._by_member_p_value(together, "a") == pytest.approx(min(1.0, 5 * sbc.uniformity(shared)[0]))
+    assert sbc._by_member_p_value(together, "a") > 0.01
+    piled = [(["a"], {"a": [int(r), int(r) % 7, int(r), int(r), int(r)]}) for r in rng.integers(0, 100, 200)]
+    assert sbc._by_member_p_value(piled, "a") < 1e-3
+
+
 def test_sbc_reports_converged_and_unconverged_replications_apart(tmp_path, monkeypatch):
     """Ranks uniform in the converged replications and piled at the top in
     the unconverged ones: the pooled p-value mixes them, the split ones
