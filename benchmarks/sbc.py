@@ -22,10 +22,11 @@ pooled over the curves (one family each), the tare's posterior draws coming
 from its exact conditional.  The ranks of one replication's curves are not
 independent (they share its hyperparameters' and physics' posterior error),
 so each family is also tested one curve at a time, one rank per replication
-(``p_value_by_member``: the smallest over the curves, Bonferroni-corrected).  Its chains are held to what a user's are: split
-R-hat ≤ 1.01 and bulk ESS ≥ FULL_MIN_ESS within ``calibrate``'s default
-budget of steps (the paper model's to R-hat ≤ 1.05 and ESS ≥ 150 within
-3,000: the 99 draws of the ranks).
+(``p_value_by_member``: the smallest over the curves, Bonferroni-corrected).
+Its chains are held to what a user's are: split R-hat ≤ 1.01 and bulk ESS ≥
+FULL_MIN_ESS within ``calibrate``'s default budget of steps (the paper
+model's to R-hat ≤ 1.05 and ESS ≥ 150 within 3,000: the 99 draws of the
+ranks).
 
     python -m benchmarks.sbc [--model paper|full] [--replications 100] [--workers 2] [--out benchmarks/results] [--stored]
 

@@ -16,8 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 OUT = Path(__file__).resolve().parent / "_include"
 
-#: (title, what it checks, the command, its result files: tables (CSV), figures (PNG), text, summaries (JSON),
-#: and optionally how many of a summary's figures the page shows, "json_rows", 40 by default).
+#: (title, what it checks, the command, its result files: tables (CSV), figures (PNG), text, summaries (JSON)).
 BENCHMARKS = [
     ("Speed against error of the forward model",
      "`model.qoi` on the prior box and on the hard cases against an mpmath reference, and its throughput against "
@@ -55,7 +54,7 @@ BENCHMARKS = [
      "Time to convergence and ESS per second of the default sampler on the 35 lab-like curves (79 coordinates), "
      "against emcee's stretch move, and the recovery of the generator's noise; the bundled set in the same run.",
      "python -m benchmarks.lablike_sampler",
-     {"json": ["lablike_sampler.json"], "json_rows": 100}),
+     {"json": ["lablike_sampler.json"]}),
     ("Simulation-based calibration, the paper's model",
      "Parameters drawn from the prior, data simulated, the posterior sampled: the ranks of the truths among the "
      "draws are uniform when the inference is calibrated (chi-square p-values).",
@@ -126,6 +125,10 @@ BENCHMARKS = [
 ]
 
 
+#: How many figures of a summary the page shows, where not 40: the sampler's gives each seed's run.
+SUMMARY_ROWS = {"lablike_sampler.json": 100}
+
+
 def _table(path: Path, limit: int = 30) -> str:
     with path.open(encoding="utf-8") as f:
         rows = list(csv.reader(f))
@@ -186,7 +189,7 @@ def build() -> Path:
                 parts.append(f"`{name}`:\n\n{_table(RESULTS / name)}\n")
         for name in files.get("json", []):
             if (RESULTS / name).is_file():
-                parts.append(f"`{name}`:\n\n{_summary(RESULTS / name, files.get('json_rows', 40))}\n")
+                parts.append(f"`{name}`:\n\n{_summary(RESULTS / name, SUMMARY_ROWS.get(name, 40))}\n")
         for name in files.get("text", []):
             if (RESULTS / name).is_file():
                 parts.append(f"`{name}`:\n\n```text\n{(RESULTS / name).read_text(encoding='utf-8').rstrip()}\n```\n")
@@ -195,8 +198,7 @@ def build() -> Path:
                 copy = OUT / name.replace("/", "_")
                 shutil.copyfile(RESULTS / name, copy)
                 parts.append(f"![{name}](_include/{copy.name})\n")
-        missing = [n for kind, names in files.items() if kind != "json_rows" for n in names
-                   if not (RESULTS / n).is_file()]
+        missing = [n for kind in files.values() for n in kind if not (RESULTS / n).is_file()]
         if missing:
             parts.append(f"Not yet run here: {', '.join(f'`{n}`' for n in missing)}.\n")
     target = OUT / "validation.md"
