@@ -1,6 +1,7 @@
 """The documentation a user reads: a short README whose command table is the
 command line's, examples that run as written, a wheel without the
 benchmarks, and no development history where a user reads."""
+import json
 import re
 import subprocess
 import sys
@@ -111,3 +112,19 @@ def test_the_api_examples_run():
         result = doctest.testmod(module, extraglobs={"su": silo_uq}, optionflags=doctest.NORMALIZE_WHITESPACE)
         failed, attempted = failed + result.failed, attempted + result.attempted
     assert failed == 0 and attempted >= 20
+
+
+def test_the_validation_page_shows_a_list_of_runs_as_one_list_per_figure():
+    """A benchmark summary's runs (one per seed, say) appear as one row per number they all give; a number
+    some run lacks, and a list inside a run, are left out; the lab-like sampler's summary is shown whole."""
+    sys.path.insert(0, str(ROOT / "docs"))
+    try:
+        import make_validation
+    finally:
+        sys.path.remove(str(ROOT / "docs"))
+    runs = [{"seed": 1, "seconds": 2.5, "only_here": 1, "each": [1, 2]}, {"seed": 2, "seconds": 30.25, "each": [3]}]
+    assert make_validation._scalars({"set": {"median": 3.0, "runs": runs}}) == [
+        ("set.median", "3"), ("set.runs.seed", "1, 2"), ("set.runs.seconds", "2.5, 30.25")]
+    summary = ROOT / "benchmarks" / "results" / "lablike_sampler.json"
+    rows = make_validation._summary(summary, make_validation.SUMMARY_ROWS[summary.name]).splitlines()[2:]
+    assert len(rows) == len(make_validation._scalars(json.loads(summary.read_text())))
