@@ -154,7 +154,8 @@ def positive_inverse(A, *, repair: bool = False):
 
 #: Iterations of the rough search of :func:`map_and_laplace`, with per-curve coordinates and without: past them
 #: the whitened search is the faster way.  With per-curve coordinates forty reach the same maximum as a hundred;
-#: with shared ones only twenty do (the bundled data: the same maximum to 1e-10 in half the evaluations).
+#: with shared ones twenty do (the bundled data: the same maximum to 1e-10), and fewer do not everywhere (ten leave
+#: the viscous jet's 35 lab-like curves at a log-density 437 below the mode, where the whitened search stops).
 ROUGH_ITERATIONS = {"per curve": 40, "shared": 20}
 
 

@@ -91,7 +91,7 @@ class CalibrationResult:
 #: ridged posterior is far from it after its first steps, and a proposal fitted there is seldom accepted.  With
 #: shared coordinates only the first refit comes at 50 and the second at 200: the independence proposals spread
 #: the walkers from their small ball within tens of steps, and a near-Gaussian posterior's chain converges before
-#: 200 (the bundled data: in 150-200 steps instead of 250, three seeds; the variants' ridges as before).  With
+#: 200 (the bundled data: in 200-250 steps over five seeds).  With
 #: per-curve coordinates the first refit comes at 100 and the second at 250, since the Laplace approximation can be
 #: far off where an optimizer stops at a kink (a slow curve's opening) and a short chain's covariance in tens of
 #: dimensions is itself rough; the later ones follow a chain still spreading along a ridge (the bed's resistance
