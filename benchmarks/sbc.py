@@ -34,7 +34,9 @@ Each replication's ranks are kept in ``<out>/sbc[_full]_replications/`` as it
 finishes (the folder is committed: the full model's 100 replications take
 hours), and a rerun takes them from there; ``--stored`` reports those stored
 so far without computing more.  A folder made under another sampler is
-refused (see :class:`ReplicationStore`).
+refused (see :class:`ReplicationStore`).  The json's ``machine`` is that of
+the run that wrote it, which computed ``computed_in_this_run`` of the
+replications; each stored one's seconds are those of the machine that ran it.
 """
 from __future__ import annotations
 
@@ -372,7 +374,8 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print, fu
                "p_values_by_member": dict(zip(table.parameter, table.p_value_by_member.round(4))),
                "smallest_p_value_by_member_bonferroni": float(min(1.0, table.p_value_by_member.min() * len(names))),
                "scheduler": scheduler,
-               "machine": machine()}
+               # the machine of this run, which computed these of the replications (the others were stored)
+               "computed_in_this_run": len(todo), "machine": machine()}
     write_text(out / f"sbc{suffix}.json", json.dumps(summary, indent=2) + "\n")
     return summary
 

@@ -439,9 +439,10 @@ def test_an_sbc_run_computes_only_the_replications_it_has_not_stored(tmp_path, m
     calls.clear()
     partial = sbc.run(tmp_path, replications=5, workers=1, progress=lambda *a, **k: None, stored=True)
     assert calls == [] and partial["replications"] == 2 and partial["of"] == 5
-    assert partial["stored"].startswith("replications 2-3")
+    assert partial["stored"].startswith("replications 2-3") and partial["computed_in_this_run"] == 0
     summary = sbc.run(tmp_path, replications=5, workers=1, progress=lambda *a, **k: None)
     assert calls == [0, 1, 4] and summary["replications"] == 5 and summary["converged"] == 5
+    assert summary["computed_in_this_run"] == 3
     assert "of" not in summary and summary["unconverged_replications"] == []
     assert len(list((tmp_path / "sbc_replications").glob("replication_*.json"))) == 5
 
