@@ -401,10 +401,16 @@ class PriorSet:
             raise ValueError(f"expected {len(self.free)} columns ({', '.join(self.names)}), got {X.shape[-1]}")
         return X
 
+    def _hyper_columns(self, prior):
+        """(key → column of each free hyperparameter of ``prior``, key → value of each fixed one)."""
+        free = {key: self.names.index(name) for key, name in prior.hyper.items() if name in self.free}
+        fixed = {key: self.fixed[name] for key, name in prior.hyper.items() if name not in self.free}
+        return free, fixed
+
     def _hyper_values(self, prior, X):
         """The values of ``prior``'s hyperparameters in the rows ``X``."""
-        return {key: X[:, self.names.index(name)] if name in self.free else self.fixed[name]
-                for key, name in prior.hyper.items()}
+        free, fixed = self._hyper_columns(prior)
+        return {key: X[:, j] for key, j in free.items()} | fixed
 
     @cached_property
     def _alike(self) -> list[tuple[Prior, np.ndarray]]:
@@ -452,9 +458,8 @@ class PriorSet:
         groups = []
         for p, columns in self._alike:
             if p.hyper:
-                free = {k: self.names.index(name) for k, name in p.hyper.items() if name in self.free}
-                fixed = {k: np.reshape(self.fixed[name], (1, 1)) for k, name in p.hyper.items() if name not in self.free}
-                groups.append((p, columns, free, fixed))
+                free, fixed = self._hyper_columns(p)
+                groups.append((p, columns, free, {key: np.reshape(value, (1, 1)) for key, value in fixed.items()}))
         return groups
 
     @cached_property
