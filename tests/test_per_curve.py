@@ -487,6 +487,49 @@ def test_a_far_off_gaussian_approximation_is_refitted_from_the_chain(monkeypatch
     np.testing.assert_allclose(b.std(axis=0) / scale, 1.0, atol=0.2)
 
 
+def test_block_differential_evolution_with_a_drag_and_the_dragged_walk_keep_a_gaussian_target():
+    """BlockDEMove (DE of two coordinates, the other two carried along their
+    regression) and DraggedWalk (a walk of the other two, the first two
+    carried) are symmetric shifts of unit Jacobian: together they keep a
+    correlated Gaussian's mean and covariance, with any gain of the drag
+    (here the regression's and twice it); a walk that drifts does not."""
+    import emcee
+
+    from silo_uq.uq.sampler.moves import BlockDEMove, Drag, DraggedWalk
+
+    rng = np.random.default_rng(3)
+    A = rng.standard_normal((4, 4))
+    cov, mean = A @ A.T + 0.3 * np.eye(4), rng.standard_normal(4)
+    inv, sd = np.linalg.inv(cov), np.sqrt(np.diag(cov))
+
+    def log_prob(X):
+        d = X - mean
+        return -0.5 * np.einsum("ij,jk,ik->i", d, inv, d)
+
+    def sample(moves, steps=4000):
+        sampler = emcee.EnsembleSampler(32, 4, log_prob, vectorize=True, moves=moves)
+        sampler.random_state = np.random.RandomState(2).get_state()
+        sampler.run_mcmc(rng.multivariate_normal(mean, cov, 32), steps, progress=False)
+        return sampler.get_chain(discard=steps // 4, flat=True)
+
+    drag = Drag([0, 1], [2, 3], cov)
+    doubled = Drag([0, 1], [2, 3], cov)
+    doubled.gain = 2 * doubled.gain
+    for block_drag in (drag, doubled):
+        draws = sample([(BlockDEMove([0, 1], drag=block_drag), 0.5), (DraggedWalk([2, 3], cov), 0.5)])
+        assert np.all(np.abs(draws.mean(axis=0) - mean) < 0.1 * sd), (draws.mean(axis=0) - mean) / sd
+        np.testing.assert_allclose(np.cov(draws, rowvar=False) / np.outer(sd, sd), cov / np.outer(sd, sd),
+                                   atol=0.1)
+
+    class Drifting(DraggedWalk):  # every proposal shifted by +0.3 sd: not symmetric, not corrected
+        def _propose(self, coords, random):
+            proposal, factors = super()._propose(coords, random)
+            return proposal + 0.3 * sd, factors
+
+    draws = sample([(BlockDEMove([0, 1], drag=drag), 0.5), (Drifting([2, 3], cov), 0.5)])
+    assert np.max(np.abs(draws.mean(axis=0) - mean) / sd) > 0.2
+
+
 def test_the_timing_drag_is_reversible_with_its_jacobian():
     """The drag of the opening times along the physics is a valid Metropolis
     proposal: from θ to θ' and back returns every t0; the reverse factor is
