@@ -43,7 +43,7 @@ BENCHMARKS = [
     ("Coverage of the observation model (noise)",
      "Recordings of the water curves by a lab-like process (not silo-uq's observation model), calibrated with "
      "independent and with Ornstein–Uhlenbeck noise: how often the 95% intervals hold the truth, and their width.",
-     "python -m benchmarks.noise_coverage",
+     "python -m benchmarks.noise_coverage --replications 40",
      {"tables": ["noise_coverage.csv"]}),
     ("Coverage of the full observation model on lab-like data",
      "Lab-like datasets (a packing fraction per fill, an opening time, a tare and correlated gauge noise, made by "
