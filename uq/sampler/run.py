@@ -90,12 +90,12 @@ class CalibrationResult:
 #: the chain expects to converge before it would gain from another: a chain started near the mode of a misfit or
 #: ridged posterior is far from it after its first steps, and a proposal fitted there is seldom accepted.  With
 #: shared coordinates only the first refit comes at 50 and the second at 200: the independence proposals spread
-#: the walkers from their small ball within tens of steps, and a near-Gaussian posterior's chain converges before
-#: 200 (the bundled data: in 200-250 steps over five seeds).  With
-#: per-curve coordinates the first refit comes at 100 and the second at 250, since the Laplace approximation can be
-#: far off where an optimizer stops at a kink (a slow curve's opening) and a short chain's covariance in tens of
-#: dimensions is itself rough; the later ones follow a chain still spreading along a ridge (the bed's resistance
-#: against the fills' φ), whose shape at step 250 is narrower than the posterior's.
+#: the walkers from their small ball within tens of steps, and a near-Gaussian posterior's chain converges at the
+#: second or soon after it, which it then passes without a refit (the bundled data: at step 200-250 over five
+#: seeds).  With per-curve coordinates the first refit comes at 100 and the second at 250, since the Laplace
+#: approximation can be far off where an optimizer stops at a kink (a slow curve's opening) and a short chain's
+#: covariance in tens of dimensions is itself rough; the later ones follow a chain still spreading along a ridge
+#: (the bed's resistance against the fills' φ), whose shape at step 250 is narrower than the posterior's.
 ADAPT_AT = (50, 200, 400, 800, 1600, 3200)
 ADAPT_AT_PER_CURVE = (100, 250, 500, 1000, 2000, 4000, 8000)
 
