@@ -215,7 +215,12 @@ def _by_member_p_value(results, name):
     if not results:
         return float("nan")
     members = np.array([r[1][name] for r in results])  # (replications, members)
-    return float(min(1.0, members.shape[1] * min(uniformity(members[:, j])[0] for j in range(members.shape[1]))))
+    return _bonferroni([uniformity(ranks)[0] for ranks in members.T])
+
+
+def _bonferroni(p_values):
+    """The smallest of ``p_values``, Bonferroni-corrected over all of them."""
+    return float(min(1.0, np.min(p_values) * len(p_values)))
 
 
 def plot(names, ranks, path, title="SBC rank histograms"):
@@ -370,9 +375,9 @@ def run(out: Path, replications: int = 100, workers: int = 2, progress=print, fu
                "p_values": dict(zip(table.parameter, table.chi2_p_value.round(4))),
                "p_values_converged": dict(zip(table.parameter, table.p_value_converged.round(4))),
                "p_values_unconverged": dict(zip(table.parameter, table.p_value_unconverged.round(4))),
-               "smallest_p_value_bonferroni": float(min(1.0, table.chi2_p_value.min() * len(names))),
+               "smallest_p_value_bonferroni": _bonferroni(table.chi2_p_value),
                "p_values_by_member": dict(zip(table.parameter, table.p_value_by_member.round(4))),
-               "smallest_p_value_by_member_bonferroni": float(min(1.0, table.p_value_by_member.min() * len(names))),
+               "smallest_p_value_by_member_bonferroni": _bonferroni(table.p_value_by_member),
                "scheduler": scheduler,
                # the machine of this run, which computed these of the replications (the others were stored)
                "computed_in_this_run": len(todo), "machine": machine()}
